@@ -1,0 +1,12 @@
+"""blabench: assigning and driving robots into transport formations.
+
+The core package: instances, geometry, the generator and the command line.  It
+knows no solver; the interchangeable solvers live in the ``solvers`` package.
+"""
+
+from blabench import errors
+from blabench.generator import generate
+from blabench.instance import SCHEMA, Instance, Params, load_instance, save_instance
+
+__all__ = ["SCHEMA", "Instance", "Params", "errors", "generate", "load_instance", "save_instance"]
+__version__ = "0.1.0"

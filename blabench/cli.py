@@ -1,0 +1,155 @@
+"""The ``blabench`` command line.
+
+Exit status (``DESIGN.md``): 0 success; 2 bad input or usage, with one line
+``error: ...`` on stderr and no partial output file; 1 an internal failure.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+from typer.exceptions import TyperException
+
+from blabench.errors import BlabenchError
+from blabench.generator import HEADINGS, LAYOUTS, SHAPES, generate
+from blabench.instance import load_instance, save_instance
+
+app = typer.Typer(
+    name="blabench",
+    help="Benchmark suite for assigning and driving robots into transport formations.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
+)
+console = Console()
+
+
+class UsageFailure(BlabenchError):
+    """A command-line argument is wrong (exit 2)."""
+
+
+def _output_path(path: Path) -> Path:
+    """Check before any work that an output file can be written where asked."""
+    if not path.parent.is_dir():
+        raise UsageFailure(f"cannot write {str(path)!r}: folder {str(path.parent)!r} does not exist")
+    return path
+
+
+def _parse_option(text: str) -> tuple[str, Any]:
+    key, sep, raw = text.partition("=")
+    if not sep or not key:
+        raise UsageFailure(f"--option expects KEY=VALUE, got {text!r}")
+    try:
+        value = json.loads(raw)
+    except json.JSONDecodeError:
+        value = raw
+    return key.replace("-", "_"), value
+
+
+@app.command("generate")
+def generate_cmd(
+    shape: Annotated[str, typer.Option(help=f"Object shape: {', '.join(SHAPES)}.")],
+    robots: Annotated[int, typer.Option(help="m, the number of robots and task-points.")],
+    seed: Annotated[int, typer.Option(help="Random seed; the same seed gives the same file.")] = 0,
+    layout: Annotated[str, typer.Option(help=f"Robot layout: {', '.join(LAYOUTS)}.")] = "around",
+    heading: Annotated[
+        str, typer.Option(help=f"Task-point heading: {', '.join(HEADINGS)}.")
+    ] = "transport",
+    option: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--option",
+            help="Any other generator option as KEY=VALUE, e.g. vertices=1000, teeth=6, "
+            "scale=2, band=[0.5,2]. Repeatable.",
+        ),
+    ] = None,
+    output: Annotated[
+        Path | None, typer.Option("-o", "--output", help="Instance file to write (default: stdout).")
+    ] = None,
+) -> None:
+    """Generate an instance file (JSON, schema blabench.instance/1).
+
+    Example: blabench generate --shape comb --robots 32 --seed 7 -o comb.json
+    """
+    options = dict(_parse_option(o) for o in option or [])
+    if "band" in options and isinstance(options["band"], list):
+        options["band"] = tuple(options["band"])
+    try:
+        inst = generate(shape, robots=robots, seed=seed, layout=layout, heading=heading, **options)
+    except TypeError as exc:  # an option of the wrong type or name
+        raise UsageFailure(f"bad generator option: {exc}") from None
+    if output is None:
+        sys.stdout.write(inst.to_json())
+    else:
+        save_instance(inst, _output_path(output))
+        console.print(f"wrote {output}: {inst.name}, m = {inst.m}, {inst.n_vertices} vertices",
+                      highlight=False)
+
+
+@app.command("validate")
+def validate_cmd(
+    file: Annotated[Path, typer.Argument(help="Instance file to check.")],
+) -> None:
+    """Check an instance file against the schema and the geometry rules."""
+    inst = load_instance(file)
+    console.print(f"ok: {file}: {inst.name or 'unnamed'}, m = {inst.m}, "
+                  f"{inst.n_vertices} vertices", highlight=False)
+
+
+@app.command("show")
+def show_cmd(
+    file: Annotated[Path, typer.Argument(help="Instance file to draw.")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="PNG file to write.")],
+) -> None:
+    """Draw an instance: the object, task-points and robots with their PMDlines."""
+    from blabench.plotting import save_instance_plot
+
+    _output_path(output)
+    inst = load_instance(file)
+    if output.suffix.lower() != ".png":
+        raise UsageFailure(f"--output must be a .png file, got {str(output)!r}")
+    save_instance_plot(inst, output)
+    console.print(f"wrote {output}", highlight=False)
+
+
+def _fail(message: str, code: int) -> int:
+    sys.stderr.write("error: " + " ".join(message.split()) + "\n")
+    return code
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: run the app and map every failure onto the exit-status contract."""
+    try:
+        result = app(args=argv, standalone_mode=False)
+    except BlabenchError as exc:
+        return _fail(str(exc), 2)
+    except TyperException as exc:  # usage errors of typer's bundled click
+        ctx = getattr(exc, "ctx", None)
+        if type(exc).__name__ == "NoArgsIsHelpError" and ctx is not None:
+            sys.stdout.write(ctx.get_help() + "\n")
+            return 0
+        hint = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+        return _fail(exc.format_message() + hint, 2)
+    except typer.Abort:
+        return _fail("aborted", 130)
+    except typer.Exit as exc:
+        return int(exc.exit_code)
+    except OSError as exc:  # e.g. an output folder that does not exist
+        return _fail(f"{exc.strerror or exc}: {exc.filename or ''}".strip(": "), 2)
+    except Exception as exc:  # noqa: BLE001 - the contract: exit 1, no traceback by default
+        if os.environ.get("BLABENCH_DEBUG"):
+            raise
+        return _fail(f"internal failure: {type(exc).__name__}: {exc} "
+                     "(set BLABENCH_DEBUG=1 for a traceback)", 1)
+    return result if isinstance(result, int) else 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,84 @@
+"""The typed errors of blabench.
+
+Every error a user can cause derives from :class:`BlabenchError`; the CLI turns
+each into one ``error:`` line and exit status 2.  Errors about input carry the
+``field`` (e.g. ``"robots"``), the ``index`` (``3`` or ``(3, 1)``, or ``None``)
+and the offending ``value``, and name all three in their message.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+__all__ = [
+    "BlabenchError",
+    "InvalidInstanceError",
+    "InvalidMatrixError",
+    "InfeasibleError",
+    "SolverError",
+    "SolverUnavailableError",
+]
+
+
+class BlabenchError(Exception):
+    """Base class of every error blabench raises on purpose."""
+
+
+def _where(field: str | None, index: Any) -> str:
+    if field is None:
+        return ""
+    if index is None:
+        return field
+    idx = index if isinstance(index, tuple) else (index,)
+    return field + "".join(f"[{i}]" for i in idx)
+
+
+class _FieldError(BlabenchError):
+    """An error about one field of an input, at an optional index."""
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        field: str | None = None,
+        index: Any = None,
+        value: Any = None,
+        source: str | None = None,
+    ):
+        self.field = field
+        self.index = index
+        self.value = value
+        self.reason = message
+        self.source = source
+        prefix = [p for p in (source, _where(field, index)) if p]
+        super().__init__(": ".join([*prefix, message]))
+
+    def with_source(self, source: str) -> _FieldError:
+        """The same error, its message prefixed by ``source`` (e.g. a file name)."""
+        return type(self)(
+            self.reason, field=self.field, index=self.index, value=self.value, source=source
+        )
+
+
+class InvalidInstanceError(_FieldError, ValueError):
+    """An instance (file, dict or arrays) breaks the schema or the geometry rules."""
+
+
+class InvalidMatrixError(_FieldError, ValueError):
+    """A cost matrix is not square, holds NaN, or is otherwise unusable."""
+
+
+class InfeasibleError(_FieldError):
+    """The request is well formed but has no solution.
+
+    Examples: an object too small for m task-points, a cost matrix with no
+    finite perfect matching.
+    """
+
+
+class SolverError(BlabenchError):
+    """A solver failed on input it accepted (a bug or a numerical failure)."""
+
+
+class SolverUnavailableError(BlabenchError):
+    """A solver cannot run here, usually because an optional package is missing."""

@@ -1,0 +1,82 @@
+"""Pictures of instances (and, later, of paths and trajectories).
+
+Plotting lives here, never in algorithm code.  Matplotlib is imported inside the
+functions with the non-interactive Agg backend, so importing blabench stays fast
+and works without a screen.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from blabench.instance import Instance
+
+__all__ = ["draw_instance", "save_instance_plot"]
+
+
+def _pmd_segments(poses: np.ndarray, length: float) -> np.ndarray:
+    """(m, 2, 2) segments from each pose along its heading."""
+    tip = poses[:, :2] + length * np.c_[np.cos(poses[:, 2]), np.sin(poses[:, 2])]
+    return np.stack([poses[:, :2], tip], axis=1)
+
+
+def draw_instance(instance: Instance, ax) -> None:
+    """Draw the object, the task-points and the robots, each with its PMDline.
+
+    Task-points are hollow discs of radius DR with PMDlines of length 2 SR;
+    robots are filled discs with PMDlines of length SR (``ALGORITHMS.md`` §3).
+    """
+    from matplotlib.collections import LineCollection, PatchCollection
+    from matplotlib.patches import Circle, Polygon
+
+    p = instance.params
+    ax.add_patch(Polygon(instance.object, closed=True, facecolor="0.75", edgecolor="0.2",
+                         linewidth=1.0, zorder=1))
+    tasks = PatchCollection([Circle(xy, p.DR) for xy in instance.tasks[:, :2]],
+                            facecolor="none", edgecolor="tab:green", linewidth=0.8, zorder=2)
+    robots = PatchCollection([Circle(xy, p.DR) for xy in instance.robots[:, :2]],
+                             facecolor="tab:blue", edgecolor="navy", alpha=0.8, linewidth=0.5,
+                             zorder=3)
+    ax.add_collection(tasks)
+    ax.add_collection(robots)
+    ax.add_collection(LineCollection(_pmd_segments(instance.tasks, 2 * p.SR), colors="tab:green",
+                                     linewidths=0.8, zorder=2))
+    ax.add_collection(LineCollection(_pmd_segments(instance.robots, p.SR), colors="navy",
+                                     linewidths=0.8, zorder=4))
+    ax.set_aspect("equal")
+    ax.autoscale_view()
+    ax.set_title(f"{instance.name or 'instance'}: m = {instance.m}, "
+                 f"{instance.n_vertices} vertices")
+    ax.plot([], [], "o", color="tab:blue", label="robot")
+    ax.plot([], [], "o", mfc="none", color="tab:green", label="task-point")
+    ax.legend(loc="upper right", fontsize="small")
+
+
+def save_instance_plot(instance: Instance, path: str | os.PathLike[str], dpi: int = 150) -> Path:
+    """Draw an instance into a PNG file, written atomically.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    span = np.ptp(np.vstack([instance.object, instance.robots[:, :2]]), axis=0)
+    aspect = float(span[1] / max(span[0], 1e-9))
+    fig, ax = plt.subplots(figsize=(8, min(max(8 * aspect, 3), 12)))
+    try:
+        draw_instance(instance, ax)
+        tmp = path.with_name(f".{path.name}.tmp.png")
+        fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+    return path
