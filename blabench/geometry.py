@@ -103,15 +103,20 @@ def normalize_polygon(vertices: npt.ArrayLike, field: str = "object") -> FloatAr
             f"vertex {v[dup].tolist()} occurs twice: the boundary touches itself",
             field=field, index=dup, value=v[dup].tolist(),
         )
+    spread = np.linalg.svd(v - v.mean(axis=0), compute_uv=False)
+    if spread[1] <= EPS_REL * spread[0]:
+        raise InvalidInstanceError(
+            "degenerate polygon: all vertices are collinear", field=field, value=len(v)
+        )
     poly = shapely.Polygon(v)
     if not poly.is_valid:
         reason = shapely.is_valid_reason(poly)
         raise InvalidInstanceError(
             f"not a simple polygon ({reason})", field=field, value=reason,
         )
-    if poly.area <= (EPS_REL * _extent(v)) ** 2:
+    if poly.area <= (EPS_REL * _extent(v)) ** 2:  # pragma: no cover - GEOS rejects these first
         raise InvalidInstanceError(
-            f"degenerate polygon of area {poly.area:g}", field=field, value=poly.area,
+            f"degenerate polygon of area {poly.area:g}", field=field, value=poly.area
         )
     if _signed_area(v) < 0:
         v = v[::-1]

@@ -1,0 +1,240 @@
+"""Visibility and polygon normalisation, checked against shapely's exact predicates."""
+
+import numpy as np
+import pytest
+import shapely
+from hypothesis import given
+from hypothesis import strategies as st
+
+from blabench.errors import InvalidInstanceError
+from blabench.geometry import (
+    boundary_order,
+    boundary_parameter,
+    normalize_polygon,
+    point_point_visibility,
+    point_vertex_visibility,
+    polyline_length,
+    segments_blocked,
+    vertex_visibility,
+)
+
+
+def blocked_reference(a, b, polygon):
+    """Scalar reference: the open segment meets the polygon's interior (DE-9IM)."""
+    poly = shapely.Polygon(polygon)
+    out = []
+    for p, q in zip(np.asarray(a, float), np.asarray(b, float), strict=True):
+        out.append(
+            bool(not np.array_equal(p, q)
+                 and shapely.LineString([p, q]).relate_pattern(poly, "T********"))
+        )
+    return np.array(out, dtype=bool)
+
+
+L_SHAPE = normalize_polygon([(0, 0), (2, 0), (2, 1), (1, 1), (1, 2), (0, 2)])
+COMB = normalize_polygon([(0, 0), (5, 0), (5, 2), (4, 2), (4, 1), (3, 1), (3, 2), (2, 2),
+                          (2, 1), (1, 1), (1, 2), (0, 2)])
+
+
+# ------------------------------------------------------------------ fixtures
+
+
+@pytest.mark.parametrize(
+    ("a", "b", "blocked", "why"),
+    [
+        ((0, -1), (2, -1), False, "clear of the object"),
+        ((-1, 0), (3, 0), False, "runs along the bottom edge"),
+        ((0.5, 0), (1.5, 0), False, "lies inside one edge"),
+        ((-1, -1), (3, 3), True, "diagonal through the interior"),
+        ((3, -1), (-1, 3), True, "through vertices (2,0), (1,1), (0,2) and the interior"),
+        ((3, 0), (0, 3), False, "touches the two outer corners of the notch only"),
+        ((2, 1), (1, 2), False, "chord across the notch of the reflex corner"),
+        ((0, 0), (2, 1), True, "vertex to vertex through the interior"),
+        ((2, 0), (2, 1), False, "an edge"),
+        ((0, 2), (1, 2), False, "the top edge of the upper arm"),
+        ((1, 1.5), (2, 1), False, "edge point to vertex across the notch"),
+        ((0.5, 2), (2, 1), True, "edge point to vertex through the upper arm"),
+        ((0.5, 2), (0.5, 0), True, "edge point to edge point through the interior"),
+        ((2, 2), (0, 0), True, "through the reflex vertex (1,1) into the interior"),
+        ((3, 1), (-1, 1), True, "along the line y=1 through the reflex vertex"),
+        ((1, 3), (1, -1), True, "along x=1 through the reflex vertex"),
+        ((1.5, 3), (3, 1.5), False, "touches nothing"),
+    ],
+)
+def test_l_shape_fixtures(a, b, blocked, why):
+    got = bool(segments_blocked(a, b, L_SHAPE))
+    assert got == blocked, why
+    assert got == blocked_reference([a], [b], L_SHAPE)[0], why
+
+
+def test_comb_tips_see_each_other_along_the_top():
+    # The teeth tips are collinear: a segment along y=2 grazes every tip and crosses the gaps.
+    assert not segments_blocked((0, 2), (5, 2), COMB)
+    assert not segments_blocked((-1, 2), (6, 2), COMB)
+    assert segments_blocked((0.5, 2), (0.5, 1.5), COMB)  # down into a tooth
+    assert not segments_blocked((1.5, 2), (1.5, 1), COMB)  # down into a gap
+    assert segments_blocked((1.5, 1), (3.5, 1), COMB)  # gap bottom to gap bottom via a tooth
+
+
+def test_triangle_through_vertex_from_outside():
+    tri = normalize_polygon([(0, 0), (2, 0), (1, 1)])
+    assert not segments_blocked((-1, 1), (3, 1), tri)  # touches the apex only
+    assert segments_blocked((1, 2), (1, -1), tri)  # through the apex and the interior
+    assert not segments_blocked((1, 1), (1, 3), tri)  # from the apex outward
+    assert segments_blocked((1, 1), (1, -1), tri)  # from the apex inward
+
+
+def test_vertex_visibility_is_symmetric_with_true_diagonal_and_edges():
+    vis = vertex_visibility(COMB)
+    n = len(COMB)
+    assert (vis == vis.T).all()
+    assert vis[np.arange(n), np.arange(n)].all()
+    assert vis[np.arange(n), (np.arange(n) + 1) % n].all()
+    i, j = np.triu_indices(n, 1)
+    np.testing.assert_array_equal(~vis[i, j], blocked_reference(COMB[i], COMB[j], COMB))
+
+
+def test_point_matrices_match_reference():
+    pts = np.array([[-1.0, 3.0, 0.3], [1.5, 1.5, 0.0], [6.0, -1.0, 2.0], [2.5, 3.0, 0.0]])
+    pv = point_vertex_visibility(pts, COMB)
+    assert pv.shape == (4, len(COMB))
+    a = np.repeat(pts[:, :2], len(COMB), axis=0)
+    b = np.tile(COMB, (4, 1))
+    np.testing.assert_array_equal(~pv.ravel(), blocked_reference(a, b, COMB))
+    pp = point_point_visibility(pts, pts[::-1], COMB)
+    a = np.repeat(pts[:, :2], 4, axis=0)
+    b = np.tile(pts[::-1, :2], (4, 1))
+    np.testing.assert_array_equal(~pp.ravel(), blocked_reference(a, b, COMB))
+
+
+def test_zero_length_segment_is_not_blocked():
+    assert not segments_blocked((1, 1), (1, 1), L_SHAPE)
+
+
+# ------------------------------------------------------------------ hypothesis
+
+
+@st.composite
+def polyomino(draw):
+    """An orthogonal polygon on an integer grid: many collinear and grazing cases."""
+    size = draw(st.integers(2, 5))
+    cells = draw(st.sets(st.tuples(st.integers(0, size - 1), st.integers(0, size - 1)),
+                         min_size=1, max_size=size * size))
+    union = shapely.union_all([shapely.box(x, y, x + 1, y + 1) for x, y in cells])
+    parts = getattr(union, "geoms", [union])
+    biggest = max(parts, key=lambda g: g.area)
+    return normalize_polygon(np.asarray(biggest.exterior.coords))
+
+
+@st.composite
+def lattice_star(draw):
+    """A star-shaped polygon with vertices on a half-integer lattice: slanted collinearities."""
+    k = draw(st.integers(3, 10))
+    angles = np.sort(draw(st.lists(st.floats(0, 2 * np.pi, exclude_max=True), min_size=k,
+                                   max_size=k, unique=True)))
+    radii = np.array(draw(st.lists(st.integers(1, 6), min_size=k, max_size=k)), float)
+    v = np.round(2 * np.c_[radii * np.cos(angles), radii * np.sin(angles)]) / 2
+    try:
+        return normalize_polygon(v)
+    except InvalidInstanceError:
+        return normalize_polygon([(0, 0), (3, 0), (3, 1), (1, 1), (1, 3), (0, 3)])
+
+
+def _outside_lattice_points(polygon, step=0.5, pad=1.0):
+    lo = polygon.min(axis=0) - pad
+    hi = polygon.max(axis=0) + pad
+    xs = np.arange(lo[0], hi[0] + step / 2, step)
+    ys = np.arange(lo[1], hi[1] + step / 2, step)
+    g = np.array([(x, y) for x in xs for y in ys])
+    interior = shapely.contains_properly(shapely.Polygon(polygon), shapely.points(g))
+    return g[~interior]
+
+
+@given(poly=st.one_of(polyomino(), lattice_star()), data=st.data())
+def test_blocked_matches_shapely_on_lattice(poly, data):
+    pts = np.vstack([poly, _outside_lattice_points(poly)])
+    idx = data.draw(st.lists(st.tuples(st.integers(0, len(pts) - 1), st.integers(0, len(pts) - 1)),
+                             min_size=1, max_size=60))
+    a = pts[[i for i, _ in idx]]
+    b = pts[[j for _, j in idx]]
+    np.testing.assert_array_equal(segments_blocked(a, b, poly), blocked_reference(a, b, poly))
+
+
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(3, 40))
+def test_blocked_matches_shapely_on_random_polygons(seed, n):
+    from blabench.generator import SHAPES
+
+    rng = np.random.default_rng(seed)
+    poly = normalize_polygon(SHAPES["random"](rng, vertices=max(n, 8)))
+    shape = shapely.Polygon(poly)
+    cand = rng.uniform(poly.min(axis=0) - 1, poly.max(axis=0) + 1, (80, 2))
+    cand = cand[~shapely.intersects(shape, shapely.points(cand))]
+    pts = np.vstack([poly, cand])
+    i = rng.integers(0, len(pts), 100)
+    j = rng.integers(0, len(pts), 100)
+    np.testing.assert_array_equal(segments_blocked(pts[i], pts[j], poly),
+                                  blocked_reference(pts[i], pts[j], poly))
+
+
+@given(poly=polyomino())
+def test_vertex_visibility_matches_reference(poly):
+    vis = vertex_visibility(poly)
+    i, j = np.triu_indices(len(poly), 1)
+    np.testing.assert_array_equal(~vis[i, j], blocked_reference(poly[i], poly[j], poly))
+
+
+# ------------------------------------------------------------------ normalisation
+
+
+def test_normalize_orients_counter_clockwise_and_drops_closing_vertex():
+    cw = [(0, 0), (0, 1), (1, 1), (1, 0), (0, 0)]
+    v = normalize_polygon(cw)
+    assert len(v) == 4
+    assert shapely.Polygon(v).exterior.is_ccw
+
+
+def test_normalize_drops_repeated_and_collinear_vertices():
+    v = normalize_polygon([(0, 0), (1, 0), (1, 0), (2, 0), (2, 2), (0, 2), (0, 1)])
+    np.testing.assert_array_equal(v, [[0, 0], [2, 0], [2, 2], [0, 2]])
+
+
+def test_normalize_keeps_area_and_boundary():
+    raw = [(0, 0), (1, 0), (2, 0), (2, 2), (1, 2), (0, 2)]
+    v = normalize_polygon(raw)
+    assert shapely.Polygon(v).equals(shapely.Polygon(raw))
+
+
+@pytest.mark.parametrize(
+    ("vertices", "match"),
+    [
+        ([(0, 0), (1, 1), (1, 0), (0, 1)], "not a simple polygon"),
+        ([(0, 0), (1, 0)], "at least 3 distinct"),
+        ([(0, 0), (1, 0), (2, 0)], "at least 3 distinct|collinear|simple|degenerate"),
+        ([(0, 0), (2, 0), (2, 2), (1, 2), (1, 3), (1, 2), (0, 2)], "occurs twice|simple"),
+        ([(0, 0), (1, 0), (float("nan"), 1)], "non-finite"),
+        ([[0, 0, 0], [1, 0, 0], [0, 1, 0]], "shape"),
+    ],
+)
+def test_normalize_rejects(vertices, match):
+    with pytest.raises(InvalidInstanceError, match=match):
+        normalize_polygon(vertices)
+
+
+# ------------------------------------------------------------------ boundary order
+
+
+def test_boundary_order_square():
+    square = normalize_polygon([(0, 0), (4, 0), (4, 4), (0, 4)])
+    pts = np.array([[2.0, -0.3], [4.3, 1.0], [-0.3, 3.0], [1.0, 4.3], [-0.2, -0.2]])
+    t = boundary_parameter(pts, square)
+    np.testing.assert_allclose(t, [2.0, 5.0, 13.0, 11.0, 0.0], atol=1e-12)
+    coords, kind, index = boundary_order(square, pts)
+    # vertex 0, the corner point (parameter 0, after the vertex), then by parameter
+    assert list(zip(kind.tolist(), index.tolist(), strict=True)) == [
+        (0, 0), (1, 4), (1, 0), (0, 1), (1, 1), (0, 2), (1, 3), (0, 3), (1, 2)
+    ]
+    np.testing.assert_array_equal(coords[1], pts[4, :2])
+
+
+def test_polyline_length():
+    assert polyline_length([[0, 0], [3, 4], [3, 5]]) == 6.0

@@ -1,0 +1,181 @@
+"""The instance model: validation, normalisation, JSON round trip."""
+
+import copy
+import json
+
+import numpy as np
+import pytest
+
+import blabench
+from blabench.errors import BlabenchError, InvalidInstanceError
+from blabench.instance import SCHEMA, Instance, Params, load_instance, save_instance
+
+SQUARE = [[0, 0], [2, 0], [2, 2], [0, 2]]
+
+
+def valid_dict():
+    """The DESIGN.md example with concrete numbers: a clockwise square, closing vertex given."""
+    return {
+        "schema": "blabench.instance/1",
+        "name": "square-m2",
+        "object": [[0, 0], [0, 2], [2, 2], [2, 0], [0, 0]],
+        "robots": [[-1.0, 1.0, 0.0], [3.0, 1.0, 3.14]],
+        "tasks": [[1.0, -0.3, 1.5707963], [1.0, 2.3, -1.5707963]],
+        "params": {"DR": 0.15, "SR": 0.24, "DS": 1.2, "lambda_a": 0.8,
+                   "delta_theta": 0.0349066},
+        "meta": {"generator": "hand", "seed": 7},
+    }
+
+
+def with_change(path, value):
+    d = valid_dict()
+    target = d
+    for key in path[:-1]:
+        target = target[key]
+    if value is KeyError:
+        del target[path[-1]]
+    else:
+        target[path[-1]] = value
+    return d
+
+
+def test_design_example_loads_and_normalises():
+    inst = Instance.from_dict(valid_dict())
+    assert inst.m == 2
+    assert inst.n_vertices == 4  # closing vertex dropped
+    x, y = inst.object[:, 0], inst.object[:, 1]
+    assert np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y) > 0  # counter-clockwise
+    assert inst.params == Params()
+    assert inst.meta == {"generator": "hand", "seed": 7}
+
+
+def test_generated_example_has_the_design_keys_and_name():
+    inst = blabench.generate("comb", robots=32, seed=7)
+    d = json.loads(inst.to_json())
+    assert list(d) == ["schema", "name", "object", "robots", "tasks", "params", "meta"]
+    assert d["schema"] == SCHEMA
+    assert d["name"] == "comb-m32-s7"
+    assert d["params"] == {"DR": 0.15, "SR": 0.24, "DS": 1.2, "lambda_a": 0.8,
+                           "delta_theta": 0.0349066}
+    assert d["meta"]["seed"] == 7
+
+
+def test_missing_params_take_the_paper_values():
+    d = valid_dict()
+    d["params"] = {"DR": 0.1}
+    inst = Instance.from_dict(d)
+    assert inst.params.DR == 0.1 and inst.params.SR == 0.24
+    del d["params"], d["meta"], d["name"]
+    assert Instance.from_dict(d).params == Params()
+
+
+def test_round_trip(tmp_path):
+    inst = blabench.generate("hook", robots=23, seed=3, layout="side")
+    path = save_instance(inst, tmp_path / "a.json")
+    back = load_instance(path)
+    assert back.to_json() == inst.to_json()
+    for name in ("object", "robots", "tasks"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(inst, name))
+    assert back.params == inst.params and back.name == inst.name and back.meta == inst.meta
+
+
+def test_instance_is_read_only():
+    inst = Instance.from_dict(valid_dict())
+    with pytest.raises(ValueError):
+        inst.robots[0, 0] = 5.0
+    with pytest.raises(AttributeError):
+        inst.name = "x"
+
+
+NAN = float("nan")
+INF = float("inf")
+
+# (change, error type, the field the message must name, a phrase of the message)
+MALFORMED = [
+    ((("schema",), "blabench.instance/2"), "schema", "unsupported schema"),
+    ((("schema",), KeyError), "schema", "missing"),
+    ((("robots",), KeyError), "robots", "missing"),
+    ((("colour",), "red"), "colour", "unknown key"),
+    ((("params", "Dr"), 0.2), "params", "unknown parameter"),
+    ((("params", "DR"), -0.1), "params.DR", "positive"),
+    ((("params", "SR"), "fast"), "params.SR", "number"),
+    ((("object",), [[0, 0], [1, 1], [1, 0], [0, 1]]), "object", "not a simple polygon"),
+    ((("object",), [[0, 0], [1, 0], [0, 0]]), "object", "at least 3 distinct"),
+    ((("object",), [[0, 0], [1, 0], [2, 0]]), "object", "degenerate.*collinear"),
+    ((("object",), [[0, 0], [2, 0], [NAN, 2]]), "object[2]", "non-finite"),
+    ((("object",), [[0, 0], [2, 0], [2]]), "object[2]", "must be"),
+    ((("object",), []), "object", "at least 3"),
+    ((("object",), [[0, 0], [2, 0], ["a", 2]]), "object[2][0]", "number"),
+    ((("robots",), [[-1.0, 1.0, 0.0], [3.0, INF, 0.0]]), "robots[1][1]", "non-finite"),
+    ((("robots",), [[-1.0, 1.0], [3.0, 1.0, 0.0]]), "robots[0]", "x, y, heading"),
+    ((("robots",), [[1.0, 1.0, 0.0], [3.0, 1.0, 0.0]]), "robots[0]", "inside the object"),
+    ((("robots",), [[-0.1, 1.0, 0.0], [3.0, 1.0, 0.0]]), "robots[0]", "overlaps the object"),
+    ((("robots",), [[-1.0, 1.0, 0.0], [-1.0, 1.2, 0.0]]), "robots[1]", "overlaps robot"),
+    ((("robots",), [[-1.0, 1.0, 0.0]]), "tasks", "counts must match"),
+    ((("robots",), []), "robots", "at least one"),
+    ((("robots",), "many"), "robots", "list"),
+    ((("tasks",), [[1.0, 0.5, 0.0], [1.0, 2.3, 0.0]]), "tasks[0]", "inside the object"),
+    ((("tasks",), [[1.0, -0.1, 0.0], [1.0, 2.3, 0.0]]), "tasks[0]", "overlaps the object"),
+    ((("tasks",), [[1.0, -0.3, 0.0], [1.2, -0.3, 0.0]]), "tasks[1]", "too close"),
+    ((("tasks",), [[1.0, -0.3, True], [1.0, 2.3, 0.0]]), "tasks[0][2]", "number"),
+    ((("name",), 5), "name", "string"),
+    ((("meta",), [1, 2]), "meta", "object"),
+]
+
+
+@pytest.mark.parametrize(("change", "field", "phrase"), MALFORMED,
+                         ids=[f"{c[0][-1]}-{p}" for c, _, p in MALFORMED])
+def test_malformed_instance_is_rejected(change, field, phrase):
+    d = with_change(*change)
+    with pytest.raises(InvalidInstanceError, match=phrase) as info:
+        Instance.from_dict(d)
+    assert str(info.value).startswith(field + ":") or field in str(info.value)
+    assert info.value.field is None or info.value.field.split("[")[0] == field.split("[")[0]
+    assert isinstance(info.value, BlabenchError) and isinstance(info.value, ValueError)
+
+
+def test_error_carries_field_index_value():
+    d = valid_dict()
+    d["robots"][1] = [3.0, INF, 0.0]
+    with pytest.raises(InvalidInstanceError) as info:
+        Instance.from_dict(d)
+    assert (info.value.field, info.value.index, info.value.value) == ("robots", (1, 1), INF)
+
+
+def test_not_json(tmp_path):
+    path = tmp_path / "bad.json"
+    path.write_text("{\"schema\": ")
+    with pytest.raises(InvalidInstanceError, match=r"bad.json: not valid JSON.*line 1"):
+        load_instance(path)
+    path.write_text(json.dumps(valid_dict()).replace("3.14", "NaN"))
+    with pytest.raises(InvalidInstanceError, match="non-finite number NaN"):
+        load_instance(path)
+    path.write_text("[1, 2]")
+    with pytest.raises(InvalidInstanceError, match="must be a JSON object"):
+        load_instance(path)
+
+
+def test_file_errors_name_the_file(tmp_path):
+    path = tmp_path / "x.json"
+    path.write_text(json.dumps(with_change(("tasks",), [[1.0, 0.5, 0.0], [1.0, 2.3, 0.0]])))
+    with pytest.raises(InvalidInstanceError, match=r"x.json: tasks\[0\]: centre"):
+        load_instance(path)
+    with pytest.raises(InvalidInstanceError, match="cannot read"):
+        load_instance(tmp_path / "missing.json")
+
+
+def test_construction_from_arrays_is_validated_too():
+    good = valid_dict()
+    inst = Instance(object=np.array(SQUARE, float), robots=np.array(good["robots"]),
+                    tasks=np.array(good["tasks"]))
+    assert inst.m == 2
+    with pytest.raises(InvalidInstanceError, match="inside the object"):
+        Instance(object=np.array(SQUARE, float), robots=np.array([[1.0, 1.0, 0.0]]),
+                 tasks=np.array([[1.0, -0.3, 0.0]]))
+
+
+def test_valid_dict_is_not_mutated():
+    d = valid_dict()
+    before = copy.deepcopy(d)
+    Instance.from_dict(d)
+    assert d == before
