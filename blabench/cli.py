@@ -38,7 +38,9 @@ class UsageFailure(BlabenchError):
 def _output_path(path: Path) -> Path:
     """Check before any work that an output file can be written where asked."""
     if not path.parent.is_dir():
-        raise UsageFailure(f"cannot write {str(path)!r}: folder {str(path.parent)!r} does not exist")
+        raise UsageFailure(
+            f"cannot write {str(path)!r}: folder {str(path.parent)!r} does not exist"
+        )
     return path
 
 
@@ -71,7 +73,8 @@ def generate_cmd(
         ),
     ] = None,
     output: Annotated[
-        Path | None, typer.Option("-o", "--output", help="Instance file to write (default: stdout).")
+        Path | None,
+        typer.Option("-o", "--output", help="Instance file to write (default: stdout)."),
     ] = None,
 ) -> None:
     """Generate an instance file (JSON, schema blabench.instance/1).

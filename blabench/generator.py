@@ -133,7 +133,7 @@ _SHAPE_OPTIONS = {"convex": {"sides"}, "star": {"vertices"}, "comb": {"teeth"},
 
 def _place_tasks(poly: shapely.Polygon, m: int, params: Params, margin: float, heading: str,
                  transport: float) -> np.ndarray:
-    """m task-points equally spaced by arc length on the offset curve, or raise."""
+    """M task-points equally spaced by arc length on the offset curve, or raise."""
     dr = params.DR
     ring = shapely.buffer(poly, dr + margin, quad_segs=16).exterior
     need = 2 * dr + margin
@@ -166,7 +166,7 @@ def _place_tasks(poly: shapely.Polygon, m: int, params: Params, margin: float, h
 
 def _place_robots(poly: shapely.Polygon, m: int, params: Params, band: tuple[float, float],
                   layout: str, side: float, rng: np.random.Generator) -> np.ndarray:
-    """m robots in the band round the object, on a jittered grid so they never overlap."""
+    """M robots in the band round the object, on a jittered grid so they never overlap."""
     gap = 2 * params.DR + 0.1
     pitch = 1.5 * gap
     jitter = (pitch - gap) / 2  # neighbours stay at least `gap` apart

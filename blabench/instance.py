@@ -155,8 +155,8 @@ def _check_clear_of_object(poses: np.ndarray, polygon: shapely.Polygon, dr: floa
     if inside.size:
         i = int(inside[0])
         raise InvalidInstanceError(
-            f"centre {poses[i, :2].tolist()} lies inside the object or on its boundary", field=name, index=i,
-            value=poses[i, :2].tolist(),
+            f"centre {poses[i, :2].tolist()} lies inside the object or on its boundary",
+            field=name, index=i, value=poses[i, :2].tolist(),
         )
     dist = shapely.distance(polygon, pts)
     close = np.flatnonzero(dist < dr * (1 - _TOUCH))
@@ -281,12 +281,13 @@ class Instance:
     def to_json(self) -> str:
         """Serialise to JSON text (deterministic: same instance, same bytes)."""
         d = self.to_dict()
-        rows = {k: ",\n    ".join(json.dumps(r) for r in d[k]) for k in ("object", "robots", "tasks")}
+        arrays = ("object", "robots", "tasks")
+        rows = {k: ",\n    ".join(json.dumps(r) for r in d[k]) for k in arrays}
         # One vertex or pose per line: readable, diffable, still plain JSON.
         parts = [
             f'  "schema": {json.dumps(d["schema"])}',
             f'  "name": {json.dumps(d["name"])}',
-            *(f'  "{k}": [\n    {rows[k]}\n  ]' for k in ("object", "robots", "tasks")),
+            *(f'  "{k}": [\n    {rows[k]}\n  ]' for k in arrays),
             f'  "params": {json.dumps(d["params"])}',
             f'  "meta": {json.dumps(d["meta"], sort_keys=True)}',
         ]
@@ -323,10 +324,6 @@ class Instance:
         )
 
 
-def _reject_constant(token: str) -> float:
-    raise InvalidInstanceError(f"non-finite number {token} is not valid JSON", value=token)
-
-
 def load_instance(path: str | os.PathLike[str]) -> Instance:
     """Read and validate an instance file.
 
@@ -344,14 +341,13 @@ def load_instance(path: str | os.PathLike[str]) -> Instance:
             f"cannot read: {exc.__class__.__name__}: {exc}", value=str(path), source=str(path)
         ) from None
     try:
-        data = json.loads(text, parse_constant=_reject_constant)
+        # NaN and Infinity parse, so that validation can name their field and index.
+        data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise InvalidInstanceError(
             f"not valid JSON: {exc.msg} (line {exc.lineno}, column {exc.colno})",
             value=str(path), source=str(path),
         ) from None
-    except InvalidInstanceError as exc:
-        raise exc.with_source(str(path)) from None
     try:
         return Instance.from_dict(data)
     except InvalidInstanceError as exc:

@@ -148,7 +148,7 @@ def test_not_json(tmp_path):
     with pytest.raises(InvalidInstanceError, match=r"bad.json: not valid JSON.*line 1"):
         load_instance(path)
     path.write_text(json.dumps(valid_dict()).replace("3.14", "NaN"))
-    with pytest.raises(InvalidInstanceError, match="non-finite number NaN"):
+    with pytest.raises(InvalidInstanceError, match=r"robots\[1\]\[2\]: non-finite number"):
         load_instance(path)
     path.write_text("[1, 2]")
     with pytest.raises(InvalidInstanceError, match="must be a JSON object"):
