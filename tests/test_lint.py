@@ -1,14 +1,12 @@
-import shutil
 import subprocess
+import sys
 from pathlib import Path
-
-import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.mark.skipif(shutil.which("ruff") is None, reason="ruff is in the test extra")
 def test_ruff_clean():
-    proc = subprocess.run(["ruff", "check", "--output-format", "concise", str(ROOT)],
-                          capture_output=True, text=True)
+    # ruff is in the test extra: a missing ruff is a failure, not a skip.
+    proc = subprocess.run([sys.executable, "-m", "ruff", "check", "--output-format", "concise",
+                           str(ROOT)], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
