@@ -122,6 +122,73 @@ def show_cmd(
     console.print(f"wrote {output}", highlight=False)
 
 
+@app.command("solve")
+def solve_cmd(
+    file: Annotated[Path, typer.Argument(help="Instance file.")],
+    paths: Annotated[
+        str, typer.Option("--paths", help="Path method, e.g. two-direction (see: blabench solvers).")
+    ] = "two-direction",
+    assign: Annotated[
+        str | None, typer.Option("--assign", help="Assignment method (see: blabench solvers).")
+    ] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Compute the path cost matrix (PCM) of an instance, and assign task-points.
+
+    --json prints {"pcm", "task_of", "max_cost", "sum_cost", "paths_s", "assign_s"};
+    without --assign the assignment fields are null.
+    """
+    import numpy as np
+
+    import solvers
+
+    inst = load_instance(file)
+    pc = solvers.path_costs(inst, method=paths)
+    result: dict[str, Any] = {"pcm": pc.lengths.tolist(), "task_of": None, "max_cost": None,
+                              "sum_cost": None, "paths_s": pc.total_s, "assign_s": None}
+    if assign is not None:
+        a = solvers.assign(pc.lengths, method=assign)
+        result.update(task_of=a.task_of.tolist(), max_cost=a.max_cost, sum_cost=a.sum_cost,
+                      assign_s=a.seconds)
+    if as_json:
+        sys.stdout.write(json.dumps(result) + "\n")
+        return
+    finite = pc.lengths[np.isfinite(pc.lengths)]
+    console.print(f"{inst.name or file}: m = {inst.m}, {inst.n_vertices} vertices", highlight=False)
+    console.print(f"paths  {pc.method}: PCM {inst.m}x{inst.m}, lengths {finite.min():.4g} to "
+                  f"{finite.max():.4g}; visibility {pc.visibility_s:.3f} s, set-up "
+                  f"{pc.prepare_s:.3f} s, search {pc.search_s:.3f} s", highlight=False)
+    if assign is not None:
+        console.print(f"assign {assign}: max {result['max_cost']:.6g}, sum "
+                      f"{result['sum_cost']:.6g} ({result['assign_s']:.3f} s)", highlight=False)
+
+
+@app.command("solvers")
+def solvers_cmd(
+    as_json: Annotated[bool, typer.Option("--json", help="Print a JSON list.")] = False,
+) -> None:
+    """List the solver methods and whether each can run here (with install hints)."""
+    from dataclasses import asdict
+
+    from rich.table import Table
+
+    import solvers
+
+    rows = solvers.available()
+    if as_json:
+        sys.stdout.write(json.dumps([asdict(r) for r in rows], default=list) + "\n")
+        return
+    table = Table()
+    for column in ("family", "method", "parameters", "exact", "available", "what / why not"):
+        table.add_column(column, no_wrap=column in ("family", "method", "available"))
+    for r in rows:
+        params = "; ".join(f"{k}: {', '.join(map(str, v))}" for k, v in r.parameters.items())
+        table.add_row(r.family, r.name, params, "yes" if r.exact else "no",
+                      "[green]yes[/]" if r.available else "[red]no[/]",
+                      r.summary if r.available else r.reason)
+    console.print(table)
+
+
 def _fail(message: str, code: int) -> int:
     sys.stderr.write("error: " + " ".join(message.split()) + "\n")
     return code

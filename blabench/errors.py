@@ -17,6 +17,7 @@ __all__ = [
     "InfeasibleError",
     "SolverError",
     "SolverUnavailableError",
+    "UnknownMethodError",
 ]
 
 
@@ -82,3 +83,7 @@ class SolverError(BlabenchError):
 
 class SolverUnavailableError(BlabenchError):
     """A solver cannot run here, usually because an optional package is missing."""
+
+
+class UnknownMethodError(_FieldError, ValueError):
+    """A method string names no registered solver, or a parameter it does not have."""

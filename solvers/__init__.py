@@ -1,4 +1,45 @@
 """Interchangeable solvers for blabench, one module per method.
 
-Two families: ``paths`` (path cost matrices) and ``assignment``.
+Two families: ``paths`` (instance → :class:`blabench.paths.PathCosts`) and
+``assignment``.  Methods are named ``name`` or ``name[k=v]``; see
+:func:`available` for what can run here.
+
+>>> import blabench, solvers
+>>> inst = blabench.generate("comb", robots=5, seed=7)
+>>> pc = solvers.path_costs(inst, method="two-direction")
+>>> pc.lengths.shape
+(5, 5)
 """
+
+from __future__ import annotations
+
+from blabench.instance import Instance
+from blabench.paths import PathCosts
+from blabench.visgraph import VisibilityGraph
+from solvers import paths as _paths  # noqa: F401 - registers the path solvers
+from solvers.registry import MethodInfo, available, get, parse_method, register
+
+__all__ = ["MethodInfo", "available", "get", "parse_method", "path_costs", "register"]
+
+
+def path_costs(instance: Instance, method: str = "two-direction",
+               graph: VisibilityGraph | None = None) -> PathCosts:
+    """The path cost matrix of an instance.
+
+    Parameters
+    ----------
+    instance : blabench.Instance
+    method : str
+        A path method: ``two-direction`` (default), ``visibility-dijkstra``,
+        ``csgraph-dijkstra``, ``extremitypathfinder``, ``pyvisgraph``, or a
+        variant such as ``two-direction[variant=literal]``.
+    graph : blabench.visgraph.VisibilityGraph, optional
+        A visibility graph of this instance to reuse across methods.
+
+    Returns
+    -------
+    PathCosts
+        ``lengths`` (m, m) for ``solvers.assign``; ``path(i, j)`` for the
+        simulator; the timings of the shared visibility work and of the search.
+    """
+    return get("paths", method).run(instance, graph)

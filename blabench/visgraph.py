@@ -1,0 +1,83 @@
+"""The visibility graph of an instance: the shared input of the path solvers.
+
+Every visibility-graph path solver starts from the same matrices, built once with
+the blocked rule of :mod:`blabench.geometry`, so solvers differ only in their
+search and the time of this shared work is reported apart from it.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from blabench.geometry import point_point_visibility, point_vertex_visibility, vertex_visibility
+from blabench.instance import Instance
+
+__all__ = ["VisibilityGraph", "visibility_graph"]
+
+FloatArray = npt.NDArray[np.float64]
+
+
+def _lengths(a: FloatArray, b: FloatArray, visible: npt.NDArray[np.bool_]) -> FloatArray:
+    d = np.linalg.norm(a[:, None, :] - b[None, :, :], axis=-1)
+    return np.where(visible, d, np.inf)
+
+
+@dataclass(frozen=True, eq=False)
+class VisibilityGraph:
+    """Edge lengths between robots, polygon vertices and task-points; ``inf`` where blocked.
+
+    Attributes
+    ----------
+    vertices, robots, tasks : ndarray, shapes (n, 2), (m, 2), (m, 2)
+    vv : ndarray, shape (n, n)
+        Vertex–vertex lengths, symmetric, 0 on the diagonal.
+    rv : ndarray, shape (m, n)
+        Robot–vertex lengths.
+    tv : ndarray, shape (m, n)
+        Task–vertex lengths.
+    rt : ndarray, shape (m, m)
+        Robot–task lengths of the direct segments.
+    build_s : float
+        Seconds taken to build it.
+    """
+
+    vertices: FloatArray
+    robots: FloatArray
+    tasks: FloatArray
+    vv: FloatArray
+    rv: FloatArray
+    tv: FloatArray
+    rt: FloatArray
+    build_s: float
+
+    @property
+    def n(self) -> int:
+        """Number of polygon vertices."""
+        return len(self.vertices)
+
+    @property
+    def m(self) -> int:
+        """Number of robots."""
+        return len(self.robots)
+
+
+def visibility_graph(instance: Instance) -> VisibilityGraph:
+    """Build the visibility graph of an instance (vertex, robot and task visibility).
+
+    Returns
+    -------
+    VisibilityGraph
+    """
+    start = time.perf_counter()
+    v = instance.object
+    r = instance.robots[:, :2]
+    t = instance.tasks[:, :2]
+    vv = _lengths(v, v, vertex_visibility(v))
+    rv = _lengths(r, v, point_vertex_visibility(r, v))
+    tv = _lengths(t, v, point_vertex_visibility(t, v))
+    rt = _lengths(r, t, point_point_visibility(r, t, v))
+    return VisibilityGraph(v, r, t, vv, rv, tv, rt, time.perf_counter() - start)

@@ -1,0 +1,83 @@
+"""The solver plugin interface, shared by both families (after benchopt).
+
+A solver is a small class: a ``name``, a ``family``, a ``parameters`` grid (the
+first value of each is the default), the ``requirements`` it imports and an
+``install`` hint.  ``prepare`` does the untimed set-up and ``solve`` the timed
+work; ``run`` times both and returns the family's result type.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from typing import Any, ClassVar
+
+from blabench.errors import SolverUnavailableError, UnknownMethodError
+
+__all__ = ["Solver", "method_name"]
+
+
+def method_name(name: str, params: dict[str, Any]) -> str:
+    """The method string ``name[k=v,...]`` of a solver with non-default parameters."""
+    if not params:
+        return name
+    return name + "[" + ",".join(f"{k}={v}" for k, v in params.items()) + "]"
+
+
+class Solver:
+    """Base class of every solver.
+
+    Subclasses set the class attributes and implement ``prepare`` and ``solve``.
+    """
+
+    name: ClassVar[str]
+    family: ClassVar[str]
+    parameters: ClassVar[dict[str, tuple[Any, ...]]] = {}
+    requirements: ClassVar[tuple[str, ...]] = ()
+    install: ClassVar[str] = ""
+    exact: ClassVar[bool] = True
+    summary: ClassVar[str] = ""
+
+    def __init__(self, **params: Any) -> None:
+        for key, value in params.items():
+            if key not in self.parameters:
+                raise UnknownMethodError(
+                    f"{self.name!r} has no parameter {key!r} "
+                    f"(parameters: {', '.join(self.parameters) or 'none'})",
+                    field="method", value=key,
+                )
+            if value not in self.parameters[key]:
+                raise UnknownMethodError(
+                    f"{self.name}[{key}] must be one of "
+                    f"{', '.join(map(str, self.parameters[key]))}, got {value!r}",
+                    field="method", value=value,
+                )
+        self.params = {k: params.get(k, grid[0]) for k, grid in self.parameters.items()}
+        reason = self.unavailable_reason()
+        if reason:
+            raise SolverUnavailableError(f"method {self.name!r} cannot run here: {reason}")
+
+    @property
+    def method(self) -> str:
+        """The full method string, naming the parameters that differ from the defaults."""
+        changed = {k: v for k, v in self.params.items() if v != self.parameters[k][0]}
+        return method_name(self.name, changed)
+
+    @classmethod
+    def unavailable_reason(cls) -> str | None:
+        """Why this solver cannot run here (a missing package), or None."""
+        missing = [r for r in cls.requirements if importlib.util.find_spec(r) is None]
+        if missing:
+            return f"needs {', '.join(missing)}; install with: {cls.install}"
+        return None
+
+    def skip(self, problem: Any) -> str | None:
+        """Why this solver declines this problem (e.g. too large for a peer), or None."""
+        return None
+
+    def prepare(self, problem: Any) -> None:  # pragma: no cover - interface
+        """Untimed set-up for one problem."""
+        raise NotImplementedError
+
+    def solve(self) -> Any:  # pragma: no cover - interface
+        """The timed work on the prepared problem."""
+        raise NotImplementedError

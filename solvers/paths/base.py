@@ -1,0 +1,111 @@
+"""The path-solver family: instance in, :class:`blabench.paths.PathCosts` out."""
+
+from __future__ import annotations
+
+import time
+from typing import ClassVar
+
+import numpy as np
+
+from blabench.errors import SolverError, SolverUnavailableError
+from blabench.instance import Instance
+from blabench.paths import PathCosts, PathTree
+from blabench.visgraph import VisibilityGraph, visibility_graph
+from solvers.base import Solver
+
+__all__ = ["PathSolver", "PerPairPeer", "frame"]
+
+
+class PathSolver(Solver):
+    """Base class of path solvers.
+
+    Graph methods (``uses_visibility_graph``) get the shared
+    :class:`~blabench.visgraph.VisibilityGraph` in ``prepare``; peers get only
+    the instance and build their own structures.  ``solve`` returns the (m, m)
+    lengths and either a :class:`~blabench.paths.PathTree` or per-pair polylines.
+    """
+
+    family: ClassVar[str] = "paths"
+    uses_visibility_graph: ClassVar[bool] = True
+
+    def prepare(self, instance: Instance, graph: VisibilityGraph | None) -> None:
+        """Untimed set-up for one instance."""
+        raise NotImplementedError  # pragma: no cover - interface
+
+    def run(self, instance: Instance, graph: VisibilityGraph | None = None) -> PathCosts:
+        """Compute the path cost matrix of an instance, timing each stage.
+
+        Parameters
+        ----------
+        instance : Instance
+        graph : VisibilityGraph, optional
+            A visibility graph of this instance to reuse (its build time is still
+            reported as ``visibility_s``).
+        """
+        reason = self.skip(instance)
+        if reason:
+            raise SolverUnavailableError(f"{self.method} skips {instance.name or 'this instance'}: "
+                                         f"{reason}")
+        if self.uses_visibility_graph and graph is None:
+            graph = visibility_graph(instance)
+        t0 = time.perf_counter()
+        self.prepare(instance, graph if self.uses_visibility_graph else None)
+        t1 = time.perf_counter()
+        lengths, paths = self.solve()
+        t2 = time.perf_counter()
+        lengths = np.asarray(lengths, dtype=float)
+        if lengths.shape != (instance.m, instance.m) or np.isnan(lengths).any():
+            raise SolverError(f"{self.method} returned lengths of shape {lengths.shape} "
+                              f"(expected {(instance.m, instance.m)}) or NaN")
+        tree = paths if isinstance(paths, PathTree) else None
+        return PathCosts(
+            lengths=lengths,
+            method=self.method,
+            visibility_s=graph.build_s if graph is not None else 0.0,
+            prepare_s=t1 - t0,
+            search_s=t2 - t1,
+            tree=tree,
+            polylines=None if tree is not None else paths,
+        )
+
+
+class PerPairPeer(PathSolver):
+    """A public peer called one query per (robot, task) pair, the way a user would.
+
+    Subclasses build their environment in ``prepare`` and answer ``query``.
+    """
+
+    uses_visibility_graph: ClassVar[bool] = False
+    max_queries: ClassVar[int] = 250_000
+
+    def skip(self, instance: Instance) -> str | None:
+        """Decline instances whose m**2 queries would take too long."""
+        if instance.m**2 > self.max_queries:
+            return f"{instance.m**2} queries exceed this peer's limit of {self.max_queries}"
+        return None
+
+    def query(self, start: tuple[float, float], goal: tuple[float, float]) -> np.ndarray:
+        """The (k, 2) polyline of one shortest path."""
+        raise NotImplementedError  # pragma: no cover - interface
+
+    def solve(self):
+        robots, tasks = self._instance.robots[:, :2], self._instance.tasks[:, :2]
+        m = len(robots)
+        lengths = np.full((m, m), np.inf)
+        polylines = []
+        for i in range(m):
+            row = []
+            for j in range(m):
+                line = np.asarray(self.query(tuple(robots[i]), tuple(tasks[j])), dtype=float)
+                if len(line) >= 2:
+                    lengths[i, j] = np.linalg.norm(np.diff(line, axis=0), axis=1).sum()
+                row.append(line)
+            polylines.append(tuple(row))
+        return lengths, tuple(polylines)
+
+
+def frame(instance: Instance, pad: float = 2.0) -> np.ndarray:
+    """A counter-clockwise box round the object, robots and tasks (for peers that need one)."""
+    pts = np.vstack([instance.object, instance.robots[:, :2], instance.tasks[:, :2]])
+    (x0, y0), (x1, y1) = pts.min(axis=0) - pad, pts.max(axis=0) + pad
+    return np.array([(x0, y0), (x1, y0), (x1, y1), (x0, y1)])
