@@ -56,4 +56,9 @@ class CsgraphDijkstra(PathSolver):
         g = self._graph
         dist, pred = dijkstra(self._csr, directed=True, indices=np.arange(g.n, g.n + g.m),
                               return_predecessors=True)
-        return dist[:, g.n + g.m:], tree_from_predecessors(g, pred)
+        tree = tree_from_predecessors(g, pred)
+        lengths = dist[:, g.n + g.m:]
+        # A sparse matrix cannot hold a zero-length edge (a robot standing on its task-point).
+        direct = g.rt <= lengths
+        tree.task_last[direct] = DIRECT
+        return np.where(direct, g.rt, lengths), tree
