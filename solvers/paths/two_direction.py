@@ -27,99 +27,149 @@ from blabench.paths import DIRECT, UNREACHED, PathTree
 from solvers.paths.base import PathSolver
 from solvers.registry import register
 
-EXACT, LITERAL = 0, 1
-
 
 @numba.njit(cache=True)
-def _gap_search(o, d_r, sees, mode):  # pragma: no cover - compiled
-    """Distances and predecessors from one robot to the N boundary points.
-
-    ``o`` holds point–point lengths (inf where blocked), ``d_r`` the Euclidean
-    lengths from the robot and ``sees`` whether the robot sees each point.
-    """
-    n = o.shape[0]
+def _settle_seen(d_r, sees):  # pragma: no cover - compiled
+    n = d_r.size
     dist = np.full(n, np.inf)
     prev = np.full(n, UNREACHED, dtype=np.intp)
-    settled = np.zeros(n, dtype=np.bool_)
     for k in range(n):
         if sees[k]:
             dist[k] = d_r[k]
             prev[k] = DIRECT
-            settled[k] = True
+    return dist, prev, sees.copy()
+
+
+@numba.njit(cache=True)
+def _gap_ids(settled):  # pragma: no cover - compiled
+    """Label each unsettled point with its gap (the settled point before it), -1 if settled."""
+    n = settled.size
+    gap = np.full(n, -1, dtype=np.intp)
+    first = np.flatnonzero(settled)[0]
+    current = first
+    for q in range(first + 1, first + n):
+        k = q % n
+        if settled[k]:
+            current = k
+        else:
+            gap[k] = current
+    return gap
+
+
+@numba.njit(cache=True)
+def _exact_search(indptr, nbr, wgt, d_r, sees):  # pragma: no cover - compiled
+    """The exact gap algorithm from one robot, over a sparse visibility graph.
+
+    ``t[l]`` is kept as the best length through settled points (each newly
+    settled point relaxes its neighbours once), so a phase only decides which
+    gap points to settle: the gap minimum, and any point no path through an
+    unsettled point of its gap can beat.
+    """
+    n = d_r.size
+    dist, prev, settled = _settle_seen(d_r, sees)
     count = int(settled.sum())
-    if count == 0:
-        return dist, prev
-    t = np.empty(n)
-    p = np.empty(n, dtype=np.intp)
-    newly = np.zeros(n, dtype=np.bool_)
-    while count < n:
-        s = np.flatnonzero(settled)  # todo, without its unrolled last element
-        newly[:] = False
-        for g in range(s.size):  # one phase per gap (a, b) of consecutive todo elements
+    t = np.full(n, np.inf)
+    p = np.full(n, UNREACHED, dtype=np.intp)
+    newly = np.empty(n, dtype=np.intp)
+    for h in range(n):
+        if settled[h]:
+            for e in range(indptr[h], indptr[h + 1]):
+                u = nbr[e]
+                if not settled[u] and dist[h] + wgt[e] < t[u]:
+                    t[u], p[u] = dist[h] + wgt[e], h
+    m_gap = np.full(n, np.inf)
+    while 0 < count < n:
+        gap = _gap_ids(settled)
+        m_gap[:] = np.inf
+        for k in range(n):
+            if gap[k] >= 0 and t[k] < m_gap[gap[k]]:
+                m_gap[gap[k]] = t[k]
+        k_new = 0
+        for ell in range(n):
+            g = gap[ell]
+            if g < 0 or t[ell] == np.inf:
+                continue
+            ok = True
+            if t[ell] > m_gap[g]:
+                # A path through an unsettled point u of the gap is at least
+                # max(m_gap, |R u|) + |u ell| long.
+                for e in range(indptr[ell], indptr[ell + 1]):
+                    u = nbr[e]
+                    if gap[u] == g and max(m_gap[g], d_r[u]) + wgt[e] < t[ell]:
+                        ok = False
+                        break
+            if ok:
+                newly[k_new] = ell
+                k_new += 1
+        for q in range(k_new):
+            ell = newly[q]
+            settled[ell] = True
+            dist[ell], prev[ell] = t[ell], p[ell]
+        count += k_new
+        for q in range(k_new):
+            h = newly[q]
+            for e in range(indptr[h], indptr[h + 1]):
+                u = nbr[e]
+                if not settled[u] and dist[h] + wgt[e] < t[u]:
+                    t[u], p[u] = dist[h] + wgt[e], h
+        if k_new == 0:  # pragma: no cover - every phase settles each gap's minimum
+            break
+    return dist, prev
+
+
+@numba.njit(cache=True)
+def _literal_search(o, d_r, sees):  # pragma: no cover - compiled
+    """The literal reading: settle every gap point that sees a settled point, at once."""
+    n = d_r.size
+    dist, prev, settled = _settle_seen(d_r, sees)
+    count = int(settled.sum())
+    while 0 < count < n:
+        s = np.flatnonzero(settled)
+        newly = []
+        for g in range(s.size):
             a = s[g]
             b = s[g + 1] if g + 1 < s.size else s[0] + n
-            if b == a + 1:
-                continue
-            m_gap = np.inf
             for q in range(a + 1, b):
                 ell = q % n
-                best, arg = np.inf, UNREACHED
-                if mode == EXACT:
-                    for h in s:
-                        w = o[ell, h]
-                        if w < np.inf and dist[h] + w < best:
-                            best, arg = dist[h] + w, h
-                else:  # the visible settled point of largest unrolled index
-                    if o[ell, s[0]] < np.inf:
-                        arg = s[0]  # its wrap-around copy s[0] + n is the largest
-                    else:
-                        for h in s[::-1]:
-                            if o[ell, h] < np.inf:
-                                arg = h
-                                break
-                    if arg != UNREACHED:
-                        best = dist[arg] + o[ell, arg]
-                t[ell], p[ell] = best, arg
-                m_gap = min(m_gap, best)
-            if m_gap == np.inf:
-                continue
-            for q in range(a + 1, b):
-                ell = q % n
-                if t[ell] == np.inf:
-                    continue
-                if mode == EXACT and t[ell] > m_gap:
-                    # Any path to ell through an unsettled gap point u is at least
-                    # max(m_gap, |R u|) + |u ell| long.
-                    bound = np.inf
-                    for q2 in range(a + 1, b):
-                        u = q2 % n
-                        if u != ell and o[ell, u] < np.inf:
-                            bound = min(bound, max(m_gap, d_r[u]) + o[ell, u])
-                    if t[ell] > bound:
-                        continue
-                newly[ell] = True
-                dist[ell], prev[ell] = t[ell], p[ell]
-        for k in range(n):
-            if newly[k]:
-                settled[k] = True
-                count += 1
+                # first hop: the visible settled point of largest unrolled index
+                # (s[0]'s wrap-around copy s[0] + n when it is visible)
+                arg = s[0] if o[ell, s[0]] < np.inf else UNREACHED
+                if arg == UNREACHED:
+                    for h in s[::-1]:
+                        if o[ell, h] < np.inf:
+                            arg = h
+                            break
+                if arg != UNREACHED:
+                    dist[ell], prev[ell] = dist[arg] + o[ell, arg], arg
+                    newly.append(ell)
+        for ell in newly:
+            settled[ell] = True
+        count += len(newly)
+        if len(newly) == 0:  # pragma: no cover - the boundary edges are always visible
+            break
     return dist, prev
 
 
 @numba.njit(cache=True, parallel=True)
-def _all_robots(o, d_r, sees, mode):  # pragma: no cover - compiled
+def _all_robots(o, indptr, nbr, wgt, d_r, sees, literal):  # pragma: no cover - compiled
     m, n = d_r.shape
     dist = np.empty((m, n))
     prev = np.empty((m, n), dtype=np.intp)
     for i in numba.prange(m):
-        dist[i], prev[i] = _gap_search(o, d_r[i], sees[i], mode)
+        if literal:
+            dist[i], prev[i] = _literal_search(o, d_r[i], sees[i])
+        else:
+            dist[i], prev[i] = _exact_search(indptr, nbr, wgt, d_r[i], sees[i])
     return dist, prev
 
 
 @numba.njit(cache=True, parallel=True)
-def _via_last_vertex(dist, tv, rt):  # pragma: no cover - compiled
-    """Task lengths: the direct segment, else the best last visible vertex."""
-    m, n = dist.shape
+def _via_last_vertex(dist, indptr, nbr, wgt, rt):  # pragma: no cover - compiled
+    """Task lengths: the direct segment, else the best last visible vertex.
+
+    ``indptr, nbr, wgt`` list the vertices each task-point sees (CSR).
+    """
+    m = dist.shape[0]
     lengths = rt.copy()
     last = np.full(rt.shape, DIRECT, dtype=np.intp)
     for i in numba.prange(m):
@@ -127,12 +177,22 @@ def _via_last_vertex(dist, tv, rt):  # pragma: no cover - compiled
             if rt[i, j] < np.inf:
                 continue
             best, arg = np.inf, UNREACHED
-            for k in range(n):
-                c = dist[i, k] + tv[j, k]
+            for e in range(indptr[j], indptr[j + 1]):
+                c = dist[i, nbr[e]] + wgt[e]
                 if c < best:
-                    best, arg = c, k
+                    best, arg = c, nbr[e]
             lengths[i, j], last[i, j] = best, arg
     return lengths, last
+
+
+def _sparse(o, square=True):
+    """CSR adjacency (indptr, neighbours, lengths) of the finite entries (off the diagonal)."""
+    finite = np.isfinite(o)
+    if square:
+        np.fill_diagonal(finite, False)
+    rows, cols = np.nonzero(finite)
+    indptr = np.searchsorted(rows, np.arange(len(o) + 1)).astype(np.intp)
+    return indptr, cols.astype(np.intp), o[rows, cols]
 
 
 def _euclidean(a, b):
@@ -158,6 +218,8 @@ class TwoDirection(PathSolver):
             self._o = graph.vv
             self._sees = np.isfinite(graph.rv)
             self._d_r = _euclidean(graph.robots, graph.vertices)
+            self._adjacency = _sparse(self._o)
+            self._task_adjacency = _sparse(graph.tv, square=False)
             return
         # V = polygon vertices and task-points in the order of their boundary parameter.
         coords, kind, index = boundary_order(graph.vertices, graph.tasks)
@@ -171,17 +233,18 @@ class TwoDirection(PathSolver):
         self._sees = np.isfinite(np.hstack([graph.rv, graph.rt]))[:, node]
         self._d_r = _euclidean(graph.robots, coords)
         self._task_pos = np.argsort(node)[n:]  # where task j sits in V
+        self._adjacency = _sparse(self._o)
 
     def boundary_lengths(self):
         """Shortest lengths (m, N) from every robot to every point of V, and predecessors."""
-        mode = LITERAL if self.params["variant"] == "literal" else EXACT
-        return _all_robots(self._o, self._d_r, self._sees, mode)
+        return _all_robots(self._o, *self._adjacency, self._d_r, self._sees,
+                           self.params["variant"] == "literal")
 
     def solve(self):
         g = self._graph
         dist, prev = self.boundary_lengths()
         if self.params["variant"] != "paper-order":
-            lengths, last = _via_last_vertex(dist, g.tv, g.rt)
+            lengths, last = _via_last_vertex(dist, *self._task_adjacency, g.rt)
             return lengths, PathTree(g.vertices, g.robots, g.tasks, prev, last)
         pos = self._task_pos
         return dist[:, pos], PathTree(self._nodes, g.robots, g.tasks, prev, prev[:, pos])
