@@ -126,7 +126,7 @@ def show_cmd(
 def solve_cmd(
     file: Annotated[Path, typer.Argument(help="Instance file.")],
     paths: Annotated[
-        str, typer.Option("--paths", help="Path method, e.g. two-direction (see: blabench solvers).")
+        str, typer.Option("--paths", help="Path method, e.g. two-direction (blabench solvers).")
     ] = "two-direction",
     assign: Annotated[
         str | None, typer.Option("--assign", help="Assignment method (see: blabench solvers).")

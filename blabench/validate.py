@@ -9,10 +9,20 @@ from __future__ import annotations
 import numpy as np
 import shapely
 
+from blabench.assignment import Assignment
 from blabench.instance import Instance
 from blabench.paths import PathCosts
 
-__all__ = ["path_problems", "is_valid_path_costs"]
+__all__ = [
+    "path_problems",
+    "is_valid_path_costs",
+    "is_valid_assignment",
+    "assignment_cost",
+    "certificate_problems",
+    "check_certificate",
+]
+
+_RTOL = 1e-9
 
 
 def path_problems(instance: Instance, costs: PathCosts, *, rtol: float = 1e-9,
@@ -62,3 +72,94 @@ def path_problems(instance: Instance, costs: PathCosts, *, rtol: float = 1e-9,
 def is_valid_path_costs(instance: Instance, costs: PathCosts, **kwargs) -> bool:
     """Whether :func:`path_problems` finds nothing."""
     return not path_problems(instance, costs, **kwargs)
+
+
+# ----------------------------------------------------------------------------- assignments
+
+
+def is_valid_assignment(cost, task_of) -> bool:
+    """Whether ``task_of`` is a permutation choosing only finite entries of ``cost``."""
+    cost = np.asarray(cost, dtype=float)
+    t = np.asarray(task_of)
+    m = len(cost)
+    if t.shape != (m,) or not np.issubdtype(t.dtype, np.integer):
+        return False
+    if m == 0:
+        return True
+    if t.min() < 0 or t.max() >= m or len(np.unique(t)) != m:
+        return False
+    return bool(np.isfinite(cost[np.arange(m), t]).all())
+
+
+def assignment_cost(cost, task_of) -> tuple[float, float, np.ndarray]:
+    """The maximum, the sum and the descending cost vector of an assignment, from the matrix."""
+    cost = np.asarray(cost, dtype=float)
+    c = cost[np.arange(len(cost)), np.asarray(task_of, dtype=np.intp)]
+    return (float(c.max()) if len(c) else 0.0), float(c.sum()), np.sort(c)[::-1]
+
+
+def _tol(cost) -> float:
+    finite = np.abs(cost[np.isfinite(cost)])
+    return _RTOL * max(1.0, float(finite.max()) if finite.size else 1.0) * max(1, len(cost))
+
+
+def certificate_problems(cost, assignment: Assignment) -> list[str]:
+    """Everything its certificate fails to prove about an assignment (empty when it holds).
+
+    The bottleneck part holds when the cover has fewer than m lines, covers every
+    entry below z*, and the assignment's maximum is z*.  The sum part holds when
+    the duals satisfy ``u[i] + v[j] <= cost[i, j]`` on every allowed entry, with
+    equality on the chosen ones.  Each check is O(m**2).
+    """
+    cost = np.asarray(cost, dtype=float)
+    cert = assignment.certificate
+    m = len(cost)
+    if cert is None:
+        return ["the assignment carries no certificate"]
+    problems = []
+    if not is_valid_assignment(cost, assignment.task_of):
+        problems.append("not a permutation of finite entries")
+        return problems
+    chosen = cost[np.arange(m), assignment.task_of]
+    tol = _tol(cost)
+    if cert.bottleneck is not None:
+        z = cert.bottleneck
+        if m and chosen.max() != z:
+            problems.append(f"the maximum {chosen.max()!r} is not the claimed bottleneck {z!r}")
+        rows, cols = np.asarray(cert.cover_rows, bool), np.asarray(cert.cover_cols, bool)
+        if rows.shape != (m,) or cols.shape != (m,):
+            problems.append("the cover has the wrong shape")
+        else:
+            if rows.sum() + cols.sum() >= m:
+                lines = int(rows.sum() + cols.sum())
+                problems.append(f"the cover has {lines} lines, not fewer than {m}")
+            loose = (cost < z) & ~rows[:, None] & ~cols[None, :]
+            if loose.any():
+                i, j = np.argwhere(loose)[0]
+                problems.append(f"entry [{i}, {j}] = {cost[i, j]!r} < z* is not covered")
+    if cert.u is not None:
+        u, v = np.asarray(cert.u, float), np.asarray(cert.v, float)
+        allowed = np.isfinite(cost)
+        if cert.allowed_max is not None:
+            allowed &= cost <= cert.allowed_max
+            if m and chosen.max() > cert.allowed_max:
+                problems.append("a chosen entry exceeds the allowed maximum")
+        slack = cost - u[:, None] - v[None, :]
+        bad = allowed & (slack < -tol)
+        if bad.any():
+            i, j = np.argwhere(bad)[0]
+            problems.append(f"dual infeasible at [{i}, {j}]: u + v exceeds the cost by "
+                            f"{-slack[i, j]:.3g}")
+        tight = np.abs(slack[np.arange(m), assignment.task_of])
+        if m and tight.max() > tol:
+            i = int(tight.argmax())
+            problems.append(f"chosen entry [{i}, {assignment.task_of[i]}] is not tight "
+                            f"(slack {tight[i]:.3g})")
+    if cert.bottleneck is None and cert.u is None:
+        problems.append("the certificate is empty")
+    return problems
+
+
+def check_certificate(cost, assignment: Assignment) -> bool:
+    """Whether the certificate of an assignment proves it optimal (:func:`certificate_problems`)."""
+    return not certificate_problems(cost, assignment)

@@ -28,10 +28,10 @@ class VisibilityDijkstra(PathSolver):
         g.add_nodes_from(("t", j) for j in range(graph.m))
         i, j = np.nonzero(np.isfinite(graph.vv) & (graph.vv > 0))
         g.add_weighted_edges_from((("v", a), ("v", b), w) for a, b, w in
-                                  zip(i.tolist(), j.tolist(), graph.vv[i, j].tolist()))
+                                  zip(i.tolist(), j.tolist(), graph.vv[i, j].tolist(), strict=True))
         t, k = np.nonzero(np.isfinite(graph.tv))
         g.add_weighted_edges_from((("v", b), ("t", a), w) for a, b, w in
-                                  zip(t.tolist(), k.tolist(), graph.tv[t, k].tolist()))
+                                  zip(t.tolist(), k.tolist(), graph.tv[t, k].tolist(), strict=True))
         self._g, self._graph = g, graph
 
     def solve(self):

@@ -1,0 +1,141 @@
+"""Assignments: which task-point each robot takes, with what proves it optimal."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from blabench.errors import InvalidMatrixError
+
+__all__ = ["Certificate", "Assignment", "as_cost_matrix"]
+
+FloatArray = npt.NDArray[np.float64]
+
+
+def as_cost_matrix(cost: Any, field: str = "cost") -> FloatArray:
+    """Check and convert a cost matrix: square, numeric, no NaN, no -inf (``inf`` = forbidden).
+
+    Returns
+    -------
+    ndarray, shape (m, m), float64
+        A read-only copy.
+
+    Raises
+    ------
+    InvalidMatrixError
+        Naming the shape, or the index and value of the first bad entry.
+    """
+    try:
+        a = np.array(cost, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InvalidMatrixError(f"must be a numeric matrix ({exc})", field=field,
+                                 value=type(cost).__name__) from None
+    if a.ndim != 2 or a.shape[0] != a.shape[1]:
+        raise InvalidMatrixError(f"must be square, got shape {a.shape}", field=field,
+                                 value=a.shape)
+    for bad, what in ((np.isnan(a), "NaN"), (np.isneginf(a), "-inf")):
+        if bad.any():
+            i, j = (int(x) for x in np.argwhere(bad)[0])
+            raise InvalidMatrixError(f"entries must not be {what}, got {a[i, j]!r}", field=field,
+                                     index=(i, j), value=float(a[i, j]))
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class Certificate:
+    """What proves an assignment optimal; check it with :func:`blabench.validate.check_certificate`.
+
+    Attributes
+    ----------
+    bottleneck : float or None
+        z*, the smallest possible maximum, when the method proves one.
+    cover_rows, cover_cols : ndarray of bool, shape (m,), or None
+        A vertex cover of fewer than m rows and columns that covers every entry
+        below z* (König): so no assignment avoids entries >= z*.
+    u, v : ndarray, shape (m,), or None
+        LSAP dual potentials: ``u[i] + v[j] <= cost[i, j]`` on every allowed
+        entry, with equality on the chosen ones, proving the sum minimal.
+    allowed_max : float or None
+        The duals speak of entries ``<= allowed_max`` (z* for bottleneck-linear);
+        None means every finite entry.
+    """
+
+    bottleneck: float | None = None
+    cover_rows: npt.NDArray[np.bool_] | None = None
+    cover_cols: npt.NDArray[np.bool_] | None = None
+    u: FloatArray | None = None
+    v: FloatArray | None = None
+    allowed_max: float | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class Assignment:
+    """One task-point per robot.
+
+    Attributes
+    ----------
+    task_of : ndarray of intp, shape (m,)
+        ``task_of[i]`` is the task-point of robot i.
+    costs : ndarray, shape (m,)
+        ``cost[i, task_of[i]]``, recomputed from the matrix.
+    method : str
+    status : str
+        ``"optimal"``, or ``"feasible"`` when a solver stopped at its time limit.
+    certificate : Certificate or None
+    seconds : float
+        Time of the solve itself.
+    prepare_s, certificate_s : float
+        Time of the checks and set-up before it, and of building the certificate.
+    info : dict
+        Method-specific figures (e.g. the scaling of an integer backend).
+    """
+
+    task_of: npt.NDArray[np.intp]
+    costs: FloatArray
+    method: str
+    status: str = "optimal"
+    certificate: Certificate | None = None
+    seconds: float = 0.0
+    prepare_s: float = 0.0
+    certificate_s: float = 0.0
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def from_task_of(cls, cost: FloatArray, task_of: npt.ArrayLike, **kwargs: Any) -> Assignment:
+        """Build from the task of each robot, taking the costs from the matrix."""
+        t = np.asarray(task_of, dtype=np.intp).copy()
+        c = np.asarray(cost, dtype=float)[np.arange(len(t)), t] if len(t) else np.zeros(0)
+        t.setflags(write=False)
+        c.setflags(write=False)
+        return cls(task_of=t, costs=c, **kwargs)
+
+    @property
+    def m(self) -> int:
+        """Number of robots."""
+        return len(self.task_of)
+
+    @property
+    def max_cost(self) -> float:
+        """The longest path: the time the formation takes."""
+        return float(self.costs.max()) if self.m else 0.0
+
+    @property
+    def sum_cost(self) -> float:
+        """The total path length."""
+        return float(self.costs.sum())
+
+    @property
+    def sorted_costs(self) -> FloatArray:
+        """The chosen costs in descending order (what the elimination method minimises)."""
+        return np.sort(self.costs)[::-1]
+
+    @property
+    def robot_of(self) -> npt.NDArray[np.intp]:
+        """The inverse permutation: ``robot_of[j]`` is the robot on task-point j."""
+        inv = np.empty(self.m, dtype=np.intp)
+        inv[self.task_of] = np.arange(self.m)
+        return inv
