@@ -13,13 +13,17 @@ Two families: ``paths`` (instance → :class:`blabench.paths.PathCosts`) and
 
 from __future__ import annotations
 
+from typing import Any
+
+from blabench.assignment import Assignment
 from blabench.instance import Instance
 from blabench.paths import PathCosts
 from blabench.visgraph import VisibilityGraph
+from solvers import assignment as _assignment  # noqa: F401 - registers the assignment solvers
 from solvers import paths as _paths  # noqa: F401 - registers the path solvers
 from solvers.registry import MethodInfo, available, get, parse_method, register
 
-__all__ = ["MethodInfo", "available", "get", "parse_method", "path_costs", "register"]
+__all__ = ["MethodInfo", "assign", "available", "get", "parse_method", "path_costs", "register"]
 
 
 def path_costs(instance: Instance, method: str = "two-direction",
@@ -43,3 +47,32 @@ def path_costs(instance: Instance, method: str = "two-direction",
         simulator; the timings of the shared visibility work and of the search.
     """
     return get("paths", method).run(instance, graph)
+
+
+def assign(cost: Any, method: str = "bottleneck-linear") -> Assignment:
+    """Assign one task-point to each robot.
+
+    Parameters
+    ----------
+    cost : array_like, shape (m, m)
+        Any square float matrix, e.g. ``PathCosts.lengths``; ``inf`` marks a
+        forbidden pair.
+    method : str
+        ``bottleneck-linear`` (default, the paper's BT), ``linear``,
+        ``bottleneck``, ``bottleneck-linear-mip``, ``bottleneck-linear-lp``,
+        ``elimination``, or a variant such as ``linear[backend=lap]``.
+
+    Returns
+    -------
+    Assignment
+        ``task_of``, ``max_cost``, ``sum_cost``, ``sorted_costs``, ``status``,
+        ``certificate`` (check it with ``blabench.validate.check_certificate``).
+
+    Raises
+    ------
+    InvalidMatrixError
+        If the matrix is not square or holds NaN, -inf or non-numbers.
+    InfeasibleError
+        If every assignment uses a forbidden entry.
+    """
+    return get("assignment", method).run(cost)

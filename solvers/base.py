@@ -45,7 +45,15 @@ class Solver:
                     f"(parameters: {', '.join(self.parameters) or 'none'})",
                     field="method", value=key,
                 )
-            if value not in self.parameters[key]:
+            grid = self.parameters[key]
+            if all(isinstance(g, int | float) and not isinstance(g, bool) for g in grid):
+                # A numeric parameter (e.g. a time limit) takes any positive number.
+                if isinstance(value, bool) or not isinstance(value, int | float) or value <= 0:
+                    raise UnknownMethodError(
+                        f"{self.name}[{key}] must be a positive number, got {value!r}",
+                        field="method", value=value,
+                    )
+            elif value not in grid:
                 raise UnknownMethodError(
                     f"{self.name}[{key}] must be one of "
                     f"{', '.join(map(str, self.parameters[key]))}, got {value!r}",

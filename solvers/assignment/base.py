@@ -1,0 +1,71 @@
+"""The assignment-solver family: a square cost matrix in, :class:`blabench.assignment.Assignment` out."""
+
+from __future__ import annotations
+
+import time
+from typing import Any, ClassVar
+
+import numpy as np
+
+from blabench.assignment import Assignment, Certificate, as_cost_matrix
+from blabench.errors import InfeasibleError, SolverError
+from blabench.validate import is_valid_assignment
+from solvers.assignment._matching import max_matching
+from solvers.base import Solver
+
+__all__ = ["AssignmentSolver"]
+
+
+class AssignmentSolver(Solver):
+    """Base class of assignment solvers.
+
+    ``run`` checks the matrix (shape, NaN, -inf) and that a finite perfect
+    matching exists, then times ``prepare``, ``solve`` and ``certify``.
+    ``solve`` returns ``(task_of, status, info)``.
+    """
+
+    family: ClassVar[str] = "assignment"
+
+    def prepare(self, cost: np.ndarray) -> None:
+        """Untimed set-up: keep the checked matrix."""
+        self.cost = cost
+
+    def certify(self, task_of: np.ndarray) -> Certificate | None:
+        """The certificate of the solution (timed apart from the solve), or None."""
+        return None
+
+    def run(self, cost: Any) -> Assignment:
+        """Assign one task-point to each robot.
+
+        Raises
+        ------
+        InvalidMatrixError
+            If the matrix is not square, not numeric, or holds NaN or -inf.
+        InfeasibleError
+            If no assignment avoids every ``inf`` entry.
+        """
+        t0 = time.perf_counter()
+        cost = as_cost_matrix(cost)
+        m = len(cost)
+        if m == 0:
+            return Assignment.from_task_of(cost, [], method=self.method)
+        finite = cost[np.isfinite(cost)]
+        size = max_matching(cost, float(finite.max()))[0] if finite.size else 0
+        if size < m:
+            raise InfeasibleError(
+                f"no assignment avoids the forbidden (inf) entries: at most {size} of {m} "
+                "robots can be matched", field="cost", value=size,
+            )
+        self.prepare(cost)
+        t1 = time.perf_counter()
+        task_of, status, info = self.solve()
+        t2 = time.perf_counter()
+        task_of = np.asarray(task_of, dtype=np.intp)
+        if not is_valid_assignment(cost, task_of):
+            raise SolverError(f"{self.method} returned an invalid assignment")
+        certificate = self.certify(task_of)
+        t3 = time.perf_counter()
+        return Assignment.from_task_of(
+            cost, task_of, method=self.method, status=status, certificate=certificate,
+            seconds=t2 - t1, prepare_s=t1 - t0, certificate_s=t3 - t2, info=info,
+        )

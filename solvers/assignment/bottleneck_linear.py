@@ -1,0 +1,71 @@
+"""``bottleneck-linear``: the paper's BT — minimum maximum z*, then minimum sum.
+
+Threshold search with Hopcroft–Karp finds z*; the LSAP is then solved on the
+entries <= z* only.  That restricted graph is usually sparse, so with ``lap``
+installed the sparse Jonker–Volgenant ``lap.lapmod`` solves it (backend
+``auto`` or ``lap``); otherwise dense scipy LSAP with the rest forbidden.  The
+certificate is the König cover proving z* and the duals proving the sum.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from blabench.assignment import Certificate
+from blabench.errors import SolverError, SolverUnavailableError
+from solvers.assignment._duals import lsap_duals
+from solvers.assignment._matching import bottleneck_threshold
+from solvers.assignment.base import AssignmentSolver
+from solvers.assignment.bottleneck import bottleneck_certificate
+from solvers.registry import register
+
+_HAVE_LAP = importlib.util.find_spec("lap") is not None
+
+
+def restricted_lsap(cost: np.ndarray, z: float, graph, backend: str) -> np.ndarray:
+    """Minimum-sum assignment using only the entries <= z, whose CSR graph is given."""
+    indptr, cols = graph
+    if backend == "lap" or (backend == "auto" and _HAVE_LAP):
+        import lap
+
+        rows = np.repeat(np.arange(len(cost)), np.diff(indptr))
+        _, x, _ = lap.lapmod(len(cost), cost[rows, cols], indptr, cols)
+        return np.asarray(x)
+    return linear_sum_assignment(np.where(cost <= z, cost, np.inf))[1]
+
+
+@register
+class BottleneckLinear(AssignmentSolver):
+    """Lexicographic (max, sum): z* by threshold search, then LSAP on entries <= z*."""
+
+    name = "bottleneck-linear"
+    parameters = {"backend": ("auto", "scipy", "lap")}
+    summary = "the paper's BT: min max, then min sum (threshold + restricted LSAP)"
+
+    def __init__(self, **params):
+        super().__init__(**params)
+        if self.params["backend"] == "lap" and not _HAVE_LAP:
+            raise SolverUnavailableError(
+                'bottleneck-linear[backend=lap] needs lap; install with: '
+                'pip install "blabench[peers]"'
+            )
+
+    def solve(self):
+        self._z, _, self._below, self._graph = bottleneck_threshold(self.cost)
+        task_of = restricted_lsap(self.cost, self._z, self._graph, self.params["backend"])
+        backend = "lap" if self.params["backend"] == "auto" and _HAVE_LAP else self.params[
+            "backend"].replace("auto", "scipy")
+        return task_of, "optimal", {"bottleneck": self._z, "lsap_backend": backend,
+                                    "restricted_entries": int(self._graph[1].size)}
+
+    def certify(self, task_of):
+        cover = bottleneck_certificate(self._z, self._below)
+        try:
+            u, v = lsap_duals(self.cost, *self._graph, task_of)
+        except SolverError as exc:
+            raise SolverError(f"{self.method}: restricted LSAP not optimal ({exc})") from None
+        return Certificate(bottleneck=self._z, cover_rows=cover.cover_rows,
+                           cover_cols=cover.cover_cols, u=u, v=v, allowed_max=self._z)
