@@ -6,6 +6,8 @@ Importing this package registers every built-in assignment solver.
 from solvers.assignment import (  # noqa: F401 - imported to register
     bottleneck,
     bottleneck_linear,
+    bottleneck_linear_lp,
+    bottleneck_linear_mip,
     elimination,
     linear,
 )

@@ -29,7 +29,7 @@ def _column_potentials(cost, indptr, cols, task_of, tol):  # pragma: no cover - 
     for j in range(m):
         queue[j] = j
     head, tail, size = 0, m, m
-    relaxed = np.zeros(m, dtype=np.int64)
+    hops = np.zeros(m, dtype=np.int64)  # edges on the current shortest path to each column
     while size > 0:
         j = queue[head]
         head = (head + 1) % (m + 1)
@@ -42,9 +42,9 @@ def _column_potentials(cost, indptr, cols, task_of, tol):  # pragma: no cover - 
             d = base + cost[i, k]
             if d < delta[k] - tol:
                 delta[k] = d
-                relaxed[k] += 1
-                if relaxed[k] > m:
-                    return delta, False  # a negative cycle
+                hops[k] = hops[j] + 1
+                if hops[k] > m:
+                    return delta, False  # a path longer than m columns: a negative cycle
                 if not in_queue[k]:
                     in_queue[k] = True
                     queue[tail] = k

@@ -219,7 +219,7 @@ def bottleneck_threshold(cost: np.ndarray):
         lo, warm = t, (rows, colm)
         t = min(lb + step, top)
         step *= 2
-    hi, perfect = t, (rows, colm)
+    perfect = (rows, colm)  # feasible at t
     indptr, cols = graph
     vals = cost[np.repeat(np.arange(m), np.diff(indptr)), cols]
     cands = np.unique(vals[vals > lo])

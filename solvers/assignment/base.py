@@ -1,4 +1,4 @@
-"""The assignment-solver family: a square cost matrix in, :class:`blabench.assignment.Assignment` out."""
+"""The assignment-solver family: a square cost matrix in, an Assignment out."""
 
 from __future__ import annotations
 

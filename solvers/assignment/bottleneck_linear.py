@@ -32,7 +32,9 @@ def restricted_lsap(cost: np.ndarray, z: float, graph, backend: str) -> np.ndarr
         import lap
 
         rows = np.repeat(np.arange(len(cost)), np.diff(indptr))
-        _, x, _ = lap.lapmod(len(cost), cost[rows, cols], indptr, cols)
+        values = cost[rows, cols]
+        # lapmod wants non-negative costs; a constant shift keeps the optimum.
+        _, x, _ = lap.lapmod(len(cost), values - min(values.min(), 0.0), indptr, cols)
         return np.asarray(x)
     return linear_sum_assignment(np.where(cost <= z, cost, np.inf))[1]
 

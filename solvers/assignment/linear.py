@@ -43,7 +43,7 @@ def solve_lsap(cost: np.ndarray, backend: str = "scipy") -> tuple[np.ndarray, di
     if backend == "ortools":
         from ortools.graph.python import linear_sum_assignment as ortools_lsap
 
-        top = max(np.abs(cost[np.isfinite(cost)]).max(), 1e-300)
+        top = float(np.abs(cost[np.isfinite(cost)]).max()) or 1.0
         scale = _ORTOOLS_MAX_COST / (top * m)
         solver = ortools_lsap.SimpleLinearSumAssignment()
         i, j = np.nonzero(np.isfinite(cost))
