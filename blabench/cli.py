@@ -129,7 +129,8 @@ def solve_cmd(
         str, typer.Option("--paths", help="Path method, e.g. two-direction (blabench solvers).")
     ] = "two-direction",
     assign: Annotated[
-        str | None, typer.Option("--assign", help="Assignment method (see: blabench solvers).")
+        str | None,
+        typer.Option("--assign", help="Assignment method, e.g. bottleneck-linear."),
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
@@ -161,6 +162,60 @@ def solve_cmd(
     if assign is not None:
         console.print(f"assign {assign}: max {result['max_cost']:.6g}, sum "
                       f"{result['sum_cost']:.6g} ({result['assign_s']:.3f} s)", highlight=False)
+
+
+def _read_matrix(path: Path):
+    """A cost matrix from .npy or .csv (``inf`` allowed in either)."""
+    import numpy as np
+
+    from blabench.errors import InvalidMatrixError
+
+    if not path.is_file():
+        raise InvalidMatrixError("no such file", value=str(path), source=str(path))
+    try:
+        if path.suffix.lower() == ".npy":
+            return np.load(path, allow_pickle=False)
+        if path.suffix.lower() == ".csv":
+            return np.loadtxt(path, delimiter=",", dtype=float, ndmin=2)
+    except ValueError as exc:
+        raise InvalidMatrixError(f"cannot read the matrix: {exc}", value=str(path),
+                                 source=str(path)) from None
+    raise InvalidMatrixError(f"expected a .npy or .csv file, got {path.suffix or 'no suffix'!r}",
+                             value=str(path), source=str(path))
+
+
+@app.command("assign")
+def assign_cmd(
+    matrix: Annotated[
+        Path, typer.Argument(help="Square cost matrix, .npy or .csv (inf = forbidden).")
+    ],
+    method: Annotated[
+        str, typer.Option("--method", help="Assignment method (blabench solvers).")
+    ] = "bottleneck-linear",
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Assign a raw square cost matrix: one column (task) per row (robot).
+
+    --json prints {"task_of", "max_cost", "sum_cost", "status", "certified", "assign_s"}.
+    """
+    import solvers
+    from blabench.errors import InvalidMatrixError
+    from blabench.validate import check_certificate
+
+    cost = _read_matrix(matrix)
+    try:
+        a = solvers.assign(cost, method=method)
+    except InvalidMatrixError as exc:
+        raise exc.with_source(str(matrix)) from None
+    certified = a.certificate is not None and check_certificate(cost, a)
+    result = {"task_of": a.task_of.tolist(), "max_cost": a.max_cost, "sum_cost": a.sum_cost,
+              "status": a.status, "certified": certified, "assign_s": a.seconds}
+    if as_json:
+        sys.stdout.write(json.dumps(result) + "\n")
+        return
+    console.print(f"{a.method}: m = {a.m}, max {a.max_cost:.6g}, sum {a.sum_cost:.6g}, "
+                  f"{a.status}{', certificate checked' if certified else ''} "
+                  f"({a.seconds:.3f} s)", highlight=False)
 
 
 @app.command("solvers")

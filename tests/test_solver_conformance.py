@@ -198,3 +198,44 @@ def test_cli_solvers(capsys):
     assert {"two-direction", "visibility-dijkstra", "csgraph-dijkstra"} <= names
     assert main(["solvers"]) == 0
     assert "two-direction" in capsys.readouterr().out
+
+
+# ------------------------------------------------------------------ assignment family
+
+ASSIGN_METHODS = [r.name for r in solvers.available("assignment")]
+
+
+def _assign_or_skip(method):
+    info = {r.name: r for r in solvers.available("assignment")}[solvers.parse_method(method)[0]]
+    if not info.available:
+        pytest.skip(f"{method} cannot run here: {info.reason}")
+
+
+@pytest.fixture(scope="module")
+def pcm(small):
+    return solvers.path_costs(small, "csgraph-dijkstra").lengths
+
+
+@pytest.mark.parametrize("method", ASSIGN_METHODS)
+def test_assignment_contract(method, pcm):
+    from blabench.assignment import Assignment
+    from blabench.validate import assignment_cost, is_valid_assignment
+
+    _assign_or_skip(method)
+    a = solvers.assign(pcm, method)
+    assert isinstance(a, Assignment) and a.method == method
+    assert a.task_of.dtype == np.intp and is_valid_assignment(pcm, a.task_of)
+    assert (a.max_cost, a.sum_cost) == assignment_cost(pcm, a.task_of)[:2]
+    assert list(a.sorted_costs) == sorted(a.costs, reverse=True)
+    assert a.status in ("optimal", "feasible")
+    np.testing.assert_array_equal(a.robot_of[a.task_of], np.arange(len(pcm)))
+    assert not a.task_of.flags.writeable
+    b = solvers.assign(pcm, method)
+    np.testing.assert_array_equal(a.task_of, b.task_of)  # deterministic
+    one = solvers.assign([[1.5]], method)
+    assert one.task_of.tolist() == [0]
+
+
+def test_bottleneck_family_shares_z_on_a_pcm(pcm):
+    z = {m: solvers.assign(pcm, m).max_cost for m in ASSIGN_METHODS if m != "linear"}
+    assert len(set(z.values())) == 1, z
