@@ -65,3 +65,13 @@ def test_solve_with_assignment(tmp_path, capsys):
     assert out["task_of"] == a.task_of.tolist()
     assert out["max_cost"] == a.max_cost and out["sum_cost"] == pytest.approx(a.sum_cost)
     assert out["paths_s"] > 0 and out["assign_s"] >= 0
+
+
+@pytest.mark.parametrize("method", ["bottleneck-linear-lp", "bottleneck-linear-mip",
+                                    "bottleneck-linear-mip[backend=scip]"])
+def test_json_stdout_stays_clean_of_solver_banners(tmp_path, capfd, method):
+    path = tmp_path / "c.npy"
+    np.save(path, np.array([[1.0, 5.0], [6.0, 9.0]]))
+    assert main(["assign", str(path), "--method", method, "--json"]) == 0
+    out = json.loads(capfd.readouterr().out)  # the whole of stdout is one JSON object
+    assert (out["max_cost"], out["sum_cost"]) == (6.0, 11.0)

@@ -8,6 +8,10 @@ equals the LP optimum.
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
+
 import numpy as np
 import scipy.sparse as sp
 
@@ -15,6 +19,20 @@ from blabench.errors import SolverError
 from solvers.assignment._matching import bottleneck_threshold
 from solvers.assignment.base import AssignmentSolver
 from solvers.registry import register
+
+
+@contextlib.contextmanager
+def _native_stdout_silenced():
+    """Silence file descriptor 1: HiGHS prints its banner from C++ whatever its options say."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 @register
@@ -39,7 +57,8 @@ class BottleneckLinearLp(AssignmentSolver):
         by_col = sp.csr_array((np.ones(k), (cols, np.arange(k))), shape=(m, k))
         problem = cp.Problem(cp.Minimize(cost[rows, cols] @ x),
                              [by_row @ x == 1, by_col @ x == 1])
-        problem.solve(solver=cp.HIGHS)
+        with _native_stdout_silenced():  # keep stdout clean for --json
+            problem.solve(solver=cp.HIGHS)
         if problem.status != cp.OPTIMAL:
             raise SolverError(f"HiGHS did not solve the assignment LP (status {problem.status})")
         chosen = x.value > 0.5
