@@ -14,7 +14,7 @@ import numpy as np
 
 from blabench.instance import Instance
 
-__all__ = ["draw_instance", "save_instance_plot"]
+__all__ = ["draw_instance", "save_instance_plot", "draw_simulation", "save_simulation_plot"]
 
 
 def _pmd_segments(poses: np.ndarray, length: float) -> np.ndarray:
@@ -74,6 +74,62 @@ def save_instance_plot(instance: Instance, path: str | os.PathLike[str], dpi: in
     fig, ax = plt.subplots(figsize=(8, min(max(8 * aspect, 3), 12)))
     try:
         draw_instance(instance, ax)
+        tmp = path.with_name(f".{path.name}.tmp.png")
+        fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+    return path
+
+
+def draw_simulation(instance: Instance, sim, ax) -> None:
+    """Draw a run like the paper's figures: the object, task-points with PMDlines, the
+    starting discs, each robot's coloured trajectory, and the final discs and PMDlines."""
+    from matplotlib import colormaps
+    from matplotlib.collections import LineCollection, PatchCollection
+    from matplotlib.patches import Circle, Polygon
+
+    p = instance.params
+    final = sim.poses[-1]
+    ax.add_patch(Polygon(instance.object, closed=True, facecolor="0.75", edgecolor="0.2",
+                         linewidth=1.0, zorder=1))
+    ax.add_collection(PatchCollection([Circle(xy, p.DR) for xy in instance.tasks[:, :2]],
+                                      facecolor="none", edgecolor="tab:green", linewidth=0.6,
+                                      zorder=2))
+    ax.add_collection(LineCollection(_pmd_segments(instance.tasks, 2 * p.SR), colors="tab:green",
+                                     linewidths=0.6, zorder=2))
+    colours = colormaps["turbo"](np.linspace(0.05, 0.95, max(sim.m, 2)))
+    ax.add_collection(LineCollection(np.transpose(sim.poses[:, :, :2], (1, 0, 2)),
+                                     colors=colours[: sim.m], linewidths=0.9, zorder=3))
+    ax.add_collection(PatchCollection([Circle(xy, p.DR) for xy in instance.robots[:, :2]],
+                                      facecolor="none", edgecolor="0.4", linestyle=":",
+                                      linewidth=0.6, zorder=3))
+    stuck = np.zeros(sim.m, bool)
+    stuck[list(sim.stalled)] = True
+    ax.add_collection(PatchCollection([Circle(xy, p.DR) for xy in final[:, :2]],
+                                      facecolor=np.where(stuck[:, None], [[0.85, 0.1, 0.1, 0.9]],
+                                                         colours[: sim.m]),
+                                      edgecolor="k", linewidth=0.4, zorder=4))
+    ax.add_collection(LineCollection(_pmd_segments(final, p.SR), colors="k", linewidths=0.6,
+                                     zorder=5))
+    ax.set_aspect("equal")
+    ax.autoscale_view()
+    ax.set_title(f"{instance.name or 'instance'}: {sim.status} in {sim.steps} steps"
+                 + (f", {len(sim.stalled)} robots stuck" if sim.stalled else ""))
+
+
+def save_simulation_plot(instance: Instance, sim, path: str | os.PathLike[str],
+                         dpi: int = 150) -> Path:
+    """Draw a simulation into a PNG file, written atomically."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    fig, ax = plt.subplots(figsize=(8, 8))
+    try:
+        draw_simulation(instance, sim, ax)
         tmp = path.with_name(f".{path.name}.tmp.png")
         fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
         os.replace(tmp, path)

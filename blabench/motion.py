@@ -1,0 +1,160 @@
+"""Compiled kernels of the motion simulator: distances to the object and the safety filter.
+
+The safety filter is sequential by nature (each robot's move is checked against
+the moves already chosen this step), so it is one numba loop; everything else
+in :mod:`blabench.simulate` is numpy.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+MOVE, SHORT, WAIT, ARRIVE = 0, 1, 2, 3
+"""Codes of what the safety filter let a robot do in a step."""
+
+
+@numba.njit(cache=True, inline="always")
+def _point_segment(px, py, qx, qy, sx, sy):  # pragma: no cover - compiled
+    """Distance from P to the segment from Q along (sx, sy)."""
+    ll = sx * sx + sy * sy
+    t = 0.0 if ll == 0 else min(1.0, max(0.0, ((px - qx) * sx + (py - qy) * sy) / ll))
+    return np.hypot(qx + t * sx - px, qy + t * sy - py)
+
+
+@numba.njit(cache=True, inline="always")
+def _seg_seg_dist(ax, ay, bx, by, cx, cy, dx, dy):  # pragma: no cover - compiled
+    """Distance between segments AB and CD."""
+    ux, uy, vx, vy = bx - ax, by - ay, dx - cx, dy - cy
+    d1 = vx * (ay - cy) - vy * (ax - cx)
+    d2 = vx * (by - cy) - vy * (bx - cx)
+    d3 = ux * (cy - ay) - uy * (cx - ax)
+    d4 = ux * (dy - ay) - uy * (dx - ax)
+    if ((d1 > 0 > d2) or (d1 < 0 < d2)) and ((d3 > 0 > d4) or (d3 < 0 < d4)):
+        return 0.0  # they cross
+    return min(_point_segment(ax, ay, cx, cy, vx, vy), _point_segment(bx, by, cx, cy, vx, vy),
+               _point_segment(cx, cy, ax, ay, ux, uy), _point_segment(dx, dy, ax, ay, ux, uy))
+
+
+@numba.njit(cache=True)
+def segment_object_distance(ax, ay, bx, by, poly, stop_below):  # pragma: no cover - compiled
+    """Distance from segment AB to the polygon's boundary (early exit below ``stop_below``)."""
+    n = poly.shape[0]
+    best = np.inf
+    for k in range(n):
+        k1 = k + 1 if k + 1 < n else 0
+        d = _seg_seg_dist(ax, ay, bx, by, poly[k, 0], poly[k, 1], poly[k1, 0], poly[k1, 1])
+        if d < best:
+            best = d
+            if best < stop_below:
+                return best
+    return best
+
+
+@numba.njit(cache=True)
+def nearest_boundary(points, poly):  # pragma: no cover - compiled
+    """Distance to the boundary and the nearest boundary point, for each point."""
+    m, n = points.shape[0], poly.shape[0]
+    dist = np.full(m, np.inf)
+    near = np.empty((m, 2))
+    for i in range(m):
+        px, py = points[i, 0], points[i, 1]
+        for k in range(n):
+            k1 = k + 1 if k + 1 < n else 0
+            sx, sy = poly[k1, 0] - poly[k, 0], poly[k1, 1] - poly[k, 1]
+            ll = sx * sx + sy * sy
+            t = min(1.0, max(0.0, ((px - poly[k, 0]) * sx + (py - poly[k, 1]) * sy) / ll))
+            qx, qy = poly[k, 0] + t * sx, poly[k, 1] + t * sy
+            d = np.hypot(px - qx, py - qy)
+            if d < dist[i]:
+                dist[i] = d
+                near[i, 0], near[i, 1] = qx, qy
+    return dist, near
+
+
+@numba.njit(cache=True)
+def advance_waypoints(pos, active, cur, last, wp, poly, clearance, passed):  # pragma: no cover
+    """Move each robot's attractive point on along its path.
+
+    It moves on while the next waypoint is in clear view (the segment to it
+    keeps ``clearance`` from the object, so the disc could slide straight
+    there), and past a waypoint the robot has come within ``passed`` of.
+    """
+    for i in range(pos.shape[0]):
+        if not active[i]:
+            continue
+        while cur[i] < last[i]:
+            here = np.hypot(wp[cur[i], 0] - pos[i, 0], wp[cur[i], 1] - pos[i, 1])
+            nx, ny = wp[cur[i] + 1, 0], wp[cur[i] + 1, 1]
+            if here > passed and segment_object_distance(
+                    pos[i, 0], pos[i, 1], nx, ny, poly, clearance) < clearance:
+                break
+            cur[i] += 1
+
+
+@numba.njit(cache=True, inline="always")
+def _pair_clear(px, py, dvx, dvy, qx, qy, dwx, dwy, min_d):  # pragma: no cover - compiled
+    """Whether two discs moving linearly over one step stay ``min_d`` apart throughout."""
+    rx, ry = px - qx, py - qy
+    vx, vy = dvx - dwx, dvy - dwy
+    vv = vx * vx + vy * vy
+    t = 0.0 if vv == 0 else min(1.0, max(0.0, -(rx * vx + ry * vy) / vv))
+    ex, ey = rx + t * vx, ry + t * vy
+    return ex * ex + ey * ey >= min_d * min_d
+
+
+@numba.njit(cache=True)
+def safety_filter(pos, desired, goal, may_arrive, moving, order, nbr_ptr, nbr, poly,
+                  dr, sr, dtheta, max_turns):  # pragma: no cover - compiled
+    """Choose each robot's move for one step, safe over the whole swept step.
+
+    Robots are taken in ``order``; each tries, in turn, a step onto its
+    task-point (when within SR and ``may_arrive``), then headings ``desired``,
+    ``desired +- dtheta``, ... (up to ``max_turns`` increments) at step lengths
+    SR, SR/2, SR/4, and takes the first whose disc keeps DR from the object and
+    2 DR from every neighbour (moving as already decided, or standing) over the
+    whole step; else it waits.  Returns the moves (m, 2) and a code per robot.
+    """
+    m = pos.shape[0]
+    move = np.zeros((m, 2))
+    code = np.full(m, WAIT, dtype=np.int64)
+    decided = np.zeros(m, dtype=np.bool_)
+    obj_min = dr * (1 + 1e-9)
+    rob_min = 2 * dr * (1 + 1e-9)
+    for o in range(m):
+        i = order[o]
+        decided[i] = True
+        if not moving[i]:
+            continue
+        px, py = pos[i, 0], pos[i, 1]
+        gx, gy = goal[i, 0] - px, goal[i, 1] - py
+        to_goal = np.hypot(gx, gy)
+        n_cand = 1 + 3 * (2 * max_turns + 1)
+        for c in range(n_cand):
+            if c == 0:
+                if not (may_arrive[i] and to_goal <= sr):
+                    continue
+                dvx, dvy = gx, gy
+                kind = ARRIVE
+            else:
+                q = c - 1
+                level, k = q // (2 * max_turns + 1), q % (2 * max_turns + 1)
+                turn = (k + 1) // 2 * (1 if k % 2 == 1 else -1)
+                length = sr / (2.0**level)
+                ang = desired[i] + turn * dtheta
+                dvx, dvy = length * np.cos(ang), length * np.sin(ang)
+                kind = MOVE if level == 0 else SHORT
+            if segment_object_distance(px, py, px + dvx, py + dvy, poly, obj_min) < obj_min:
+                continue
+            ok = True
+            for e in range(nbr_ptr[i], nbr_ptr[i + 1]):
+                j = nbr[e]
+                wx, wy = (move[j, 0], move[j, 1]) if decided[j] else (0.0, 0.0)
+                if not _pair_clear(px, py, dvx, dvy, pos[j, 0], pos[j, 1], wx, wy, rob_min):
+                    ok = False
+                    break
+            if ok:
+                move[i, 0], move[i, 1] = dvx, dvy
+                code[i] = kind
+                break
+    return move, code
