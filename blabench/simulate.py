@@ -196,17 +196,26 @@ def _waypoints(instance: Instance, costs: PathCosts, task_of: np.ndarray, margin
     return np.asarray(points, dtype=float).reshape(-1, 2), first, last
 
 
-def _holds(instance: Instance, costs: PathCosts, task_of: np.ndarray) -> list[list[int]]:
-    """For each robot, the robots that must arrive first (their paths pass its task-point)."""
+def _holds(instance: Instance, wp, first, last, task_of) -> list[list[int]]:
+    """For each robot, the robots that must arrive before it steps onto its task-point.
+
+    Robot j waits for robot i when j's task-point lies in a pocket of the object
+    and its disc would stand in i's way: within 2 DR of i's route (its waypoints
+    up to the one before its own task-point).  Mutual cases cannot be ordered
+    and are left to the controller.
+    """
     m = instance.m
-    dr = instance.params.DR
-    lines = np.array([shapely.LineString(costs.path(i, int(task_of[i]))) for i in range(m)])
+    routes = np.array([shapely.LineString(np.vstack([instance.robots[i, :2],
+                                                     wp[first[i]:last[i]]]))
+                       for i in range(m)])
     goals = shapely.points(instance.tasks[task_of, :2])
-    # d[i, j]: how close robot j's task-point comes to robot i's path
-    d = shapely.distance(lines[:, None], goals[None, :])
-    blocks = d < 2 * dr
+    blocks = shapely.distance(routes[:, None], goals[None, :]) < 2 * instance.params.DR
+    # Only task-points in pockets (inside the convex hull) can seal a way: elsewhere
+    # a robot goes round a standing one.
+    hull = shapely.convex_hull(shapely.Polygon(instance.object))
+    blocks &= shapely.contains(hull, goals)[None, :]
     np.fill_diagonal(blocks, False)
-    blocks &= ~blocks.T  # mutual blocking cannot be ordered: leave it to the controller
+    blocks &= ~blocks.T
     return [np.flatnonzero(blocks[:, j]).tolist() for j in range(m)]
 
 
@@ -270,7 +279,7 @@ def simulate(instance: Instance, assignment: Assignment, path_costs: PathCosts, 
     wp, first, last = _waypoints(instance, path_costs, task_of, opt["corner_margin"])
     seg = np.linalg.norm(np.diff(wp, axis=0), axis=1)
     after = np.concatenate([np.cumsum(seg[::-1])[::-1], [0.0]])  # path length from each wp
-    waiting_for = [[] for _ in range(m)]  # _holds(instance, path_costs, task_of)
+    waiting_for = _holds(instance, wp, first, last, task_of)
     cur = first.copy()
     pos = instance.robots[:, :2].copy()
     heading = instance.robots[:, 2].copy()
@@ -343,7 +352,7 @@ def simulate(instance: Instance, assignment: Assignment, path_costs: PathCosts, 
             np.add.at(vec, j, sep[:, None] * u)
         desired = np.arctan2(vec[:, 1], vec[:, 0])
         held = np.array([any(not arrived[a] for a in waiting_for[r]) for r in range(m)])
-        near_goal = np.linalg.norm(goal - pos, axis=1) <= 2 * p.SR + 2 * p.DR
+        near_goal = np.linalg.norm(goal - pos, axis=1) <= p.DS + 2 * p.DR
         moving = active & ~(held & near_goal)
         holds += int((active & held & near_goal).sum())
         order = np.argsort(rank).astype(np.int64)
