@@ -84,7 +84,8 @@ def save_instance_plot(instance: Instance, path: str | os.PathLike[str], dpi: in
 
 def draw_simulation(instance: Instance, sim, ax) -> None:
     """Draw a run like the paper's figures: the object, task-points with PMDlines, the
-    starting discs, each robot's coloured trajectory, and the final discs and PMDlines."""
+    starting discs, each robot's coloured trajectory, and the final discs and PMDlines.
+    """
     from matplotlib import colormaps
     from matplotlib.collections import LineCollection, PatchCollection
     from matplotlib.patches import Circle, Polygon

@@ -33,7 +33,7 @@ from blabench.instance import Instance
 from blabench.motion import ARRIVE, SHORT, WAIT, advance_waypoints, nearest_boundary, safety_filter
 from blabench.paths import PathCosts
 
-__all__ = ["Simulation", "simulate", "DEFAULTS"]
+__all__ = ["Simulation", "simulate", "DEFAULTS", "route_waypoints", "run_metrics", "check_inputs"]
 
 DEFAULTS: dict[str, float] = {
     "k_attract": 1.0,  # gain of the attractive moment
@@ -135,7 +135,7 @@ class Simulation:
 # ----------------------------------------------------------------------------- set-up
 
 
-def _check_inputs(instance: Instance, assignment: Assignment, costs: PathCosts) -> np.ndarray:
+def check_inputs(instance: Instance, assignment: Assignment, costs: PathCosts) -> np.ndarray:
     m = instance.m
     task_of = np.asarray(assignment.task_of)
     if task_of.shape != (m,):
@@ -158,7 +158,7 @@ def _check_inputs(instance: Instance, assignment: Assignment, costs: PathCosts) 
     return task_of.astype(np.intp)
 
 
-def _waypoints(instance: Instance, costs: PathCosts, task_of: np.ndarray, margin: float):
+def route_waypoints(instance: Instance, costs: PathCosts, task_of: np.ndarray, margin: float):
     """Each robot's attractive points: a point off every path vertex, then the task-point."""
     poly = instance.object
     to_prev = np.roll(poly, 1, axis=0) - poly
@@ -219,6 +219,22 @@ def _holds(instance: Instance, wp, first, last, task_of) -> list[list[int]]:
     return [np.flatnonzero(blocks[:, j]).tolist() for j in range(m)]
 
 
+def run_metrics(instance: Instance, poses: np.ndarray) -> tuple[FloatArray, float, float]:
+    """Travelled length per robot, and the smallest disc–object and disc–disc gaps seen."""
+    p = instance.params
+    travelled = np.linalg.norm(np.diff(poses[:, :, :2], axis=0), axis=2).sum(axis=0)
+    poly = np.ascontiguousarray(instance.object)
+    min_obj = min(float(nearest_boundary(np.ascontiguousarray(step[:, :2]), poly)[0].min())
+                  for step in poses) - p.DR
+    min_rob = np.inf
+    if instance.m > 1:
+        for step in poses:
+            nn, _ = cKDTree(step[:, :2]).query(step[:, :2], k=2)
+            min_rob = min(min_rob, float(nn[:, 1].min()))
+        min_rob -= 2 * p.DR
+    return travelled, min_obj, min_rob
+
+
 def _neighbour_csr(tree: cKDTree, m: int, radius: float):
     pairs = tree.query_pairs(radius, output_type="ndarray")
     both = np.concatenate([pairs, pairs[:, ::-1]]) if len(pairs) else np.zeros((0, 2), int)
@@ -268,7 +284,7 @@ def simulate(instance: Instance, assignment: Assignment, path_costs: PathCosts, 
                                    f"{', '.join(DEFAULTS)})", field=key, value=options[key])
     opt = {**DEFAULTS, **options}
     start = time.perf_counter()
-    task_of = _check_inputs(instance, assignment, path_costs)
+    task_of = check_inputs(instance, assignment, path_costs)
     p = instance.params
     m, poly = instance.m, np.ascontiguousarray(instance.object)
     planned = path_costs.lengths[np.arange(m), task_of].copy()
@@ -276,7 +292,7 @@ def simulate(instance: Instance, assignment: Assignment, path_costs: PathCosts, 
         max_steps = int(4 * planned.max() / p.SR) + 500
     goal = np.ascontiguousarray(instance.tasks[task_of, :2])
     goal_heading = instance.tasks[task_of, 2]
-    wp, first, last = _waypoints(instance, path_costs, task_of, opt["corner_margin"])
+    wp, first, last = route_waypoints(instance, path_costs, task_of, opt["corner_margin"])
     seg = np.linalg.norm(np.diff(wp, axis=0), axis=1)
     after = np.concatenate([np.cumsum(seg[::-1])[::-1], [0.0]])  # path length from each wp
     waiting_for = _holds(instance, wp, first, last, task_of)
@@ -285,9 +301,7 @@ def simulate(instance: Instance, assignment: Assignment, path_costs: PathCosts, 
     heading = instance.robots[:, 2].copy()
     arrived = np.zeros(m, dtype=bool)
     arrival_step = np.full(m, -1, dtype=np.int64)
-    travelled = np.zeros(m)
     poses = [np.c_[pos, heading]]
-    min_obj, min_rob = np.inf, np.inf
     shortened = waits = holds = 0
     still, best_rem, best_at = 0, np.inf, 0
     own_best = np.full(m, np.inf)
@@ -361,7 +375,6 @@ def simulate(instance: Instance, assignment: Assignment, path_costs: PathCosts, 
                                    poly, p.DR, p.SR, p.delta_theta, max_turns)
         moved = np.any(move != 0, axis=1)
         step_len = np.linalg.norm(move, axis=1)
-        travelled += step_len
         pos = pos + move
         heading = np.where(moved, np.arctan2(move[:, 1], move[:, 0]), heading)
         now = code == ARRIVE
@@ -372,11 +385,6 @@ def simulate(instance: Instance, assignment: Assignment, path_costs: PathCosts, 
         shortened += int((code == SHORT).sum())
         waits += int(((code == WAIT) & active).sum())
         poses.append(np.c_[pos, heading])
-        d_now, _ = nearest_boundary(pos, poly)
-        min_obj = min(min_obj, float(d_now.min()) - p.DR)
-        if m > 1:
-            nn, _ = cKDTree(pos).query(pos, k=2)
-            min_rob = min(min_rob, float(nn[:, 1].min()) - 2 * p.DR)
         if arrived.all():
             break
         still = 0 if moved.any() else still + 1
@@ -391,13 +399,14 @@ def simulate(instance: Instance, assignment: Assignment, path_costs: PathCosts, 
             break
     if not arrived.all() and not stalled:
         stalled = dict.fromkeys(np.flatnonzero(~arrived).tolist(), "step cap")
-    final_heading = np.asarray(poses[-1])[:, 2]
-    err = np.where(arrived, np.abs(_wrap(final_heading - goal_heading)), np.nan)
+    poses = np.asarray(poses)
+    travelled, min_obj, min_rob = run_metrics(instance, poses)
+    err = np.where(arrived, np.abs(_wrap(poses[-1, :, 2] - goal_heading)), np.nan)
     return Simulation(
-        poses=np.asarray(poses), task_of=task_of, status="formed" if arrived.all() else "stalled",
+        poses=poses, task_of=task_of, status="formed" if arrived.all() else "stalled",
         steps=step, arrival_step=arrival_step, stalled=stalled, travelled=travelled,
-        planned=planned, min_object_clearance=min_obj,
-        min_robot_clearance=min_rob if m > 1 else np.inf, shortened=shortened, waits=waits,
+        planned=planned, min_object_clearance=min_obj, min_robot_clearance=min_rob,
+        shortened=shortened, waits=waits,
         holds=holds, heading_error=err, seconds=time.perf_counter() - start,
         info={"max_steps": max_steps, "escapes": escapes, **opt},
     )

@@ -20,6 +20,7 @@ __all__ = [
     "assignment_cost",
     "certificate_problems",
     "check_certificate",
+    "motion_problems",
 ]
 
 _RTOL = 1e-9
@@ -163,3 +164,62 @@ def certificate_problems(cost, assignment: Assignment) -> list[str]:
 def check_certificate(cost, assignment: Assignment) -> bool:
     """Whether the certificate of an assignment proves it optimal (:func:`certificate_problems`)."""
     return not certificate_problems(cost, assignment)
+
+
+# ----------------------------------------------------------------------------- motion
+
+
+def motion_problems(instance: Instance, sim, *, tol: float = 1e-9) -> list[str]:
+    """Everything wrong with a simulated run, checked over each whole step.
+
+    Each robot moves on a straight segment in each step.  Checked: no disc
+    comes closer than DR to the object at any point of its segment (shapely
+    distance of the segment), no two discs come closer than 2 DR at any time of
+    the step (closest approach of the relative motion), every robot counted as
+    arrived stands on its task-point with a heading error of at most
+    delta_theta, and no robot travelled less than its planned length.
+    """
+    p = instance.params
+    poly = shapely.Polygon(instance.object)
+    poses = np.asarray(sim.poses)
+    problems = []
+    if poses.shape[1:] != (instance.m, 3):
+        return [f"poses have shape {poses.shape}, expected (steps + 1, {instance.m}, 3)"]
+    for t in range(len(poses) - 1):
+        a, b = poses[t, :, :2], poses[t + 1, :, :2]
+        segs = shapely.linestrings(np.stack([a, b], axis=1))
+        d_obj = shapely.distance(segs, poly)
+        bad = np.flatnonzero(d_obj < p.DR - tol)
+        if bad.size:
+            problems.append(f"step {t + 1}: robot {bad[0]} comes {d_obj[bad[0]]:.6g} from the "
+                            f"object, less than DR")
+        if instance.m > 1:
+            i, j = np.triu_indices(instance.m, 1)
+            r0 = a[i] - a[j]
+            v = (b[i] - a[i]) - (b[j] - a[j])
+            vv = np.einsum("ij,ij->i", v, v)
+            s = np.clip(-np.einsum("ij,ij->i", r0, v) / np.where(vv > 0, vv, 1), 0, 1)
+            closest = np.linalg.norm(r0 + s[:, None] * v, axis=1)
+            k = np.flatnonzero(closest < 2 * p.DR - tol)
+            if k.size:
+                problems.append(f"step {t + 1}: robots {i[k[0]]} and {j[k[0]]} come "
+                                f"{closest[k[0]]:.6g} apart, less than 2 DR")
+        if len(problems) > 20:
+            break
+    arrived = np.asarray(sim.arrival_step) >= 0
+    goal = instance.tasks[np.asarray(sim.task_of)]
+    final = poses[-1]
+    off = np.linalg.norm(final[:, :2] - goal[:, :2], axis=1)
+    err = np.abs((final[:, 2] - goal[:, 2] + np.pi) % (2 * np.pi) - np.pi)
+    for r in np.flatnonzero(arrived & ((off > 1e-9) | (err > p.delta_theta + 1e-12))):
+        problems.append(f"robot {r} counts as arrived but stands {off[r]:.3g} from its "
+                        f"task-point with heading error {err[r]:.3g}")
+    travelled = np.linalg.norm(np.diff(poses[:, :, :2], axis=0), axis=2).sum(axis=0)
+    for r in np.flatnonzero(arrived & (travelled < np.asarray(sim.planned) - 1e-9)):
+        problems.append(f"robot {r} travelled {travelled[r]:.6g}, less than its planned "
+                        f"{sim.planned[r]:.6g}")
+    if sim.status == "formed" and not arrived.all():
+        problems.append("status 'formed' but not every robot arrived")
+    if sim.status != "formed" and not sim.stalled:
+        problems.append("stalled without a diagnosis")
+    return problems

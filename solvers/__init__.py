@@ -20,10 +20,12 @@ from blabench.instance import Instance
 from blabench.paths import PathCosts
 from blabench.visgraph import VisibilityGraph
 from solvers import assignment as _assignment  # noqa: F401 - registers the assignment solvers
+from solvers import motion as _motion  # noqa: F401 - registers the motion controllers
 from solvers import paths as _paths  # noqa: F401 - registers the path solvers
 from solvers.registry import MethodInfo, available, get, parse_method, register
 
-__all__ = ["MethodInfo", "assign", "available", "get", "parse_method", "path_costs", "register"]
+__all__ = ["MethodInfo", "assign", "available", "drive", "get", "parse_method", "path_costs",
+           "register"]
 
 
 def path_costs(instance: Instance, method: str = "two-direction",
@@ -76,3 +78,14 @@ def assign(cost: Any, method: str = "bottleneck-linear") -> Assignment:
         If every assignment uses a forbidden entry.
     """
     return get("assignment", method).run(cost)
+
+
+def drive(instance: Instance, assignment: Assignment, costs: PathCosts,
+          controller: str = "moment", **options: Any):
+    """Drive the robots to their task-points with a motion controller (``moment`` or ``orca``).
+
+    Returns
+    -------
+    blabench.simulate.Simulation
+    """
+    return get("motion", controller).run(instance, assignment, costs, **options)

@@ -20,7 +20,7 @@ from solvers.base import Solver
 __all__ = ["MethodInfo", "register", "parse_method", "get", "available", "ENTRY_POINT_GROUP"]
 
 ENTRY_POINT_GROUP = "blabench.solvers"
-FAMILIES = ("paths", "assignment")
+FAMILIES = ("paths", "assignment", "motion")
 
 _REGISTRY: dict[str, dict[str, type[Solver]]] = {f: {} for f in FAMILIES}
 _BROKEN: list[tuple[str, str]] = []  # (entry point, reason)
