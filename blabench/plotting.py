@@ -83,8 +83,11 @@ def save_instance_plot(instance: Instance, path: str | os.PathLike[str], dpi: in
 
 
 def draw_simulation(instance: Instance, sim, ax) -> None:
-    """Draw a run like the paper's figures: the object, task-points with PMDlines, the
-    starting discs, each robot's coloured trajectory, and the final discs and PMDlines.
+    """Draw a run the way the paper's figures do.
+
+    The object, the task-points with their PMDlines, the starting discs, each
+    robot's coloured trajectory, and the final discs with their PMDlines (red:
+    robots that never arrived).
     """
     from matplotlib import colormaps
     from matplotlib.collections import LineCollection, PatchCollection

@@ -86,6 +86,6 @@ def drive(instance: Instance, assignment: Assignment, costs: PathCosts,
 
     Returns
     -------
-    blabench.simulate.Simulation
+    blabench.simulation.Simulation
     """
     return get("motion", controller).run(instance, assignment, costs, **options)

@@ -2,7 +2,7 @@
 
 ``moment`` is blabench's own artificial-moment controller
 (:func:`blabench.simulate`); ``orca`` is the ORCA baseline through the peer
-``pyrvo``.  Both return a :class:`blabench.simulate.Simulation`, scored by
+``pyrvo``.  Both return a :class:`blabench.simulation.Simulation`, scored by
 blabench's own metrics.
 """
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from blabench.simulate import simulate
+from blabench.simulation import simulate
 from solvers.motion.base import MotionSolver
 from solvers.registry import register
 

@@ -14,7 +14,7 @@ import time
 import numpy as np
 
 from blabench.motion import advance_waypoints
-from blabench.simulate import Simulation, check_inputs, route_waypoints, run_metrics
+from blabench.simulation import Simulation, check_inputs, route_waypoints, run_metrics
 from solvers.motion.base import MotionSolver
 from solvers.registry import register
 

@@ -1,4 +1,4 @@
-"""The artificial-moment motion controller: robots drive along their planned paths to their task-points.
+"""The artificial-moment motion controller: robots drive along their planned paths.
 
 [reconstruction] The paper's moment equations were lost (``ALGORITHMS.md`` §3).
 Here: an attractive point taken from the planned polyline (the paper's
@@ -136,6 +136,7 @@ class Simulation:
 
 
 def check_inputs(instance: Instance, assignment: Assignment, costs: PathCosts) -> np.ndarray:
+    """Check that an assignment and path costs belong to an instance; return ``task_of``."""
     m = instance.m
     task_of = np.asarray(assignment.task_of)
     if task_of.shape != (m,):
