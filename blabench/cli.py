@@ -218,6 +218,66 @@ def assign_cmd(
                   f"({a.seconds:.3f} s)", highlight=False)
 
 
+@app.command("simulate")
+def simulate_cmd(
+    file: Annotated[Path, typer.Argument(help="Instance file.")],
+    paths: Annotated[str, typer.Option("--paths", help="Path method.")] = "two-direction",
+    assign: Annotated[str, typer.Option("--assign", help="Assignment method.")] = (
+        "bottleneck-linear"),
+    controller: Annotated[
+        str, typer.Option("--controller", help="Motion controller: moment or orca.")
+    ] = "moment",
+    max_steps: Annotated[
+        int | None, typer.Option("--max-steps", help="Step cap (default from the paths).")
+    ] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    plot: Annotated[Path | None, typer.Option("--plot", help="PNG of the run.")] = None,
+    trajectory: Annotated[
+        Path | None, typer.Option("--trajectory", help="NPZ with poses and task_of.")
+    ] = None,
+    gif: Annotated[Path | None, typer.Option("--gif", help="GIF animation of the run.")] = None,
+) -> None:
+    """Plan, assign and drive the robots to their task-points with the motion controller.
+
+    --json prints {"status", "steps", "collisions", "min_clearance", "travelled", "planned"};
+    --trajectory saves poses (steps+1, m, 3) and task_of (m,) with numpy.
+    """
+    import numpy as np
+
+    import solvers
+
+    for out, suffix in ((plot, ".png"), (trajectory, ".npz"), (gif, ".gif")):
+        if out is not None:
+            _output_path(out)
+            if out.suffix.lower() != suffix:
+                raise UsageFailure(f"{str(out)!r} must end in {suffix}")
+    inst = load_instance(file)
+    pc = solvers.path_costs(inst, method=paths)
+    a = solvers.assign(pc.lengths, method=assign)
+    options = {} if max_steps is None else {"max_steps": max_steps}
+    sim = solvers.drive(inst, a, pc, controller, **options)
+    if trajectory is not None:
+        tmp = trajectory.with_name(f".{trajectory.stem}.tmp.npz")
+        np.savez(tmp, poses=sim.poses, task_of=sim.task_of)
+        os.replace(tmp, trajectory)
+    if plot is not None:
+        from blabench.plotting import save_simulation_plot
+
+        save_simulation_plot(inst, sim, plot)
+    if gif is not None:
+        from blabench.plotting import save_simulation_gif
+
+        save_simulation_gif(inst, sim, gif)
+    if as_json:
+        sys.stdout.write(json.dumps(sim.summary()) + "\n")
+        return
+    stuck = (f"; stuck: {len(sim.stalled)} robots ({', '.join(sorted(set(sim.stalled.values())))})"
+             if sim.stalled else "")
+    console.print(f"{inst.name or file}: {sim.status} in {sim.steps} steps ({sim.controller}); "
+                  f"min clearance {sim.min_clearance:.4g}, collisions {sim.collisions}, "
+                  f"travelled/planned max {sim.detour.max():.3f}{stuck}", highlight=False)
+
+
 @app.command("solvers")
 def solvers_cmd(
     as_json: Annotated[bool, typer.Option("--json", help="Print a JSON list.")] = False,

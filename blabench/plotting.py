@@ -14,7 +14,8 @@ import numpy as np
 
 from blabench.instance import Instance
 
-__all__ = ["draw_instance", "save_instance_plot", "draw_simulation", "save_simulation_plot"]
+__all__ = ["draw_instance", "save_instance_plot", "draw_simulation", "save_simulation_plot",
+           "save_simulation_gif"]
 
 
 def _pmd_segments(poses: np.ndarray, length: float) -> np.ndarray:
@@ -136,6 +137,43 @@ def save_simulation_plot(instance: Instance, sim, path: str | os.PathLike[str],
         draw_simulation(instance, sim, ax)
         tmp = path.with_name(f".{path.name}.tmp.png")
         fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+    return path
+
+
+def save_simulation_gif(instance: Instance, sim, path: str | os.PathLike[str],
+                        max_frames: int = 150, fps: int = 12) -> Path:
+    """Animate a simulation into a GIF (matplotlib's Pillow writer), written atomically."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.animation import FuncAnimation, PillowWriter
+    from matplotlib.collections import PatchCollection
+    from matplotlib.patches import Circle
+
+    path = Path(path)
+    frames = np.unique(np.linspace(0, len(sim.poses) - 1, min(max_frames, len(sim.poses)))
+                       .round().astype(int))
+    fig, ax = plt.subplots(figsize=(6, 6))
+    try:
+        draw_instance(instance, ax)
+        ax.collections[1].remove()  # the robots' starting discs are redrawn per frame
+        dr = instance.params.DR
+        discs = PatchCollection([Circle(xy, dr) for xy in sim.poses[0, :, :2]],
+                                facecolor="tab:blue", edgecolor="navy", zorder=4)
+        ax.add_collection(discs)
+
+        def show(k):
+            discs.set_paths([Circle(xy, dr) for xy in sim.poses[k, :, :2]])
+            ax.set_title(f"{instance.name or 'instance'}: step {k} of {sim.steps}")
+            return (discs,)
+
+        anim = FuncAnimation(fig, show, frames=frames, blit=False)
+        tmp = path.with_name(f".{path.name}.tmp.gif")
+        anim.save(tmp, writer=PillowWriter(fps=fps))
         os.replace(tmp, path)
     finally:
         plt.close(fig)

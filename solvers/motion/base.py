@@ -10,7 +10,7 @@ __all__ = ["MotionSolver"]
 
 
 class MotionSolver(Solver):
-    """Base class of motion controllers; ``run`` returns a :class:`blabench.simulation.Simulation`."""
+    """Base class of motion controllers; ``run`` returns a ``blabench.Simulation``."""
 
     family: ClassVar[str] = "motion"
 
