@@ -326,6 +326,7 @@ def simulate(instance: Instance, assignment: Assignment, path_costs: PathCosts, 
             out /= np.maximum(np.linalg.norm(out, axis=1), 1e-12)[:, None]
             escape_at[stuck] = pos[stuck] + opt["escape_distance"] * out
             escape_until[stuck] = step + int(opt["escape_distance"] / p.SR) + 3
+            cur[stuck] = first[stuck]  # afterwards, find the way along the route again
             own_best_at[stuck] = step + int(opt["escape_distance"] / p.SR) + 3
             escapes += int(stuck.sum())
         escaping = active & (step < escape_until)
