@@ -278,6 +278,79 @@ def simulate_cmd(
                   f"travelled/planned max {sim.detour.max():.3f}{stuck}", highlight=False)
 
 
+@app.command("run")
+def run_cmd(
+    suite: Annotated[str, typer.Option("--suite", help="Suite name (paper, scale, stress, "
+                                       "peers) or a suite .toml file.")],
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Output folder (default: reports/<suite>).")
+    ] = None,
+    jobs: Annotated[
+        int | None, typer.Option("--jobs", min=1, help="Worker processes of a local Dask cluster.")
+    ] = None,
+    scheduler: Annotated[
+        str | None, typer.Option("--scheduler", help="Address of a Dask scheduler, "
+                                 "e.g. tcp://host:8786.")
+    ] = None,
+    force: Annotated[bool, typer.Option("--force", help="Redo finished cells.")] = False,
+    no_report: Annotated[bool, typer.Option("--no-report", help="Skip the reports.")] = False,
+) -> None:
+    """Run a suite: every instance x solver cell, stored as it finishes; resumes by default.
+
+    Writes results.sqlite, results.parquet, results.csv, report.md and report.html.
+    """
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from blabench.report import build_report
+    from blabench.runner import cells_of, run_suite
+    from blabench.store import Store
+    from blabench.suite import load_suite
+
+    if jobs is not None and scheduler is not None:
+        raise UsageFailure("--jobs and --scheduler exclude each other")
+    spec = load_suite(suite)
+    out = out or Path("reports") / spec.name
+    if out.exists() and not out.is_dir():
+        raise UsageFailure(f"--out {str(out)!r} is not a folder")
+    total = len(cells_of(spec))
+    failed = [0]
+    columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+               TextColumn("failed {task.fields[failed]}"), TimeElapsedColumn())
+    with Progress(*columns, console=Console(stderr=True), transient=False) as progress:
+        task = progress.add_task(spec.name, total=total, failed=0)
+
+        def on_row(row):
+            failed[0] += row["status"] != "ok"
+            progress.update(task, advance=1, failed=failed[0])
+
+        if not force:
+            with Store(out) as store:
+                progress.update(task, completed=len(store.done(spec.name)))
+        counts = run_suite(spec, out, jobs=jobs, scheduler=scheduler, force=force,
+                           on_row=on_row)
+    with Store(out) as store:
+        store.export()
+    if not no_report:
+        build_report(out)
+    console.print(f"{spec.name}: {counts['total']} cells, {counts['skipped']} already done, "
+                  f"{counts['ok']} ok, {counts['failed']} failed, {counts['timeout']} timed out"
+                  f" -> {out}", highlight=False)
+
+
+@app.command("report")
+def report_cmd(
+    folder: Annotated[Path, typer.Argument(help="A results folder of blabench run.")],
+) -> None:
+    """Rebuild report.md and report.html of a results folder from its store."""
+    from blabench.report import build_report
+    from blabench.store import Store
+
+    md, html = build_report(folder)
+    with Store(folder) as store:
+        store.export()
+    console.print(f"wrote {md} and {html}", highlight=False)
+
+
 @app.command("solvers")
 def solvers_cmd(
     as_json: Annotated[bool, typer.Option("--json", help="Print a JSON list.")] = False,

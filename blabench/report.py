@@ -1,0 +1,402 @@
+"""Reports of a results folder: ``report.md`` and a self-contained ``report.html``.
+
+Everything is computed from the store (and the instance and trajectory files the
+runner keeps beside it), so ``blabench report DIR`` rebuilds the same report.
+Each of the paper's claims is stated with the measured figure and a verdict.
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from blabench.instance import load_instance
+from blabench.store import STORE_NAME, Store
+
+__all__ = ["build_report", "Claim"]
+
+TEMPLATES = Path(__file__).with_name("templates")
+GL, BT = "linear", "bottleneck-linear"
+
+
+@dataclass
+class Claim:
+    """One claim of the paper with what was measured."""
+
+    claim: str
+    verdict: str  # "holds", "does not hold", "not measured"
+    evidence: str
+
+
+@dataclass
+class Figure:
+    """A matplotlib figure kept as PNG bytes (inlined in HTML, a file for Markdown)."""
+
+    name: str
+    caption: str
+    png: bytes
+
+    @property
+    def data_uri(self) -> str:
+        """The PNG as a data: URI."""
+        return "data:image/png;base64," + base64.b64encode(self.png).decode()
+
+
+@dataclass
+class Table:
+    """A table: a title, column names and rows of strings."""
+
+    title: str
+    columns: list[str]
+    rows: list[list[str]]
+    note: str = ""
+
+
+@dataclass
+class Report:
+    """What the templates render."""
+
+    suite: str
+    cells: int
+    status_counts: dict[str, int]
+    claims: list[Claim] = field(default_factory=list)
+    scenarios: list[dict[str, Any]] = field(default_factory=list)
+    tables: list[Table] = field(default_factory=list)
+    figures: list[Figure] = field(default_factory=list)
+    failures: list[list[str]] = field(default_factory=list)
+    environment: dict[str, str] = field(default_factory=dict)
+    availability: list[list[str]] = field(default_factory=list)
+
+
+def _fmt(x: Any, digits: int = 4) -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "–"
+    if isinstance(x, float):
+        return f"{x:.{digits}g}"
+    return str(x)
+
+
+def _png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    return buf.getvalue()
+
+
+def _rows(df, kind):
+    return df[(df["kind"] == kind) & (df["status"] == "ok")]
+
+
+# ----------------------------------------------------------------------------- sections
+
+
+def _scenario_figures(folder: Path, df, report: Report, plt) -> None:
+    from blabench.plotting import draw_simulation
+
+    sims = _rows(df, "simulate")
+    for inst_key in sorted(sims["instance"].unique()):
+        rows = {r["method"].split("+")[0]: r for _, r in sims[sims["instance"] == inst_key]
+                .iterrows() if r["method"].endswith("+moment")}
+        if GL not in rows or BT not in rows:
+            continue
+        inst = load_instance(folder / "instances" / f"{inst_key}.json")
+        fig, axes = plt.subplots(1, 2, figsize=(12, 5.5))
+        runs = {}
+        panels = ((axes[0], GL, "GL (linear)"), (axes[1], BT, "BT (bottleneck-linear)"))
+        for ax, name, label in panels:
+            traj = np.load(folder / "trajectories" / f"{inst_key}__{name}+moment.npz")
+            metrics = rows[name]["metrics"]
+            sim = _SimView(traj["poses"], traj["task_of"], metrics)
+            draw_simulation(inst, sim, ax)
+            ax.set_title(f"{label}: {metrics['status']} in {metrics['steps']} steps")
+            runs[name] = (metrics, traj["task_of"])
+        fig.suptitle(inst_key)
+        report.figures.append(Figure(f"trajectories-{inst_key}", f"{inst_key}: GL and BT",
+                                     _png(fig)))
+        plt.close(fig)
+        (gl, gl_task), (bt, bt_task) = runs[GL], runs[BT]
+        report.scenarios.append({
+            "instance": inst_key,
+            "figure": report.figures[-1],
+            "summary": [[label, _fmt(m["steps"]), m["status"], _fmt(m["planned_max"]),
+                         _fmt(m["planned_sum"]), _fmt(m["travelled_max"]),
+                         _fmt(m["travelled_sum"])]
+                        for label, m in (("GL", gl), ("BT", bt))],
+            "tasks": [[str(i), str(int(g)), str(int(b))] for i, (g, b) in
+                      enumerate(zip(gl_task, bt_task, strict=True))],
+        })
+
+
+@dataclass
+class _SimView:
+    """Just enough of a Simulation to draw a stored trajectory."""
+
+    poses: np.ndarray
+    task_of: np.ndarray
+    metrics: dict
+
+    @property
+    def m(self) -> int:
+        return self.poses.shape[1]
+
+    @property
+    def stalled(self) -> dict:
+        # which robots stalled is not kept; mark the ones off their task-points
+        return {}
+
+    @property
+    def status(self) -> str:
+        return self.metrics["status"]
+
+    @property
+    def steps(self) -> int:
+        return self.metrics["steps"]
+
+
+def _claims(df, report: Report) -> None:
+    sims = _rows(df, "simulate")
+    moment = sims[sims["method"].str.endswith("+moment")]
+    if len(moment):
+        ms = list(moment["metrics"])
+        formed = sum(m["status"] == "formed" for m in ms)
+        viol = sum(m["violations"] for m in ms)
+        min_clear = min(m["min_clearance"] for m in ms)
+        reasons = sorted({r for m in ms for r in m["stall_reasons"]})
+        ok = formed == len(ms) and viol == 0
+        report.claims.append(Claim(
+            "Every formation is achieved safely (no collision, no deadlock or livelock).",
+            "holds" if ok else "does not hold",
+            f"{formed} of {len(ms)} runs formed; {viol} safety violations found by the swept "
+            f"check; smallest clearance {min_clear:.3g}"
+            + (f"; stalls: {', '.join(reasons)}" if reasons else "")))
+        errs = [m["max_heading_error"] for m in ms if m["max_heading_error"] is not None]
+        delta = 0.0349066
+        report.claims.append(Claim(
+            "Each robot arrives with its task-point's heading.",
+            "holds" if errs and max(errs) <= delta + 1e-12 else "does not hold",
+            f"largest heading error on arrival {max(errs):.3g} rad (bound delta_theta = "
+            f"{delta:.4g})" if errs else "no robot arrived"))
+        ratios = [m["travelled_sum"] / m["planned_sum"] for m in ms
+                  if m["status"] == "formed" and m["planned_sum"] > 0]
+        if ratios:
+            med, worst = float(np.median(ratios)), float(np.max(ratios))
+            report.claims.append(Claim(
+                "The travelled paths differ only slightly from the planned optimal ones.",
+                "holds" if med <= 1.10 else "does not hold",
+                f"total travelled / total planned length per formed run: median {med:.3f}, "
+                f"worst {worst:.3f} (threshold for 'slightly': median <= 1.10)"))
+        pairs = []
+        for inst_key, grp in moment.groupby("instance"):
+            by = {r["method"].split("+")[0]: r["metrics"] for _, r in grp.iterrows()}
+            if GL in by and BT in by:
+                pairs.append((inst_key, by[GL], by[BT]))
+        if pairs:
+            both = [(k, g, b) for k, g, b in pairs if g["status"] == b["status"] == "formed"]
+            fewer = sum(b["steps"] < g["steps"] for _, g, b in both)
+            equal = sum(b["steps"] == g["steps"] for _, g, b in both)
+            shorter_max = sum(b["planned_max"] <= g["planned_max"] + 1e-9 for _, g, b in pairs)
+            report.claims.append(Claim(
+                "BT (bottleneck-linear) forms the formation in fewer steps than GL (linear).",
+                "holds" if both and fewer == len(both) else
+                ("partly holds" if fewer else "does not hold"),
+                f"BT took fewer steps in {fewer}, as many in {equal}, more in "
+                f"{len(both) - fewer - equal} of {len(both)} scenarios where both formed; its "
+                f"longest planned path is no longer than GL's in {shorter_max} of {len(pairs)}"))
+    paths = _rows(df, "paths")
+    if len(paths):
+        med = paths.groupby(["instance", "method"])["median_s"].first().unstack()
+        search = paths.assign(search=[m["search_s"] for m in paths["metrics"]]).groupby(
+            ["instance", "method"])["search"].first().unstack()
+        if "two-direction" in search and "visibility-dijkstra" in search:
+            r = search["visibility-dijkstra"] / search["two-direction"]
+            ev = f"search time of networkx Dijkstra / two-direction: median {r.median():.3g}x " \
+                 f"(range {r.min():.3g}x to {r.max():.3g}x, {len(r)} instances)"
+            if "csgraph-dijkstra" in search:
+                c = search["csgraph-dijkstra"] / search["two-direction"]
+                ev += f"; scipy csgraph Dijkstra / two-direction: median {c.median():.3g}x"
+            report.claims.append(Claim(
+                "The two-direction path algorithm is more efficient than Dijkstra's algorithm.",
+                "holds" if (r > 1).all() else "does not hold", ev
+                + " (against the compiled scipy Dijkstra it is a ratio to read, not a win)"))
+        del med
+        if "two-direction" in set(paths["method"]):
+            exact = paths[paths["method"] == "two-direction"]
+            worst = max(m["max_abs_error"] for m in exact["metrics"])
+            variants = ("two-direction[variant=literal]", "two-direction[variant=paper-order]")
+            wrong = {v: sum(m["wrong_entries"] for m in paths[paths["method"] == v]["metrics"])
+                     for v in variants if v in set(paths["method"])}
+            report.claims.append(Claim(
+                "The two-direction algorithm always yields the optimal paths.",
+                "holds" if worst <= 1e-9 else "does not hold",
+                f"exact reconstruction: largest difference from the reference PCM {worst:.3g} "
+                f"over {len(exact)} instances"
+                + "".join(f"; {v}: {n} entries too long" for v, n in wrong.items())))
+
+
+def _optimality(df, report: Report) -> None:
+    assign = _rows(df, "assign")
+    if not len(assign):
+        return
+    rows = []
+    for inst_key, grp in assign.groupby("instance"):
+        by = {r["method"]: r["metrics"] for _, r in grp.iterrows()}
+        lsap = by.get("linear", {}).get("sum_cost") if by.get("linear", {}).get("certified") \
+            else None
+        bl = by.get(BT) if by.get(BT, {}).get("certified") else None
+        lex = by.get("elimination", {}).get("sorted_costs")
+        for method, m in sorted(by.items()):
+            name = method.split("[")[0]
+            if name == "linear":
+                target, got = lsap, m["sum_cost"]
+                what = "sum vs certified LSAP"
+            elif name == "bottleneck":
+                target, got = bl and bl["max_cost"], m["max_cost"]
+                what = "max vs certified z*"
+            elif name == "elimination":
+                target, got = bl and bl["max_cost"], m["max_cost"]
+                what = "max vs certified z*"
+            else:
+                target, got = bl and bl["sum_cost"], m["sum_cost"]
+                what = "sum vs certified bottleneck-linear"
+                if bl and m["max_cost"] != bl["max_cost"]:
+                    target, got, what = bl["max_cost"], m["max_cost"], "max vs certified z*"
+            if target is None:
+                verdict = "no certified optimum"
+            else:
+                gap = got - target
+                verdict = "optimal" if abs(gap) <= 1e-9 * max(1.0, abs(target)) else \
+                    f"off by {gap:.3g}"
+            extra = ""
+            if name == "elimination" and lex is not None:
+                extra = " (lexicographic: " + ", ".join(_fmt(x, 3) for x in lex[:4]) + ", ...)"
+            rows.append([inst_key, method, _fmt(m["max_cost"]), _fmt(m["sum_cost"]), what,
+                         verdict + extra, "yes" if m["certified"] else "–"])
+    report.tables.append(Table("Optimality: every assignment method against the certified "
+                               "optimum of its objective",
+                               ["instance", "method", "max", "sum", "compared", "verdict",
+                                "own certificate"], rows))
+    paths = _rows(df, "paths")
+    if len(paths):
+        prow = [[r["instance"], r["method"], _fmt(r["metrics"]["max_abs_error"], 3),
+                 f"{r['metrics']['wrong_entries']} / {r['metrics']['entries']}"]
+                for _, r in paths.iterrows()]
+        report.tables.append(Table("Path cost matrices against the reference",
+                                   ["instance", "method", "max |error|", "entries too long"],
+                                   prow))
+    # what BT buys over GL on each instance
+    gains = []
+    for inst_key, grp in assign.groupby("instance"):
+        by = {r["method"]: r["metrics"] for _, r in grp.iterrows()}
+        if GL in by and BT in by:
+            g, b = by[GL], by[BT]
+            gains.append([inst_key, _fmt(g["max_cost"]), _fmt(b["max_cost"]),
+                          f"{100 * (b['max_cost'] / g['max_cost'] - 1):+.1f} %",
+                          _fmt(g["sum_cost"]), _fmt(b["sum_cost"]),
+                          f"{100 * (b['sum_cost'] / g['sum_cost'] - 1):+.1f} %"])
+    if gains:
+        report.tables.append(Table("BT against GL on the planned paths",
+                                   ["instance", "GL max", "BT max", "max change", "GL sum",
+                                    "BT sum", "sum change"], gains))
+
+
+def _runtimes(df, report: Report, plt) -> None:
+    for kind, title in (("paths", "Path methods: search time (s, median of repeats)"),
+                        ("assign", "Assignment methods: time (s, median of repeats)")):
+        rows = _rows(df, kind)
+        if not len(rows):
+            continue
+        value = [m["search_s"] if kind == "paths" else med
+                 for m, med in zip(rows["metrics"], rows["median_s"], strict=True)]
+        pivot = rows.assign(t=value).pivot_table(index="instance", columns="method", values="t")
+        spread = rows.pivot_table(index="instance", columns="method", values="spread_s")
+        methods = list(pivot.columns)
+        table_rows = [[inst] + [f"{_fmt(pivot.loc[inst, mth], 3)} ± "
+                                f"{_fmt(spread.loc[inst, mth], 2)}" for mth in methods]
+                      for inst in pivot.index]
+        report.tables.append(Table(title, ["instance", *methods], table_rows,
+                                   "± is the interquartile range of the timed repeats"))
+        sizes = rows.assign(m=[mm["m"] for mm in rows["metrics"]], t=value)
+        if sizes["m"].nunique() >= 3:
+            fig, ax = plt.subplots(figsize=(7, 4.5))
+            fits = []
+            for method, grp in sizes.groupby("method"):
+                grp = grp.groupby("m")["t"].median()
+                if len(grp) < 3:
+                    continue
+                slope = np.polyfit(np.log(grp.index), np.log(grp.values), 1)[0]
+                ax.loglog(grp.index, grp.values, "o-", label=f"{method} (~m^{slope:.2f})")
+                fits.append([method, f"{slope:.2f}", str(len(grp))])
+            ax.set_xlabel("m (robots)")
+            ax.set_ylabel("seconds")
+            ax.set_title(f"{kind}: time against m")
+            ax.legend(fontsize="small")
+            report.figures.append(Figure(f"scaling-{kind}", f"{kind}: log-log scaling", _png(fig)))
+            plt.close(fig)
+            report.tables.append(Table(f"Fitted exponents ({kind}): time ~ m^k",
+                                       ["method", "k", "sizes"], fits))
+
+
+def build_report(folder: str | Path) -> tuple[Path, Path]:
+    """(Re)build ``report.md`` and ``report.html`` of a results folder from its store.
+
+    Returns
+    -------
+    (Path, Path)
+        The Markdown and the HTML report.
+    """
+    import jinja2
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    folder = Path(folder)
+    if not (folder / STORE_NAME).is_file():
+        from blabench.errors import BlabenchError
+
+        raise BlabenchError(f"{folder}: no results store ({STORE_NAME}) here")
+    with Store(folder) as store:
+        df = store.frame()
+        env = store.environment()
+    suites = sorted(df["suite"].unique()) if len(df) else ["(empty)"]
+    report = Report(suite=", ".join(suites), cells=len(df),
+                    status_counts=df["status"].value_counts().to_dict() if len(df) else {},
+                    environment=env)
+    if len(df):
+        _scenario_figures(folder, df, report, plt)
+        _claims(df, report)
+        _optimality(df, report)
+        _runtimes(df, report, plt)
+        bad = df[df["status"] != "ok"]
+        report.failures = [[r["instance"], r["kind"], r["method"], r["status"], r["message"]]
+                           for _, r in bad.iterrows()]
+    try:
+        import solvers
+
+        report.availability = [[r.family, r.name, "yes" if r.available else "no",
+                                r.summary if r.available else r.reason]
+                               for r in solvers.available()]
+    except Exception as exc:  # noqa: BLE001 - the report must render without solvers too
+        report.availability = [["?", "?", "no", f"solvers not importable: {exc}"]]
+    env_j2 = jinja2.Environment(loader=jinja2.FileSystemLoader(TEMPLATES),
+                                autoescape=jinja2.select_autoescape(["html"]),
+                                trim_blocks=True, lstrip_blocks=True)
+    fig_dir = folder / "figures"
+    fig_dir.mkdir(exist_ok=True)
+    for f in report.figures:
+        (fig_dir / f"{f.name}.png").write_bytes(f.png)
+    out = []
+    for name in ("report.md", "report.html"):
+        text = env_j2.get_template(name + ".j2").render(r=report)
+        target = folder / name
+        tmp = folder / f".{name}.tmp"
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, target)
+        out.append(target)
+    return out[0], out[1]

@@ -1,0 +1,274 @@
+"""The suite runner: instances × solvers → cells → rows in the results store.
+
+A cell is one (instance, kind, method): ``paths`` times a path method on the
+instance, ``assign`` an assignment method on the instance's reference PCM,
+``simulate`` drives the robots with an assignment method's result.  A cell is
+a pure function of its description (:func:`run_cell`), so it runs the same in
+this process or on a Dask worker; only the client writes the store, one
+transaction per finished cell.  A cell that raises is a ``failed`` row, one that
+overran the suite's timeout a ``timeout`` row, and the run goes on.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import time
+import traceback
+from collections.abc import Callable
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from blabench.store import Store
+from blabench.suite import InstanceSpec, Suite
+
+__all__ = ["Cell", "cells_of", "run_cell", "run_suite", "environment"]
+
+_MAX_LISTED = 60  # longest cost vector / assignment kept in a row's metrics
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One unit of work of a suite."""
+
+    suite: str
+    instance: InstanceSpec
+    kind: str  # "paths" | "assign" | "simulate"
+    method: str
+    repeats: int
+    warmup: int
+    timeout: float
+    reference_paths: str
+    controller: str = "moment"
+
+    @property
+    def label(self) -> str:
+        """The method column of the cell's row."""
+        return f"{self.method}+{self.controller}" if self.kind == "simulate" else self.method
+
+    @property
+    def key(self) -> tuple[str, str, str]:
+        """(instance, kind, method): the cell's identity in the store."""
+        return self.instance.key, self.kind, self.label
+
+
+def cells_of(suite: Suite) -> list[Cell]:
+    """Every cell of a suite, in a stable order."""
+    cells = []
+    for spec in suite.instances:
+        for kind, methods in (("paths", suite.paths), ("assign", suite.assignment)):
+            for ms in methods:
+                cells.append(Cell(suite.name, spec, kind, ms.method, ms.repeats or suite.repeats,
+                                  suite.warmup if ms.warmup is None else ms.warmup,
+                                  suite.timeout, suite.reference_paths))
+        for ms in suite.simulate:
+            for ctrl in suite.controllers:
+                cells.append(Cell(suite.name, spec, "simulate", ms.method, ms.repeats or 1,
+                                  0 if ms.warmup is None else ms.warmup, suite.timeout,
+                                  suite.reference_paths, ctrl.method))
+    return cells
+
+
+def _timed(fn: Callable[[], Any], repeats: int, warmup: int) -> tuple[Any, list[float]]:
+    for _ in range(warmup):
+        fn()
+    times, result = [], None
+    for _ in range(repeats):
+        t = time.perf_counter()
+        result = fn()
+        times.append(time.perf_counter() - t)
+    return result, times
+
+
+def _listed(a) -> list:
+    return np.asarray(a).ravel()[:_MAX_LISTED].tolist()
+
+
+def _paths_cell(cell: Cell, inst) -> tuple[dict, list[float]]:
+    import solvers
+    from blabench.visgraph import visibility_graph
+
+    graph = visibility_graph(inst)
+    solver = solvers.get("paths", cell.method)
+    pc, times = _timed(lambda: solver.run(inst, graph), cell.repeats, cell.warmup)
+    ref = solvers.path_costs(inst, cell.reference_paths, graph=graph).lengths
+    err = np.abs(pc.lengths - ref)
+    return {"m": inst.m, "n": inst.n_vertices, "visibility_s": graph.build_s,
+            "prepare_s": pc.prepare_s, "search_s": pc.search_s,
+            "max_abs_error": float(err.max()), "wrong_entries": int((err > 1e-9).sum()),
+            "entries": int(err.size), "pcm_max": float(pc.lengths.max())}, times
+
+
+def _assign_cell(cell: Cell, inst) -> tuple[dict, list[float]]:
+    import solvers
+    from blabench.validate import check_certificate
+
+    pcm = solvers.path_costs(inst, cell.reference_paths).lengths
+    a, times = _timed(lambda: solvers.assign(pcm, cell.method), cell.repeats, cell.warmup)
+    return {"m": inst.m, "n": inst.n_vertices, "max_cost": a.max_cost, "sum_cost": a.sum_cost,
+            "sorted_costs": _listed(a.sorted_costs), "status": a.status,
+            "certified": bool(a.certificate is not None and check_certificate(pcm, a)),
+            "solve_s": a.seconds, "task_of": _listed(a.task_of), "info": {
+                k: v for k, v in a.info.items() if isinstance(v, int | float | str)}}, times
+
+
+def _simulate_cell(cell: Cell, inst) -> tuple[dict, list[float]]:
+    import solvers
+    from blabench.validate import motion_problems
+
+    pc = solvers.path_costs(inst, cell.reference_paths)
+    a = solvers.assign(pc.lengths, cell.method)
+    sim, times = _timed(lambda: solvers.drive(inst, a, pc, cell.controller), cell.repeats,
+                        cell.warmup)
+    problems = motion_problems(inst, sim)
+    arrived = sim.arrival_step >= 0
+    return {"m": inst.m, "n": inst.n_vertices, "status": sim.status, "steps": sim.steps,
+            "stalled": len(sim.stalled), "stall_reasons": sorted(set(sim.stalled.values())),
+            "violations": len(problems), "first_violation": problems[0] if problems else "",
+            "min_clearance": sim.min_clearance,
+            "max_heading_error": float(np.nanmax(sim.heading_error)) if arrived.any() else None,
+            "travelled_sum": float(sim.travelled.sum()), "planned_sum": float(sim.planned.sum()),
+            "travelled_max": float(sim.travelled.max()), "planned_max": float(sim.planned.max()),
+            "detour_max": float(sim.detour[arrived].max()) if arrived.any() else None,
+            "shortened": sim.shortened, "waits": sim.waits, "holds": sim.holds,
+            "task_of": _listed(sim.task_of), "poses": sim.poses.tolist()
+            if sim.poses.size <= 400_000 else None}, times
+
+
+_KINDS = {"paths": _paths_cell, "assign": _assign_cell, "simulate": _simulate_cell}
+
+
+def run_cell(cell: Cell) -> dict[str, Any]:
+    """Run one cell and return its row; never raises (a failure is a ``failed`` row)."""
+    row = {"suite": cell.suite, "instance": cell.instance.key, "kind": cell.kind,
+           "method": cell.label, "repeats": cell.repeats, "median_s": None, "spread_s": None,
+           "metrics": {}, "message": ""}
+    try:
+        inst = cell.instance.load()
+        metrics, times = _KINDS[cell.kind](cell, inst)
+        q1, med, q3 = np.percentile(times, [25, 50, 75])
+        row.update(metrics=metrics, median_s=float(med), spread_s=float(q3 - q1),
+                   status="ok")
+        if med > cell.timeout:
+            row.update(status="timeout",
+                       message=f"median {med:.3g} s exceeds the suite's timeout {cell.timeout} s")
+    except Exception as exc:  # noqa: BLE001 - one bad cell must not end the suite
+        last = traceback.extract_tb(exc.__traceback__)[-1]
+        row.update(status="failed", message=f"{type(exc).__name__}: {exc} "
+                                            f"({Path(last.filename).name}:{last.lineno})")
+    row["finished_at"] = datetime.now(UTC).isoformat(timespec="seconds")
+    return row
+
+
+def environment() -> list[tuple[str, str]]:
+    """Package versions and machine facts, recorded with every run."""
+    items = [("python", platform.python_version()), ("platform", platform.platform()),
+             ("cpus", str(os.cpu_count())), ("recorded_at", datetime.now(UTC).isoformat())]
+    for pkg in ("blabench", "numpy", "scipy", "shapely", "networkx", "numba", "ortools",
+                "cvxpy", "highspy", "pandas", "dask", "distributed", "lap",
+                "extremitypathfinder", "pyvisgraph", "pyrvo"):
+        try:
+            items.append((pkg, metadata.version(pkg)))
+        except metadata.PackageNotFoundError:
+            items.append((pkg, "not installed"))
+    return items
+
+
+def _keep_instances(suite: Suite, folder: Path) -> None:
+    """Save every instance of the suite beside the store, so reports need nothing else."""
+    from blabench.instance import save_instance
+
+    idir = folder / "instances"
+    idir.mkdir(parents=True, exist_ok=True)
+    for spec in suite.instances:
+        target = idir / f"{spec.key}.json"
+        if not target.exists():
+            save_instance(spec.load(), target)
+
+
+def _save_trajectory(folder: Path, row: dict) -> None:
+    poses = row["metrics"].pop("poses", None)
+    if poses is None:
+        return
+    tdir = folder / "trajectories"
+    tdir.mkdir(exist_ok=True)
+    target = tdir / f"{row['instance']}__{row['method']}.npz"
+    tmp = tdir / f".{target.stem}.tmp.npz"
+    np.savez_compressed(tmp, poses=np.asarray(poses), task_of=np.asarray(
+        row["metrics"]["task_of"]))
+    os.replace(tmp, target)
+
+
+def run_suite(suite: Suite, out: str | Path, *, jobs: int | None = None,
+              scheduler: str | None = None, force: bool = False,
+              on_row: Callable[[dict], None] | None = None) -> dict[str, int]:
+    """Run every cell of a suite not already in the store of ``out``.
+
+    Parameters
+    ----------
+    jobs : int, optional
+        Run on a local Dask cluster of this many single-threaded worker processes.
+    scheduler : str, optional
+        Run on an existing Dask distributed cluster (``tcp://host:8786``).
+    force : bool
+        Forget the suite's finished cells and run them all again.
+    on_row : callable, optional
+        Called with each finished row (the CLI's progress bar).
+
+    Returns
+    -------
+    dict
+        Counts: ``total``, ``skipped`` (already done), ``ok``, ``failed``, ``timeout``.
+    """
+    out = Path(out)
+    counts = {"total": 0, "skipped": 0, "ok": 0, "failed": 0, "timeout": 0}
+    with Store(out) as store:
+        if force:
+            store.forget(suite.name)
+        store.set_environment(environment())
+        _keep_instances(suite, out)
+        cells = cells_of(suite)
+        done = store.done(suite.name)
+        todo = [c for c in cells if c.key not in done]
+        counts.update(total=len(cells), skipped=len(cells) - len(todo))
+
+        def finish(row):
+            _save_trajectory(out, row)
+            store.write(row)
+            counts[row["status"]] += 1
+            if on_row is not None:
+                on_row(row)
+
+        if not todo:
+            return counts
+        if jobs is None and scheduler is None:
+            for cell in todo:
+                finish(run_cell(cell))
+            return counts
+        from dask.distributed import Client, LocalCluster, as_completed
+
+        cluster = None
+        if scheduler is None:
+            cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
+                                   dashboard_address=None)
+        with Client(cluster if cluster is not None else scheduler) as client:
+            futures = {client.submit(run_cell, c, pure=False): c for c in todo}
+            for fut in as_completed(futures):
+                try:
+                    row = fut.result()
+                except Exception as exc:  # noqa: BLE001 - a lost worker fails its cell only
+                    cell = futures[fut]
+                    row = {"suite": cell.suite, "instance": cell.instance.key,
+                           "kind": cell.kind, "method": cell.label, "repeats": cell.repeats,
+                           "median_s": None, "spread_s": None, "metrics": {},
+                           "status": "failed", "message": f"worker: {type(exc).__name__}: {exc}",
+                           "finished_at": datetime.now(UTC).isoformat(timespec="seconds")}
+                finish(row)
+        if cluster is not None:
+            cluster.close()
+    return counts
