@@ -333,7 +333,8 @@ def run_cmd(
     if not no_report:
         build_report(out)
     console.print(f"{spec.name}: {counts['total']} cells, {counts['skipped']} already done, "
-                  f"{counts['ok']} ok, {counts['failed']} failed, {counts['timeout']} timed out"
+                  f"{counts['ok']} ok, {counts['failed']} failed, {counts['timeout']} timed out, "
+                  f"{counts['unavailable']} unavailable"
                   f" -> {out}", highlight=False)
 
 

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from blabench.errors import SolverUnavailableError
 from blabench.store import Store
 from blabench.suite import InstanceSpec, Suite
 
@@ -157,6 +158,8 @@ def run_cell(cell: Cell) -> dict[str, Any]:
         if med > cell.timeout:
             row.update(status="timeout",
                        message=f"median {med:.3g} s exceeds the suite's timeout {cell.timeout} s")
+    except SolverUnavailableError as exc:
+        row.update(status="unavailable", message=str(exc))
     except Exception as exc:  # noqa: BLE001 - one bad cell must not end the suite
         last = traceback.extract_tb(exc.__traceback__)[-1]
         row.update(status="failed", message=f"{type(exc).__name__}: {exc} "
@@ -223,10 +226,11 @@ def run_suite(suite: Suite, out: str | Path, *, jobs: int | None = None,
     Returns
     -------
     dict
-        Counts: ``total``, ``skipped`` (already done), ``ok``, ``failed``, ``timeout``.
+        Counts: ``total``, ``skipped`` (already done), ``ok``, ``failed``, ``timeout``,
+        ``unavailable`` (a solver whose optional package is not installed here).
     """
     out = Path(out)
-    counts = {"total": 0, "skipped": 0, "ok": 0, "failed": 0, "timeout": 0}
+    counts = {"total": 0, "skipped": 0, "ok": 0, "failed": 0, "timeout": 0, "unavailable": 0}
     with Store(out) as store:
         if force:
             store.forget(suite.name)

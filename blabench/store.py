@@ -8,7 +8,7 @@ Schema (``results.sqlite``)::
     environment(key PRIMARY KEY, value)
 
 ``kind`` is ``paths``, ``assign`` or ``simulate``; ``status`` is ``ok``,
-``failed`` or ``timeout``; ``spread_s`` is the interquartile range of the timed
+``failed``, ``timeout`` or ``unavailable``; ``spread_s`` is the interquartile range of the timed
 repeats; ``metrics`` is a JSON object of what the cell measured (costs, errors
 against the reference, steps, clearances...).  Each finished cell is written in
 its own transaction, so a killed run keeps every cell it finished, and a rerun
