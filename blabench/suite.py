@@ -123,14 +123,8 @@ def _methods(path: Path, key: str, value: Any) -> tuple[MethodSpec, ...]:
             raise _fail(path, f"solvers.{key}[{k}] must be a method string or "
                               f"{{method = ..., repeats = ...}}, got {item!r}")
         try:
-            name, _ = solvers.parse_method(spec.method)
-            known = {r.name for r in solvers.available(_FAMILY[key])}
-            if name not in known:
-                raise _fail(path, f"solvers.{key}[{k}]: unknown {_FAMILY[key]} method "
-                                  f"{spec.method!r} (known: {', '.join(sorted(known))})")
+            solvers.registry.solver_class(_FAMILY[key], spec.method)
         except BlabenchError as exc:
-            if isinstance(exc, InvalidSuiteError):
-                raise
             raise _fail(path, f"solvers.{key}[{k}]: {exc}") from None
         out.append(spec)
     return tuple(out)

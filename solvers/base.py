@@ -38,31 +38,42 @@ class Solver:
     summary: ClassVar[str] = ""
 
     def __init__(self, **params: Any) -> None:
+        self.params = self.check_params(params)
+        reason = self.unavailable_reason()
+        if reason:
+            raise SolverUnavailableError(f"method {self.name!r} cannot run here: {reason}")
+
+    @classmethod
+    def check_params(cls, params: dict[str, Any]) -> dict[str, Any]:
+        """Check parameters against the grid; return all of them, defaults filled in.
+
+        Raises
+        ------
+        UnknownMethodError
+            On an unknown parameter or a value outside the grid.
+        """
         for key, value in params.items():
-            if key not in self.parameters:
+            if key not in cls.parameters:
                 raise UnknownMethodError(
-                    f"{self.name!r} has no parameter {key!r} "
-                    f"(parameters: {', '.join(self.parameters) or 'none'})",
+                    f"{cls.name!r} has no parameter {key!r} "
+                    f"(parameters: {', '.join(cls.parameters) or 'none'})",
                     field="method", value=key,
                 )
-            grid = self.parameters[key]
+            grid = cls.parameters[key]
             if all(isinstance(g, int | float) and not isinstance(g, bool) for g in grid):
                 # A numeric parameter (e.g. a time limit) takes any positive number.
                 if isinstance(value, bool) or not isinstance(value, int | float) or value <= 0:
                     raise UnknownMethodError(
-                        f"{self.name}[{key}] must be a positive number, got {value!r}",
+                        f"{cls.name}[{key}] must be a positive number, got {value!r}",
                         field="method", value=value,
                     )
             elif value not in grid:
                 raise UnknownMethodError(
-                    f"{self.name}[{key}] must be one of "
-                    f"{', '.join(map(str, self.parameters[key]))}, got {value!r}",
+                    f"{cls.name}[{key}] must be one of "
+                    f"{', '.join(map(str, grid))}, got {value!r}",
                     field="method", value=value,
                 )
-        self.params = {k: params.get(k, grid[0]) for k, grid in self.parameters.items()}
-        reason = self.unavailable_reason()
-        if reason:
-            raise SolverUnavailableError(f"method {self.name!r} cannot run here: {reason}")
+        return {k: params.get(k, grid[0]) for k, grid in cls.parameters.items()}
 
     @property
     def method(self) -> str:

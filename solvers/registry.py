@@ -17,7 +17,8 @@ from typing import Any
 from blabench.errors import UnknownMethodError
 from solvers.base import Solver
 
-__all__ = ["MethodInfo", "register", "parse_method", "get", "available", "ENTRY_POINT_GROUP"]
+__all__ = ["MethodInfo", "register", "parse_method", "get", "solver_class", "available",
+           "ENTRY_POINT_GROUP"]
 
 ENTRY_POINT_GROUP = "blabench.solvers"
 FAMILIES = ("paths", "assignment", "motion")
@@ -97,6 +98,26 @@ def parse_method(text: str) -> tuple[str, dict[str, Any]]:
     return name, params
 
 
+def solver_class(family: str, method: str) -> type[Solver]:
+    """The solver class of a method string, its parameters checked (no availability check).
+
+    Raises
+    ------
+    UnknownMethodError
+        If no solver of the family has that name or parameter.
+    """
+    _load_plugins()
+    name, params = parse_method(method)
+    try:
+        cls = _REGISTRY[family][name]
+    except KeyError:
+        known = ", ".join(sorted(_REGISTRY.get(family, {})))
+        raise UnknownMethodError(f"unknown {family} method {name!r} (known: {known})",
+                                 field="method", value=method) from None
+    cls.check_params(params)
+    return cls
+
+
 def get(family: str, method: str) -> Solver:
     """A ready solver instance for a method string.
 
@@ -107,15 +128,8 @@ def get(family: str, method: str) -> Solver:
     SolverUnavailableError
         If the solver exists but cannot run here (a missing optional package).
     """
-    _load_plugins()
-    name, params = parse_method(method)
-    try:
-        cls = _REGISTRY[family][name]
-    except KeyError:
-        known = ", ".join(sorted(_REGISTRY.get(family, {})))
-        raise UnknownMethodError(f"unknown {family} method {name!r} (known: {known})",
-                                 field="method", value=method) from None
-    return cls(**params)
+    cls = solver_class(family, method)
+    return cls(**parse_method(method)[1])
 
 
 def available(family: str | None = None) -> list[MethodInfo]:

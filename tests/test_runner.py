@@ -1,0 +1,220 @@
+"""The suite runner end to end: store, exports, reports, resume after SIGKILL, failures, Dask."""
+
+import base64
+import json
+import os
+import re
+import shutil
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import solvers
+from blabench.cli import main
+from blabench.runner import cells_of, run_suite
+from blabench.suite import InvalidSuiteError, load_suite
+from solvers import registry
+from solvers.assignment.base import AssignmentSolver
+
+TINY = """
+name = "tiny"
+repeats = 1
+warmup = 0
+timeout = 60
+[[instances]]
+generate = {{ shape = "hook", robots = 5, seed = 1 }}
+[[instances]]
+generate = {{ shape = "comb", robots = 4, seed = 2, layout = "side" }}
+[solvers]
+paths = ["two-direction", "csgraph-dijkstra"]
+assignment = [{assignment}]
+simulate = ["linear", "bottleneck-linear"]
+"""
+
+
+def write_suite(tmp_path, assignment='"linear", "bottleneck-linear"', name="tiny.toml",
+                text=None):
+    path = tmp_path / name
+    path.write_text(text or TINY.format(assignment=assignment))
+    return path
+
+
+def test_end_to_end_through_the_cli(tmp_path, capsys):
+    suite = write_suite(tmp_path)
+    out = tmp_path / "out"
+    assert main(["run", "--suite", str(suite), "--out", str(out)]) == 0
+    for name in ("results.sqlite", "results.parquet", "results.csv", "report.md", "report.html"):
+        assert (out / name).is_file(), name
+    cells = len(cells_of(load_suite(suite)))
+    df = pd.read_parquet(out / "results.parquet")
+    assert len(df) == cells == len(pd.read_csv(out / "results.csv"))
+    assert set(df["status"]) == {"ok"}
+    md = (out / "report.md").read_text()
+    assert "The paper's claims, measured" in md and "Scenario hook-m5-s1" in md
+    html = (out / "report.html").read_text()
+    images = re.findall(r'<img src="data:image/png;base64,([^"]+)"', html)
+    assert len(images) >= 2  # the GL/BT trajectories of both scenarios
+    for img in images:
+        assert base64.b64decode(img)[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "src=\"http" not in html  # self-contained
+    assert main(["run", "--suite", str(suite), "--out", str(out)]) == 0  # resumes
+    assert f"{cells} already done" in capsys.readouterr().out
+    assert main(["report", str(out)]) == 0
+
+
+@pytest.mark.skipif(shutil.which("chromium") is None,
+                    reason="Debian's chromium is not installed (.ci/run installs it)")
+def test_report_opens_in_headless_chromium(tmp_path):
+    suite = write_suite(tmp_path)
+    out = tmp_path / "out"
+    assert main(["run", "--suite", str(suite), "--out", str(out)]) == 0
+    shot = tmp_path / "shot.png"
+    flags = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+             "--disable-component-update", "--disable-sync", "--no-first-run",
+             f"--user-data-dir={tmp_path / 'profile'}"]
+    dom = subprocess.run(["chromium", *flags, "--dump-dom", (out / "report.html").as_uri()],
+                         capture_output=True, text=True, timeout=120).stdout
+    assert dom.count("<img") >= 2 and "The paper's claims" in dom
+    subprocess.run(["chromium", *flags, f"--screenshot={shot}", "--window-size=1200,1600",
+                    (out / "report.html").as_uri()], capture_output=True, timeout=120)
+    import matplotlib.image as mpimg
+
+    pixels = mpimg.imread(shot)
+    assert pixels.std() > 0.05  # not a blank page
+
+
+def test_sigkill_then_resume_loses_and_duplicates_nothing(tmp_path):
+    suite = write_suite(tmp_path, text=TINY.format(assignment='"linear", "bottleneck-linear"')
+                        .replace("repeats = 1", "repeats = 5"))
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "blabench.cli", "run", "--suite", str(suite), "--out", str(out),
+           "--no-report"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    db = out / "results.sqlite"
+    deadline = time.time() + 120
+    before = []
+    while time.time() < deadline:
+        if db.exists():
+            try:
+                with sqlite3.connect(db) as con:
+                    before = con.execute("SELECT instance, kind, method, finished_at FROM cells"
+                                         ).fetchall()
+            except sqlite3.OperationalError:
+                before = []
+            if len(before) >= 3:
+                break
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    total = len(cells_of(load_suite(suite)))
+    assert 3 <= len(before) < total, "the run was not killed mid-suite"
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    with sqlite3.connect(db) as con:
+        after = con.execute("SELECT instance, kind, method, finished_at FROM cells").fetchall()
+    keys = [r[:3] for r in after]
+    assert len(keys) == len(set(keys)) == total
+    assert set(before) <= set(after)  # finished cells kept, not redone
+
+
+class _Raises(AssignmentSolver):
+    name = "test-raises"
+
+    def solve(self):
+        raise RuntimeError("boom")
+
+
+class _Slow(AssignmentSolver):
+    name = "test-slow"
+
+    def solve(self):
+        time.sleep(0.3)
+        return np.arange(len(self.cost)), "optimal", {}
+
+
+@pytest.fixture
+def broken_solvers(monkeypatch):
+    monkeypatch.setattr(registry, "_REGISTRY", {f: dict(v) for f, v in
+                                                registry._REGISTRY.items()})
+    registry.register(_Raises)
+    registry.register(_Slow)
+
+
+def test_failing_and_slow_cells_are_recorded_and_the_suite_completes(tmp_path, broken_solvers):
+    text = TINY.format(assignment='"test-raises", "test-slow", "linear"').replace(
+        "timeout = 60", "timeout = 0.1")
+    suite = load_suite(write_suite(tmp_path, text=text))
+    counts = run_suite(suite, tmp_path / "out")
+    df = pd.read_sql_query("SELECT * FROM cells", sqlite3.connect(tmp_path / "out" /
+                                                                 "results.sqlite"))
+    assert len(df) == counts["total"] == len(cells_of(suite))
+    raised = df[df["method"] == "test-raises"]
+    assert set(raised["status"]) == {"failed"} and raised["message"].str.contains("boom").all()
+    assert set(df[df["method"] == "test-slow"]["status"]) == {"timeout"}
+    assert counts["failed"] == 2 and counts["timeout"] == 2
+
+
+def _comparable(folder):
+    df = pd.read_parquet(folder / "results.parquet")
+    timing = {"solve_s", "search_s", "visibility_s", "prepare_s"}
+    df["metrics"] = df["metrics"].map(lambda s: {k: v for k, v in json.loads(s).items()
+                                                 if k not in timing})
+    return df.sort_values(["instance", "kind", "method"])[
+        ["instance", "kind", "method", "status", "metrics"]].reset_index(drop=True)
+
+
+def test_dask_jobs_give_the_same_results_as_serial(tmp_path):
+    suite = write_suite(tmp_path)
+    a, b = tmp_path / "serial", tmp_path / "dask"
+    assert main(["run", "--suite", str(suite), "--out", str(a), "--no-report"]) == 0
+    assert main(["run", "--suite", str(suite), "--out", str(b), "--no-report", "--jobs", "2"]
+                ) == 0
+    pd.testing.assert_frame_equal(_comparable(a), _comparable(b))
+
+
+@pytest.mark.parametrize(
+    ("change", "phrase"),
+    [
+        (lambda t: t.replace('"two-direction"', '"two-directions"'), "unknown paths method"),
+        (lambda t: t.replace("repeats = 1", "repeat = 1"), "unknown key 'repeat'"),
+        (lambda t: t.replace('paths = [', 'pathz = ['), "unknown key solvers.pathz"),
+        (lambda t: t + '[[instances]]\nfile = "missing.json"\n', "no such instance file"),
+        (lambda t: t.replace("[solvers]", "[solvers"), "not valid TOML"),
+        (lambda t: t.replace('"linear", "bottleneck-linear"]\nsimulate',
+                             '"linear[backend=foo]"]\nsimulate'), "must be one of"),
+    ],
+)
+def test_bad_suite_file_exits_2(tmp_path, capsys, change, phrase):
+    text = change(TINY.format(assignment='"linear", "bottleneck-linear"'))
+    if "missing.json" in text:  # an instance table must come before [solvers]
+        head, _, tail = text.partition("[solvers]")
+        text = head + '[[instances]]\nfile = "missing.json"\n[solvers]' + tail.replace(
+            '[[instances]]\nfile = "missing.json"\n', "")
+    suite = write_suite(tmp_path, text=text)
+    with pytest.raises(InvalidSuiteError, match=re.escape(phrase) if "[" in phrase else phrase):
+        load_suite(suite)
+    out = tmp_path / "out"
+    assert main(["run", "--suite", str(suite), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1 and phrase.split()[0] in err
+    assert not out.exists()
+
+
+def test_unknown_suite_name(capsys):
+    assert main(["run", "--suite", "no-such-suite"]) == 2
+    assert "no suite 'no-such-suite'" in capsys.readouterr().err
+
+
+def test_shipped_suites_load():
+    for name in ("paper", "scale", "stress", "peers"):
+        suite = load_suite(name)
+        assert suite.instances and cells_of(suite)
+    paper = load_suite("paper")
+    assert len(paper.instances) == 9
+    assert {s.method for s in paper.simulate} == {"linear", "bottleneck-linear"}
+    assert solvers  # the registry is importable beside the suites
