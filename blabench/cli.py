@@ -340,16 +340,73 @@ def run_cmd(
 
 @app.command("report")
 def report_cmd(
-    folder: Annotated[Path, typer.Argument(help="A results folder of blabench run.")],
+    folder: Annotated[
+        Path | None, typer.Argument(help="A results folder of blabench run.")
+    ] = None,
+    benchmarks: Annotated[
+        Path | None, typer.Option("--benchmarks", help="Render the history of saved "
+                                  "pytest-benchmark runs in this folder instead.")
+    ] = None,
 ) -> None:
-    """Rebuild report.md and report.html of a results folder from its store."""
-    from blabench.report import build_report
+    """Rebuild report.md and report.html of a results folder from its store.
+
+    With --benchmarks .benchmarks/: benchmarks.md and benchmarks.html, a trend plot per
+    benchmark group across the saved runs and the latest run against the previous one.
+    """
+    from blabench.report import build_benchmark_report, build_report
     from blabench.store import Store
 
-    md, html = build_report(folder)
-    with Store(folder) as store:
-        store.export()
+    if (folder is None) == (benchmarks is None):
+        raise UsageFailure("give a results folder or --benchmarks FOLDER (one of them)")
+    if benchmarks is not None:
+        if not benchmarks.is_dir():
+            raise UsageFailure(f"--benchmarks {str(benchmarks)!r} is not a folder")
+        md, html = build_benchmark_report(benchmarks)
+    else:
+        if not folder.is_dir():
+            raise UsageFailure(f"{str(folder)!r} is not a folder")
+        md, html = build_report(folder)
+        with Store(folder) as store:
+            store.export()
     console.print(f"wrote {md} and {html}", highlight=False)
+
+
+@app.command("bench-check")
+def bench_check_cmd(
+    update: Annotated[bool, typer.Option("--update", help="Rewrite the baseline with this "
+                                         "run's ratios.")] = False,
+    tolerance: Annotated[float, typer.Option("--tolerance", min=0.0, help="Allowed growth of "
+                                             "a ratio over its baseline (1.0 = twice).")] = 1.0,
+    repeats: Annotated[int, typer.Option("--repeats", min=1, help="Timed repeats per "
+                                         "method.")] = 5,
+    baseline: Annotated[
+        Path | None, typer.Option("--baseline", help="Baseline JSON file.")
+    ] = None,
+) -> None:
+    """Same-run speed ratios of the key method pairs against a committed baseline.
+
+    Exit 0 when no ratio grew beyond the tolerance, 1 on a regression.
+    """
+    from blabench import benchcheck
+
+    path = baseline or benchcheck.BASELINE
+    measured = benchcheck.measure(repeats=repeats)
+    base = benchcheck.load_baseline(path)
+    for name, m in measured.items():
+        ref = base.get(name)
+        console.print(f"{name:32s} ratio {m['ratio']:8.3g}   baseline "
+                      f"{ref if ref is not None else '–':>8}   ({m['slow_s']:.4g} s / "
+                      f"{m['fast_s']:.4g} s)", highlight=False)
+    if update:
+        benchcheck.save_baseline(measured, path)
+        console.print(f"baseline written: {path}", highlight=False)
+        return
+    problems = benchcheck.check(measured, base, tolerance)
+    if problems:
+        for p in problems:
+            sys.stderr.write(f"regression: {p}\n")
+        raise typer.Exit(1)
+    console.print("no regression", highlight=False)
 
 
 @app.command("solvers")
