@@ -315,7 +315,8 @@ def run_cmd(
     total = len(cells_of(spec))
     failed = [0]
     columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-               TextColumn("failed {task.fields[failed]}"), TimeElapsedColumn())
+               TextColumn("failed {task.fields[failed]}, remaining {task.remaining:.0f}"),
+               TimeElapsedColumn())
     with Progress(*columns, console=Console(stderr=True), transient=False) as progress:
         task = progress.add_task(spec.name, total=total, failed=0)
 

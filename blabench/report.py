@@ -147,8 +147,7 @@ class _SimView:
 
     @property
     def stalled(self) -> dict:
-        # which robots stalled is not kept; mark the ones off their task-points
-        return {}
+        return dict.fromkeys(self.metrics.get("stalled_robots", []), "stalled")
 
     @property
     def status(self) -> str:
@@ -168,13 +167,15 @@ def _claims(df, report: Report) -> None:
         viol = sum(m["violations"] for m in ms)
         min_clear = min(m["min_clearance"] for m in ms)
         reasons = sorted({r for m in ms for r in m["stall_reasons"]})
+        holds = sum(m["holds"] for m in ms)
         ok = formed == len(ms) and viol == 0
         report.claims.append(Claim(
             "Every formation is achieved safely (no collision, no deadlock or livelock).",
             "holds" if ok else "does not hold",
             f"{formed} of {len(ms)} runs formed; {viol} safety violations found by the swept "
             f"check; smallest clearance {min_clear:.3g}"
-            + (f"; stalls: {', '.join(reasons)}" if reasons else "")))
+            + (f"; stalls: {', '.join(reasons)}" if reasons else "")
+            + f"; robots held back for a deeper task-point (pocket order): {holds} robot-steps"))
         errs = [m["max_heading_error"] for m in ms if m["max_heading_error"] is not None]
         delta = 0.0349066
         report.claims.append(Claim(

@@ -130,6 +130,7 @@ def _simulate_cell(cell: Cell, inst) -> tuple[dict, list[float]]:
     arrived = sim.arrival_step >= 0
     return {"m": inst.m, "n": inst.n_vertices, "status": sim.status, "steps": sim.steps,
             "stalled": len(sim.stalled), "stall_reasons": sorted(set(sim.stalled.values())),
+            "stalled_robots": sorted(sim.stalled),
             "violations": len(problems), "first_violation": problems[0] if problems else "",
             "min_clearance": sim.min_clearance,
             "max_heading_error": float(np.nanmax(sim.heading_error)) if arrived.any() else None,
