@@ -330,7 +330,13 @@ def simulate(instance: Instance, assignment: Assignment, path_costs: PathCosts, 
             own_best_at[stuck] = step + int(opt["escape_distance"] / p.SR) + 3
             escapes += int(stuck.sum())
         escaping = active & (step < escape_until)
-        target = np.where(escaping[:, None], escape_at, wp[cur])
+        # A robot held back for a deeper task-point goes back to, and waits at, the
+        # waypoint before its approach (outside the pocket); without one it waits.
+        held = active & np.array([any(not arrived[a] for a in waiting_for[r])
+                                  for r in range(m)])
+        hold_at = np.where(last - first >= 2, last - 2, -1)
+        route = np.where(held & (hold_at >= 0), np.minimum(cur, hold_at), cur)
+        target = np.where(escaping[:, None], escape_at, wp[route])
         to_target = target - pos
         dist_target = np.linalg.norm(to_target, axis=1)
         attract = opt["k_attract"] * to_target / np.maximum(dist_target, 1e-12)[:, None]
@@ -367,10 +373,10 @@ def simulate(instance: Instance, assignment: Assignment, path_costs: PathCosts, 
             np.add.at(vec, i, side[:, None] * right - sep[:, None] * u)
             np.add.at(vec, j, sep[:, None] * u)
         desired = np.arctan2(vec[:, 1], vec[:, 0])
-        held = np.array([any(not arrived[a] for a in waiting_for[r]) for r in range(m)])
-        near_goal = np.linalg.norm(goal - pos, axis=1) <= p.DS + 2 * p.DR
-        moving = active & ~(held & near_goal)
-        holds += int((active & held & near_goal).sum())
+        parked = held & ~escaping & ((hold_at < 0) | (
+            np.linalg.norm(wp[np.maximum(hold_at, 0)] - pos, axis=1) <= p.SR))
+        moving = active & ~parked
+        holds += int(held.sum())
         order = np.argsort(rank).astype(np.int64)
         ptr, nbr, _ = _neighbour_csr(tree, m, reach)
         move, code = safety_filter(pos, desired, goal, active & ~held, moving, order, ptr, nbr,

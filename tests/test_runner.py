@@ -218,3 +218,12 @@ def test_shipped_suites_load():
     assert len(paper.instances) == 9
     assert {s.method for s in paper.simulate} == {"linear", "bottleneck-linear"}
     assert solvers  # the registry is importable beside the suites
+
+
+def test_existing_dask_scheduler(tmp_path):
+    from dask.distributed import LocalCluster
+
+    suite = load_suite(write_suite(tmp_path))
+    with LocalCluster(n_workers=1, threads_per_worker=1, dashboard_address=None) as cluster:
+        counts = run_suite(suite, tmp_path / "out", scheduler=cluster.scheduler_address)
+    assert counts["ok"] == counts["total"] == len(cells_of(suite))
