@@ -44,8 +44,8 @@ def test_invariants_on_200_random_instances(chunk):
     assert formed >= 0.6 * len(cases)
 
 
-PAPER_KIND = [(shape, m) for shape in ("convex", "star", "hook", "cross", "random")
-              for m in (23, 32, 43)]
+# The paper's kind: robots all round an object, m = 23, 32 and 43 (its Figs. 3-5); every shape.
+PAPER_KIND = [(shape, m) for shape in SHAPES for m in (23, 32, 43)]
 
 
 @pytest.mark.parametrize(("shape", "m"), PAPER_KIND)
