@@ -46,6 +46,7 @@ class Cell:
     timeout: float
     reference_paths: str
     controller: str = "moment"
+    folder: str = ""  # the output folder: its saved instances and reference PCMs are reused
 
     @property
     def label(self) -> str:
@@ -58,7 +59,7 @@ class Cell:
         return self.instance.key, self.kind, self.label
 
 
-def cells_of(suite: Suite) -> list[Cell]:
+def cells_of(suite: Suite, folder: str | Path = "") -> list[Cell]:
     """Every cell of a suite, in a stable order."""
     cells = []
     for spec in suite.instances:
@@ -66,12 +67,12 @@ def cells_of(suite: Suite) -> list[Cell]:
             for ms in methods:
                 cells.append(Cell(suite.name, spec, kind, ms.method, ms.repeats or suite.repeats,
                                   suite.warmup if ms.warmup is None else ms.warmup,
-                                  suite.timeout, suite.reference_paths))
+                                  suite.timeout, suite.reference_paths, folder=str(folder)))
         for ms in suite.simulate:
             for ctrl in suite.controllers:
                 cells.append(Cell(suite.name, spec, "simulate", ms.method, ms.repeats or 1,
                                   0 if ms.warmup is None else ms.warmup, suite.timeout,
-                                  suite.reference_paths, ctrl.method))
+                                  suite.reference_paths, ctrl.method, str(folder)))
     return cells
 
 
@@ -105,11 +106,36 @@ def _paths_cell(cell: Cell, inst) -> tuple[dict, list[float]]:
             "entries": int(err.size), "pcm_max": float(pc.lengths.max())}, times
 
 
+def _reference_pcm(cell: Cell, inst) -> np.ndarray:
+    """The reference PCM of the cell's instance, computed once per output folder."""
+    import solvers
+
+    if not cell.folder:
+        return solvers.path_costs(inst, cell.reference_paths).lengths
+    cache = Path(cell.folder) / "pcm" / f"{cell.instance.key}__{cell.reference_paths}.npy"
+    if cache.is_file():
+        return np.load(cache)
+    pcm = solvers.path_costs(inst, cell.reference_paths).lengths
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    tmp = cache.with_name(f".{cache.stem}.{os.getpid()}.tmp.npy")
+    np.save(tmp, pcm)
+    os.replace(tmp, cache)
+    return pcm
+
+
+def _load(cell: Cell):
+    """The cell's instance: the copy saved in the output folder, else made from its spec."""
+    from blabench.instance import load_instance
+
+    saved = Path(cell.folder) / "instances" / f"{cell.instance.key}.json"
+    return load_instance(saved) if cell.folder and saved.is_file() else cell.instance.load()
+
+
 def _assign_cell(cell: Cell, inst) -> tuple[dict, list[float]]:
     import solvers
     from blabench.validate import check_certificate
 
-    pcm = solvers.path_costs(inst, cell.reference_paths).lengths
+    pcm = _reference_pcm(cell, inst)
     a, times = _timed(lambda: solvers.assign(pcm, cell.method), cell.repeats, cell.warmup)
     return {"m": inst.m, "n": inst.n_vertices, "max_cost": a.max_cost, "sum_cost": a.sum_cost,
             "sorted_costs": _listed(a.sorted_costs), "status": a.status,
@@ -151,7 +177,7 @@ def run_cell(cell: Cell) -> dict[str, Any]:
            "method": cell.label, "repeats": cell.repeats, "median_s": None, "spread_s": None,
            "metrics": {}, "message": ""}
     try:
-        inst = cell.instance.load()
+        inst = _load(cell)
         metrics, times = _KINDS[cell.kind](cell, inst)
         q1, med, q3 = np.percentile(times, [25, 50, 75])
         row.update(metrics=metrics, median_s=float(med), spread_s=float(q3 - q1),
@@ -181,6 +207,12 @@ def environment() -> list[tuple[str, str]]:
         except metadata.PackageNotFoundError:
             items.append((pkg, "not installed"))
     return items
+
+
+def _size(cell: Cell) -> int:
+    """A rough cost of a cell for scheduling: m, from the generator arguments or the file."""
+    g = cell.instance.generate or {}
+    return int(g.get("robots", 50)) * int(g.get("vertices", 50))
 
 
 def _keep_instances(suite: Suite, folder: Path) -> None:
@@ -237,7 +269,7 @@ def run_suite(suite: Suite, out: str | Path, *, jobs: int | None = None,
             store.forget(suite.name)
         store.set_environment(environment())
         _keep_instances(suite, out)
-        cells = cells_of(suite)
+        cells = cells_of(suite, out.resolve())
         done = store.done(suite.name)
         todo = [c for c in cells if c.key not in done]
         counts.update(total=len(cells), skipped=len(cells) - len(todo))
@@ -259,10 +291,14 @@ def run_suite(suite: Suite, out: str | Path, *, jobs: int | None = None,
 
         cluster = None
         if scheduler is None:
+            # One numba thread per worker: the workers already fill the cores.
             cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
-                                   dashboard_address=None)
+                                   dashboard_address=None, env={"NUMBA_NUM_THREADS": "1"})
         with Client(cluster if cluster is not None else scheduler) as client:
-            futures = {client.submit(run_cell, c, pure=False): c for c in todo}
+            # the biggest cells first, so that no worker is left with one at the end
+            todo.sort(key=lambda c: -_size(c))
+            futures = {client.submit(run_cell, c, pure=False, priority=-k): c
+                       for k, c in enumerate(todo)}
             for fut in as_completed(futures):
                 try:
                     row = fut.result()
