@@ -273,6 +273,10 @@ def run_suite(suite: Suite, out: str | Path, *, jobs: int | None = None,
         done = store.done(suite.name)
         todo = [c for c in cells if c.key not in done]
         counts.update(total=len(cells), skipped=len(cells) - len(todo))
+        # The reference PCMs are set-up, not measurement: computed once here, with every
+        # core, before the cells fan out (a cell finds its PCM in the folder).
+        for cell in {c.instance.key: c for c in todo if c.kind == "assign"}.values():
+            _reference_pcm(cell, _load(cell))
 
         def finish(row):
             _save_trajectory(out, row)
