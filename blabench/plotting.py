@@ -18,6 +18,19 @@ __all__ = ["draw_instance", "save_instance_plot", "draw_simulation", "save_simul
            "save_simulation_gif"]
 
 
+def _save_png(fig, path: Path, dpi: int) -> Path:
+    """Save a figure through a temporary file renamed into place, then close it."""
+    import matplotlib.pyplot as plt
+
+    try:
+        tmp = path.with_name(f".{path.name}.tmp.png")
+        fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+    return path
+
+
 def _pmd_segments(poses: np.ndarray, length: float) -> np.ndarray:
     """(m, 2, 2) segments from each pose along its heading."""
     tip = poses[:, :2] + length * np.c_[np.cos(poses[:, 2]), np.sin(poses[:, 2])]
@@ -73,14 +86,8 @@ def save_instance_plot(instance: Instance, path: str | os.PathLike[str], dpi: in
     span = np.ptp(np.vstack([instance.object, instance.robots[:, :2]]), axis=0)
     aspect = float(span[1] / max(span[0], 1e-9))
     fig, ax = plt.subplots(figsize=(8, min(max(8 * aspect, 3), 12)))
-    try:
-        draw_instance(instance, ax)
-        tmp = path.with_name(f".{path.name}.tmp.png")
-        fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
-        os.replace(tmp, path)
-    finally:
-        plt.close(fig)
-    return path
+    draw_instance(instance, ax)
+    return _save_png(fig, path, dpi)
 
 
 def draw_simulation(instance: Instance, sim, ax) -> None:
@@ -133,14 +140,8 @@ def save_simulation_plot(instance: Instance, sim, path: str | os.PathLike[str],
 
     path = Path(path)
     fig, ax = plt.subplots(figsize=(8, 8))
-    try:
-        draw_simulation(instance, sim, ax)
-        tmp = path.with_name(f".{path.name}.tmp.png")
-        fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
-        os.replace(tmp, path)
-    finally:
-        plt.close(fig)
-    return path
+    draw_simulation(instance, sim, ax)
+    return _save_png(fig, path, dpi)
 
 
 def save_simulation_gif(instance: Instance, sim, path: str | os.PathLike[str],

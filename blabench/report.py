@@ -10,14 +10,13 @@ from __future__ import annotations
 import base64
 import io
 import math
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from blabench.instance import load_instance
+from blabench.instance import load_instance, write_atomic
 from blabench.store import STORE_NAME, Store
 
 __all__ = ["build_report", "build_benchmark_report", "Claim"]
@@ -392,15 +391,9 @@ def build_report(folder: str | Path) -> tuple[Path, Path]:
     fig_dir.mkdir(exist_ok=True)
     for f in report.figures:
         (fig_dir / f"{f.name}.png").write_bytes(f.png)
-    out = []
-    for name in ("report.md", "report.html"):
-        text = env_j2.get_template(name + ".j2").render(r=report)
-        target = folder / name
-        tmp = folder / f".{name}.tmp"
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, target)
-        out.append(target)
-    return out[0], out[1]
+    md, html = (write_atomic(folder / name, env_j2.get_template(name + ".j2").render(r=report))
+                for name in ("report.md", "report.html"))
+    return md, html
 
 
 # ----------------------------------------------------------------------------- benchmarks
@@ -482,15 +475,8 @@ def build_benchmark_report(folder: str | Path, out: str | Path | None = None) ->
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(TEMPLATES),
                              autoescape=jinja2.select_autoescape(["html"]))
     out.mkdir(parents=True, exist_ok=True)
-    written = []
-    for name in ("benchmarks.md", "benchmarks.html"):
-        text = env.get_template(name + ".j2").render(runs=runs, figures=figures, table=table)
-        if name.endswith(".md"):
-            for f in figures:
-                (out / f"{f.name}.png").write_bytes(f.png)
-        target = out / name
-        tmp = out / f".{name}.tmp"
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, target)
-        written.append(target)
-    return written[0], written[1]
+    for f in figures:  # the Markdown links them; the HTML inlines them
+        (out / f"{f.name}.png").write_bytes(f.png)
+    md, html = (write_atomic(out / name, env.get_template(name + ".j2").render(
+        runs=runs, figures=figures, table=table)) for name in ("benchmarks.md", "benchmarks.html"))
+    return md, html
