@@ -305,6 +305,25 @@ def _optimality(df, report: Report) -> None:
                                     "BT sum", "sum change"], gains))
 
 
+def _motion(df, report: Report) -> None:
+    sims = _rows(df, "simulate")
+    if not len(sims):
+        return
+    rows = []
+    for _, r in sims.iterrows():
+        m = r["metrics"]
+        ratio = m["travelled_sum"] / m["planned_sum"] if m["planned_sum"] else float("nan")
+        rows.append([r["instance"], r["method"], m["status"], _fmt(m["steps"]),
+                     str(m["violations"]), _fmt(m["min_clearance"], 3), _fmt(ratio, 4),
+                     str(m["holds"]), _fmt(r["median_s"], 3)])
+    report.tables.append(Table(
+        "Motion: every run, scored by blabench's own checks",
+        ["instance", "assignment+controller", "status", "steps", "swept violations",
+         "min clearance", "travelled/planned", "holds", "seconds"], rows,
+        "Violations come from the independent swept check of every step (blabench.validate."
+        "motion_problems), never from a controller's own word."))
+
+
 def _runtimes(df, report: Report, plt) -> None:
     for kind, title in (("paths", "Path methods: search time (s, median of repeats)"),
                         ("assign", "Assignment methods: time (s, median of repeats)")):
@@ -372,6 +391,7 @@ def build_report(folder: str | Path) -> tuple[Path, Path]:
         _scenario_figures(folder, df, report, plt)
         _claims(df, report)
         _optimality(df, report)
+        _motion(df, report)
         _runtimes(df, report, plt)
         bad = df[df["status"] != "ok"]
         report.failures = [[r["instance"], r["kind"], r["method"], r["status"], r["message"]]

@@ -12,7 +12,7 @@ from blabench.report import build_benchmark_report
 
 @pytest.fixture(scope="module")
 def measured():
-    return benchcheck.measure(repeats=3)
+    return benchcheck.measure(repeats=5)
 
 
 def test_passes_against_the_committed_baseline(measured):
