@@ -26,6 +26,7 @@ import numpy.typing as npt
 import shapely
 
 from blabench.errors import InvalidInstanceError
+from blabench.threads import threads_for
 
 __all__ = [
     "EPS_REL",
@@ -267,10 +268,11 @@ def segments_blocked(a: npt.ArrayLike, b: npt.ArrayLike, polygon: npt.ArrayLike)
     to_prev, to_next, convex, extent = _vertex_frames(poly)
     pts = np.concatenate([poly, a.reshape(-1, 2), b.reshape(-1, 2)])
     scale = max(extent, float(np.abs(pts - poly.mean(axis=0)).max()))
-    out = _blocked_kernel(
-        np.ascontiguousarray(a.reshape(-1, 2)), np.ascontiguousarray(b.reshape(-1, 2)),
-        poly, to_prev, to_next, convex, EPS_REL * scale, EPS_REL,
-    )
+    with threads_for(a.size // 2 * len(poly)):
+        out = _blocked_kernel(
+            np.ascontiguousarray(a.reshape(-1, 2)), np.ascontiguousarray(b.reshape(-1, 2)),
+            poly, to_prev, to_next, convex, EPS_REL * scale, EPS_REL,
+        )
     return out.reshape(shape)
 
 

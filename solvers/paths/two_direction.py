@@ -24,6 +24,7 @@ import numpy as np
 
 from blabench.geometry import boundary_order, point_point_visibility
 from blabench.paths import DIRECT, UNREACHED, PathTree
+from blabench.threads import threads_for
 from solvers.paths.base import PathSolver
 from solvers.registry import register
 
@@ -237,14 +238,16 @@ class TwoDirection(PathSolver):
 
     def boundary_lengths(self):
         """Shortest lengths (m, N) from every robot to every point of V, and predecessors."""
-        return _all_robots(self._o, *self._adjacency, self._d_r, self._sees,
-                           self.params["variant"] == "literal")
+        with threads_for(self._d_r.size):
+            return _all_robots(self._o, *self._adjacency, self._d_r, self._sees,
+                               self.params["variant"] == "literal")
 
     def solve(self):
         g = self._graph
         dist, prev = self.boundary_lengths()
         if self.params["variant"] != "paper-order":
-            lengths, last = _via_last_vertex(dist, *self._task_adjacency, g.rt)
+            with threads_for(g.rt.size):
+                lengths, last = _via_last_vertex(dist, *self._task_adjacency, g.rt)
             return lengths, PathTree(g.vertices, g.robots, g.tasks, prev, last)
         pos = self._task_pos
         return dist[:, pos], PathTree(self._nodes, g.robots, g.tasks, prev, prev[:, pos])
