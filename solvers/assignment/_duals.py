@@ -53,7 +53,13 @@ def _column_potentials(cost, indptr, cols, task_of, tol):  # pragma: no cover - 
     return delta, True
 
 
-def lsap_duals(cost: np.ndarray, indptr: np.ndarray, cols: np.ndarray, task_of: np.ndarray):
+def _tolerance(cost: np.ndarray) -> float:
+    finite = np.abs(cost[np.isfinite(cost)])
+    return 1e-12 * max(1.0, float(finite.max()) if finite.size else 1.0)
+
+
+def lsap_duals(cost: np.ndarray, indptr: np.ndarray, cols: np.ndarray, task_of: np.ndarray,
+               tol: float | None = None):
     """Dual potentials (u, v) proving ``task_of`` minimal on the allowed entries (CSR).
 
     Raises
@@ -61,10 +67,38 @@ def lsap_duals(cost: np.ndarray, indptr: np.ndarray, cols: np.ndarray, task_of: 
     SolverError
         If the assignment is not optimal (the residual graph has a negative cycle).
     """
-    finite = np.abs(cost[np.isfinite(cost)])
-    tol = 1e-12 * max(1.0, float(finite.max()) if finite.size else 1.0)
+    tol = _tolerance(cost) if tol is None else tol
     delta, ok = _column_potentials(cost, indptr, cols, np.asarray(task_of, np.int64), tol)
     if not ok:
         raise SolverError("the assignment is not optimal: its residual graph has a negative cycle")
     u = cost[np.arange(len(cost)), task_of] - delta[task_of]
     return u, delta
+
+
+def lsap_duals_dense(cost: np.ndarray, task_of: np.ndarray, k: int = 32):
+    """Dual potentials for a dense matrix, from a sparse start.
+
+    Shortest paths over all m**2 entries cost passes × m**2; instead they run over
+    each row's k cheapest entries (and the chosen one), and entries whose reduced
+    cost comes out negative are added until none is left.  The result satisfies
+    the duals' conditions on every finite entry, exactly as the dense computation.
+    """
+    m = len(cost)
+    finite = np.isfinite(cost)
+    keep = np.zeros_like(finite)
+    if m > k:
+        part = np.argpartition(np.where(finite, cost, np.inf), k, axis=1)[:, :k]
+        keep[np.arange(m)[:, None], part] = True
+    else:
+        keep[:] = True
+    keep &= finite
+    keep[np.arange(m), task_of] = True
+    tol = _tolerance(cost)
+    while True:
+        rows, cols = np.nonzero(keep)
+        indptr = np.searchsorted(rows, np.arange(m + 1)).astype(np.int64)
+        u, v = lsap_duals(cost, indptr, cols.astype(np.int64), task_of, tol)
+        violated = finite & ~keep & (cost - u[:, None] - v[None, :] < -tol)
+        if not violated.any():
+            return u, v
+        keep |= violated

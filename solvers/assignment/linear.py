@@ -15,16 +15,11 @@ from scipy.optimize import linear_sum_assignment
 
 from blabench.assignment import Certificate
 from blabench.errors import SolverError, SolverUnavailableError
-from solvers.assignment._duals import lsap_duals
-from solvers.assignment._matching import csr_at_most
+from solvers.assignment._duals import lsap_duals_dense
 from solvers.assignment.base import AssignmentSolver
 from solvers.registry import register
 
 _ORTOOLS_MAX_COST = 2**40  # scaled costs stay far below int64 overflow inside its cost scaling
-
-
-def _finite_max(cost):
-    return float(cost[np.isfinite(cost)].max())
 
 
 def solve_lsap(cost: np.ndarray, backend: str = "scipy") -> tuple[np.ndarray, dict]:
@@ -79,9 +74,8 @@ class Linear(AssignmentSolver):
         return task_of, "optimal", info
 
     def certify(self, task_of):
-        indptr, cols = csr_at_most(self.cost, _finite_max(self.cost), False)
         try:
-            u, v = lsap_duals(self.cost, indptr, cols, task_of)
+            u, v = lsap_duals_dense(self.cost, task_of)
         except SolverError:
             if self.params["backend"] == "ortools":  # optimal only up to its integer scaling
                 return None
