@@ -171,11 +171,17 @@ def _simulate_cell(cell: Cell, inst) -> tuple[dict, list[float]]:
 _KINDS = {"paths": _paths_cell, "assign": _assign_cell, "simulate": _simulate_cell}
 
 
+def _failed_row(cell: Cell, message: str) -> dict[str, Any]:
+    """The row of a cell that produced no result (yet)."""
+    return {"suite": cell.suite, "instance": cell.instance.key, "kind": cell.kind,
+            "method": cell.label, "repeats": cell.repeats, "median_s": None, "spread_s": None,
+            "metrics": {}, "status": "failed", "message": message,
+            "finished_at": datetime.now(UTC).isoformat(timespec="seconds")}
+
+
 def run_cell(cell: Cell) -> dict[str, Any]:
     """Run one cell and return its row; never raises (a failure is a ``failed`` row)."""
-    row = {"suite": cell.suite, "instance": cell.instance.key, "kind": cell.kind,
-           "method": cell.label, "repeats": cell.repeats, "median_s": None, "spread_s": None,
-           "metrics": {}, "message": ""}
+    row = _failed_row(cell, "")
     try:
         inst = _load(cell)
         metrics, times = _KINDS[cell.kind](cell, inst)
@@ -307,12 +313,7 @@ def run_suite(suite: Suite, out: str | Path, *, jobs: int | None = None,
                 try:
                     row = fut.result()
                 except Exception as exc:  # noqa: BLE001 - a lost worker fails its cell only
-                    cell = futures[fut]
-                    row = {"suite": cell.suite, "instance": cell.instance.key,
-                           "kind": cell.kind, "method": cell.label, "repeats": cell.repeats,
-                           "median_s": None, "spread_s": None, "metrics": {},
-                           "status": "failed", "message": f"worker: {type(exc).__name__}: {exc}",
-                           "finished_at": datetime.now(UTC).isoformat(timespec="seconds")}
+                    row = _failed_row(futures[fut], f"worker: {type(exc).__name__}: {exc}")
                 finish(row)
         if cluster is not None:
             cluster.close()

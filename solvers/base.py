@@ -34,6 +34,8 @@ class Solver:
     parameters: ClassVar[dict[str, tuple[Any, ...]]] = {}
     requirements: ClassVar[tuple[str, ...]] = ()
     install: ClassVar[str] = ""
+    # packages that only some parameter values need: {("backend", "lap"): ("lap",)}
+    parameter_requirements: ClassVar[dict[tuple[str, Any], tuple[str, ...]]] = {}
     exact: ClassVar[bool] = True
     summary: ClassVar[str] = ""
 
@@ -42,6 +44,12 @@ class Solver:
         reason = self.unavailable_reason()
         if reason:
             raise SolverUnavailableError(f"method {self.name!r} cannot run here: {reason}")
+        for (key, value), packages in self.parameter_requirements.items():
+            missing = [r for r in packages if importlib.util.find_spec(r) is None]
+            if self.params[key] == value and missing:
+                raise SolverUnavailableError(
+                    f"{self.name}[{key}={value}] needs {', '.join(missing)}; install with: "
+                    'pip install "blabench[peers]"')
 
     @classmethod
     def check_params(cls, params: dict[str, Any]) -> dict[str, Any]:

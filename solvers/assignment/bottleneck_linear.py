@@ -15,7 +15,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from blabench.assignment import Certificate
-from blabench.errors import SolverError, SolverUnavailableError
+from blabench.errors import SolverError
 from solvers.assignment._duals import lsap_duals
 from solvers.assignment._matching import bottleneck_threshold
 from solvers.assignment.base import AssignmentSolver
@@ -28,7 +28,7 @@ _HAVE_LAP = importlib.util.find_spec("lap") is not None
 def restricted_lsap(cost: np.ndarray, z: float, graph, backend: str) -> np.ndarray:
     """Minimum-sum assignment using only the entries <= z, whose CSR graph is given."""
     indptr, cols = graph
-    if backend == "lap" or (backend == "auto" and _HAVE_LAP):
+    if backend == "lap":
         import lap
 
         rows = np.repeat(np.arange(len(cost)), np.diff(indptr))
@@ -45,21 +45,15 @@ class BottleneckLinear(AssignmentSolver):
 
     name = "bottleneck-linear"
     parameters = {"backend": ("auto", "scipy", "lap")}
+    parameter_requirements = {("backend", "lap"): ("lap",)}
     summary = "the paper's BT: min max, then min sum (threshold + restricted LSAP)"
-
-    def __init__(self, **params):
-        super().__init__(**params)
-        if self.params["backend"] == "lap" and not _HAVE_LAP:
-            raise SolverUnavailableError(
-                'bottleneck-linear[backend=lap] needs lap; install with: '
-                'pip install "blabench[peers]"'
-            )
 
     def solve(self):
         self._z, _, self._below, self._graph = bottleneck_threshold(self.cost)
-        task_of = restricted_lsap(self.cost, self._z, self._graph, self.params["backend"])
-        backend = "lap" if self.params["backend"] == "auto" and _HAVE_LAP else self.params[
-            "backend"].replace("auto", "scipy")
+        backend = self.params["backend"]
+        if backend == "auto":
+            backend = "lap" if _HAVE_LAP else "scipy"
+        task_of = restricted_lsap(self.cost, self._z, self._graph, backend)
         return task_of, "optimal", {"bottleneck": self._z, "lsap_backend": backend,
                                     "restricted_entries": int(self._graph[1].size)}
 

@@ -8,13 +8,11 @@ scale is reported in ``info``).  The certificate is the LSAP duals.
 
 from __future__ import annotations
 
-import importlib.util
-
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from blabench.assignment import Certificate
-from blabench.errors import SolverError, SolverUnavailableError
+from blabench.errors import SolverError
 from solvers.assignment._duals import lsap_duals_dense
 from solvers.assignment.base import AssignmentSolver
 from solvers.registry import register
@@ -56,18 +54,8 @@ class Linear(AssignmentSolver):
 
     name = "linear"
     parameters = {"backend": ("scipy", "lap", "ortools")}
+    parameter_requirements = {("backend", "lap"): ("lap",)}
     summary = "minimum sum (the paper's GL): scipy LSAP; backends lap, ortools"
-
-    @classmethod
-    def unavailable_reason(cls):
-        return None  # the default backend is always here; see __init__ for the others
-
-    def __init__(self, **params):
-        super().__init__(**params)
-        if self.params["backend"] == "lap" and importlib.util.find_spec("lap") is None:
-            raise SolverUnavailableError(
-                'linear[backend=lap] needs lap; install with: pip install "blabench[peers]"'
-            )
 
     def solve(self):
         task_of, info = solve_lsap(self.cost, self.params["backend"])
