@@ -241,7 +241,7 @@ def _neighbour_csr(tree: cKDTree, m: int, radius: float):
     both = np.concatenate([pairs, pairs[:, ::-1]]) if len(pairs) else np.zeros((0, 2), int)
     both = both[np.argsort(both[:, 0], kind="stable")]
     ptr = np.searchsorted(both[:, 0], np.arange(m + 1)).astype(np.int64)
-    return ptr, both[:, 1].astype(np.int64), pairs
+    return ptr, both[:, 1].astype(np.int64)
 
 
 def _wrap(a):
@@ -378,7 +378,7 @@ def simulate(instance: Instance, assignment: Assignment, path_costs: PathCosts, 
         moving = active & ~parked
         holds += int(held.sum())
         order = np.argsort(rank).astype(np.int64)
-        ptr, nbr, _ = _neighbour_csr(tree, m, reach)
+        ptr, nbr = _neighbour_csr(tree, m, reach)
         move, code = safety_filter(pos, desired, goal, active & ~held, moving, order, ptr, nbr,
                                    poly, p.DR, p.SR, p.delta_theta, max_turns)
         moved = np.any(move != 0, axis=1)
