@@ -35,6 +35,7 @@ __all__ = [
     "vertex_visibility",
     "point_vertex_visibility",
     "point_point_visibility",
+    "nearest_edge",
     "boundary_parameter",
     "boundary_order",
     "polyline_length",
@@ -189,63 +190,92 @@ def _enters(k, dx, dy, to_prev, to_next, convex, ang):  # pragma: no cover - com
     return c_next > ang or c_prev > ang
 
 
-@numba.njit(cache=True, parallel=True)
-def _blocked_kernel(a, b, poly, to_prev, to_next, convex, eps, ang):  # pragma: no cover
+@numba.njit(cache=True, inline="always")
+def _segment_blocked(ax, ay, bx, by, k0, poly, to_prev, to_next, convex, eps,
+                     ang):  # pragma: no cover - compiled
+    """The blocked rule for one segment AB, scanning the edges from edge k0."""
     n = poly.shape[0]
+    length = np.hypot(bx - ax, by - ay)
+    if length <= eps:
+        return False
+    ux, uy = (bx - ax) / length, (by - ay) / length
+    # The edges are scanned outward from k0, alternately forward and back:
+    # any order gives the same answer, but edges near the segment's end point
+    # block most blocked segments, so the scan usually stops within a few edges.
+    for i in range(n):
+        k = k0 + ((i + 1) // 2 if i % 2 else -(i // 2))
+        k = k % n
+        k1 = k + 1 if k + 1 < n else 0
+        vx, vy = poly[k, 0], poly[k, 1]
+        # signed distances of vertices k and k+1 from the line AB
+        o_k = ux * (vy - ay) - uy * (vx - ax)
+        o_next = ux * (poly[k1, 1] - ay) - uy * (poly[k1, 0] - ax)
+        ex, ey = to_next[k, 0], to_next[k, 1]
+        sa = ex * (ay - vy) - ey * (ax - vx)  # signed distances of A, B from edge k
+        sb = ex * (by - vy) - ey * (bx - vx)
+        # 1. a proper crossing of edge k (both pairs strictly on opposite sides)
+        if ((o_k > eps and o_next < -eps) or (o_k < -eps and o_next > eps)) and (
+            (sa > eps and sb < -eps) or (sa < -eps and sb > eps)
+        ):
+            return True
+        # 2. vertex k on the segment: decided by its interior cone
+        if abs(o_k) <= eps:
+            t = ux * (vx - ax) + uy * (vy - ay)
+            if -eps <= t <= length + eps:
+                if t <= eps:
+                    hit = _enters(k, ux, uy, to_prev, to_next, convex, ang)
+                elif t >= length - eps:
+                    hit = _enters(k, -ux, -uy, to_prev, to_next, convex, ang)
+                else:
+                    hit = _enters(k, ux, uy, to_prev, to_next, convex, ang) or _enters(
+                        k, -ux, -uy, to_prev, to_next, convex, ang
+                    )
+                if hit:
+                    return True
+        # 3. an end point inside edge k: the interior is the half-plane on its left
+        if abs(sa) > eps and abs(sb) > eps:
+            continue
+        elen = np.hypot(poly[k1, 0] - vx, poly[k1, 1] - vy)
+        if abs(sa) <= eps:
+            ta = ex * (ax - vx) + ey * (ay - vy)
+            if eps < ta < elen - eps and ex * uy - ey * ux > ang:
+                return True
+        if abs(sb) <= eps:
+            tb = ex * (bx - vx) + ey * (by - vy)
+            if eps < tb < elen - eps and -(ex * uy - ey * ux) > ang:
+                return True
+    return False
+
+
+@numba.njit(cache=True, parallel=True)
+def _blocked_pairs(a, b, start, poly, to_prev, to_next, convex, eps, ang):  # pragma: no cover
     out = np.zeros(a.shape[0], dtype=np.bool_)
     for s in numba.prange(a.shape[0]):
-        ax, ay, bx, by = a[s, 0], a[s, 1], b[s, 0], b[s, 1]
-        length = np.hypot(bx - ax, by - ay)
-        if length <= eps:
-            continue
-        ux, uy = (bx - ax) / length, (by - ay) / length
-        # signed distance of vertex k from the line AB, carried to the next edge
-        o_k = ux * (poly[0, 1] - ay) - uy * (poly[0, 0] - ax)
-        for k in range(n):
-            k1 = k + 1 if k + 1 < n else 0
-            vx, vy = poly[k, 0], poly[k, 1]
-            o_next = ux * (poly[k1, 1] - ay) - uy * (poly[k1, 0] - ax)
-            ex, ey = to_next[k, 0], to_next[k, 1]
-            sa = ex * (ay - vy) - ey * (ax - vx)  # signed distances of A, B from edge k
-            sb = ex * (by - vy) - ey * (bx - vx)
-            # 1. a proper crossing of edge k (both pairs strictly on opposite sides)
-            if ((o_k > eps and o_next < -eps) or (o_k < -eps and o_next > eps)) and (
-                (sa > eps and sb < -eps) or (sa < -eps and sb > eps)
-            ):
-                out[s] = True
-                break
-            # 2. vertex k on the segment: decided by its interior cone
-            if abs(o_k) <= eps:
-                t = ux * (vx - ax) + uy * (vy - ay)
-                if -eps <= t <= length + eps:
-                    if t <= eps:
-                        hit = _enters(k, ux, uy, to_prev, to_next, convex, ang)
-                    elif t >= length - eps:
-                        hit = _enters(k, -ux, -uy, to_prev, to_next, convex, ang)
-                    else:
-                        hit = _enters(k, ux, uy, to_prev, to_next, convex, ang) or _enters(
-                            k, -ux, -uy, to_prev, to_next, convex, ang
-                        )
-                    if hit:
-                        out[s] = True
-                        break
-            # 3. an end point inside edge k: the interior is the half-plane on its left
-            elen = np.hypot(poly[k1, 0] - vx, poly[k1, 1] - vy)
-            if abs(sa) <= eps:
-                ta = ex * (ax - vx) + ey * (ay - vy)
-                if eps < ta < elen - eps and ex * uy - ey * ux > ang:
-                    out[s] = True
-                    break
-            if abs(sb) <= eps:
-                tb = ex * (bx - vx) + ey * (by - vy)
-                if eps < tb < elen - eps and -(ex * uy - ey * ux) > ang:
-                    out[s] = True
-                    break
-            o_k = o_next
+        out[s] = _segment_blocked(a[s, 0], a[s, 1], b[s, 0], b[s, 1], start[s], poly, to_prev,
+                                  to_next, convex, eps, ang)
     return out
 
 
-def segments_blocked(a: npt.ArrayLike, b: npt.ArrayLike, polygon: npt.ArrayLike) -> BoolArray:
+@numba.njit(cache=True, parallel=True)
+def _blocked_grid(a, b, start, poly, to_prev, to_next, convex, eps, ang):  # pragma: no cover
+    out = np.zeros((a.shape[0], b.shape[0]), dtype=np.bool_)
+    for i in numba.prange(a.shape[0]):
+        for j in range(b.shape[0]):
+            out[i, j] = _segment_blocked(a[i, 0], a[i, 1], b[j, 0], b[j, 1], start[i], poly,
+                                         to_prev, to_next, convex, eps, ang)
+    return out
+
+
+def _scene(poly: FloatArray, *points: FloatArray) -> tuple:
+    """The polygon's vertex frames and the distance tolerance of a scene of points."""
+    to_prev, to_next, convex, extent = _vertex_frames(poly)
+    centre = poly.mean(axis=0)
+    scale = max([extent] + [float(np.abs(p - centre).max()) for p in points if p.size])
+    return poly, to_prev, to_next, convex, EPS_REL * scale, EPS_REL
+
+
+def segments_blocked(a: npt.ArrayLike, b: npt.ArrayLike, polygon: npt.ArrayLike,
+                     start: npt.ArrayLike | None = None) -> BoolArray:
     """Whether each segment from ``a`` to ``b`` is blocked by the polygon.
 
     Parameters
@@ -255,6 +285,10 @@ def segments_blocked(a: npt.ArrayLike, b: npt.ArrayLike, polygon: npt.ArrayLike)
         lie outside the polygon or on its boundary (robots, task-points, vertices).
     polygon : array_like, shape (n, 2)
         A normalised polygon (:func:`normalize_polygon`).
+    start : array_like of int, optional
+        The edge from which each segment's scan of the edges begins, broadcast
+        with ``a`` and ``b`` (default 0).  It changes only the speed: an edge
+        near ``a`` (:func:`nearest_edge`) blocks most blocked segments first.
 
     Returns
     -------
@@ -262,18 +296,27 @@ def segments_blocked(a: npt.ArrayLike, b: npt.ArrayLike, polygon: npt.ArrayLike)
         True where the open segment has points in the polygon's interior.
         Zero-length segments are not blocked.
     """
-    a, b = np.broadcast_arrays(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
-    shape = a.shape[:-1]
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     poly = np.ascontiguousarray(polygon, dtype=float)
-    to_prev, to_next, convex, extent = _vertex_frames(poly)
-    pts = np.concatenate([poly, a.reshape(-1, 2), b.reshape(-1, 2)])
-    scale = max(extent, float(np.abs(pts - poly.mean(axis=0)).max()))
+    scene = _scene(poly, a, b)
+    a, b = np.broadcast_arrays(a, b)
+    shape = a.shape[:-1]
+    start = np.broadcast_to(np.zeros((), np.intp) if start is None else
+                            np.asarray(start, dtype=np.intp) % len(poly), shape)
     with threads_for(a.size // 2 * len(poly)):
-        out = _blocked_kernel(
-            np.ascontiguousarray(a.reshape(-1, 2)), np.ascontiguousarray(b.reshape(-1, 2)),
-            poly, to_prev, to_next, convex, EPS_REL * scale, EPS_REL,
-        )
+        out = _blocked_pairs(np.ascontiguousarray(a.reshape(-1, 2)),
+                             np.ascontiguousarray(b.reshape(-1, 2)),
+                             np.ascontiguousarray(start.reshape(-1)), *scene)
     return out.reshape(shape)
+
+
+def _grid_blocked(pa: FloatArray, pb: FloatArray, poly: FloatArray) -> BoolArray:
+    """:func:`segments_blocked` of every pair (pa[i], pb[j]), without copying the pairs."""
+    poly = np.ascontiguousarray(poly, dtype=float)
+    scene = _scene(poly, pa, pb)
+    with threads_for(len(pa) * len(pb) * len(poly)):
+        return _blocked_grid(np.ascontiguousarray(pa), np.ascontiguousarray(pb),
+                             nearest_edge(pa, poly), *scene)
 
 
 def vertex_visibility(polygon: npt.ArrayLike) -> BoolArray:
@@ -288,7 +331,7 @@ def vertex_visibility(polygon: npt.ArrayLike) -> BoolArray:
     poly = np.asarray(polygon, dtype=float)
     i, j = np.triu_indices(len(poly), k=1)
     vis = np.ones((len(poly), len(poly)), dtype=bool)
-    upper = ~segments_blocked(poly[i], poly[j], poly)
+    upper = ~segments_blocked(poly[i], poly[j], poly, start=i)
     vis[i, j] = upper
     vis[j, i] = upper
     return vis
@@ -309,7 +352,7 @@ def point_vertex_visibility(points: npt.ArrayLike, polygon: npt.ArrayLike) -> Bo
     """
     pts = np.asarray(points, dtype=float)[:, :2]
     poly = np.asarray(polygon, dtype=float)
-    return ~segments_blocked(pts[:, None, :], poly[None, :, :], poly)
+    return ~_grid_blocked(pts, poly, poly)
 
 
 def point_point_visibility(
@@ -323,7 +366,23 @@ def point_point_visibility(
     """
     pa = np.asarray(points_a, dtype=float)[:, :2]
     pb = np.asarray(points_b, dtype=float)[:, :2]
-    return ~segments_blocked(pa[:, None, :], pb[None, :, :], polygon)
+    return ~_grid_blocked(pa, pb, np.asarray(polygon, dtype=float))
+
+
+def nearest_edge(points: npt.ArrayLike, polygon: npt.ArrayLike) -> npt.NDArray[np.intp]:
+    """The index of the polygon edge nearest to each point (edge k runs from vertex k to k+1).
+
+    Returns
+    -------
+    ndarray of intp, shape (p,)
+    """
+    poly = np.asarray(polygon, dtype=float)
+    edges = shapely.linestrings(np.stack([poly, np.roll(poly, -1, axis=0)], axis=1))
+    pts = shapely.points(np.asarray(points, dtype=float)[:, :2])
+    found = shapely.STRtree(edges).query_nearest(pts, all_matches=False)
+    nearest = np.zeros(len(pts), dtype=np.intp)
+    nearest[found[0]] = found[1]
+    return nearest
 
 
 # ----------------------------------------------------------------------------- boundary order

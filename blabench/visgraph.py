@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+from scipy.spatial.distance import cdist
 
 from blabench.geometry import point_point_visibility, point_vertex_visibility, vertex_visibility
 from blabench.instance import Instance
@@ -22,8 +23,9 @@ FloatArray = npt.NDArray[np.float64]
 
 
 def _lengths(a: FloatArray, b: FloatArray, visible: npt.NDArray[np.bool_]) -> FloatArray:
-    d = np.linalg.norm(a[:, None, :] - b[None, :, :], axis=-1)
-    return np.where(visible, d, np.inf)
+    d = cdist(a, b)
+    d[~visible] = np.inf
+    return d
 
 
 @dataclass(frozen=True, eq=False)

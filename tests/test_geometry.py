@@ -10,6 +10,7 @@ from blabench.errors import InvalidInstanceError
 from blabench.geometry import (
     boundary_order,
     boundary_parameter,
+    nearest_edge,
     normalize_polygon,
     point_point_visibility,
     point_vertex_visibility,
@@ -107,6 +108,15 @@ def test_point_matrices_match_reference():
     np.testing.assert_array_equal(~pp.ravel(), blocked_reference(a, b, COMB))
 
 
+def test_nearest_edge_matches_brute_force():
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(-1, 6, (50, 2))
+    edges = [shapely.LineString([COMB[k], COMB[(k + 1) % len(COMB)]]) for k in range(len(COMB))]
+    dist = np.array([[shapely.distance(shapely.Point(p), e) for e in edges] for p in pts])
+    got = nearest_edge(pts, COMB)
+    np.testing.assert_allclose(dist[np.arange(len(pts)), got], dist.min(axis=1))
+
+
 def test_zero_length_segment_is_not_blocked():
     assert not segments_blocked((1, 1), (1, 1), L_SHAPE)
 
@@ -157,7 +167,25 @@ def test_blocked_matches_shapely_on_lattice(poly, data):
                              min_size=1, max_size=60))
     a = pts[[i for i, _ in idx]]
     b = pts[[j for _, j in idx]]
-    np.testing.assert_array_equal(segments_blocked(a, b, poly), blocked_reference(a, b, poly))
+    start = data.draw(st.lists(st.integers(0, 3 * len(poly)), min_size=len(idx),
+                               max_size=len(idx)))
+    expected = blocked_reference(a, b, poly)
+    np.testing.assert_array_equal(segments_blocked(a, b, poly), expected)
+    # where the scan of the edges starts changes only the speed
+    np.testing.assert_array_equal(segments_blocked(a, b, poly, start=start), expected)
+
+
+@given(poly=st.one_of(polyomino(), lattice_star()), data=st.data())
+def test_point_matrices_match_shapely_on_lattice(poly, data):
+    pts = _outside_lattice_points(poly)
+    rows = pts[data.draw(st.lists(st.integers(0, len(pts) - 1), min_size=1, max_size=8))]
+    cols = pts[data.draw(st.lists(st.integers(0, len(pts) - 1), min_size=1, max_size=8))]
+    pp = point_point_visibility(rows, cols, poly)
+    a, b = np.repeat(rows, len(cols), axis=0), np.tile(cols, (len(rows), 1))
+    np.testing.assert_array_equal(~pp.ravel(), blocked_reference(a, b, poly))
+    pv = point_vertex_visibility(rows, poly)
+    a, b = np.repeat(rows, len(poly), axis=0), np.tile(poly, (len(rows), 1))
+    np.testing.assert_array_equal(~pv.ravel(), blocked_reference(a, b, poly))
 
 
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(3, 40))

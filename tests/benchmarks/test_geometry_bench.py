@@ -29,3 +29,25 @@ def test_robot_vertex_visibility_1000_by_1000(benchmark, big_random):
     assert vis.shape == (big_random.m, big_random.n_vertices)
     assert vis.any(axis=1).all()  # every robot outside the object sees some vertex
     assert np.isfinite(big_random.robots).all()
+
+
+@pytest.fixture(scope="module")
+def scale_m2000():
+    return blabench.generate("random", robots=2000, seed=1, vertices=200)
+
+
+@pytest.mark.parametrize("scan", ["from-nearest-edge", "from-edge-0"])
+def test_robot_task_visibility_2000_by_2000(benchmark, scale_m2000, scan):
+    """The robot-task matrix of the scale suite's biggest instance: the scan of the edges
+    from each robot's nearest edge against the plain scan from edge 0, same run."""
+    from blabench.geometry import point_point_visibility, segments_blocked
+
+    inst = scale_m2000
+    r, t = inst.robots[:, :2], inst.tasks[:, :2]
+    benchmark.group = "robot-task visibility m=2000"
+    if scan == "from-nearest-edge":
+        vis = benchmark(point_point_visibility, r, t, inst.object)
+    else:
+        vis = ~benchmark(segments_blocked, r[:, None], t[None], inst.object)
+    assert vis.shape == (inst.m, inst.m)
+    assert 0 < vis.sum() < vis.size
