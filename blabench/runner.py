@@ -2,10 +2,12 @@
 
 A cell is one (instance, kind, method): ``paths`` times a path method on the
 instance, ``assign`` an assignment method on the instance's reference PCM,
-``simulate`` drives the robots with an assignment method's result.  A cell is
-a pure function of its description (:func:`run_cell`), so it runs the same in
-this process or on a Dask worker; only the client writes the store, one
-transaction per finished cell.  A cell that raises is a ``failed`` row, one that
+``simulate`` drives the robots with an assignment method's result.  Before its
+cells, each instance is prepared once per output folder (:func:`prepare`: the
+instance file and the reference PCM, saved beside the store; set-up, not
+measurement).  A cell is a pure function of its description (:func:`run_cell`),
+so it runs the same in this process or on a Dask worker; only the client writes
+the store, one transaction per finished cell.  A cell that raises is a ``failed`` row, one that
 overran the suite's timeout a ``timeout`` row, and the run goes on.
 """
 
@@ -28,7 +30,7 @@ from blabench.errors import SolverUnavailableError
 from blabench.store import Store
 from blabench.suite import InstanceSpec, Suite
 
-__all__ = ["Cell", "cells_of", "run_cell", "run_suite", "environment"]
+__all__ = ["Cell", "cells_of", "prepare", "run_cell", "run_suite", "environment"]
 
 _MAX_LISTED = 60  # longest cost vector / assignment kept in a row's metrics
 
@@ -98,29 +100,65 @@ def _paths_cell(cell: Cell, inst) -> tuple[dict, list[float]]:
     graph = visibility_graph(inst)
     solver = solvers.get("paths", cell.method)
     pc, times = _timed(lambda: solver.run(inst, graph), cell.repeats, cell.warmup)
-    ref = solvers.path_costs(inst, cell.reference_paths, graph=graph).lengths
-    err = np.abs(pc.lengths - ref)
+    err = np.abs(pc.lengths - _reference_pcm(cell, inst))
     return {"m": inst.m, "n": inst.n_vertices, "visibility_s": graph.build_s,
             "prepare_s": pc.prepare_s, "search_s": pc.search_s,
             "max_abs_error": float(err.max()), "wrong_entries": int((err > 1e-9).sum()),
             "entries": int(err.size), "pcm_max": float(pc.lengths.max())}, times
 
 
+def _pcm_file(folder: str | Path, key: str, reference: str) -> Path:
+    return Path(folder) / "pcm" / f"{key}__{reference}.npy"
+
+
 def _reference_pcm(cell: Cell, inst) -> np.ndarray:
-    """The reference PCM of the cell's instance, computed once per output folder."""
+    """The reference PCM of the cell's instance: the one saved by :func:`prepare`, else computed."""
     import solvers
 
-    if not cell.folder:
-        return solvers.path_costs(inst, cell.reference_paths).lengths
-    cache = Path(cell.folder) / "pcm" / f"{cell.instance.key}__{cell.reference_paths}.npy"
-    if cache.is_file():
+    cache = _pcm_file(cell.folder, cell.instance.key, cell.reference_paths)
+    if cell.folder and cache.is_file():
         return np.load(cache)
-    pcm = solvers.path_costs(inst, cell.reference_paths).lengths
-    cache.parent.mkdir(parents=True, exist_ok=True)
-    tmp = cache.with_name(f".{cache.stem}.{os.getpid()}.tmp.npy")
-    np.save(tmp, pcm)
-    os.replace(tmp, cache)
-    return pcm
+    return solvers.path_costs(inst, cell.reference_paths).lengths
+
+
+def prepare(spec: InstanceSpec, folder: str | Path, reference_paths: str) -> str:
+    """The set-up of one instance's cells, done once per output folder and not measured.
+
+    Saves the instance file (so reports need nothing else) and its reference PCM
+    in ``folder``, skipping what is there already.  It runs on a worker like a cell.
+
+    Returns
+    -------
+    str
+        ``""``, or why it failed; it never raises: the cells that need what is
+        missing then fail one by one with the same error, and the run goes on.
+    """
+    import solvers
+    from blabench.instance import load_instance
+
+    cache = _pcm_file(folder, spec.key, reference_paths)
+    try:
+        saved = _save_instance(spec, folder)
+        if not cache.is_file():
+            pcm = solvers.path_costs(load_instance(saved), reference_paths).lengths
+            cache.parent.mkdir(parents=True, exist_ok=True)
+            tmp = cache.with_name(f".{cache.stem}.{os.getpid()}.tmp.npy")
+            np.save(tmp, pcm)
+            os.replace(tmp, cache)
+    except Exception as exc:  # noqa: BLE001 - reported by the cells
+        return f"{type(exc).__name__}: {exc}"
+    return ""
+
+
+def _save_instance(spec: InstanceSpec, folder: str | Path) -> Path:
+    """The instance's file in the output folder, written if missing."""
+    from blabench.instance import save_instance
+
+    saved = Path(folder) / "instances" / f"{spec.key}.json"
+    if not saved.is_file():
+        saved.parent.mkdir(parents=True, exist_ok=True)
+        save_instance(spec.load(), saved)
+    return saved
 
 
 def _load(cell: Cell):
@@ -215,22 +253,15 @@ def environment() -> list[tuple[str, str]]:
     return items
 
 
-def _size(cell: Cell) -> int:
-    """A rough cost of a cell for scheduling: m, from the generator arguments or the file."""
-    g = cell.instance.generate or {}
+def _schedule_order(cell: Cell) -> tuple[int, int]:
+    """Biggest instance first, and within one, the kinds whose cells usually take longest."""
+    return -_size(cell.instance), ("simulate", "assign", "paths").index(cell.kind)
+
+
+def _size(spec: InstanceSpec) -> int:
+    """A rough cost of an instance's cells for scheduling: m times n, from its arguments."""
+    g = spec.generate or {}
     return int(g.get("robots", 50)) * int(g.get("vertices", 50))
-
-
-def _keep_instances(suite: Suite, folder: Path) -> None:
-    """Save every instance of the suite beside the store, so reports need nothing else."""
-    from blabench.instance import save_instance
-
-    idir = folder / "instances"
-    idir.mkdir(parents=True, exist_ok=True)
-    for spec in suite.instances:
-        target = idir / f"{spec.key}.json"
-        if not target.exists():
-            save_instance(spec.load(), target)
 
 
 def _save_trajectory(folder: Path, row: dict) -> None:
@@ -274,15 +305,11 @@ def run_suite(suite: Suite, out: str | Path, *, jobs: int | None = None,
         if force:
             store.forget(suite.name)
         store.set_environment(environment())
-        _keep_instances(suite, out)
-        cells = cells_of(suite, out.resolve())
+        folder = str(out.resolve())
+        cells = cells_of(suite, folder)
         done = store.done(suite.name)
         todo = [c for c in cells if c.key not in done]
         counts.update(total=len(cells), skipped=len(cells) - len(todo))
-        # The reference PCMs are set-up, not measurement: computed once here, with every
-        # core, before the cells fan out (a cell finds its PCM in the folder).
-        for cell in {c.instance.key: c for c in todo if c.kind == "assign"}.values():
-            _reference_pcm(cell, _load(cell))
 
         def finish(row):
             _save_trajectory(out, row)
@@ -291,30 +318,54 @@ def run_suite(suite: Suite, out: str | Path, *, jobs: int | None = None,
             if on_row is not None:
                 on_row(row)
 
-        if not todo:
-            return counts
         if jobs is None and scheduler is None:
+            for spec in suite.instances:
+                prepare(spec, folder, suite.reference_paths)
             for cell in todo:
                 finish(run_cell(cell))
             return counts
-        from dask.distributed import Client, LocalCluster, as_completed
-
-        cluster = None
-        if scheduler is None:
-            # One numba thread per worker: the workers already fill the cores.
-            cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, env={"NUMBA_NUM_THREADS": "1"})
-        with Client(cluster if cluster is not None else scheduler) as client:
-            # the biggest cells first, so that no worker is left with one at the end
-            todo.sort(key=lambda c: -_size(c))
-            futures = {client.submit(run_cell, c, pure=False, priority=-k): c
-                       for k, c in enumerate(todo)}
-            for fut in as_completed(futures):
-                try:
-                    row = fut.result()
-                except Exception as exc:  # noqa: BLE001 - a lost worker fails its cell only
-                    row = _failed_row(futures[fut], f"worker: {type(exc).__name__}: {exc}")
-                finish(row)
-        if cluster is not None:
-            cluster.close()
+        if todo:
+            _run_on_dask(suite, todo, folder, finish, jobs, scheduler)
+        # a remote cluster's workers may not share this disk: reports need the instances
+        for spec in suite.instances:
+            _save_instance(spec, folder)
     return counts
+
+
+def _run_on_dask(suite: Suite, todo: list[Cell], folder: str, finish: Callable[[dict], None],
+                 jobs: int | None, scheduler: str | None) -> None:
+    """Prepare the instances and run the cells on Dask workers; ``finish`` each row here."""
+    from dask.distributed import Client, LocalCluster, as_completed
+
+    cluster = None
+    if scheduler is None:
+        # One numba thread per worker: the workers already fill the cores.
+        cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
+                               dashboard_address=None, env={"NUMBA_NUM_THREADS": "1"})
+    with Client(cluster if cluster is not None else scheduler) as client:
+        # The set-up runs on the workers too, biggest instance first; an instance's cells
+        # are submitted when its set-up is done (not as dependants of it, which would tie
+        # them to the worker that ran it), biggest first, so no worker is left with one
+        # big cell at the end.
+        specs = sorted({c.instance.key: c.instance for c in todo}.values(),
+                       key=lambda spec: -_size(spec))
+        rank = {c.key: k for k, c in enumerate(sorted(todo, key=_schedule_order))}
+        prepared = {client.submit(prepare, spec, folder, suite.reference_paths, pure=False,
+                                  priority=1 + len(specs) - k): spec.key
+                    for k, spec in enumerate(specs)}
+        cells = {}
+        running = as_completed(prepared)
+        for fut in running:
+            if fut in prepared:  # a lost worker here only means the cells redo the set-up
+                for c in (c for c in todo if c.instance.key == prepared[fut]):
+                    cell_future = client.submit(run_cell, c, pure=False, priority=-rank[c.key])
+                    cells[cell_future] = c
+                    running.add(cell_future)
+                continue
+            try:
+                row = fut.result()
+            except Exception as exc:  # noqa: BLE001 - a lost worker fails its cell only
+                row = _failed_row(cells[fut], f"worker: {type(exc).__name__}: {exc}")
+            finish(row)
+    if cluster is not None:
+        cluster.close()

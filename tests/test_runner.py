@@ -17,10 +17,11 @@ import pytest
 
 import solvers
 from blabench.cli import main
-from blabench.runner import cells_of, run_suite
+from blabench.runner import cells_of, prepare, run_suite
 from blabench.suite import InvalidSuiteError, load_suite
 from solvers import registry
 from solvers.assignment.base import AssignmentSolver
+from solvers.paths.base import PathSolver
 
 TINY = """
 name = "tiny"
@@ -137,12 +138,34 @@ class _Slow(AssignmentSolver):
         return np.arange(len(self.cost)), "optimal", {}
 
 
+class _PathsRaise(PathSolver):
+    name = "test-paths-raise"
+
+    def prepare(self, instance, graph):
+        raise RuntimeError("no paths today")
+
+
 @pytest.fixture
 def broken_solvers(monkeypatch):
     monkeypatch.setattr(registry, "_REGISTRY", {f: dict(v) for f, v in
                                                 registry._REGISTRY.items()})
     registry.register(_Raises)
     registry.register(_Slow)
+    registry.register(_PathsRaise)
+
+
+def test_a_failed_set_up_fails_only_the_cells_that_need_it(tmp_path, broken_solvers):
+    text = TINY.format(assignment='"linear"').replace(
+        "[solvers]", '[solvers]\nreference_paths = "test-paths-raise"')
+    suite = load_suite(write_suite(tmp_path, text=text))
+    assert "no paths today" in prepare(suite.instances[0], tmp_path / "alone", "test-paths-raise")
+    counts = run_suite(suite, tmp_path / "out")
+    df = pd.read_sql_query("SELECT * FROM cells", sqlite3.connect(tmp_path / "out" /
+                                                                 "results.sqlite"))
+    assert len(df) == counts["total"] == len(cells_of(suite))
+    assert set(df["status"]) == {"failed"}  # every cell needs the reference paths here
+    assert df["message"].str.contains("no paths today").all()
+    assert len(list((tmp_path / "out" / "instances").glob("*.json"))) == 2
 
 
 def test_failing_and_slow_cells_are_recorded_and_the_suite_completes(tmp_path, broken_solvers):
