@@ -7,8 +7,8 @@ cells, each instance is prepared once per output folder (:func:`prepare`: the
 instance file and the reference PCM, saved beside the store; set-up, not
 measurement).  A cell is a pure function of its description (:func:`run_cell`),
 so it runs the same in this process or on a Dask worker; only the client writes
-the store, one transaction per finished cell.  A cell that raises is a ``failed`` row, one that
-overran the suite's timeout a ``timeout`` row, and the run goes on.
+the store, one transaction per finished cell.  A cell that raises is a ``failed``
+row, one that overran the suite's timeout a ``timeout`` row, and the run goes on.
 """
 
 from __future__ import annotations
@@ -319,17 +319,21 @@ def run_suite(suite: Suite, out: str | Path, *, jobs: int | None = None,
                 on_row(row)
 
         if jobs is None and scheduler is None:
-            for spec in suite.instances:
+            for spec in _instances_of(todo):
                 prepare(spec, folder, suite.reference_paths)
             for cell in todo:
                 finish(run_cell(cell))
-            return counts
-        if todo:
+        elif todo:
             _run_on_dask(suite, todo, folder, finish, jobs, scheduler)
-        # a remote cluster's workers may not share this disk: reports need the instances
+        # Reports need every instance here, and a remote cluster's disk may not be this one.
         for spec in suite.instances:
             _save_instance(spec, folder)
     return counts
+
+
+def _instances_of(cells: list[Cell]) -> list[InstanceSpec]:
+    """The distinct instances of some cells, biggest first."""
+    return sorted({c.instance.key: c.instance for c in cells}.values(), key=lambda s: -_size(s))
 
 
 def _run_on_dask(suite: Suite, todo: list[Cell], folder: str, finish: Callable[[dict], None],
@@ -343,12 +347,11 @@ def _run_on_dask(suite: Suite, todo: list[Cell], folder: str, finish: Callable[[
         cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
                                dashboard_address=None, env={"NUMBA_NUM_THREADS": "1"})
     with Client(cluster if cluster is not None else scheduler) as client:
-        # The set-up runs on the workers too, biggest instance first; an instance's cells
-        # are submitted when its set-up is done (not as dependants of it, which would tie
-        # them to the worker that ran it), biggest first, so no worker is left with one
+        # The set-up runs on the workers too, biggest instance first.  An instance's cells
+        # are submitted when its set-up is done (as its dependants they would all be tied
+        # to the worker that ran it), in the order that leaves no worker alone with one
         # big cell at the end.
-        specs = sorted({c.instance.key: c.instance for c in todo}.values(),
-                       key=lambda spec: -_size(spec))
+        specs = _instances_of(todo)
         rank = {c.key: k for k, c in enumerate(sorted(todo, key=_schedule_order))}
         prepared = {client.submit(prepare, spec, folder, suite.reference_paths, pure=False,
                                   priority=1 + len(specs) - k): spec.key
@@ -357,7 +360,8 @@ def _run_on_dask(suite: Suite, todo: list[Cell], folder: str, finish: Callable[[
         running = as_completed(prepared)
         for fut in running:
             if fut in prepared:  # a lost worker here only means the cells redo the set-up
-                for c in (c for c in todo if c.instance.key == prepared[fut]):
+                ready = [c for c in todo if c.instance.key == prepared[fut]]
+                for c in sorted(ready, key=lambda c: rank[c.key]):
                     cell_future = client.submit(run_cell, c, pure=False, priority=-rank[c.key])
                     cells[cell_future] = c
                     running.add(cell_future)
