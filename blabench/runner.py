@@ -327,7 +327,10 @@ def run_suite(suite: Suite, out: str | Path, *, jobs: int | None = None,
             _run_on_dask(suite, todo, folder, finish, jobs, scheduler)
         # Reports need every instance here, and a remote cluster's disk may not be this one.
         for spec in suite.instances:
-            _save_instance(spec, folder)
+            try:
+                _save_instance(spec, folder)
+            except Exception:  # noqa: BLE001, S112 - the instance's cells hold the error
+                continue
     return counts
 
 

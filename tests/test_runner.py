@@ -182,6 +182,22 @@ def test_failing_and_slow_cells_are_recorded_and_the_suite_completes(tmp_path, b
     assert counts["failed"] == 2 and counts["timeout"] == 2
 
 
+def test_an_instance_that_cannot_be_made_fails_only_its_cells(tmp_path):
+    text = TINY.format(assignment='"linear"').replace("[solvers]", (
+        '[[instances]]\ngenerate = { shape = "cross", robots = 80, seed = 3, layout = "side", '
+        "band = [0.5, 1.0] }\n[solvers]"))
+    suite = load_suite(write_suite(tmp_path, text=text))
+    assert main(["run", "--suite", str(tmp_path / "tiny.toml"), "--out", str(tmp_path / "out")]
+                ) == 0
+    df = pd.read_parquet(tmp_path / "out" / "results.parquet")
+    assert len(df) == len(cells_of(suite))
+    bad = df["instance"].str.startswith("cross-m80")
+    assert set(df[bad]["status"]) == {"failed"} and df[bad]["message"].str.contains(
+        "no room for m=80 robots").all()
+    assert set(df[~bad]["status"]) == {"ok"}
+    assert (tmp_path / "out" / "report.html").is_file()
+
+
 def _comparable(folder):
     df = pd.read_parquet(folder / "results.parquet")
     timing = {"solve_s", "search_s", "visibility_s", "prepare_s"}
@@ -237,6 +253,8 @@ def test_shipped_suites_load():
     for name in ("paper", "scale", "stress", "peers"):
         suite = load_suite(name)
         assert suite.instances and cells_of(suite)
+        for spec in suite.instances:  # every instance can be made as specified
+            assert spec.load().m > 0
     paper = load_suite("paper")
     assert len(paper.instances) == 9
     assert {s.method for s in paper.simulate} == {"linear", "bottleneck-linear"}
