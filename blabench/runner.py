@@ -111,6 +111,10 @@ def _pcm_file(folder: str | Path, key: str, reference: str) -> Path:
     return Path(folder) / "pcm" / f"{key}__{reference}.npy"
 
 
+def _instance_file(folder: str | Path, key: str) -> Path:
+    return Path(folder) / "instances" / f"{key}.json"
+
+
 def _reference_pcm(cell: Cell, inst) -> np.ndarray:
     """The reference PCM of the cell's instance: the one saved by :func:`prepare`, else computed."""
     import solvers
@@ -154,7 +158,7 @@ def _save_instance(spec: InstanceSpec, folder: str | Path) -> Path:
     """The instance's file in the output folder, written if missing."""
     from blabench.instance import save_instance
 
-    saved = Path(folder) / "instances" / f"{spec.key}.json"
+    saved = _instance_file(folder, spec.key)
     if not saved.is_file():
         saved.parent.mkdir(parents=True, exist_ok=True)
         save_instance(spec.load(), saved)
@@ -165,7 +169,7 @@ def _load(cell: Cell):
     """The cell's instance: the copy saved in the output folder, else made from its spec."""
     from blabench.instance import load_instance
 
-    saved = Path(cell.folder) / "instances" / f"{cell.instance.key}.json"
+    saved = _instance_file(cell.folder, cell.instance.key)
     return load_instance(saved) if cell.folder and saved.is_file() else cell.instance.load()
 
 
