@@ -343,16 +343,29 @@ def _instances_of(cells: list[Cell]) -> list[InstanceSpec]:
     return sorted({c.instance.key: c.instance for c in cells}.values(), key=lambda s: -_size(s))
 
 
+def _local_cluster(jobs: int):
+    """A local Dask cluster of ``jobs`` single-threaded worker processes, tuned for cells."""
+    import dask
+    from dask.distributed import LocalCluster
+
+    # Dask's workers return freed memory to the system at once (MALLOC_TRIM_THRESHOLD_),
+    # which turns off glibc's adaptive mmap threshold: every large temporary array is then
+    # a fresh mapping to fault in (measured: 2.8x the page faults, cells 10-40 % slower).
+    # A run's workers live only as long as the run, so they keep glibc's default.
+    environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ"))
+    environ.pop("MALLOC_TRIM_THRESHOLD_", None)
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}):
+        # One numba thread per worker: the workers already fill the cores.
+        return LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
+                            dashboard_address=None, env={"NUMBA_NUM_THREADS": "1"})
+
+
 def _run_on_dask(suite: Suite, todo: list[Cell], folder: str, finish: Callable[[dict], None],
                  jobs: int | None, scheduler: str | None) -> None:
     """Prepare the instances and run the cells on Dask workers; ``finish`` each row here."""
-    from dask.distributed import Client, LocalCluster, as_completed
+    from dask.distributed import Client, as_completed
 
-    cluster = None
-    if scheduler is None:
-        # One numba thread per worker: the workers already fill the cores.
-        cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
-                               dashboard_address=None, env={"NUMBA_NUM_THREADS": "1"})
+    cluster = _local_cluster(jobs) if scheduler is None else None
     with Client(cluster if cluster is not None else scheduler) as client:
         # The set-up runs on the workers too, biggest instance first.  An instance's cells
         # are submitted when its set-up is done (as its dependants they would all be tied

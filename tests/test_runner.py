@@ -216,6 +216,20 @@ def test_dask_jobs_give_the_same_results_as_serial(tmp_path):
     pd.testing.assert_frame_equal(_comparable(a), _comparable(b))
 
 
+def test_local_workers_keep_glibcs_adaptive_malloc(monkeypatch):
+    # Dask's default MALLOC_TRIM_THRESHOLD_ makes every large temporary a fresh mapping.
+    from dask.distributed import Client
+
+    from blabench.runner import _local_cluster
+
+    monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)  # set by an earlier cluster
+    names = ("MALLOC_TRIM_THRESHOLD_", "OMP_NUM_THREADS", "NUMBA_NUM_THREADS")
+    with _local_cluster(1) as cluster, Client(cluster) as client:
+        (env,) = client.run(lambda: {k: os.environ.get(k) for k in names}).values()
+    assert env == {"MALLOC_TRIM_THRESHOLD_": None, "OMP_NUM_THREADS": "1",
+                   "NUMBA_NUM_THREADS": "1"}
+
+
 @pytest.mark.parametrize(
     ("change", "phrase"),
     [
