@@ -4,10 +4,10 @@ A cell is one (instance, kind, method): ``paths`` times a path method on the
 instance, ``assign`` an assignment method on the instance's reference PCM,
 ``simulate`` drives the robots with an assignment method's result.  Before its
 cells, each instance is prepared once per output folder (:func:`prepare`: the
-instance file and the reference PCM, saved beside the store; set-up, not
-measurement).  A cell is a pure function of its description (:func:`run_cell`),
-so it runs the same in this process or on a Dask worker; only the client writes
-the store, one transaction per finished cell.  A cell that raises is a ``failed``
+instance file, its visibility graph and its reference PCM, saved beside the store;
+set-up, not measurement).  A cell is a pure function of its description
+(:func:`run_cell`), so it runs the same in this process or on a Dask worker; only
+the client writes the store, one transaction per finished cell.  A cell that raises is a ``failed``
 row, one that overran the suite's timeout a ``timeout`` row, and the run goes on.
 """
 
@@ -95,10 +95,10 @@ def _listed(a) -> list:
 
 def _paths_cell(cell: Cell, inst) -> tuple[dict, list[float]]:
     import solvers
-    from blabench.visgraph import visibility_graph
 
-    graph = visibility_graph(inst)
     solver = solvers.get("paths", cell.method)
+    graph = (_visibility_graph(cell.folder, inst, cell.instance.key)
+             if solver.uses_visibility_graph else None)
     pc, times = _timed(lambda: solver.run(inst, graph), cell.repeats, cell.warmup)
     err = np.abs(pc.lengths - _reference_pcm(cell, inst))
     return {"m": inst.m, "n": inst.n_vertices, "visibility_s": graph.build_s,
@@ -115,6 +115,20 @@ def _instance_file(folder: str | Path, key: str) -> Path:
     return Path(folder) / "instances" / f"{key}.json"
 
 
+def _graph_file(folder: str | Path, key: str) -> Path:
+    return Path(folder) / "visgraph" / f"{key}.npz"
+
+
+def _visibility_graph(folder: str | Path, inst, key: str):
+    """An instance's visibility graph: the one :func:`prepare` saved in ``folder``, else built."""
+    from blabench.visgraph import load_graph, visibility_graph
+
+    cache = _graph_file(folder, key)
+    if folder and cache.is_file():
+        return load_graph(cache, inst)
+    return visibility_graph(inst)
+
+
 def _reference_pcm(cell: Cell, inst) -> np.ndarray:
     """The reference PCM of the cell's instance: the one saved by :func:`prepare`, else computed."""
     import solvers
@@ -128,8 +142,9 @@ def _reference_pcm(cell: Cell, inst) -> np.ndarray:
 def prepare(spec: InstanceSpec, folder: str | Path, reference_paths: str) -> str:
     """The set-up of one instance's cells, done once per output folder and not measured.
 
-    Saves the instance file (so reports need nothing else) and its reference PCM
-    in ``folder``, skipping what is there already.  It runs on a worker like a cell.
+    Saves the instance file (so reports need nothing else), its visibility graph
+    and its reference PCM in ``folder``, skipping what is there already.  It runs
+    on a worker like a cell.
 
     Returns
     -------
@@ -139,19 +154,33 @@ def prepare(spec: InstanceSpec, folder: str | Path, reference_paths: str) -> str
     """
     import solvers
     from blabench.instance import load_instance
+    from blabench.visgraph import save_graph
 
-    cache = _pcm_file(folder, spec.key, reference_paths)
+    graph_file = _graph_file(folder, spec.key)
+    pcm_file = _pcm_file(folder, spec.key, reference_paths)
     try:
         saved = _save_instance(spec, folder)
-        if not cache.is_file():
-            pcm = solvers.path_costs(load_instance(saved), reference_paths).lengths
-            cache.parent.mkdir(parents=True, exist_ok=True)
-            tmp = cache.with_name(f".{cache.stem}.{os.getpid()}.tmp.npy")
-            np.save(tmp, pcm)
-            os.replace(tmp, cache)
+        if graph_file.is_file() and pcm_file.is_file():
+            return ""
+        inst = load_instance(saved)
+        graph = _visibility_graph(folder, inst, spec.key)
+        if not graph_file.is_file():
+            _write_atomically(graph_file, lambda f: save_graph(graph, f))
+        if not pcm_file.is_file():
+            pcm = solvers.path_costs(inst, reference_paths, graph).lengths
+            _write_atomically(pcm_file, lambda f: np.save(f, pcm))
     except Exception as exc:  # noqa: BLE001 - reported by the cells
         return f"{type(exc).__name__}: {exc}"
     return ""
+
+
+def _write_atomically(target: Path, write: Callable[[Any], None]) -> None:
+    """Write ``target`` through a temporary file, so a killed run leaves it whole or absent."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = target.with_name(f".{target.stem}.{os.getpid()}.tmp")
+    with open(tmp, "wb") as f:
+        write(f)
+    os.replace(tmp, target)
 
 
 def _save_instance(spec: InstanceSpec, folder: str | Path) -> Path:
@@ -190,7 +219,8 @@ def _simulate_cell(cell: Cell, inst) -> tuple[dict, list[float]]:
     import solvers
     from blabench.validate import motion_problems
 
-    pc = solvers.path_costs(inst, cell.reference_paths)
+    graph = _visibility_graph(cell.folder, inst, cell.instance.key)
+    pc = solvers.path_costs(inst, cell.reference_paths, graph)
     a = solvers.assign(pc.lengths, cell.method)
     sim, times = _timed(lambda: solvers.drive(inst, a, pc, cell.controller), cell.repeats,
                         cell.warmup)
@@ -272,13 +302,9 @@ def _save_trajectory(folder: Path, row: dict) -> None:
     poses = row["metrics"].pop("poses", None)
     if poses is None:
         return
-    tdir = folder / "trajectories"
-    tdir.mkdir(exist_ok=True)
-    target = tdir / f"{row['instance']}__{row['method']}.npz"
-    tmp = tdir / f".{target.stem}.tmp.npz"
-    np.savez_compressed(tmp, poses=np.asarray(poses), task_of=np.asarray(
-        row["metrics"]["task_of"]))
-    os.replace(tmp, target)
+    target = folder / "trajectories" / f"{row['instance']}__{row['method']}.npz"
+    _write_atomically(target, lambda f: np.savez_compressed(
+        f, poses=np.asarray(poses), task_of=np.asarray(row["metrics"]["task_of"])))
 
 
 def run_suite(suite: Suite, out: str | Path, *, jobs: int | None = None,

@@ -14,10 +14,11 @@ import numpy as np
 import numpy.typing as npt
 from scipy.spatial.distance import cdist
 
+from blabench.errors import InvalidInstanceError
 from blabench.geometry import point_point_visibility, point_vertex_visibility, vertex_visibility
 from blabench.instance import Instance
 
-__all__ = ["VisibilityGraph", "visibility_graph"]
+__all__ = ["VisibilityGraph", "visibility_graph", "save_graph", "load_graph"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -83,3 +84,42 @@ def visibility_graph(instance: Instance) -> VisibilityGraph:
     tv = _lengths(t, v, point_vertex_visibility(t, v))
     rt = _lengths(r, t, point_point_visibility(r, t, v))
     return VisibilityGraph(v, r, t, vv, rv, tv, rt, time.perf_counter() - start)
+
+
+_MATRICES = ("vv", "rv", "tv", "rt")
+
+
+def save_graph(graph: VisibilityGraph, path) -> None:
+    """Save a visibility graph as its visibility bits (``.npz``); see :func:`load_graph`.
+
+    Only which pairs see each other is stored (one bit a pair: 0.5 MB at m = 2000);
+    the lengths are the coordinates' distances, recomputed on loading.
+    """
+    np.savez(path, build_s=graph.build_s, **{
+        k: np.packbits(np.isfinite(getattr(graph, k)), axis=1) for k in _MATRICES})
+
+
+def load_graph(path, instance: Instance) -> VisibilityGraph:
+    """The visibility graph of ``instance`` saved by :func:`save_graph`.
+
+    Its lengths are bit for bit those :func:`visibility_graph` builds, and its
+    ``build_s`` the seconds that building took.
+
+    Raises
+    ------
+    InvalidInstanceError
+        If the saved graph's shape is not the instance's (another instance's file).
+    """
+    v, r, t = instance.object, instance.robots[:, :2], instance.tasks[:, :2]
+    points = {"vv": (v, v), "rv": (r, v), "tv": (t, v), "rt": (r, t)}
+    with np.load(path) as saved:
+        bits, build_s = {k: saved[k] for k in _MATRICES}, float(saved["build_s"])
+    lengths = {}
+    for k, (a, b) in points.items():
+        if bits[k].shape != (len(a), (len(b) + 7) // 8):
+            raise InvalidInstanceError(
+                f"shape {bits[k].shape} is not that of {len(a)} x {len(b)} visibility bits",
+                field=k, value=bits[k].shape, source=str(path))
+        visible = np.unpackbits(bits[k], axis=1, count=len(b)).astype(bool)
+        lengths[k] = _lengths(a, b, visible)
+    return VisibilityGraph(v, r, t, **lengths, build_s=build_s)

@@ -1,5 +1,7 @@
 """Path cost matrices: every exact method equals csgraph Dijkstra; every path checks out."""
 
+import io
+
 import numpy as np
 import pytest
 import shapely
@@ -12,7 +14,7 @@ import solvers
 from blabench.errors import InvalidInstanceError
 from blabench.generator import LAYOUTS, SHAPES
 from blabench.validate import path_problems
-from blabench.visgraph import visibility_graph
+from blabench.visgraph import load_graph, save_graph, visibility_graph
 
 EXACT = ["two-direction", "visibility-dijkstra"]
 REFERENCE = "csgraph-dijkstra"
@@ -169,6 +171,28 @@ def random_instances(draw):
 @given(inst=random_instances())
 def test_exact_methods_on_random_instances(inst):
     assert_matches_reference(inst)
+
+
+@settings(max_examples=100)
+@given(inst=random_instances())
+def test_saved_visibility_graph_loads_bit_for_bit(inst):
+    built = visibility_graph(inst)
+    f = io.BytesIO()
+    save_graph(built, f)
+    f.seek(0)
+    loaded = load_graph(f, inst)
+    for k in ("vertices", "robots", "tasks", "vv", "rv", "tv", "rt"):
+        np.testing.assert_array_equal(getattr(loaded, k), getattr(built, k), err_msg=k)
+    assert loaded.build_s == built.build_s
+
+
+def test_a_saved_graph_of_another_instance_is_refused(tmp_path):
+    path = tmp_path / "hook.npz"
+    save_graph(visibility_graph(blabench.generate("hook", robots=5, seed=1)), path)
+    comb = blabench.generate("comb", robots=6, seed=1)
+    with pytest.raises(InvalidInstanceError, match=f"hook.npz: vv: shape .* is not that of "
+                                                   f"{comb.n_vertices} x {comb.n_vertices}"):
+        load_graph(path, comb)
 
 
 # ------------------------------------------------------------------ variants and peers

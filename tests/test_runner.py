@@ -15,9 +15,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
+import blabench.visgraph
 import solvers
 from blabench.cli import main
-from blabench.runner import cells_of, prepare, run_suite
+from blabench.runner import cells_of, prepare, run_cell, run_suite
 from blabench.suite import InvalidSuiteError, load_suite
 from solvers import registry
 from solvers.assignment.base import AssignmentSolver
@@ -166,6 +167,24 @@ def test_a_failed_set_up_fails_only_the_cells_that_need_it(tmp_path, broken_solv
     assert set(df["status"]) == {"failed"}  # every cell needs the reference paths here
     assert df["message"].str.contains("no paths today").all()
     assert len(list((tmp_path / "out" / "instances").glob("*.json"))) == 2
+
+
+def test_cells_reuse_the_visibility_graph_saved_by_prepare(tmp_path, monkeypatch):
+    suite = load_suite(write_suite(tmp_path))
+    spec = suite.instances[0]
+    assert prepare(spec, tmp_path, suite.reference_paths) == ""
+    assert (tmp_path / "visgraph" / f"{spec.key}.npz").is_file()
+
+    def built_again(instance):
+        raise AssertionError("the visibility graph was built again")
+
+    monkeypatch.setattr(blabench.visgraph, "visibility_graph", built_again)
+    cells = [c for c in cells_of(suite, tmp_path)
+             if c.instance.key == spec.key and c.kind in ("paths", "simulate")]
+    assert len(cells) == 4
+    for cell in cells:
+        row = run_cell(cell)
+        assert row["status"] == "ok", row["message"]
 
 
 def test_failing_and_slow_cells_are_recorded_and_the_suite_completes(tmp_path, broken_solvers):
