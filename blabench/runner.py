@@ -378,9 +378,7 @@ def _local_cluster(jobs: int):
     # which turns off glibc's adaptive mmap threshold: every large temporary array is then
     # a fresh mapping to fault in (measured: 2.8x the page faults, cells 10-40 % slower).
     # A run's workers live only as long as the run, so they keep glibc's default.
-    environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ"))
-    environ.pop("MALLOC_TRIM_THRESHOLD_", None)
-    with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}):
+    with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
         # One numba thread per worker: the workers already fill the cores.
         return LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
                             dashboard_address=None, env={"NUMBA_NUM_THREADS": "1"})
