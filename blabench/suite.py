@@ -133,7 +133,7 @@ def _methods(path: Path, key: str, value: Any) -> tuple[MethodSpec, ...]:
 def suite_path(name_or_path: str | Path) -> Path:
     """The file of a suite given by name (``paper``) or by path."""
     p = Path(name_or_path)
-    if p.suffix == ".toml" or p.exists():
+    if p.suffix == ".toml" or p.is_file():  # a folder "paper" (an --out) is no suite
         return p
     return SUITES_DIR / f"{name_or_path}.toml"
 

@@ -282,6 +282,12 @@ def test_unknown_suite_name(capsys):
     assert "no suite 'no-such-suite'" in capsys.readouterr().err
 
 
+def test_a_folder_named_like_a_suite_does_not_hide_it(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "stress").mkdir()  # e.g. the output of "--out stress"
+    assert load_suite("stress").name == "stress"
+
+
 def test_shipped_suites_load():
     for name in ("paper", "scale", "stress", "peers"):
         suite = load_suite(name)
