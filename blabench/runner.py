@@ -101,7 +101,7 @@ def _paths_cell(cell: Cell, inst) -> tuple[dict, list[float]]:
              if solver.uses_visibility_graph else None)
     pc, times = _timed(lambda: solver.run(inst, graph), cell.repeats, cell.warmup)
     err = np.abs(pc.lengths - _reference_pcm(cell, inst))
-    return {"m": inst.m, "n": inst.n_vertices, "visibility_s": graph.build_s,
+    return {"m": inst.m, "n": inst.n_vertices, "visibility_s": pc.visibility_s,
             "prepare_s": pc.prepare_s, "search_s": pc.search_s,
             "max_abs_error": float(err.max()), "wrong_entries": int((err > 1e-9).sum()),
             "entries": int(err.size), "pcm_max": float(pc.lengths.max())}, times

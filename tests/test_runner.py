@@ -146,16 +146,31 @@ class _PathsRaise(PathSolver):
         raise RuntimeError("no paths today")
 
 
+class _Graphless(PathSolver):
+    """Like a public peer: builds its own structures, wants no visibility graph."""
+
+    name = "test-graphless"
+    uses_visibility_graph = False
+
+    def prepare(self, instance, graph):
+        assert graph is None
+        self.costs = solvers.path_costs(instance, "csgraph-dijkstra")
+
+    def solve(self):
+        return self.costs.lengths, self.costs.tree
+
+
 @pytest.fixture
-def broken_solvers(monkeypatch):
+def extra_solvers(monkeypatch):
     monkeypatch.setattr(registry, "_REGISTRY", {f: dict(v) for f, v in
                                                 registry._REGISTRY.items()})
     registry.register(_Raises)
     registry.register(_Slow)
     registry.register(_PathsRaise)
+    registry.register(_Graphless)
 
 
-def test_a_failed_set_up_fails_only_the_cells_that_need_it(tmp_path, broken_solvers):
+def test_a_failed_set_up_fails_only_the_cells_that_need_it(tmp_path, extra_solvers):
     text = TINY.format(assignment='"linear"').replace(
         "[solvers]", '[solvers]\nreference_paths = "test-paths-raise"')
     suite = load_suite(write_suite(tmp_path, text=text))
@@ -187,7 +202,18 @@ def test_cells_reuse_the_visibility_graph_saved_by_prepare(tmp_path, monkeypatch
         assert row["status"] == "ok", row["message"]
 
 
-def test_failing_and_slow_cells_are_recorded_and_the_suite_completes(tmp_path, broken_solvers):
+def test_a_path_method_without_a_visibility_graph_runs_as_a_cell(tmp_path, extra_solvers):
+    text = TINY.format(assignment='"linear"').replace('"csgraph-dijkstra"', '"test-graphless"')
+    suite = load_suite(write_suite(tmp_path, text=text))
+    run_suite(suite, tmp_path / "out")
+    df = pd.read_sql_query("SELECT * FROM cells WHERE method = 'test-graphless'",
+                           sqlite3.connect(tmp_path / "out" / "results.sqlite"))
+    assert len(df) == 2 and set(df["status"]) == {"ok"}, df["message"].tolist()
+    metrics = df["metrics"].map(json.loads)
+    assert all(m["visibility_s"] == 0 and m["wrong_entries"] == 0 for m in metrics)
+
+
+def test_failing_and_slow_cells_are_recorded_and_the_suite_completes(tmp_path, extra_solvers):
     text = TINY.format(assignment='"test-raises", "test-slow", "linear"').replace(
         "timeout = 60", "timeout = 0.1")
     suite = load_suite(write_suite(tmp_path, text=text))
