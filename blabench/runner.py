@@ -13,6 +13,7 @@ row, one that overran the suite's timeout a ``timeout`` row, and the run goes on
 
 from __future__ import annotations
 
+import functools
 import os
 import platform
 import time
@@ -163,6 +164,7 @@ def prepare(spec: InstanceSpec, folder: str | Path, reference_paths: str) -> str
         if graph_file.is_file() and pcm_file.is_file():
             return ""
         inst = load_instance(saved)
+        _load_kernels()
         graph = _visibility_graph(folder, inst, spec.key)
         if not graph_file.is_file():
             _write_atomically(graph_file, lambda f: save_graph(graph, f))
@@ -172,6 +174,16 @@ def prepare(spec: InstanceSpec, folder: str | Path, reference_paths: str) -> str
     except Exception as exc:  # noqa: BLE001 - reported by the cells
         return f"{type(exc).__name__}: {exc}"
     return ""
+
+
+@functools.cache
+def _load_kernels() -> None:
+    """Load the compiled visibility kernels once per process, so a graph's ``build_s``
+    (the cells' ``visibility_s``) times the build and not this one-off load."""
+    from blabench.generator import generate
+    from blabench.visgraph import visibility_graph
+
+    visibility_graph(generate("convex", robots=2, seed=0))
 
 
 def _write_atomically(target: Path, write: Callable[[Any], None]) -> None:
