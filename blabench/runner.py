@@ -178,8 +178,11 @@ def prepare(spec: InstanceSpec, folder: str | Path, reference_paths: str) -> str
 
 @functools.cache
 def _load_kernels() -> None:
-    """Load the compiled visibility kernels once per process, so a graph's ``build_s``
-    (the cells' ``visibility_s``) times the build and not this one-off load."""
+    """Load the compiled visibility kernels once per process.
+
+    So a graph's ``build_s`` (the cells' ``visibility_s``) times the build, not this
+    one-off load.
+    """
     from blabench.generator import generate
     from blabench.visgraph import visibility_graph
 
