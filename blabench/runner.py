@@ -7,8 +7,9 @@ cells, each instance is prepared once per output folder (:func:`prepare`: the
 instance file, its visibility graph and its reference PCM, saved beside the store;
 set-up, not measurement).  A cell is a pure function of its description
 (:func:`run_cell`), so it runs the same in this process or on a Dask worker; only
-the client writes the store, one transaction per finished cell.  A cell that raises is a ``failed``
-row, one that overran the suite's timeout a ``timeout`` row, and the run goes on.
+the client writes the store, one transaction per finished cell.  A cell that
+raises is a ``failed`` row, one that overran the suite's timeout a ``timeout``
+row, and the run goes on.
 """
 
 from __future__ import annotations

@@ -2,13 +2,17 @@
 
 Every visibility-graph path solver starts from the same matrices, built once with
 the blocked rule of :mod:`blabench.geometry`, so solvers differ only in their
-search and the time of this shared work is reported apart from it.
+search and the time of this shared work is reported apart from it.  The runner
+saves it once per instance (:func:`save_graph`) and its cells reload it
+(:func:`load_graph`).
 """
 
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass
+from typing import BinaryIO
 
 import numpy as np
 import numpy.typing as npt
@@ -89,7 +93,7 @@ def visibility_graph(instance: Instance) -> VisibilityGraph:
 _MATRICES = ("vv", "rv", "tv", "rt")
 
 
-def save_graph(graph: VisibilityGraph, path) -> None:
+def save_graph(graph: VisibilityGraph, path: str | os.PathLike | BinaryIO) -> None:
     """Save a visibility graph as its visibility bits (``.npz``); see :func:`load_graph`.
 
     Only which pairs see each other is stored (one bit a pair: 0.5 MB at m = 2000);
@@ -99,7 +103,7 @@ def save_graph(graph: VisibilityGraph, path) -> None:
         k: np.packbits(np.isfinite(getattr(graph, k)), axis=1) for k in _MATRICES})
 
 
-def load_graph(path, instance: Instance) -> VisibilityGraph:
+def load_graph(path: str | os.PathLike | BinaryIO, instance: Instance) -> VisibilityGraph:
     """The visibility graph of ``instance`` saved by :func:`save_graph`.
 
     Its lengths are bit for bit those :func:`visibility_graph` builds, and its
