@@ -340,25 +340,43 @@ def _runtimes(df, report: Report, plt) -> None:
                       for inst in pivot.index]
         report.tables.append(Table(title, ["instance", *methods], table_rows,
                                    "± is the interquartile range of the timed repeats"))
-        sizes = rows.assign(m=[mm["m"] for mm in rows["metrics"]], t=value)
-        if sizes["m"].nunique() >= 3:
-            fig, ax = plt.subplots(figsize=(7, 4.5))
-            fits = []
-            for method, grp in sizes.groupby("method"):
-                grp = grp.groupby("m")["t"].median()
-                if len(grp) < 3:
-                    continue
-                slope = np.polyfit(np.log(grp.index), np.log(grp.values), 1)[0]
-                ax.loglog(grp.index, grp.values, "o-", label=f"{method} (~m^{slope:.2f})")
-                fits.append([method, f"{slope:.2f}", str(len(grp))])
-            ax.set_xlabel("m (robots)")
-            ax.set_ylabel("seconds")
-            ax.set_title(f"{kind}: time against m")
-            ax.legend(fontsize="small")
-            report.figures.append(Figure(f"scaling-{kind}", f"{kind}: log-log scaling", _png(fig)))
-            plt.close(fig)
-            report.tables.append(Table(f"Fitted exponents ({kind}): time ~ m^k",
-                                       ["method", "k", "sizes"], fits))
+        sizes = rows.assign(m=[mm["m"] for mm in rows["metrics"]],
+                            n=[mm["n"] for mm in rows["metrics"]], t=value)
+        _scaling(sizes, kind, "m", "n", "m (robots)", report, plt)
+        if kind == "paths":  # an assignment sees only the m x m matrix, not the object
+            _scaling(sizes, kind, "n", "m", "n (polygon vertices)", report, plt)
+
+
+def _scaling(sizes, kind: str, vary: str, hold: str, axis: str, report: Report, plt) -> None:
+    """Fit time ~ vary^k per method on each series of >= 3 sizes at one value of ``hold``.
+
+    Holding the other size fixed keeps, say, the m = 100 point of an m-series from
+    mixing instances of 200 and of 1000 vertices.
+    """
+    fits, curves = [], []
+    for held, series in sizes.groupby(hold):
+        for method, grp in series.groupby("method"):
+            t = grp.groupby(vary)["t"].median()
+            if len(t) < 3:
+                continue
+            slope = np.polyfit(np.log(t.index), np.log(t.values), 1)[0]
+            curves.append((t, f"{method}, {hold} = {held} (~{vary}^{slope:.2f})"))
+            fits.append([method, f"{hold} = {held}", f"{slope:.2f}", str(len(t))])
+    if not fits:
+        return
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for t, label in curves:
+        ax.loglog(t.index, t.values, "o-", label=label)
+    ax.set_xlabel(axis)
+    ax.set_ylabel("seconds")
+    ax.set_title(f"{kind}: time against {vary}")
+    ax.legend(fontsize="small")
+    report.figures.append(Figure(f"scaling-{kind}-{vary}", f"{kind}: log-log scaling in {vary}",
+                                 _png(fig)))
+    plt.close(fig)
+    report.tables.append(Table(f"Fitted exponents ({kind}): time ~ {vary}^k",
+                               ["method", "held", "k", "sizes"], fits,
+                               "least-squares slope of log time on log size"))
 
 
 def build_report(folder: str | Path) -> tuple[Path, Path]:

@@ -333,3 +333,37 @@ def test_existing_dask_scheduler(tmp_path):
     with LocalCluster(n_workers=1, threads_per_worker=1, dashboard_address=None) as cluster:
         counts = run_suite(suite, tmp_path / "out", scheduler=cluster.scheduler_address)
     assert counts["ok"] == counts["total"] == len(cells_of(suite))
+
+
+def _report_table(md: str, title: str) -> dict[str, list[str]]:
+    """The rows of a Markdown table of the report, by their first cell."""
+    block = md.split(f"## {title}\n", 1)[1].strip().split("\n\n")[0]
+    cells = [line.strip("|").split(" | ") for line in block.splitlines()[2:]]
+    return {c[0].strip(): [x.strip() for x in c[1:]] for c in cells}
+
+
+def test_report_fits_each_size_with_the_other_held(tmp_path):
+    # Known laws: paths search ~ m^2 n^1.5, assignment ~ m^3.  At m = 10 there are three
+    # object sizes, which a fit in m must not mix.
+    from blabench.report import build_report
+    from blabench.store import Store
+
+    sizes = [(m, 50) for m in (10, 20, 40, 80)] + [(10, n) for n in (100, 200)]
+    with Store(tmp_path) as store:
+        for m, n in sizes:
+            base = {"suite": "laws", "instance": f"i-m{m}-n{n}", "repeats": 3, "spread_s": 0.0,
+                    "status": "ok", "message": "", "finished_at": "2026-12-15T00:00:00"}
+            store.write(base | {"kind": "paths", "method": "p", "median_s": 1.0, "metrics": {
+                "m": m, "n": n, "search_s": 1e-6 * m**2 * n**1.5, "visibility_s": 0.0,
+                "prepare_s": 0.0, "max_abs_error": 0.0, "wrong_entries": 0, "entries": m * m}})
+            store.write(base | {"kind": "assign", "method": "a", "median_s": 1e-7 * m**3,
+                                "metrics": {"m": m, "n": n, "max_cost": 1.0, "sum_cost": m,
+                                            "certified": False}})
+    md = build_report(tmp_path)[0].read_text()
+    fit = "Fitted exponents ({}): time ~ {}^k"
+    assert _report_table(md, fit.format("paths", "m"))["p"] == ["n = 50", "2.00", "4"]
+    assert _report_table(md, fit.format("paths", "n"))["p"] == ["m = 10", "1.50", "3"]
+    assert _report_table(md, fit.format("assign", "m"))["a"] == ["n = 50", "3.00", "4"]
+    assert "(assign): time ~ n^k" not in md  # an assignment never sees the object
+    assert {"scaling-paths-m.png", "scaling-paths-n.png", "scaling-assign-m.png"} <= {
+        p.name for p in (tmp_path / "figures").iterdir()}
