@@ -324,6 +324,9 @@ def _motion(df, report: Report) -> None:
         "motion_problems), never from a controller's own word."))
 
 
+_SPAN = 4.0  # the least ratio of largest to smallest size an exponent is fitted over
+
+
 def _runtimes(df, report: Report, plt) -> None:
     for kind, title in (("paths", "Path methods: search time (s, median of repeats)"),
                         ("assign", "Assignment methods: time (s, median of repeats)")):
@@ -339,7 +342,9 @@ def _runtimes(df, report: Report, plt) -> None:
                                 f"{_fmt(spread.loc[inst, mth], 2)}" for mth in methods]
                       for inst in pivot.index]
         report.tables.append(Table(title, ["instance", *methods], table_rows,
-                                   "± is the interquartile range of the timed repeats"))
+                                   "± is the interquartile range of the timed repeats; "
+                                   "exponents are fitted where at least 3 sizes span "
+                                   f"{_SPAN:g}x with the other size held (the scale suite)"))
         sizes = rows.assign(m=[mm["m"] for mm in rows["metrics"]],
                             n=[mm["n"] for mm in rows["metrics"]], t=value)
         _scaling(sizes, kind, "m", "n", "m (robots)", report, plt)
@@ -351,13 +356,14 @@ def _scaling(sizes, kind: str, vary: str, hold: str, axis: str, report: Report, 
     """Fit time ~ vary^k per method on each series of >= 3 sizes at one value of ``hold``.
 
     Holding the other size fixed keeps, say, the m = 100 point of an m-series from
-    mixing instances of 200 and of 1000 vertices.
+    mixing instances of 200 and of 1000 vertices.  A series must span ``_SPAN``:
+    over less (the paper's m = 23..43), timing noise alone fits exponents from -1 to 2.
     """
     fits, curves = [], []
     for held, series in sizes.groupby(hold):
         for method, grp in series.groupby("method"):
             t = grp.groupby(vary)["t"].median()
-            if len(t) < 3:
+            if len(t) < 3 or t.index.max() < _SPAN * t.index.min():
                 continue
             slope = np.polyfit(np.log(t.index), np.log(t.values), 1)[0]
             curves.append((t, f"{method}, {hold} = {held} (~{vary}^{slope:.2f})"))

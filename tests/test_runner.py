@@ -359,8 +359,15 @@ def test_report_fits_each_size_with_the_other_held(tmp_path):
             store.write(base | {"kind": "assign", "method": "a", "median_s": 1e-7 * m**3,
                                 "metrics": {"m": m, "n": n, "max_cost": 1.0, "sum_cost": m,
                                             "certified": False}})
+        for m in (20, 30, 40):  # spans 2x only: too short a series to fit
+            store.write(base | {"kind": "paths", "method": "q", "instance": f"i-m{m}-n50",
+                                "median_s": 1.0, "metrics": {
+                                    "m": m, "n": 50, "search_s": 1e-3 * m, "visibility_s": 0.0,
+                                    "prepare_s": 0.0, "max_abs_error": 0.0, "wrong_entries": 0,
+                                    "entries": m * m}})
     md = build_report(tmp_path)[0].read_text()
     fit = "Fitted exponents ({}): time ~ {}^k"
+    assert "q" not in _report_table(md, fit.format("paths", "m"))
     assert _report_table(md, fit.format("paths", "m"))["p"] == ["n = 50", "2.00", "4"]
     assert _report_table(md, fit.format("paths", "n"))["p"] == ["m = 10", "1.50", "3"]
     assert _report_table(md, fit.format("assign", "m"))["a"] == ["n = 50", "3.00", "4"]
