@@ -18,7 +18,7 @@ from typer.exceptions import TyperException
 
 from blabench.errors import BlabenchError
 from blabench.generator import HEADINGS, LAYOUTS, SHAPES, generate
-from blabench.instance import load_instance, save_instance
+from blabench.instance import load_instance, save_instance, write_atomic
 
 app = typer.Typer(
     name="blabench",
@@ -257,9 +257,7 @@ def simulate_cmd(
     options = {} if max_steps is None else {"max_steps": max_steps}
     sim = solvers.drive(inst, a, pc, controller, **options)
     if trajectory is not None:
-        tmp = trajectory.with_name(f".{trajectory.stem}.tmp.npz")
-        np.savez(tmp, poses=sim.poses, task_of=sim.task_of)
-        os.replace(tmp, trajectory)
+        write_atomic(trajectory, lambda f: np.savez(f, poses=sim.poses, task_of=sim.task_of))
     if plot is not None:
         from blabench.plotting import save_simulation_plot
 

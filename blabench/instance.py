@@ -12,10 +12,10 @@ import json
 import math
 import os
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 import numpy.typing as npt
@@ -359,13 +359,21 @@ def save_instance(instance: Instance, path: str | os.PathLike[str]) -> Path:
     return write_atomic(path, instance.to_json())
 
 
-def write_atomic(path: str | os.PathLike[str], text: str) -> Path:
-    """Write text to ``path`` through a temporary file, so no partial file is ever left."""
+def write_atomic(path: str | os.PathLike[str], content: str | Callable[[BinaryIO], Any]) -> Path:
+    """Write ``path`` through a temporary file, so no partial file is ever left.
+
+    ``content`` is text, or a function that writes the binary file it is given
+    (``lambda f: np.save(f, a)``).
+    """
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent or ".")
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
+        if isinstance(content, str):
+            with os.fdopen(fd, "w", encoding="utf-8") as fh:
+                fh.write(content)
+        else:
+            with os.fdopen(fd, "wb") as fh:
+                content(fh)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

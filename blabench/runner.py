@@ -191,12 +191,11 @@ def _load_kernels() -> None:
 
 
 def _write_atomically(target: Path, write: Callable[[Any], None]) -> None:
-    """Write ``target`` through a temporary file, so a killed run leaves it whole or absent."""
+    """Write a file of the output folder whole or not at all (a killed run leaves no part)."""
+    from blabench.instance import write_atomic
+
     target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = target.with_name(f".{target.stem}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as f:
-        write(f)
-    os.replace(tmp, target)
+    write_atomic(target, write)
 
 
 def _save_instance(spec: InstanceSpec, folder: str | Path) -> Path:

@@ -179,3 +179,21 @@ def test_valid_dict_is_not_mutated():
     before = copy.deepcopy(d)
     Instance.from_dict(d)
     assert d == before
+
+
+def test_write_atomic_writes_text_or_bytes_whole_or_not_at_all(tmp_path):
+    from blabench.instance import write_atomic
+
+    write_atomic(tmp_path / "a.txt", "héllo")
+    write_atomic(tmp_path / "a.npy", lambda f: np.save(f, np.arange(3)))
+    assert (tmp_path / "a.txt").read_text(encoding="utf-8") == "héllo"
+    np.testing.assert_array_equal(np.load(tmp_path / "a.npy"), np.arange(3))
+
+    def half_then_fail(f):
+        f.write(b"partial")
+        raise OSError("disk full")
+
+    with pytest.raises(OSError, match="disk full"):
+        write_atomic(tmp_path / "a.npy", half_then_fail)
+    np.testing.assert_array_equal(np.load(tmp_path / "a.npy"), np.arange(3))  # old file kept
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.npy", "a.txt"]  # no temporary left
