@@ -102,7 +102,7 @@ def _paths_cell(cell: Cell, inst) -> tuple[dict, list[float]]:
     graph = (_visibility_graph(cell.folder, inst, cell.instance.key)
              if solver.uses_visibility_graph else None)
     pc, times = _timed(lambda: solver.run(inst, graph), cell.repeats, cell.warmup)
-    err = np.abs(pc.lengths - _reference_pcm(cell, inst))
+    err = np.abs(pc.lengths - _reference_pcm(cell, inst, graph))
     return {"m": inst.m, "n": inst.n_vertices, "visibility_s": pc.visibility_s,
             "prepare_s": pc.prepare_s, "search_s": pc.search_s,
             "max_abs_error": float(err.max()), "wrong_entries": int((err > 1e-9).sum()),
@@ -131,14 +131,17 @@ def _visibility_graph(folder: str | Path, inst, key: str):
     return visibility_graph(inst)
 
 
-def _reference_pcm(cell: Cell, inst) -> np.ndarray:
-    """The reference PCM of the cell's instance: the one saved by :func:`prepare`, else computed."""
+def _reference_pcm(cell: Cell, inst, graph=None) -> np.ndarray:
+    """The reference PCM of the cell's instance: the one saved by :func:`prepare`, else computed.
+
+    ``graph``, the instance's visibility graph if the caller has it, spares building it again.
+    """
     import solvers
 
     cache = _pcm_file(cell.folder, cell.instance.key, cell.reference_paths)
     if cell.folder and cache.is_file():
         return np.load(cache)
-    return solvers.path_costs(inst, cell.reference_paths).lengths
+    return solvers.path_costs(inst, cell.reference_paths, graph).lengths
 
 
 def prepare(spec: InstanceSpec, folder: str | Path, reference_paths: str) -> str:
