@@ -35,6 +35,10 @@ class UsageFailure(BlabenchError):
     """A command-line argument is wrong (exit 2)."""
 
 
+class Interrupted(Exception):
+    """The user stopped a command with Ctrl-C (exit 130, the shell's code for SIGINT)."""
+
+
 def _output_path(path: Path) -> Path:
     """Check before any work that an output file can be written where asked."""
     if not path.parent.is_dir():
@@ -325,8 +329,14 @@ def run_cmd(
         if not force:
             with Store(out) as store:
                 progress.update(task, completed=len(store.done(spec.name)))
-        counts = run_suite(spec, out, jobs=jobs, scheduler=scheduler, force=force,
-                           on_row=on_row)
+        try:
+            counts = run_suite(spec, out, jobs=jobs, scheduler=scheduler, force=force,
+                               on_row=on_row)
+        except KeyboardInterrupt:
+            with Store(out) as store:
+                kept = len(store.done(spec.name))
+            raise Interrupted(f"interrupted: {kept} of {total} cells are stored in {out}; "
+                              "the same command resumes the run") from None
     with Store(out) as store:
         store.export()
     if not no_report:
@@ -452,6 +462,8 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         hint = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
         return _fail(exc.format_message() + hint, 2)
+    except Interrupted as exc:
+        return _fail(str(exc), 130)
     except typer.Abort:
         return _fail("aborted", 130)
     except typer.Exit as exc:

@@ -408,30 +408,32 @@ def _run_on_dask(suite: Suite, todo: list[Cell], folder: str, finish: Callable[[
     from dask.distributed import Client, as_completed
 
     cluster = _local_cluster(jobs) if scheduler is None else None
-    with Client(cluster if cluster is not None else scheduler) as client:
-        # The set-up runs on the workers too, biggest instance first.  An instance's cells
-        # are submitted when its set-up is done (as its dependants they would all be tied
-        # to the worker that ran it), in the order that leaves no worker alone with one
-        # big cell at the end.
-        specs = _instances_of(todo)
-        rank = {c.key: k for k, c in enumerate(sorted(todo, key=_schedule_order))}
-        prepared = {client.submit(prepare, spec, folder, suite.reference_paths, pure=False,
-                                  priority=1 + len(specs) - k): spec.key
-                    for k, spec in enumerate(specs)}
-        cells = {}
-        running = as_completed(prepared)
-        for fut in running:
-            if fut in prepared:  # a lost worker here only means the cells redo the set-up
-                ready = [c for c in todo if c.instance.key == prepared[fut]]
-                for c in sorted(ready, key=lambda c: rank[c.key]):
-                    cell_future = client.submit(run_cell, c, pure=False, priority=-rank[c.key])
-                    cells[cell_future] = c
-                    running.add(cell_future)
-                continue
-            try:
-                row = fut.result()
-            except Exception as exc:  # noqa: BLE001 - a lost worker fails its cell only
-                row = _failed_row(cells[fut], f"worker: {type(exc).__name__}: {exc}")
-            finish(row)
-    if cluster is not None:
-        cluster.close()
+    try:
+        with Client(cluster if cluster is not None else scheduler) as client:
+            # The set-up runs on the workers too, biggest instance first.  An instance's cells
+            # are submitted when its set-up is done (as its dependants they would all be tied
+            # to the worker that ran it), in the order that leaves no worker alone with one
+            # big cell at the end.
+            specs = _instances_of(todo)
+            rank = {c.key: k for k, c in enumerate(sorted(todo, key=_schedule_order))}
+            prepared = {client.submit(prepare, spec, folder, suite.reference_paths, pure=False,
+                                      priority=1 + len(specs) - k): spec.key
+                        for k, spec in enumerate(specs)}
+            cells = {}
+            running = as_completed(prepared)
+            for fut in running:
+                if fut in prepared:  # a lost worker here only means the cells redo the set-up
+                    ready = [c for c in todo if c.instance.key == prepared[fut]]
+                    for c in sorted(ready, key=lambda c: rank[c.key]):
+                        cell_future = client.submit(run_cell, c, pure=False, priority=-rank[c.key])
+                        cells[cell_future] = c
+                        running.add(cell_future)
+                    continue
+                try:
+                    row = fut.result()
+                except Exception as exc:  # noqa: BLE001 - a lost worker fails its cell only
+                    row = _failed_row(cells[fut], f"worker: {type(exc).__name__}: {exc}")
+                finish(row)
+    finally:  # on Ctrl-C too, else its workers outlive the run by seconds
+        if cluster is not None:
+            cluster.close()

@@ -91,37 +91,69 @@ def test_report_opens_in_headless_chromium(tmp_path):
     assert pixels.std() > 0.05  # not a blank page
 
 
+def _slow_tiny_suite(tmp_path):
+    return write_suite(tmp_path, text=TINY.format(assignment='"linear", "bottleneck-linear"')
+                       .replace("repeats = 1", "repeats = 5"))
+
+
+def _stored(db) -> list[tuple]:
+    try:
+        with sqlite3.connect(db) as con:
+            return con.execute("SELECT instance, kind, method, finished_at FROM cells").fetchall()
+    except sqlite3.OperationalError:  # not created yet
+        return []
+
+
+def _start_and_wait_for_rows(cmd, db, rows: int) -> tuple[subprocess.Popen, list[tuple]]:
+    """Start a run and return it once its store holds ``rows`` finished cells."""
+    # Python only turns SIGINT into KeyboardInterrupt if it is not ignored (as it is for
+    # the background jobs of a non-interactive shell, and so maybe for this test run).
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    deadline = time.time() + 120
+    before = []
+    while time.time() < deadline and len(before) < rows and proc.poll() is None:
+        time.sleep(0.05)
+        before = _stored(db) if db.exists() else []
+    return proc, before
+
+
 def test_sigkill_then_resume_loses_and_duplicates_nothing(tmp_path):
-    suite = write_suite(tmp_path, text=TINY.format(assignment='"linear", "bottleneck-linear"')
-                        .replace("repeats = 1", "repeats = 5"))
+    suite = _slow_tiny_suite(tmp_path)
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "blabench.cli", "run", "--suite", str(suite), "--out", str(out),
            "--no-report"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    db = out / "results.sqlite"
-    deadline = time.time() + 120
-    before = []
-    while time.time() < deadline:
-        if db.exists():
-            try:
-                with sqlite3.connect(db) as con:
-                    before = con.execute("SELECT instance, kind, method, finished_at FROM cells"
-                                         ).fetchall()
-            except sqlite3.OperationalError:
-                before = []
-            if len(before) >= 3:
-                break
-        time.sleep(0.05)
+    proc, before = _start_and_wait_for_rows(cmd, out / "results.sqlite", 3)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     total = len(cells_of(load_suite(suite)))
     assert 3 <= len(before) < total, "the run was not killed mid-suite"
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    with sqlite3.connect(db) as con:
-        after = con.execute("SELECT instance, kind, method, finished_at FROM cells").fetchall()
+    after = _stored(out / "results.sqlite")
     keys = [r[:3] for r in after]
     assert len(keys) == len(set(keys)) == total
     assert set(before) <= set(after)  # finished cells kept, not redone
+
+
+@pytest.mark.parametrize("jobs", [[], ["--jobs", "2"]], ids=["serial", "dask"])
+def test_ctrl_c_says_what_is_kept_and_the_rerun_resumes(tmp_path, jobs):
+    suite = _slow_tiny_suite(tmp_path)
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "blabench.cli", "run", "--suite", str(suite), "--out", str(out),
+           "--no-report", *jobs]
+    proc, _ = _start_and_wait_for_rows(cmd, out / "results.sqlite", 3)
+    proc.send_signal(signal.SIGINT)
+    err = proc.communicate(timeout=60)[1]
+    total = len(cells_of(load_suite(suite)))
+    kept = _stored(out / "results.sqlite")
+    assert proc.returncode == 130, err
+    assert 3 <= len(kept) < total, "the run was not interrupted mid-suite"
+    assert err.splitlines()[-1] == (f"error: interrupted: {len(kept)} of {total} cells are "
+                                    f"stored in {out}; the same command resumes the run")
+    assert "Traceback" not in err
+    rerun = subprocess.run(cmd, check=True, capture_output=True, text=True)
+    assert f"{len(kept)} already done" in rerun.stdout.replace("\n", " ")
+    assert len({r[:3] for r in _stored(out / "results.sqlite")}) == total
 
 
 class _Raises(AssignmentSolver):
