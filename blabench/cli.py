@@ -305,13 +305,15 @@ def run_cmd(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from blabench.report import build_report
-    from blabench.runner import cells_of, run_suite
+    from blabench.runner import cells_of, check_scheduler, run_suite
     from blabench.store import Store
     from blabench.suite import load_suite
 
     if jobs is not None and scheduler is not None:
         raise UsageFailure("--jobs and --scheduler exclude each other")
     spec = load_suite(suite)
+    if scheduler is not None:
+        check_scheduler(scheduler)
     out = out or Path("reports") / spec.name
     if out.exists() and not out.is_dir():
         raise UsageFailure(f"--out {str(out)!r} is not a folder")

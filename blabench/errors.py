@@ -12,6 +12,7 @@ from typing import Any
 
 __all__ = [
     "BlabenchError",
+    "ClusterError",
     "InvalidInstanceError",
     "InvalidMatrixError",
     "InfeasibleError",
@@ -75,6 +76,10 @@ class InfeasibleError(_FieldError):
     Examples: an object too small for m task-points, a cost matrix with no
     finite perfect matching.
     """
+
+
+class ClusterError(BlabenchError):
+    """A Dask cluster cannot be used: a malformed scheduler address, or none answers there."""
 
 
 class SolverError(BlabenchError):

@@ -28,11 +28,12 @@ from typing import Any
 
 import numpy as np
 
-from blabench.errors import SolverUnavailableError
+from blabench.errors import ClusterError, SolverUnavailableError
 from blabench.store import Store
 from blabench.suite import InstanceSpec, Suite
 
-__all__ = ["Cell", "cells_of", "prepare", "run_cell", "run_suite", "environment"]
+__all__ = ["Cell", "cells_of", "check_scheduler", "prepare", "run_cell", "run_suite",
+           "environment"]
 
 _MAX_LISTED = 60  # longest cost vector / assignment kept in a row's metrics
 
@@ -347,6 +348,8 @@ def run_suite(suite: Suite, out: str | Path, *, jobs: int | None = None,
         Counts: ``total``, ``skipped`` (already done), ``ok``, ``failed``, ``timeout``,
         ``unavailable`` (a solver whose optional package is not installed here).
     """
+    if scheduler is not None:
+        check_scheduler(scheduler)  # before anything is written
     out = Path(out)
     counts = {"total": 0, "skipped": 0, "ok": 0, "failed": 0, "timeout": 0, "unavailable": 0}
     with Store(out) as store:
@@ -387,6 +390,17 @@ def _instances_of(cells: list[Cell]) -> list[InstanceSpec]:
     return sorted({c.instance.key: c.instance for c in cells}.values(), key=lambda s: -_size(s))
 
 
+def check_scheduler(address: str) -> None:
+    """Raise :class:`ClusterError` unless ``address`` is a scheduler address that resolves."""
+    from distributed.comm import resolve_address
+
+    try:
+        resolve_address(address)
+    except (ValueError, OSError) as exc:
+        raise ClusterError(f"scheduler address {address!r}: {exc} "
+                           "(expected one like tcp://host:8786)") from None
+
+
 def _local_cluster(jobs: int):
     """A local Dask cluster of ``jobs`` single-threaded worker processes, tuned for cells."""
     import dask
@@ -409,7 +423,11 @@ def _run_on_dask(suite: Suite, todo: list[Cell], folder: str, finish: Callable[[
 
     cluster = _local_cluster(jobs) if scheduler is None else None
     try:
-        with Client(cluster if cluster is not None else scheduler) as client:
+        try:
+            client = Client(cluster if cluster is not None else scheduler)
+        except OSError as exc:  # a timeout among them
+            raise ClusterError(f"no Dask scheduler answers at {scheduler}: {exc}") from None
+        with client:
             # The set-up runs on the workers too, biggest instance first.  An instance's cells
             # are submitted when its set-up is done (as its dependants they would all be tied
             # to the worker that ran it), in the order that leaves no worker alone with one

@@ -367,6 +367,31 @@ def test_existing_dask_scheduler(tmp_path):
     assert counts["ok"] == counts["total"] == len(cells_of(suite))
 
 
+def test_a_malformed_scheduler_address_exits_2_before_writing(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["run", "--suite", str(write_suite(tmp_path)), "--out", str(out),
+                 "--scheduler", "nonsense"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: scheduler address 'nonsense': ") and err.count("\n") == 1
+    assert not out.exists()
+
+
+def test_a_scheduler_that_does_not_answer_exits_2(tmp_path, capsys):
+    import socket
+
+    import dask
+
+    with socket.socket() as sock:  # a port nobody listens on once it is closed
+        sock.bind(("127.0.0.1", 0))
+        address = f"tcp://127.0.0.1:{sock.getsockname()[1]}"
+    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
+        assert main(["run", "--suite", str(write_suite(tmp_path)), "--out",
+                     str(tmp_path / "out"), "--scheduler", address]) == 2
+    err = capsys.readouterr().err
+    assert err.splitlines()[-1].startswith(f"error: no Dask scheduler answers at {address}: ")
+    assert "Traceback" not in err
+
+
 def _report_table(md: str, title: str) -> dict[str, list[str]]:
     """The rows of a Markdown table of the report, by their first cell."""
     block = md.split(f"## {title}\n", 1)[1].strip().split("\n\n")[0]
