@@ -317,27 +317,27 @@ def run_cmd(
     out = out or Path("reports") / spec.name
     if out.exists() and not out.is_dir():
         raise UsageFailure(f"--out {str(out)!r} is not a folder")
-    total = len(cells_of(spec))
+    keys = {c.key for c in cells_of(spec)}
+    total = len(keys)
+    with Store(out) as store:  # a folder whose store is unusable fails before the bar shows
+        already = 0 if force else len(keys & store.done(spec.name))
     failed = [0]
     columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                TextColumn("failed {task.fields[failed]}, remaining {task.remaining:.0f}"),
                TimeElapsedColumn())
     with Progress(*columns, console=Console(stderr=True), transient=False) as progress:
-        task = progress.add_task(spec.name, total=total, failed=0)
+        task = progress.add_task(spec.name, total=total, completed=already, failed=0)
 
         def on_row(row):
             failed[0] += row["status"] != "ok"
             progress.update(task, advance=1, failed=failed[0])
 
-        if not force:
-            with Store(out) as store:
-                progress.update(task, completed=len(store.done(spec.name)))
         try:
             counts = run_suite(spec, out, jobs=jobs, scheduler=scheduler, force=force,
                                on_row=on_row)
         except KeyboardInterrupt:
             with Store(out) as store:
-                kept = len(store.done(spec.name))
+                kept = len(keys & store.done(spec.name))
             raise Interrupted(f"interrupted: {kept} of {total} cells are stored in {out}; "
                               "the same command resumes the run") from None
     with Store(out) as store:

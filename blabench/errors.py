@@ -17,6 +17,7 @@ __all__ = [
     "InvalidMatrixError",
     "InfeasibleError",
     "SolverError",
+    "StoreError",
     "SolverUnavailableError",
     "UnknownMethodError",
 ]
@@ -84,6 +85,10 @@ class ClusterError(BlabenchError):
 
 class SolverError(BlabenchError):
     """A solver failed on input it accepted (a bug or a numerical failure)."""
+
+
+class StoreError(BlabenchError):
+    """A results store cannot be used: not an SQLite database, or not one of blabench's."""
 
 
 class SolverUnavailableError(BlabenchError):

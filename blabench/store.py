@@ -23,6 +23,8 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
+from blabench.errors import StoreError
+
 __all__ = ["Store", "STORE_NAME"]
 
 STORE_NAME = "results.sqlite"
@@ -48,8 +50,28 @@ class Store:
         self.folder.mkdir(parents=True, exist_ok=True)
         self.path = self.folder / STORE_NAME
         self._db = sqlite3.connect(self.path, timeout=60)
-        self._db.execute("PRAGMA journal_mode=WAL")
-        self._db.executescript(_SCHEMA)
+        try:
+            self._check_schema()
+            self._db.execute("PRAGMA journal_mode=WAL")
+            self._db.executescript(_SCHEMA)
+        except BaseException:
+            self._db.close()
+            raise
+
+    def _check_schema(self) -> None:
+        """Refuse, before writing to it, a file that is not a results store (a new one is)."""
+        try:
+            tables = {r[0] for r in self._db.execute(
+                "SELECT name FROM sqlite_master WHERE type = 'table'")}
+            columns = tuple(r[1] for r in self._db.execute("PRAGMA table_info(cells)"))
+        except sqlite3.DatabaseError as exc:
+            raise StoreError(f"{self.path}: not a results store ({exc}); move it away "
+                             "or use another folder") from None
+        if not tables <= {"cells", "environment"}:
+            raise StoreError(f"{self.path}: holds tables {sorted(tables)}, not a results store")
+        if "cells" in tables and columns != _COLUMNS:
+            raise StoreError(f"{self.path}: its table 'cells' has columns {columns}, not a "
+                             f"results store's {_COLUMNS}")
 
     def close(self) -> None:
         """Close the database."""

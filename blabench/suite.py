@@ -183,6 +183,9 @@ def load_suite(name_or_path: str | Path) -> Suite:
         v = data.get(key, 3 if key == "repeats" else 1)
         if not isinstance(v, int) or v < (1 if key == "repeats" else 0):
             raise _fail(path, f"{key} must be an integer >= {1 if key == 'repeats' else 0}")
+    timeout = data.get("timeout", 120.0)
+    if isinstance(timeout, bool) or not isinstance(timeout, int | float) or not timeout > 0:
+        raise _fail(path, f"timeout must be a number of seconds > 0, got {timeout!r}")
     ref = solvers_table.get("reference_paths", "csgraph-dijkstra")
     _methods(path, "paths", [ref])
     return Suite(
@@ -191,7 +194,7 @@ def load_suite(name_or_path: str | Path) -> Suite:
         description=str(data.get("description", "")),
         repeats=data.get("repeats", 3),
         warmup=data.get("warmup", 1),
-        timeout=float(data.get("timeout", 120.0)),
+        timeout=float(timeout),
         instances=tuple(specs),
         paths=_methods(path, "paths", solvers_table.get("paths", [])),
         assignment=_methods(path, "assignment", solvers_table.get("assignment", [])),

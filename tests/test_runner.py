@@ -312,6 +312,7 @@ def test_local_workers_keep_glibcs_adaptive_malloc(monkeypatch):
     [
         (lambda t: t.replace('"two-direction"', '"two-directions"'), "unknown paths method"),
         (lambda t: t.replace("repeats = 1", "repeat = 1"), "unknown key 'repeat'"),
+        (lambda t: t.replace("timeout = 60", "timeout = -1"), "timeout must be a number"),
         (lambda t: t.replace('paths = [', 'pathz = ['), "unknown key solvers.pathz"),
         (lambda t: t + '[[instances]]\nfile = "missing.json"\n', "no such instance file"),
         (lambda t: t.replace("[solvers]", "[solvers"), "not valid TOML"),
@@ -333,6 +334,27 @@ def test_bad_suite_file_exits_2(tmp_path, capsys, change, phrase):
     err = capsys.readouterr().err
     assert err.startswith("error: ") and err.count("\n") == 1 and phrase.split()[0] in err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("kind", ["not sqlite", "foreign table"])
+def test_a_folder_with_an_unusable_store_exits_2_and_keeps_the_file(tmp_path, capsys, kind):
+    out = tmp_path / "out"
+    out.mkdir()
+    store = out / "results.sqlite"
+    if kind == "not sqlite":
+        store.write_text("a lab notebook, not a database")
+    else:
+        with sqlite3.connect(store) as con:
+            con.execute("CREATE TABLE cells (run, value)")
+    before = store.read_bytes()
+    for argv in (["run", "--suite", str(write_suite(tmp_path)), "--out", str(out)],
+                 ["report", str(out)]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"error: {store}: ") and err.count("\n") == 1, err
+        assert ("not a results store" if kind == "not sqlite" else "('run', 'value')") in err
+    assert store.read_bytes() == before
+    assert sorted(p.name for p in out.iterdir()) == ["results.sqlite"]
 
 
 def test_unknown_suite_name(capsys):
