@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from blabench.errors import BlabenchError
+
 __all__ = ["PAIRS", "measure", "check", "BASELINE"]
 
 BASELINE = Path(__file__).resolve().parents[1] / "tests" / "benchmarks" / "ratios-baseline.json"
@@ -138,8 +140,26 @@ def check(measured: dict[str, dict[str, float]], baseline: dict[str, float],
 
 
 def load_baseline(path: Path = BASELINE) -> dict[str, float]:
-    """The committed baseline ratios (empty if there is none)."""
-    return json.loads(path.read_text()) if path.is_file() else {}
+    """The committed baseline ratios (empty if there is none).
+
+    Raises
+    ------
+    BlabenchError
+        If the file is not a JSON object of ratios.
+    """
+    if not path.is_file():
+        return {}
+    try:
+        base = json.loads(path.read_text())
+    except ValueError as exc:
+        raise BlabenchError(f"{path}: not a baseline of ratios ({exc})") from None
+    if not isinstance(base, dict):
+        raise BlabenchError(f"{path}: a baseline is a JSON object of ratios, "
+                            f"got {type(base).__name__}")
+    for pair, ratio in base.items():
+        if isinstance(ratio, bool) or not isinstance(ratio, int | float):
+            raise BlabenchError(f"{path}: {pair}: a ratio must be a number, got {ratio!r}")
+    return base
 
 
 def save_baseline(measured: dict[str, dict[str, float]], path: Path = BASELINE) -> None:

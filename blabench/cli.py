@@ -402,8 +402,10 @@ def bench_check_cmd(
     from blabench import benchcheck
 
     path = baseline or benchcheck.BASELINE
+    if not update and not path.is_file():
+        raise UsageFailure(f"no baseline file {str(path)!r} (record one with --update)")
+    base = benchcheck.load_baseline(path)  # a bad one fails before the minutes of timing
     measured = benchcheck.measure(repeats=repeats)
-    base = benchcheck.load_baseline(path)
     for name, m in measured.items():
         ref = base.get(name)
         console.print(f"{name:32s} ratio {m['ratio']:8.3g}   baseline "

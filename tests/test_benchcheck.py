@@ -62,6 +62,24 @@ def test_update_writes_a_baseline(tmp_path, monkeypatch, capsys):
     assert main(["bench-check", "--repeats", "1", "--baseline", str(path)]) == 0
 
 
+@pytest.mark.parametrize(("text", "phrase"), [
+    (None, "no baseline file"), ("{", "not a baseline of ratios"),
+    ("[1.5]", "a JSON object of ratios, got list"), ('{"a/b": "x"}', "a/b: a ratio must be"),
+])
+def test_a_missing_or_bad_baseline_exits_2_before_timing(tmp_path, monkeypatch, capsys, text,
+                                                         phrase):
+    def no_timing(**kwargs):
+        raise AssertionError("measured before the baseline was checked")
+
+    monkeypatch.setattr(benchcheck, "measure", no_timing)
+    path = tmp_path / "base.json"
+    if text is not None:
+        path.write_text(text)
+    assert main(["bench-check", "--baseline", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and phrase in err and err.count("\n") == 1
+
+
 def _saved_run(stats):
     return {"datetime": stats["dt"], "benchmarks": [
         {"fullname": f"tests/benchmarks/test_x.py::{n}", "group": "g", "name": n,
