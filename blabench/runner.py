@@ -419,7 +419,7 @@ def _local_cluster(jobs: int):
 def _run_on_dask(suite: Suite, todo: list[Cell], folder: str, finish: Callable[[dict], None],
                  jobs: int | None, scheduler: str | None) -> None:
     """Prepare the instances and run the cells on Dask workers; ``finish`` each row here."""
-    from dask.distributed import Client, as_completed
+    from dask.distributed import Client
 
     cluster = _local_cluster(jobs) if scheduler is None else None
     try:
@@ -428,30 +428,59 @@ def _run_on_dask(suite: Suite, todo: list[Cell], folder: str, finish: Callable[[
         except OSError as exc:  # a timeout among them
             raise ClusterError(f"no Dask scheduler answers at {scheduler}: {exc}") from None
         with client:
-            # The set-up runs on the workers too, biggest instance first.  An instance's cells
-            # are submitted when its set-up is done (as its dependants they would all be tied
-            # to the worker that ran it), in the order that leaves no worker alone with one
-            # big cell at the end.
-            specs = _instances_of(todo)
-            rank = {c.key: k for k, c in enumerate(sorted(todo, key=_schedule_order))}
-            prepared = {client.submit(prepare, spec, folder, suite.reference_paths, pure=False,
-                                      priority=1 + len(specs) - k): spec.key
-                        for k, spec in enumerate(specs)}
-            cells = {}
-            running = as_completed(prepared)
-            for fut in running:
-                if fut in prepared:  # a lost worker here only means the cells redo the set-up
-                    ready = [c for c in todo if c.instance.key == prepared[fut]]
-                    for c in sorted(ready, key=lambda c: rank[c.key]):
-                        cell_future = client.submit(run_cell, c, pure=False, priority=-rank[c.key])
-                        cells[cell_future] = c
-                        running.add(cell_future)
-                    continue
-                try:
-                    row = fut.result()
-                except Exception as exc:  # noqa: BLE001 - a lost worker fails its cell only
-                    row = _failed_row(cells[fut], f"worker: {type(exc).__name__}: {exc}")
-                finish(row)
+            _dispatch(client, suite, todo, folder, finish)
     finally:  # on Ctrl-C too, else its workers outlive the run by seconds
         if cluster is not None:
             cluster.close()
+
+
+def _dispatch(client, suite: Suite, todo: list[Cell], folder: str,
+              finish: Callable[[dict], None]) -> None:
+    """List scheduling on the cluster: a task per worker thread, the next sent as one ends.
+
+    First the set-ups (:func:`prepare`), biggest instance first; an instance's cells
+    become ready when its set-up is done, and go in :func:`_schedule_order`.  Given
+    all at once, Dask would queue tasks on its workers ahead of time by its own guess
+    of their durations (every cell is one ``run_cell`` to it): one worker was left
+    with the two longest cells, 21.7 s busy against the other's 14.8 s.
+    """
+    import heapq
+
+    from dask.distributed import as_completed
+
+    rank = {c.key: k for k, c in enumerate(sorted(todo, key=_schedule_order))}
+    cells_of_instance: dict[str, list[Cell]] = {}
+    for c in todo:
+        cells_of_instance.setdefault(c.instance.key, []).append(c)
+    # (order, job): set-ups before cells, each in its own order
+    ready = [((0, k), spec) for k, spec in enumerate(_instances_of(todo))]
+    sent: dict[Any, Cell | InstanceSpec] = {}
+    running = as_completed()
+
+    def send() -> None:
+        if not ready:
+            return
+        slots = max(1, sum(client.nthreads().values()))  # a worker may join or leave
+        while ready and len(sent) < slots:
+            _, job = heapq.heappop(ready)
+            if isinstance(job, Cell):
+                fut = client.submit(run_cell, job, pure=False)
+            else:
+                fut = client.submit(prepare, job, folder, suite.reference_paths, pure=False)
+            sent[fut] = job
+            running.add(fut)
+
+    heapq.heapify(ready)
+    send()
+    for fut in running:
+        job = sent.pop(fut)
+        if isinstance(job, InstanceSpec):  # a failed set-up only means its cells redo it
+            for c in cells_of_instance[job.key]:
+                heapq.heappush(ready, ((1, rank[c.key]), c))
+        send()  # before writing the row: the worker waits for nothing but the scheduler
+        if isinstance(job, Cell):
+            try:
+                row = fut.result()
+            except Exception as exc:  # noqa: BLE001 - a lost worker fails its cell only
+                row = _failed_row(job, f"worker: {type(exc).__name__}: {exc}")
+            finish(row)

@@ -293,6 +293,40 @@ def test_dask_jobs_give_the_same_results_as_serial(tmp_path):
     pd.testing.assert_frame_equal(_comparable(a), _comparable(b))
 
 
+def test_dask_gets_one_task_per_worker_thread_set_ups_first(tmp_path, monkeypatch):
+    # Dask queues tasks on its workers ahead of time by its own guess of their durations;
+    # the runner sends the next task only when a thread is free, in its own order.
+    from dask.distributed import Client, LocalCluster
+
+    from blabench import runner
+    from blabench.suite import InstanceSpec
+
+    suite = load_suite(write_suite(tmp_path))
+    todo = cells_of(suite, str(tmp_path))
+    sent, rows = [], []
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        submit = client.submit
+
+        def counting_submit(fn, job, *args, **kwargs):
+            assert sum(not f.done() for f in sent) < 2, "a task sent to no free thread"
+            sent.append(submit(fn, job, *args, **kwargs))
+            jobs.append(job)
+            return sent[-1]
+
+        jobs = []
+        monkeypatch.setattr(client, "submit", counting_submit)
+        runner._dispatch(client, suite, todo, str(tmp_path), rows.append)
+    assert sorted(r["method"] for r in rows) == sorted(c.label for c in todo)
+    assert all(r["status"] == "ok" for r in rows)
+    n = len(suite.instances)
+    assert all(isinstance(j, InstanceSpec) for j in jobs[:n]) and len(jobs) == n + len(todo)
+    order = sorted(todo, key=runner._schedule_order)
+    for spec in suite.instances:  # each instance's cells go in the schedule's order
+        assert [j for j in jobs[n:] if j.instance == spec] == [
+            c for c in order if c.instance == spec]
+
+
 def test_local_workers_keep_glibcs_adaptive_malloc(monkeypatch):
     # Dask's default MALLOC_TRIM_THRESHOLD_ makes every large temporary a fresh mapping.
     from dask.distributed import Client
