@@ -14,6 +14,7 @@ row, and the run goes on.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 import platform
@@ -370,10 +371,7 @@ def run_suite(suite: Suite, out: str | Path, *, jobs: int | None = None,
                 on_row(row)
 
         if jobs is None and scheduler is None:
-            for spec in _instances_of(todo):
-                prepare(spec, folder, suite.reference_paths)
-            for cell in todo:
-                finish(run_cell(cell))
+            _run_here(suite, todo, folder, store, finish)
         elif todo:
             _run_on_dask(suite, todo, folder, finish, jobs, scheduler)
         # Reports need every instance here, and a remote cluster's disk may not be this one.
@@ -383,6 +381,53 @@ def run_suite(suite: Suite, out: str | Path, *, jobs: int | None = None,
             except Exception:  # noqa: BLE001, S112 - the instance's cells hold the error
                 continue
     return counts
+
+
+_DEATHS = 2  # a cell (or set-up) during which the run died this often fails without a try
+
+
+def _run_here(suite: Suite, todo: list[Cell], folder: str, store: Store,
+              finish: Callable[[dict], None]) -> None:
+    """Run the set-ups, then the cells, in this process.
+
+    A crash or the OOM killer ends this process with its cell; the store keeps, for
+    the rerun, that the cell had begun.  One whose runs died :data:`_DEATHS` times
+    is a failed row, so that no cell can keep a suite from ever completing.
+    """
+    dead_set_ups = {}
+    for spec in _instances_of(todo):
+        with _attempt(store, suite.name, (spec.key, "prepare", "")) as deaths:
+            if deaths < _DEATHS:
+                prepare(spec, folder, suite.reference_paths)
+            else:
+                dead_set_ups[spec.key] = deaths
+    for cell in todo:
+        with _attempt(store, suite.name, cell.key) as deaths:
+            if cell.instance.key in dead_set_ups:
+                finish(_failed_row(cell, "set-up: " + _died(dead_set_ups[cell.instance.key])))
+            elif deaths >= _DEATHS:
+                finish(_failed_row(cell, _died(deaths)))
+            else:
+                finish(run_cell(cell))
+
+
+def _died(deaths: int) -> str:
+    return (f"the run died {deaths} times while running this (a crash, or out of memory); "
+            "not tried again (--force tries every cell again)")
+
+
+@contextlib.contextmanager
+def _attempt(store: Store, suite: str, key: tuple[str, str, str]):
+    """Mark ``key`` begun for its duration; yield how often runs died during it before.
+
+    The mark goes when the block ends, by an error or Ctrl-C too: only a dead
+    process leaves it.
+    """
+    deaths = store.start(suite, key)
+    try:
+        yield deaths
+    finally:
+        store.unstart(suite, key)
 
 
 def _instances_of(cells: list[Cell]) -> list[InstanceSpec]:

@@ -151,9 +151,52 @@ def test_ctrl_c_says_what_is_kept_and_the_rerun_resumes(tmp_path, jobs):
     assert err.splitlines()[-1] == (f"error: interrupted: {len(kept)} of {total} cells are "
                                     f"stored in {out}; the same command resumes the run")
     assert "Traceback" not in err
+    with sqlite3.connect(out / "results.sqlite") as con:  # Ctrl-C is not a crash
+        assert con.execute("SELECT COUNT(*) FROM started").fetchone()[0] == 0
     rerun = subprocess.run(cmd, check=True, capture_output=True, text=True)
     assert f"{len(kept)} already done" in rerun.stdout.replace("\n", " ")
     assert len({r[:3] for r in _stored(out / "results.sqlite")}) == total
+
+
+# A run with one more assignment method, which dies (as by the OOM killer) on m = 5.
+_CRASHING_RUN = """
+import os, signal, sys
+import numpy as np
+from solvers import registry
+from solvers.assignment.base import AssignmentSolver
+
+class Crash(AssignmentSolver):
+    name = "test-crash"
+
+    def solve(self):
+        if len(self.cost) == 5:
+            os.kill(os.getpid(), signal.SIGKILL)
+        return np.arange(len(self.cost)), "optimal", {}
+
+registry.register(Crash)
+from blabench.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def test_a_cell_that_killed_its_run_twice_fails_and_the_suite_completes(tmp_path):
+    suite = write_suite(tmp_path, assignment='"linear", "test-crash"')
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-c", _CRASHING_RUN, "run", "--suite", str(suite), "--out", str(out),
+           "--no-report"]
+    runs = [subprocess.run(cmd, capture_output=True, text=True) for _ in range(3)]
+    assert [r.returncode for r in runs] == [-signal.SIGKILL, -signal.SIGKILL, 0], runs[-1].stderr
+    rows = _stored(out / "results.sqlite")
+    same_shape = write_suite(tmp_path, assignment='"linear", "bottleneck"', name="same.toml")
+    assert len({r[:3] for r in rows}) == len(rows) == len(cells_of(load_suite(same_shape)))
+    with sqlite3.connect(out / "results.sqlite") as con:
+        status = {(i, m): (st, msg) for i, m, st, msg in con.execute(
+            "SELECT instance, method, status, message FROM cells WHERE kind = 'assign'")}
+        left = con.execute("SELECT COUNT(*) FROM started").fetchone()[0]
+    crashed = [k for k, (st, _) in status.items() if st != "ok"]
+    assert len(crashed) == 1 and crashed[0][1] == "test-crash"
+    assert status[crashed[0]][1].startswith("the run died 2 times while running this")
+    assert left == 0
 
 
 class _Raises(AssignmentSolver):
