@@ -411,8 +411,8 @@ def _run_here(suite: Suite, todo: list[Cell], folder: str, store: Store,
                 finish(run_cell(cell))
 
 
-def _died(deaths: int) -> str:
-    return (f"the run died {deaths} times while running this (a crash, or out of memory); "
+def _died(deaths: int, who: str = "run") -> str:
+    return (f"the {who} died {deaths} times while running this (a crash, or out of memory); "
             "not tried again (--force tries every cell again)")
 
 
@@ -491,7 +491,7 @@ def _dispatch(client, suite: Suite, todo: list[Cell], folder: str,
     """
     import heapq
 
-    from dask.distributed import as_completed
+    from dask.distributed import KilledWorker, as_completed
 
     rank = {c.key: k for k, c in enumerate(sorted(todo, key=_schedule_order))}
     cells_of_instance: dict[str, list[Cell]] = {}
@@ -526,6 +526,8 @@ def _dispatch(client, suite: Suite, todo: list[Cell], folder: str,
         if isinstance(job, Cell):
             try:
                 row = fut.result()
+            except KilledWorker as exc:  # Dask tried it on allowed_failures + 1 workers
+                row = _failed_row(job, _died(exc.allowed_failures + 1, "worker"))
             except Exception as exc:  # noqa: BLE001 - a lost worker fails its cell only
                 row = _failed_row(job, f"worker: {type(exc).__name__}: {exc}")
             finish(row)

@@ -10,6 +10,7 @@ import sqlite3
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -158,22 +159,13 @@ def test_ctrl_c_says_what_is_kept_and_the_rerun_resumes(tmp_path, jobs):
     assert len({r[:3] for r in _stored(out / "results.sqlite")}) == total
 
 
-# A run with one more assignment method, which dies (as by the OOM killer) on m = 5.
-_CRASHING_RUN = """
-import os, signal, sys
-import numpy as np
+# A run with one more assignment method, _Crash, which dies (as by the OOM killer) on m = 5.
+_CRASHING_RUN = f"""
+import sys
+sys.path.insert(0, {str(Path(__file__).parent)!r})
+from test_runner import _Crash
 from solvers import registry
-from solvers.assignment.base import AssignmentSolver
-
-class Crash(AssignmentSolver):
-    name = "test-crash"
-
-    def solve(self):
-        if len(self.cost) == 5:
-            os.kill(os.getpid(), signal.SIGKILL)
-        return np.arange(len(self.cost)), "optimal", {}
-
-registry.register(Crash)
+registry.register(_Crash)
 from blabench.cli import main
 sys.exit(main(sys.argv[1:]))
 """
@@ -197,6 +189,45 @@ def test_a_cell_that_killed_its_run_twice_fails_and_the_suite_completes(tmp_path
     assert len(crashed) == 1 and crashed[0][1] == "test-crash"
     assert status[crashed[0]][1].startswith("the run died 2 times while running this")
     assert left == 0
+
+
+class _Crash(AssignmentSolver):
+    name = "test-crash"
+
+    def solve(self):
+        if len(self.cost) == 5:
+            os.kill(os.getpid(), signal.SIGKILL)
+        return np.arange(len(self.cost)), "optimal", {}
+
+
+def test_a_cell_that_kills_its_dask_workers_fails_alone(tmp_path, monkeypatch):
+    from dask.distributed import Client
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    from blabench import runner
+
+    class Register(WorkerPlugin):  # on every worker, restarted ones too
+        def setup(self, worker):
+            if "test-crash" not in registry._REGISTRY["assignment"]:
+                registry.register(_Crash)
+
+    def local_cluster(jobs, real=runner._local_cluster):
+        cluster = real(jobs)
+        with Client(cluster) as client:
+            client.register_plugin(Register())
+        return cluster
+
+    monkeypatch.setattr(registry, "_REGISTRY", {f: dict(v) for f, v in
+                                                registry._REGISTRY.items()})
+    registry.register(_Crash)  # for the suite's check of its method names
+    monkeypatch.setattr(runner, "_local_cluster", local_cluster)
+    suite = load_suite(write_suite(tmp_path, assignment='"linear", "test-crash"'))
+    counts = run_suite(suite, tmp_path / "out", jobs=2)
+    assert counts["failed"] == 1 and counts["ok"] == counts["total"] - 1
+    with sqlite3.connect(tmp_path / "out" / "results.sqlite") as con:
+        ((instance, message),) = con.execute(
+            "SELECT instance, message FROM cells WHERE status != 'ok'").fetchall()
+    assert instance.startswith("hook-m5") and message.startswith("the worker died 4 times")
 
 
 class _Raises(AssignmentSolver):
