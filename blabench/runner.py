@@ -9,7 +9,9 @@ set-up, not measurement).  A cell is a pure function of its description
 (:func:`run_cell`), so it runs the same in this process or on a Dask worker; only
 the client writes the store, one transaction per finished cell.  A cell that
 raises is a ``failed`` row, one that overran the suite's timeout a ``timeout``
-row, and the run goes on.
+row, and the run goes on; so is one that killed its process (a crash, the OOM
+killer) twice in a serial run, or four Dask workers.  On Dask the client hands
+out the work, one task per worker thread.
 """
 
 from __future__ import annotations
