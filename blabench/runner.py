@@ -490,10 +490,13 @@ def _dispatch(client, suite: Suite, todo: list[Cell], folder: str,
     all at once, Dask would queue tasks on its workers ahead of time by its own guess
     of their durations (every cell is one ``run_cell`` to it): one worker was left
     with the two longest cells, 21.7 s busy against the other's 14.8 s.
+
+    A task still running at its :func:`_deadline` is stopped (:func:`_stop`); a cell
+    so stopped is a ``timeout`` row.
     """
     import heapq
 
-    from dask.distributed import KilledWorker, as_completed
+    from dask.distributed import KilledWorker, wait
 
     rank = {c.key: k for k, c in enumerate(sorted(todo, key=_schedule_order))}
     cells_of_instance: dict[str, list[Cell]] = {}
@@ -501,8 +504,8 @@ def _dispatch(client, suite: Suite, todo: list[Cell], folder: str,
         cells_of_instance.setdefault(c.instance.key, []).append(c)
     # (order, job): set-ups before cells, each in its own order
     ready = [((0, k), spec) for k, spec in enumerate(_instances_of(todo))]
-    sent: dict[Any, Cell | InstanceSpec] = {}
-    running = as_completed()
+    heapq.heapify(ready)
+    sent: dict[Any, tuple[Cell | InstanceSpec, float]] = {}  # future: (job, deadline)
 
     def send() -> None:
         if not ready:
@@ -514,22 +517,63 @@ def _dispatch(client, suite: Suite, todo: list[Cell], folder: str,
                 fut = client.submit(run_cell, job, pure=False)
             else:
                 fut = client.submit(prepare, job, folder, suite.reference_paths, pure=False)
-            sent[fut] = job
-            running.add(fut)
+            sent[fut] = job, time.monotonic() + _deadline(job, suite)
 
-    heapq.heapify(ready)
     send()
-    for fut in running:
-        job = sent.pop(fut)
-        if isinstance(job, InstanceSpec):  # a failed set-up only means its cells redo it
-            for c in cells_of_instance[job.key]:
-                heapq.heappush(ready, ((1, rank[c.key]), c))
-        send()  # before writing the row: the worker waits for nothing but the scheduler
-        if isinstance(job, Cell):
-            try:
-                row = fut.result()
-            except KilledWorker as exc:  # Dask tried it on allowed_failures + 1 workers
-                row = _failed_row(job, _died(exc.allowed_failures + 1, "worker"))
-            except Exception as exc:  # noqa: BLE001 - a lost worker fails its cell only
-                row = _failed_row(job, f"worker: {type(exc).__name__}: {exc}")
+    while sent:
+        first_due = min(due for _, due in sent.values())
+        try:
+            done = wait(list(sent), timeout=max(0.0, first_due - time.monotonic()),
+                        return_when="FIRST_COMPLETED").done
+        except TimeoutError:
+            done = set()
+        now = time.monotonic()
+        overdue = {f for f, (_, due) in sent.items() if due <= now and f not in done}
+        stopped = _stop(client, list(overdue)) if overdue else ""
+        ended = [(f, sent.pop(f)[0]) for f in [*done, *overdue]]
+        for _, job in ended:
+            if isinstance(job, InstanceSpec):  # a failed set-up: its cells redo it themselves
+                for c in cells_of_instance[job.key]:
+                    heapq.heappush(ready, ((1, rank[c.key]), c))
+        send()  # before writing rows: the workers wait for nothing but the scheduler
+        for fut, job in ended:
+            if not isinstance(job, Cell):
+                continue
+            if fut in overdue:
+                row = _failed_row(job, f"still running after {_deadline(job, suite):g} s ("
+                                       "(warmup + repeats + 1) x the suite's timeout): "
+                                       f"stopped{stopped}")
+                row["status"] = "timeout"
+            else:
+                try:
+                    row = fut.result()
+                except KilledWorker as exc:  # Dask tried it on allowed_failures + 1 workers
+                    row = _failed_row(job, _died(exc.allowed_failures + 1, "worker"))
+                except Exception as exc:  # noqa: BLE001 - a lost worker fails its cell only
+                    row = _failed_row(job, f"worker: {type(exc).__name__}: {exc}")
             finish(row)
+
+
+def _deadline(job: Cell | InstanceSpec, suite: Suite) -> float:
+    """Seconds a task may run on a worker: past this, no timing of it could be ``ok``."""
+    if isinstance(job, Cell):
+        return (job.warmup + job.repeats + 1) * job.timeout
+    return 2 * suite.timeout  # a set-up builds one visibility graph and one PCM
+
+
+def _stop(client, futures: list) -> str:
+    """Cancel running tasks and restart their workers (a running thread cannot be stopped).
+
+    Returns
+    -------
+    str
+        ``""``, or why a worker could not be restarted (e.g. one without a nanny).
+    """
+    keys = {f.key for f in futures}
+    workers = [w for w, running in client.processing().items() if keys & set(running)]
+    client.cancel(futures)
+    try:
+        client.restart_workers(workers)
+    except Exception as exc:  # noqa: BLE001 - the run goes on with a busy worker
+        return f"; its worker could not be restarted ({type(exc).__name__}: {exc})"
+    return "; its worker was restarted"

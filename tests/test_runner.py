@@ -200,16 +200,30 @@ class _Crash(AssignmentSolver):
         return np.arange(len(self.cost)), "optimal", {}
 
 
-def test_a_cell_that_kills_its_dask_workers_fails_alone(tmp_path, monkeypatch):
+class _Hang(AssignmentSolver):
+    name = "test-hang"
+
+    def solve(self):
+        if len(self.cost) == 5:
+            time.sleep(60)  # as a solver caught in an endless loop
+        return np.arange(len(self.cost)), "optimal", {}
+
+
+@pytest.fixture
+def on_dask_workers(monkeypatch):
+    """Register solver classes here and on every worker of ``--jobs`` clusters."""
     from dask.distributed import Client
     from distributed.diagnostics.plugin import WorkerPlugin
 
     from blabench import runner
 
-    class Register(WorkerPlugin):  # on every worker, restarted ones too
+    classes = []
+
+    class Register(WorkerPlugin):  # restarted workers run it again
         def setup(self, worker):
-            if "test-crash" not in registry._REGISTRY["assignment"]:
-                registry.register(_Crash)
+            for cls in classes:
+                if cls.name not in registry._REGISTRY["assignment"]:
+                    registry.register(cls)
 
     def local_cluster(jobs, real=runner._local_cluster):
         cluster = real(jobs)
@@ -219,15 +233,43 @@ def test_a_cell_that_kills_its_dask_workers_fails_alone(tmp_path, monkeypatch):
 
     monkeypatch.setattr(registry, "_REGISTRY", {f: dict(v) for f, v in
                                                 registry._REGISTRY.items()})
-    registry.register(_Crash)  # for the suite's check of its method names
     monkeypatch.setattr(runner, "_local_cluster", local_cluster)
+
+    def add(cls):
+        classes.append(cls)
+        registry.register(cls)  # for the suite's check of its method names
+
+    return add
+
+
+def _not_ok(out) -> list[tuple]:
+    with sqlite3.connect(out / "results.sqlite") as con:
+        return con.execute("SELECT instance, status, message FROM cells WHERE status != 'ok'"
+                           ).fetchall()
+
+
+def test_a_cell_that_kills_its_dask_workers_fails_alone(tmp_path, on_dask_workers):
+    on_dask_workers(_Crash)
     suite = load_suite(write_suite(tmp_path, assignment='"linear", "test-crash"'))
     counts = run_suite(suite, tmp_path / "out", jobs=2)
     assert counts["failed"] == 1 and counts["ok"] == counts["total"] - 1
-    with sqlite3.connect(tmp_path / "out" / "results.sqlite") as con:
-        ((instance, message),) = con.execute(
-            "SELECT instance, message FROM cells WHERE status != 'ok'").fetchall()
+    ((instance, _, message),) = _not_ok(tmp_path / "out")
     assert instance.startswith("hook-m5") and message.startswith("the worker died 4 times")
+
+
+def test_a_cell_past_its_deadline_on_dask_is_stopped_and_the_suite_completes(
+        tmp_path, on_dask_workers):
+    on_dask_workers(_Hang)
+    # deadlines: 8 s for that cell, as for each set-up, which a cold worker's imports must fit
+    text = TINY.format(assignment='"linear", "test-hang"').replace("timeout = 60", "timeout = 4")
+    suite = load_suite(write_suite(tmp_path, text=text))
+    t = time.monotonic()
+    counts = run_suite(suite, tmp_path / "out", jobs=2)
+    assert time.monotonic() - t < 50, "the hanging cell was waited for, not stopped"
+    assert counts["timeout"] == 1 and counts["ok"] == counts["total"] - 1
+    ((instance, _, message),) = _not_ok(tmp_path / "out")
+    assert instance.startswith("hook-m5")
+    assert message.startswith("still running after 8 s") and "its worker was restarted" in message
 
 
 class _Raises(AssignmentSolver):
