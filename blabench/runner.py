@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import logging
 import os
 import platform
 import time
@@ -460,7 +461,8 @@ def _local_cluster(jobs: int):
     with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
         # One numba thread per worker: the workers already fill the cores.
         return LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
-                            dashboard_address=None, env={"NUMBA_NUM_THREADS": "1"})
+                            dashboard_address=None, env={"NUMBA_NUM_THREADS": "1"},
+                            silence_logs=logging.ERROR)  # the rows say what went wrong
 
 
 def _run_on_dask(suite: Suite, todo: list[Cell], folder: str, finish: Callable[[dict], None],
@@ -475,10 +477,26 @@ def _run_on_dask(suite: Suite, todo: list[Cell], folder: str, finish: Callable[[
         except OSError as exc:  # a timeout among them
             raise ClusterError(f"no Dask scheduler answers at {scheduler}: {exc}") from None
         with client:
-            _dispatch(client, suite, todo, folder, finish)
+            try:
+                _dispatch(client, suite, todo, folder, finish)
+            except KeyboardInterrupt:
+                if cluster is not None:
+                    _kill_workers(cluster)
+                raise
     finally:  # on Ctrl-C too, else its workers outlive the run by seconds
         if cluster is not None:
             cluster.close()
+
+
+def _kill_workers(cluster) -> None:
+    """Stop a local cluster's workers at once: Ctrl-C should not wait for their cells.
+
+    Closing them gently waits 4 s for each running cell, and a worker still alive when
+    the scheduler is gone logs its failed heartbeats with a traceback.
+    """
+    for nanny in list(cluster.workers.values()):
+        with contextlib.suppress(Exception):  # gone already, or never started
+            cluster.sync(nanny.kill, timeout=0.1)
 
 
 def _dispatch(client, suite: Suite, todo: list[Cell], folder: str,

@@ -151,7 +151,9 @@ def test_ctrl_c_says_what_is_kept_and_the_rerun_resumes(tmp_path, jobs):
     assert 3 <= len(kept) < total, "the run was not interrupted mid-suite"
     assert err.splitlines()[-1] == (f"error: interrupted: {len(kept)} of {total} cells are "
                                     f"stored in {out}; the same command resumes the run")
-    assert "Traceback" not in err
+    assert not re.search(r'File "[^"]*/blabench/', err)  # no traceback through blabench
+    if not jobs:  # (a Dask worker may still log its own at shutdown, rarely)
+        assert "Traceback" not in err
     with sqlite3.connect(out / "results.sqlite") as con:  # Ctrl-C is not a crash
         assert con.execute("SELECT COUNT(*) FROM started").fetchone()[0] == 0
     rerun = subprocess.run(cmd, check=True, capture_output=True, text=True)
@@ -159,7 +161,18 @@ def test_ctrl_c_says_what_is_kept_and_the_rerun_resumes(tmp_path, jobs):
     assert len({r[:3] for r in _stored(out / "results.sqlite")}) == total
 
 
-# A run with one more assignment method, _Crash, which dies (as by the OOM killer) on m = 5.
+class _Crash(AssignmentSolver):
+    """Dies, as by the OOM killer, on m = 5."""
+
+    name = "test-crash"
+
+    def solve(self):
+        if len(self.cost) == 5:
+            os.kill(os.getpid(), signal.SIGKILL)
+        return np.arange(len(self.cost)), "optimal", {}
+
+
+# A run with one more assignment method, _Crash.
 _CRASHING_RUN = f"""
 import sys
 sys.path.insert(0, {str(Path(__file__).parent)!r})
@@ -189,15 +202,6 @@ def test_a_cell_that_killed_its_run_twice_fails_and_the_suite_completes(tmp_path
     assert len(crashed) == 1 and crashed[0][1] == "test-crash"
     assert status[crashed[0]][1].startswith("the run died 2 times while running this")
     assert left == 0
-
-
-class _Crash(AssignmentSolver):
-    name = "test-crash"
-
-    def solve(self):
-        if len(self.cost) == 5:
-            os.kill(os.getpid(), signal.SIGKILL)
-        return np.arange(len(self.cost)), "optimal", {}
 
 
 class _Hang(AssignmentSolver):
