@@ -300,7 +300,13 @@ def run_cmd(
 ) -> None:
     """Run a suite: every instance x solver cell, stored as it finishes; resumes by default.
 
-    Writes results.sqlite, results.parquet, results.csv, report.md and report.html.
+    Writes results.sqlite, results.parquet, results.csv, report.md
+    and report.html.
+
+    A cell that fails, overruns the suite's timeout or kills its
+    process is a row with its status and message; the run goes on.
+
+    Stopped (Ctrl-C exits 130) or killed, the same command resumes.
     """
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
