@@ -424,13 +424,17 @@ def _attempt(store: Store, suite: str, key: tuple[str, str, str]):
     """Mark ``key`` begun for its duration; yield how often runs died during it before.
 
     The mark goes when the block ends, by an error or Ctrl-C too: only a dead
-    process leaves it.
+    process leaves it.  (A Ctrl-C can land inside the marking itself, after its
+    commit, or inside the unmarking, before its own: both are covered.)
     """
-    deaths = store.start(suite, key)
     try:
-        yield deaths
+        yield store.start(suite, key)
     finally:
-        store.unstart(suite, key)
+        try:
+            store.unstart(suite, key)
+        except KeyboardInterrupt:
+            store.unstart(suite, key)
+            raise
 
 
 def _instances_of(cells: list[Cell]) -> list[InstanceSpec]:

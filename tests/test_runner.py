@@ -161,6 +161,31 @@ def test_ctrl_c_says_what_is_kept_and_the_rerun_resumes(tmp_path, jobs):
     assert len({r[:3] for r in _stored(out / "results.sqlite")}) == total
 
 
+@pytest.mark.parametrize(("where", "call"), [("start", 3), ("unstart", 2)])
+def test_ctrl_c_inside_the_run_marks_leaves_none(tmp_path, monkeypatch, where, call):
+    # Ctrl-C right after the first cell's mark is committed, or inside the removal of
+    # the second set-up's mark (a cell's goes with its row) before that commits.
+    from blabench.store import Store
+
+    real = getattr(Store, where)
+    calls = []
+
+    def interrupted(self, suite, key):
+        calls.append(key)
+        if len(calls) == call and where == "unstart":
+            raise KeyboardInterrupt
+        result = real(self, suite, key)
+        if len(calls) == call:
+            raise KeyboardInterrupt
+        return result
+
+    monkeypatch.setattr(Store, where, interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        run_suite(load_suite(write_suite(tmp_path)), tmp_path / "out")
+    with sqlite3.connect(tmp_path / "out" / "results.sqlite") as con:
+        assert con.execute("SELECT COUNT(*) FROM started").fetchone()[0] == 0
+
+
 class _Crash(AssignmentSolver):
     """Dies, as by the OOM killer, on m = 5."""
 
