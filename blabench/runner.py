@@ -104,8 +104,7 @@ def _paths_cell(cell: Cell, inst) -> tuple[dict, list[float]]:
     import solvers
 
     solver = solvers.get("paths", cell.method)
-    graph = (_visibility_graph(cell.folder, inst, cell.instance.key)
-             if solver.uses_visibility_graph else None)
+    graph = _graph_for(cell, inst, solver)
     pc, times = _timed(lambda: solver.run(inst, graph), cell.repeats, cell.warmup)
     err = np.abs(pc.lengths - _reference_pcm(cell, inst, graph))
     return {"m": inst.m, "n": inst.n_vertices, "visibility_s": pc.visibility_s,
@@ -134,6 +133,12 @@ def _visibility_graph(folder: str | Path, inst, key: str):
     if folder and cache.is_file():
         return load_graph(cache, inst)
     return visibility_graph(inst)
+
+
+def _graph_for(cell: Cell, inst, solver):
+    """The cell's instance's visibility graph if ``solver`` searches one, else None."""
+    return (_visibility_graph(cell.folder, inst, cell.instance.key)
+            if solver.uses_visibility_graph else None)
 
 
 def _reference_pcm(cell: Cell, inst, graph=None) -> np.ndarray:
@@ -242,8 +247,8 @@ def _simulate_cell(cell: Cell, inst) -> tuple[dict, list[float]]:
     import solvers
     from blabench.validate import motion_problems
 
-    graph = _visibility_graph(cell.folder, inst, cell.instance.key)
-    pc = solvers.path_costs(inst, cell.reference_paths, graph)
+    reference = solvers.get("paths", cell.reference_paths)
+    pc = reference.run(inst, _graph_for(cell, inst, reference))
     a = solvers.assign(pc.lengths, cell.method)
     sim, times = _timed(lambda: solvers.drive(inst, a, pc, cell.controller), cell.repeats,
                         cell.warmup)
