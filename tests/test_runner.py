@@ -239,7 +239,14 @@ class _Hang(AssignmentSolver):
 
 
 @pytest.fixture
-def on_dask_workers(monkeypatch):
+def own_registry(monkeypatch):
+    """A copy of the solver registry that the test may add to."""
+    monkeypatch.setattr(registry, "_REGISTRY", {f: dict(v) for f, v in
+                                                registry._REGISTRY.items()})
+
+
+@pytest.fixture
+def on_dask_workers(monkeypatch, own_registry):
     """Register solver classes here and on every worker of ``--jobs`` clusters."""
     from dask.distributed import Client
     from distributed.diagnostics.plugin import WorkerPlugin
@@ -260,8 +267,6 @@ def on_dask_workers(monkeypatch):
             client.register_plugin(Register())
         return cluster
 
-    monkeypatch.setattr(registry, "_REGISTRY", {f: dict(v) for f, v in
-                                                registry._REGISTRY.items()})
     monkeypatch.setattr(runner, "_local_cluster", local_cluster)
 
     def add(cls):
@@ -338,9 +343,7 @@ class _Graphless(PathSolver):
 
 
 @pytest.fixture
-def extra_solvers(monkeypatch):
-    monkeypatch.setattr(registry, "_REGISTRY", {f: dict(v) for f, v in
-                                                registry._REGISTRY.items()})
+def extra_solvers(own_registry):
     registry.register(_Raises)
     registry.register(_Slow)
     registry.register(_PathsRaise)
@@ -448,7 +451,7 @@ def test_dask_gets_one_task_per_worker_thread_set_ups_first(tmp_path, monkeypatc
 
     suite = load_suite(write_suite(tmp_path))
     todo = cells_of(suite, str(tmp_path))
-    sent, rows = [], []
+    sent, jobs, rows = [], [], []
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
                       dashboard_address=None) as cluster, Client(cluster) as client:
         submit = client.submit
@@ -459,7 +462,6 @@ def test_dask_gets_one_task_per_worker_thread_set_ups_first(tmp_path, monkeypatc
             jobs.append(job)
             return sent[-1]
 
-        jobs = []
         monkeypatch.setattr(client, "submit", counting_submit)
         runner._dispatch(client, suite, todo, str(tmp_path), rows.append)
     assert sorted(r["method"] for r in rows) == sorted(c.label for c in todo)
