@@ -9,8 +9,9 @@ set-up, not measurement).  A cell is a pure function of its description
 (:func:`run_cell`), so it runs the same in this process or on a Dask worker; only
 the client writes the store, one transaction per finished cell.  A cell that
 raises is a ``failed`` row, one that overran the suite's timeout a ``timeout``
-row, and the run goes on; so is one that killed its process (a crash, the OOM
-killer) twice in a serial run, or four Dask workers.  On Dask the client hands
+row, and the run goes on; so is one still running at its deadline, stopped, or
+one that killed its process (a crash, the OOM killer): a serial run's child
+process (:mod:`blabench.child`), or four Dask workers.  On Dask the client hands
 out the work, one task per worker thread.
 """
 
@@ -379,7 +380,7 @@ def run_suite(suite: Suite, out: str | Path, *, jobs: int | None = None,
                 on_row(row)
 
         if jobs is None and scheduler is None:
-            _run_here(suite, todo, folder, store, finish)
+            _run_here(suite, todo, folder, finish)
         elif todo:
             _run_on_dask(suite, todo, folder, finish, jobs, scheduler)
         # Reports need every instance here, and a remote cluster's disk may not be this one.
@@ -391,55 +392,57 @@ def run_suite(suite: Suite, out: str | Path, *, jobs: int | None = None,
     return counts
 
 
-_DEATHS = 2  # a cell (or set-up) during which the run died this often fails without a try
+def _run_here(suite: Suite, todo: list[Cell], folder: str, finish: Callable[[dict], None]
+              ) -> None:
+    """Run the set-ups, then the cells, one at a time in a child process of this one.
 
-
-def _run_here(suite: Suite, todo: list[Cell], folder: str, store: Store,
-              finish: Callable[[dict], None]) -> None:
-    """Run the set-ups, then the cells, in this process.
-
-    A crash or the OOM killer ends this process with its cell; the store keeps, for
-    the rerun, that the cell had begun.  One whose runs died :data:`_DEATHS` times
-    is a failed row, so that no cell can keep a suite from ever completing.
+    A set-up or cell still running at its :func:`_deadline` is stopped, one that
+    kills its process (a crash, the OOM killer) ends only that process: each is a
+    row, and the next runs in a fresh child (:class:`blabench.child.Child`).
     """
-    dead_set_ups = {}
-    for spec in _instances_of(todo):
-        with _attempt(store, suite.name, (spec.key, "prepare", "")) as deaths:
-            if deaths < _DEATHS:
-                prepare(spec, folder, suite.reference_paths)
-            else:
-                dead_set_ups[spec.key] = deaths
-    for cell in todo:
-        with _attempt(store, suite.name, cell.key) as deaths:
-            if cell.instance.key in dead_set_ups:
-                finish(_failed_row(cell, "set-up: " + _died(dead_set_ups[cell.instance.key])))
-            elif deaths >= _DEATHS:
-                finish(_failed_row(cell, _died(deaths)))
-            else:
-                finish(run_cell(cell))
+    from blabench.child import Child, ChildDied, ChildOverran
+
+    set_up_failed = {}
+    with Child(setup=_solvers_here()) as child:
+        for spec in _instances_of(todo):
+            try:  # a set-up that fails softly says so in its cells, which redo it
+                child.call(prepare, spec, folder, suite.reference_paths,
+                           deadline=_deadline(spec, suite))
+            except (ChildDied, ChildOverran) as exc:
+                set_up_failed[spec.key] = f"set-up: {_stopped(exc, spec, suite)}"
+        for cell in todo:
+            if cell.instance.key in set_up_failed:
+                finish(_failed_row(cell, set_up_failed[cell.instance.key]))
+                continue
+            try:
+                row = child.call(run_cell, cell, deadline=_deadline(cell, suite))
+            except (ChildDied, ChildOverran) as exc:
+                row = _failed_row(cell, _stopped(exc, cell, suite))
+                if isinstance(exc, ChildOverran):
+                    row["status"] = "timeout"
+            finish(row)
 
 
-def _died(deaths: int, who: str = "run") -> str:
-    return (f"the {who} died {deaths} times while running this (a crash, or out of memory); "
-            "not tried again (--force tries every cell again)")
+def _solvers_here() -> Callable[[], None]:
+    """A set-up for another process: use this one's solver registry (a user's solvers too)."""
+    from solvers import registry
+
+    known = registry.snapshot()
+    return lambda: registry.restore(known)
 
 
-@contextlib.contextmanager
-def _attempt(store: Store, suite: str, key: tuple[str, str, str]):
-    """Mark ``key`` begun for its duration; yield how often runs died during it before.
+def _stopped(exc: Exception, job: Cell | InstanceSpec, suite: Suite) -> str:
+    """Why a job that ended its child process, or overran its deadline, has no result."""
+    from blabench.child import ChildOverran
 
-    The mark goes when the block ends, by an error or Ctrl-C too: only a dead
-    process leaves it.  (A Ctrl-C can land inside the marking itself, after its
-    commit, or inside the unmarking, before its own: both are covered.)
-    """
-    try:
-        yield store.start(suite, key)
-    finally:
-        try:
-            store.unstart(suite, key)
-        except KeyboardInterrupt:
-            store.unstart(suite, key)
-            raise
+    if isinstance(exc, ChildOverran):
+        return _overran(job, suite)
+    return f"{exc}; not tried again (--force tries every cell again)"
+
+
+def _overran(job: Cell | InstanceSpec, suite: Suite) -> str:
+    return (f"still running after {_deadline(job, suite):g} s (the deadline is "
+            f"{_DEADLINE_RULE[isinstance(job, Cell)]}, at least {_LEAST_DEADLINE:g} s): stopped")
 
 
 def _instances_of(cells: list[Cell]) -> list[InstanceSpec]:
@@ -567,25 +570,32 @@ def _dispatch(client, suite: Suite, todo: list[Cell], folder: str,
             if not isinstance(job, Cell):
                 continue
             if fut in overdue:
-                row = _failed_row(job, f"still running after {_deadline(job, suite):g} s ("
-                                       "(warmup + repeats + 1) x the suite's timeout): "
-                                       f"stopped{stopped}")
+                row = _failed_row(job, _overran(job, suite) + stopped)
                 row["status"] = "timeout"
             else:
                 try:
                     row = fut.result()
                 except KilledWorker as exc:  # Dask tried it on allowed_failures + 1 workers
-                    row = _failed_row(job, _died(exc.allowed_failures + 1, "worker"))
+                    row = _failed_row(job, f"the worker died {exc.allowed_failures + 1} times "
+                                           "while running this (a crash, or out of memory); "
+                                           "not tried again (--force tries every cell again)")
                 except Exception as exc:  # noqa: BLE001 - a lost worker fails its cell only
                     row = _failed_row(job, f"worker: {type(exc).__name__}: {exc}")
             finish(row)
 
 
+_LEAST_DEADLINE = 10.0  # s: a cold process's imports and an instance's loading fit in it
+_DEADLINE_RULE = {True: "(warmup + repeats + 1) x the suite's timeout",
+                  False: "2 x the suite's timeout, for a set-up"}
+
+
 def _deadline(job: Cell | InstanceSpec, suite: Suite) -> float:
-    """Seconds a task may run on a worker: past this, no timing of it could be ``ok``."""
+    """Seconds a set-up or cell may run: past this, no timing of it could be ``ok``."""
     if isinstance(job, Cell):
-        return (job.warmup + job.repeats + 1) * job.timeout
-    return 2 * suite.timeout  # a set-up builds one visibility graph and one PCM
+        rule = (job.warmup + job.repeats + 1) * job.timeout
+    else:
+        rule = 2 * suite.timeout  # a set-up builds one visibility graph and one PCM
+    return max(rule, _LEAST_DEADLINE)
 
 
 def _stop(client, futures: list) -> str:

@@ -6,17 +6,13 @@ Schema (``results.sqlite``)::
           median_s, spread_s, metrics, finished_at,
           PRIMARY KEY (suite, instance, kind, method))
     environment(key PRIMARY KEY, value)
-    started(suite, instance, kind, method, attempts,
-            PRIMARY KEY (suite, instance, kind, method))
 
 ``kind`` is ``paths``, ``assign`` or ``simulate``; ``status`` is ``ok``,
 ``failed``, ``timeout`` or ``unavailable``; ``spread_s`` is the interquartile range of the timed
 repeats; ``metrics`` is a JSON object of what the cell measured (costs, errors
 against the reference, steps, clearances...).  Each finished cell is written in
 its own transaction, so a killed run keeps every cell it finished, and a rerun
-skips them.  ``started`` holds what a serial run has begun and not ended — a
-cell, or an instance's set-up (kind ``prepare``) — and how often it was begun:
-only a run that died during it (a crash, the OOM killer, SIGKILL) leaves a row.
+skips them.
 """
 
 from __future__ import annotations
@@ -41,12 +37,8 @@ CREATE TABLE IF NOT EXISTS cells (
     PRIMARY KEY (suite, instance, kind, method)
 );
 CREATE TABLE IF NOT EXISTS environment (key TEXT PRIMARY KEY, value TEXT NOT NULL);
-CREATE TABLE IF NOT EXISTS started (
-    suite TEXT NOT NULL, instance TEXT NOT NULL, kind TEXT NOT NULL, method TEXT NOT NULL,
-    attempts INTEGER NOT NULL, PRIMARY KEY (suite, instance, kind, method)
-);
+DROP TABLE IF EXISTS started;  -- where older serial runs marked the cells they began
 """
-_KEY = "suite = ? AND instance = ? AND kind = ? AND method = ?"
 _COLUMNS = ("suite", "instance", "kind", "method", "status", "message", "repeats", "median_s",
             "spread_s", "metrics", "finished_at")
 
@@ -76,7 +68,7 @@ class Store:
         except sqlite3.DatabaseError as exc:
             raise StoreError(f"{self.path}: not a results store ({exc}); move it away "
                              "or use another folder") from None
-        if not tables <= {"cells", "environment", "started"}:
+        if not tables <= {"cells", "environment", "started"}:  # (started: see _SCHEMA)
             raise StoreError(f"{self.path}: holds tables {sorted(tables)}, not a results store")
         if "cells" in tables and columns != _COLUMNS:
             raise StoreError(f"{self.path}: its table 'cells' has columns {columns}, not a "
@@ -105,32 +97,11 @@ class Store:
         with self._db:
             self._db.execute(f"INSERT OR REPLACE INTO cells ({', '.join(_COLUMNS)}) "
                              f"VALUES ({', '.join('?' * len(_COLUMNS))})", values)
-            self._db.execute(f"DELETE FROM started WHERE {_KEY}",
-                             (row["suite"], row["instance"], row["kind"], row["method"]))
-
-    def start(self, suite: str, key: tuple[str, str, str]) -> int:
-        """Record that (instance, kind, method) begins; return how often it began before.
-
-        A count above 0 means earlier runs died while running it: it is cleared by
-        :meth:`write` (the cell finished) or :meth:`unstart` (it was stopped on purpose).
-        """
-        with self._db:
-            before = self._db.execute(f"SELECT attempts FROM started WHERE {_KEY}",
-                                      (suite, *key)).fetchone()
-            self._db.execute("INSERT OR REPLACE INTO started VALUES (?, ?, ?, ?, ?)",
-                             (suite, *key, (before[0] if before else 0) + 1))
-        return before[0] if before else 0
-
-    def unstart(self, suite: str, key: tuple[str, str, str]) -> None:
-        """Forget that (instance, kind, method) began: it ended, or was stopped on purpose."""
-        with self._db:
-            self._db.execute(f"DELETE FROM started WHERE {_KEY}", (suite, *key))
 
     def forget(self, suite: str) -> None:
         """Delete every cell of a suite (``--force``)."""
         with self._db:
             self._db.execute("DELETE FROM cells WHERE suite = ?", (suite,))
-            self._db.execute("DELETE FROM started WHERE suite = ?", (suite,))
 
     def set_environment(self, items: Iterable[tuple[str, str]]) -> None:
         """Record the environment (package versions, machine) of a run."""

@@ -6,9 +6,10 @@ A suite file (``instances/<name>.toml``)::
     description = "..."
     repeats = 3            # timed repeats per cell (median and spread are kept)
     warmup = 1             # untimed runs before them
-    timeout = 120          # seconds; a cell whose median is slower is a "timeout" row;
-                           # on Dask, one still running after (warmup + repeats + 1) x
-                           # timeout is stopped (its worker restarted) as a "timeout" row
+    timeout = 120          # seconds; a cell whose median is slower is a "timeout" row,
+                           # as is one still running after (warmup + repeats + 1) x
+                           # timeout (at least 10 s): it is stopped (its process or
+                           # Dask worker restarted)
 
     [[instances]]          # a stored instance file, relative to the suite file
     file = "paper/hook-m23-s1.json"

@@ -18,7 +18,7 @@ from blabench.errors import UnknownMethodError
 from solvers.base import Solver
 
 __all__ = ["MethodInfo", "register", "parse_method", "get", "solver_class", "available",
-           "ENTRY_POINT_GROUP"]
+           "snapshot", "restore", "ENTRY_POINT_GROUP"]
 
 ENTRY_POINT_GROUP = "blabench.solvers"
 FAMILIES = ("paths", "assignment", "motion")
@@ -49,6 +49,25 @@ def register(cls: type[Solver]) -> type[Solver]:
         raise ValueError(f"unknown solver family {cls.family!r}")
     _REGISTRY[cls.family][cls.name] = cls
     return cls
+
+
+def snapshot() -> dict[str, Any]:
+    """The registry as it is in this process, plugins loaded, to :func:`restore` in another.
+
+    The serial runner gives it to its child process, so that a solver registered at
+    run time (a user's, a test's) runs there too.
+    """
+    _load_plugins()
+    return {"solvers": {f: dict(v) for f, v in _REGISTRY.items()}, "broken": list(_BROKEN)}
+
+
+def restore(saved: dict[str, Any]) -> None:
+    """Make this process's registry the one of a :func:`snapshot`."""
+    global _plugins_loaded
+    _REGISTRY.clear()
+    _REGISTRY.update(saved["solvers"])
+    _BROKEN[:] = saved["broken"]
+    _plugins_loaded = True
 
 
 def _load_plugins() -> None:

@@ -10,10 +10,10 @@ import sqlite3
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import psutil
 import pytest
 
 import blabench.visgraph
@@ -125,10 +125,12 @@ def test_sigkill_then_resume_loses_and_duplicates_nothing(tmp_path):
     cmd = [sys.executable, "-m", "blabench.cli", "run", "--suite", str(suite), "--out", str(out),
            "--no-report"]
     proc, before = _start_and_wait_for_rows(cmd, out / "results.sqlite", 3)
+    children = psutil.Process(proc.pid).children()  # the cells' process among them
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     total = len(cells_of(load_suite(suite)))
     assert 3 <= len(before) < total, "the run was not killed mid-suite"
+    assert children and not psutil.wait_procs(children, timeout=10)[1], "left running"
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     after = _stored(out / "results.sqlite")
     keys = [r[:3] for r in after]
@@ -143,8 +145,10 @@ def test_ctrl_c_says_what_is_kept_and_the_rerun_resumes(tmp_path, jobs):
     cmd = [sys.executable, "-m", "blabench.cli", "run", "--suite", str(suite), "--out", str(out),
            "--no-report", *jobs]
     proc, _ = _start_and_wait_for_rows(cmd, out / "results.sqlite", 3)
+    children = psutil.Process(proc.pid).children(recursive=True)
     proc.send_signal(signal.SIGINT)
     err = proc.communicate(timeout=60)[1]
+    assert children and not psutil.wait_procs(children, timeout=10)[1], "left running"
     total = len(cells_of(load_suite(suite)))
     kept = _stored(out / "results.sqlite")
     assert proc.returncode == 130, err
@@ -154,36 +158,9 @@ def test_ctrl_c_says_what_is_kept_and_the_rerun_resumes(tmp_path, jobs):
     assert not re.search(r'File "[^"]*/blabench/', err)  # no traceback through blabench
     if not jobs:  # (a Dask worker may still log its own at shutdown, rarely)
         assert "Traceback" not in err
-    with sqlite3.connect(out / "results.sqlite") as con:  # Ctrl-C is not a crash
-        assert con.execute("SELECT COUNT(*) FROM started").fetchone()[0] == 0
     rerun = subprocess.run(cmd, check=True, capture_output=True, text=True)
     assert f"{len(kept)} already done" in rerun.stdout.replace("\n", " ")
     assert len({r[:3] for r in _stored(out / "results.sqlite")}) == total
-
-
-@pytest.mark.parametrize(("where", "call"), [("start", 3), ("unstart", 2)])
-def test_ctrl_c_inside_the_run_marks_leaves_none(tmp_path, monkeypatch, where, call):
-    # Ctrl-C right after the first cell's mark is committed, or inside the removal of
-    # the second set-up's mark (a cell's goes with its row) before that commits.
-    from blabench.store import Store
-
-    real = getattr(Store, where)
-    calls = []
-
-    def interrupted(self, suite, key):
-        calls.append(key)
-        if len(calls) == call and where == "unstart":
-            raise KeyboardInterrupt
-        result = real(self, suite, key)
-        if len(calls) == call:
-            raise KeyboardInterrupt
-        return result
-
-    monkeypatch.setattr(Store, where, interrupted)
-    with pytest.raises(KeyboardInterrupt):
-        run_suite(load_suite(write_suite(tmp_path)), tmp_path / "out")
-    with sqlite3.connect(tmp_path / "out" / "results.sqlite") as con:
-        assert con.execute("SELECT COUNT(*) FROM started").fetchone()[0] == 0
 
 
 class _Crash(AssignmentSolver):
@@ -195,38 +172,6 @@ class _Crash(AssignmentSolver):
         if len(self.cost) == 5:
             os.kill(os.getpid(), signal.SIGKILL)
         return np.arange(len(self.cost)), "optimal", {}
-
-
-# A run with one more assignment method, _Crash.
-_CRASHING_RUN = f"""
-import sys
-sys.path.insert(0, {str(Path(__file__).parent)!r})
-from test_runner import _Crash
-from solvers import registry
-registry.register(_Crash)
-from blabench.cli import main
-sys.exit(main(sys.argv[1:]))
-"""
-
-
-def test_a_cell_that_killed_its_run_twice_fails_and_the_suite_completes(tmp_path):
-    suite = write_suite(tmp_path, assignment='"linear", "test-crash"')
-    out = tmp_path / "out"
-    cmd = [sys.executable, "-c", _CRASHING_RUN, "run", "--suite", str(suite), "--out", str(out),
-           "--no-report"]
-    runs = [subprocess.run(cmd, capture_output=True, text=True) for _ in range(3)]
-    assert [r.returncode for r in runs] == [-signal.SIGKILL, -signal.SIGKILL, 0], runs[-1].stderr
-    rows = _stored(out / "results.sqlite")
-    same_shape = write_suite(tmp_path, assignment='"linear", "bottleneck"', name="same.toml")
-    assert len({r[:3] for r in rows}) == len(rows) == len(cells_of(load_suite(same_shape)))
-    with sqlite3.connect(out / "results.sqlite") as con:
-        status = {(i, m): (st, msg) for i, m, st, msg in con.execute(
-            "SELECT instance, method, status, message FROM cells WHERE kind = 'assign'")}
-        left = con.execute("SELECT COUNT(*) FROM started").fetchone()[0]
-    crashed = [k for k, (st, _) in status.items() if st != "ok"]
-    assert len(crashed) == 1 and crashed[0][1] == "test-crash"
-    assert status[crashed[0]][1].startswith("the run died 2 times while running this")
-    assert left == 0
 
 
 class _Hang(AssignmentSolver):
@@ -294,8 +239,8 @@ def test_a_cell_that_kills_its_dask_workers_fails_alone(tmp_path, on_dask_worker
 def test_a_cell_past_its_deadline_on_dask_is_stopped_and_the_suite_completes(
         tmp_path, on_dask_workers):
     on_dask_workers(_Hang)
-    # deadlines: 8 s for that cell, as for each set-up, which a cold worker's imports must fit
-    text = TINY.format(assignment='"linear", "test-hang"').replace("timeout = 60", "timeout = 4")
+    # deadlines: 10 s for that cell, as for each set-up (the least deadline, for cold imports)
+    text = TINY.format(assignment='"linear", "test-hang"').replace("timeout = 60", "timeout = 5")
     suite = load_suite(write_suite(tmp_path, text=text))
     t = time.monotonic()
     counts = run_suite(suite, tmp_path / "out", jobs=2)
@@ -303,7 +248,67 @@ def test_a_cell_past_its_deadline_on_dask_is_stopped_and_the_suite_completes(
     assert counts["timeout"] == 1 and counts["ok"] == counts["total"] - 1
     ((instance, _, message),) = _not_ok(tmp_path / "out")
     assert instance.startswith("hook-m5")
-    assert message.startswith("still running after 8 s") and "its worker was restarted" in message
+    assert message.startswith("still running after 10 s") and "its worker was restarted" in message
+
+
+def test_a_serial_cell_that_kills_its_process_fails_alone(tmp_path, own_registry):
+    registry.register(_Crash)  # in this process only: the run gives its child this registry
+    suite = load_suite(write_suite(tmp_path, assignment='"linear", "test-crash"'))
+    counts = run_suite(suite, tmp_path / "out")
+    assert counts["failed"] == 1 and counts["ok"] == counts["total"] - 1
+    ((instance, _, message),) = _not_ok(tmp_path / "out")
+    assert instance.startswith("hook-m5") and message == (
+        "its process died (killed by SIGKILL: a crash, or the out-of-memory killer); "
+        "not tried again (--force tries every cell again)")
+
+
+def test_a_serial_cell_past_its_deadline_is_stopped_and_the_suite_completes(
+        tmp_path, own_registry):
+    registry.register(_Hang)
+    text = TINY.format(assignment='"linear", "test-hang"').replace("timeout = 60", "timeout = 5")
+    suite = load_suite(write_suite(tmp_path, text=text))
+    t = time.monotonic()
+    counts = run_suite(suite, tmp_path / "out")
+    assert time.monotonic() - t < 50, "the hanging cell was waited for, not stopped"
+    assert counts["timeout"] == 1 and counts["ok"] == counts["total"] - 1
+    ((instance, status, message),) = _not_ok(tmp_path / "out")
+    assert instance.startswith("hook-m5") and status == "timeout"
+    assert message == ("still running after 10 s (the deadline is (warmup + repeats + 1) x "
+                       "the suite's timeout, at least 10 s): stopped")
+
+
+class _PathsDie(PathSolver):
+    """Its set-up dies on m = 5, or hangs with ``hang=1``."""
+
+    name = "test-paths-die"
+    parameters = {"hang": (0, 1)}
+
+    def prepare(self, instance, graph):
+        if instance.m == 5 and self.params["hang"]:
+            time.sleep(60)
+        elif instance.m == 5:
+            os.kill(os.getpid(), signal.SIGKILL)
+        self.costs = solvers.path_costs(instance, "csgraph-dijkstra", graph)
+
+    def solve(self):
+        return self.costs.lengths, self.costs.tree
+
+
+@pytest.mark.parametrize(("method", "why"), [
+    ("test-paths-die", "set-up: its process died (killed by SIGKILL"),
+    ("test-paths-die[hang=1]", "set-up: still running after 10 s (the deadline is 2 x the "
+                               "suite's timeout, for a set-up, at least 10 s): stopped"),
+])
+def test_a_serial_set_up_that_dies_or_hangs_fails_its_instance_only(tmp_path, own_registry,
+                                                                     method, why):
+    registry.register(_PathsDie)
+    text = TINY.format(assignment='"linear"').replace("timeout = 60", "timeout = 5").replace(
+        "[solvers]", f'[solvers]\nreference_paths = "{method}"')
+    suite = load_suite(write_suite(tmp_path, text=text))
+    counts = run_suite(suite, tmp_path / "out")
+    rows = _not_ok(tmp_path / "out")
+    assert len(rows) == counts["failed"] == counts["total"] // 2 == counts["total"] - counts["ok"]
+    assert all(i.startswith("hook-m5") and m.startswith(why) for i, _, m in rows), rows
 
 
 class _Raises(AssignmentSolver):
@@ -536,6 +541,19 @@ def test_a_folder_with_an_unusable_store_exits_2_and_keeps_the_file(tmp_path, ca
         assert ("not a results store" if kind == "not sqlite" else "('run', 'value')") in err
     assert store.read_bytes() == before
     assert sorted(p.name for p in out.iterdir()) == ["results.sqlite"]
+
+
+def test_an_older_store_is_used_and_its_serial_run_marks_dropped(tmp_path):
+    from blabench.store import Store
+
+    (tmp_path / "out").mkdir()
+    with sqlite3.connect(tmp_path / "out" / "results.sqlite") as con:
+        con.execute("CREATE TABLE started (suite, instance, kind, method, attempts)")
+    with Store(tmp_path / "out") as store:
+        assert store.done("tiny") == set()
+    with sqlite3.connect(tmp_path / "out" / "results.sqlite") as con:
+        tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master")}
+    assert {"cells", "environment"} <= tables and "started" not in tables
 
 
 def test_unknown_suite_name(capsys):

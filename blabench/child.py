@@ -1,0 +1,149 @@
+"""A child process that runs one call at a time, stopped hard at a deadline.
+
+The serial runner's set-ups and cells run here, so that one that hangs (a solver
+in an endless loop, a C extension that never returns) is killed at its deadline,
+and one that crashes (a segfault, the out-of-memory killer) takes only the child
+with it: either way the run records a row and goes on in a fresh child.  The
+child is spawned, not forked (a fork of a process whose numba threads have run
+is unsafe); it ignores Ctrl-C, which the parent handles, and exits when the
+parent dies, so a killed run leaves no cell running.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+import threading
+import traceback
+from collections.abc import Callable
+from typing import Any
+
+import cloudpickle
+
+__all__ = ["Child", "ChildDied", "ChildOverran"]
+
+
+class ChildDied(Exception):
+    """The child process died during a call (``exitcode`` as ``multiprocessing`` gives it)."""
+
+    def __init__(self, exitcode: int | None):
+        self.exitcode = exitcode
+        super().__init__(f"its process died ({_death(exitcode)})")
+
+
+class ChildOverran(Exception):
+    """A call was still running at its deadline; the child was killed."""
+
+
+def _death(exitcode: int | None) -> str:
+    if exitcode is not None and exitcode < 0:
+        name = signal.Signals(-exitcode).name
+        why = ": a crash, or the out-of-memory killer" if name in ("SIGKILL", "SIGSEGV",
+                                                                  "SIGBUS", "SIGABRT") else ""
+        return f"killed by {name}{why}"
+    return f"exit status {exitcode}"
+
+
+class Child:
+    """A spawned process that runs ``fn(*args)`` calls in turn; started when first needed.
+
+    Parameters
+    ----------
+    setup : callable, optional
+        Run first in every new child, e.g. to give it this process's solver registry;
+        pickled with cloudpickle, so it may be a closure.
+    """
+
+    def __init__(self, setup: Callable[[], None] | None = None):
+        self._setup = cloudpickle.dumps(setup)
+        self._process: multiprocessing.process.BaseProcess | None = None
+        self._conn = None
+
+    def __enter__(self) -> Child:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def call(self, fn: Callable[..., Any], *args: Any, deadline: float) -> Any:
+        """Return ``fn(*args)`` computed in the child, waiting at most ``deadline`` seconds.
+
+        Raises
+        ------
+        ChildOverran
+            Still running at the deadline: the child is killed, the next call starts another.
+        ChildDied
+            The child died during the call (the next call starts another).
+        Exception
+            What ``fn`` raised, raised again here.
+        """
+        from multiprocessing.connection import wait
+
+        if self._process is None:
+            self._start()
+        self._conn.send_bytes(cloudpickle.dumps((fn, args)))
+        ready = wait([self._conn, self._process.sentinel], timeout=deadline)
+        if self._conn in ready:
+            try:
+                ok, value = cloudpickle.loads(self._conn.recv_bytes())
+            except EOFError:  # it died as it answered
+                ready = [self._process.sentinel]
+            else:
+                if ok:
+                    return value
+                raise value
+        self.close()
+        if not ready:
+            raise ChildOverran(f"still running after {deadline:g} s")
+        raise ChildDied(self._exitcode)
+
+    def close(self) -> None:
+        """Kill the child, if there is one (it holds nothing that must be kept)."""
+        if self._process is None:
+            return
+        self._process.kill()
+        self._process.join()
+        self._exitcode = self._process.exitcode
+        self._conn.close()
+        self._process = self._conn = None
+
+    def _start(self) -> None:
+        ctx = multiprocessing.get_context("spawn")
+        self._conn, theirs = ctx.Pipe()
+        self._process = ctx.Process(target=_serve, args=(theirs, self._setup), daemon=True,
+                                    name="blabench-cell")
+        self._process.start()
+        theirs.close()
+
+
+def _serve(conn, setup: bytes) -> None:
+    """The child's loop: run each call sent, answer ``(True, result)`` or ``(False, error)``."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole process group
+    parent = multiprocessing.parent_process()
+    threading.Thread(target=_exit_with, args=(parent.sentinel,), daemon=True).start()
+    setup = cloudpickle.loads(setup)
+    if setup is not None:
+        setup()
+    while True:
+        try:
+            fn, args = cloudpickle.loads(conn.recv_bytes())
+        except EOFError:  # the parent closed the pipe
+            return
+        try:
+            answer = (True, fn(*args))
+        except Exception as exc:  # noqa: BLE001 - the parent raises it again
+            answer = (False, exc)
+        try:
+            data = cloudpickle.dumps(answer)
+        except Exception:  # noqa: BLE001 - an error that does not pickle goes as text
+            data = cloudpickle.dumps((False, RuntimeError(traceback.format_exc())))
+        conn.send_bytes(data)
+
+
+def _exit_with(sentinel: int) -> None:
+    """Exit this process at once when the parent is gone (a killed run's cell must not go on)."""
+    from multiprocessing.connection import wait
+
+    wait([sentinel])
+    os._exit(1)

@@ -1,0 +1,72 @@
+"""The serial runner's child process: answers, errors, deadlines, deaths, set-up."""
+
+import os
+import signal
+import time
+
+import pytest
+
+from blabench.child import Child, ChildDied, ChildOverran
+
+
+def _pid_plus(k):
+    return os.getpid() + k
+
+
+def _boom():
+    raise ValueError("no such thing")
+
+
+def _die():
+    os.kill(os.getpid(), signal.SIGSEGV)
+
+
+def _exit_3():
+    os._exit(3)
+
+
+def _greeting():
+    return os.environ.get("BLABENCH_TEST_GREETING")
+
+
+def test_calls_run_in_one_other_process_until_it_must_be_replaced():
+    with Child() as child:
+        first = child.call(_pid_plus, 0, deadline=30)
+        assert first != os.getpid() and child.call(_pid_plus, 1, deadline=30) == first + 1
+        with pytest.raises(ValueError, match="no such thing"):  # raised again here
+            child.call(_boom, deadline=30)
+        assert child.call(_pid_plus, 0, deadline=30) == first  # an error keeps the process
+        t = time.monotonic()
+        with pytest.raises(ChildOverran, match="still running after 0.5 s"):
+            child.call(time.sleep, 60, deadline=0.5)
+        assert time.monotonic() - t < 10
+        second = child.call(_pid_plus, 0, deadline=30)
+        assert second != first  # a fresh process
+        with pytest.raises(ChildDied, match=r"killed by SIGSEGV: a crash") as died:
+            child.call(_die, deadline=30)
+        assert died.value.exitcode == -signal.SIGSEGV
+        assert child.call(_pid_plus, 0, deadline=30) not in (first, second)
+        with pytest.raises(ChildDied, match=r"its process died \(exit status 3\)"):
+            child.call(_exit_3, deadline=30)
+
+
+def test_every_new_process_runs_the_set_up_first(monkeypatch):
+    greeting = "hello from the parent"
+
+    def setup():  # a closure: pickled by value
+        os.environ["BLABENCH_TEST_GREETING"] = greeting
+
+    monkeypatch.delenv("BLABENCH_TEST_GREETING", raising=False)
+    with Child(setup=setup) as child:
+        assert child.call(_greeting, deadline=30) == greeting
+        with pytest.raises(ChildDied):
+            child.call(_die, deadline=30)
+        assert child.call(_greeting, deadline=30) == greeting
+    assert "BLABENCH_TEST_GREETING" not in os.environ
+
+
+def test_ctrl_c_reaches_the_parent_only():
+    with Child() as child:
+        pid = child.call(_pid_plus, 0, deadline=30)
+        os.kill(pid, signal.SIGINT)  # as a terminal's Ctrl-C, sent to the process group
+        assert child.call(_pid_plus, 0, deadline=30) == pid
