@@ -424,11 +424,31 @@ def _run_here(suite: Suite, todo: list[Cell], folder: str, finish: Callable[[dic
 
 
 def _solvers_here() -> Callable[[], None]:
-    """A set-up for another process: use this one's solver registry (a user's solvers too)."""
+    """A set-up for another process: use this one's solver registry (a user's solvers too).
+
+    Its solvers are pickled by reference where they can be imported, by value (cloudpickle)
+    where not, as a class defined in a script or a notebook.
+    """
     from solvers import registry
 
     known = registry.snapshot()
     return lambda: registry.restore(known)
+
+
+def _solvers_plugin():
+    """A Dask worker plugin: the workers use this process's solver registry."""
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    class UseOurSolvers(WorkerPlugin):
+        name = "blabench-solvers"
+
+        def __init__(self, use):
+            self.use = use
+
+        def setup(self, worker):
+            self.use()
+
+    return UseOurSolvers(_solvers_here())
 
 
 def _stopped(exc: Exception, job: Cell | InstanceSpec, suite: Suite) -> str:
@@ -489,6 +509,7 @@ def _run_on_dask(suite: Suite, todo: list[Cell], folder: str, finish: Callable[[
         except OSError as exc:  # a timeout among them
             raise ClusterError(f"no Dask scheduler answers at {scheduler}: {exc}") from None
         with client:
+            client.register_plugin(_solvers_plugin())  # restarted workers run it again
             try:
                 _dispatch(client, suite, todo, folder, finish)
             except KeyboardInterrupt:

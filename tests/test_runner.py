@@ -190,45 +190,14 @@ def own_registry(monkeypatch):
                                                 registry._REGISTRY.items()})
 
 
-@pytest.fixture
-def on_dask_workers(monkeypatch, own_registry):
-    """Register solver classes here and on every worker of ``--jobs`` clusters."""
-    from dask.distributed import Client
-    from distributed.diagnostics.plugin import WorkerPlugin
-
-    from blabench import runner
-
-    classes = []
-
-    class Register(WorkerPlugin):  # restarted workers run it again
-        def setup(self, worker):
-            for cls in classes:
-                if cls.name not in registry._REGISTRY["assignment"]:
-                    registry.register(cls)
-
-    def local_cluster(jobs, real=runner._local_cluster):
-        cluster = real(jobs)
-        with Client(cluster) as client:
-            client.register_plugin(Register())
-        return cluster
-
-    monkeypatch.setattr(runner, "_local_cluster", local_cluster)
-
-    def add(cls):
-        classes.append(cls)
-        registry.register(cls)  # for the suite's check of its method names
-
-    return add
-
-
 def _not_ok(out) -> list[tuple]:
     with sqlite3.connect(out / "results.sqlite") as con:
         return con.execute("SELECT instance, status, message FROM cells WHERE status != 'ok'"
                            ).fetchall()
 
 
-def test_a_cell_that_kills_its_dask_workers_fails_alone(tmp_path, on_dask_workers):
-    on_dask_workers(_Crash)
+def test_a_cell_that_kills_its_dask_workers_fails_alone(tmp_path, own_registry):
+    registry.register(_Crash)  # here only: the run gives its workers this registry
     suite = load_suite(write_suite(tmp_path, assignment='"linear", "test-crash"'))
     counts = run_suite(suite, tmp_path / "out", jobs=2)
     assert counts["failed"] == 1 and counts["ok"] == counts["total"] - 1
@@ -237,8 +206,8 @@ def test_a_cell_that_kills_its_dask_workers_fails_alone(tmp_path, on_dask_worker
 
 
 def test_a_cell_past_its_deadline_on_dask_is_stopped_and_the_suite_completes(
-        tmp_path, on_dask_workers):
-    on_dask_workers(_Hang)
+        tmp_path, own_registry):
+    registry.register(_Hang)
     # deadlines: 10 s for that cell, as for each set-up (the least deadline, for cold imports)
     text = TINY.format(assignment='"linear", "test-hang"').replace("timeout = 60", "timeout = 5")
     suite = load_suite(write_suite(tmp_path, text=text))
@@ -309,6 +278,26 @@ def test_a_serial_set_up_that_dies_or_hangs_fails_its_instance_only(tmp_path, ow
     rows = _not_ok(tmp_path / "out")
     assert len(rows) == counts["failed"] == counts["total"] // 2 == counts["total"] - counts["ok"]
     assert all(i.startswith("hook-m5") and m.startswith(why) for i, _, m in rows), rows
+
+
+@pytest.mark.parametrize("jobs", [None, 2], ids=["serial", "dask"])
+def test_a_solver_registered_at_run_time_runs_where_the_cells_run(tmp_path, own_registry, jobs):
+    @registry.register
+    class Reversed(AssignmentSolver):  # not importable by name: it travels by value
+        name = "test-reversed"
+
+        def solve(self):
+            return np.arange(len(self.cost))[::-1].copy(), "feasible", {"pid": os.getpid()}
+
+    suite = load_suite(write_suite(tmp_path, assignment='"test-reversed"'))
+    counts = run_suite(suite, tmp_path / "out", jobs=jobs)
+    assert counts["ok"] == counts["total"], _not_ok(tmp_path / "out")
+    with sqlite3.connect(tmp_path / "out" / "results.sqlite") as con:
+        metrics = [json.loads(m) for (m,) in con.execute(
+            "SELECT metrics FROM cells WHERE method = 'test-reversed' AND kind = 'assign'")]
+    assert len(metrics) == 2
+    assert all(m["task_of"] == list(range(m["m"]))[::-1] and m["info"]["pid"] != os.getpid()
+               for m in metrics)
 
 
 class _Raises(AssignmentSolver):
