@@ -457,7 +457,7 @@ def _stopped(exc: Exception, job: Cell | InstanceSpec, suite: Suite) -> str:
 
     if isinstance(exc, ChildOverran):
         return _overran(job, suite)
-    return f"{exc}; not tried again (--force tries every cell again)"
+    return f"{exc}; {_NOT_AGAIN}"
 
 
 def _overran(job: Cell | InstanceSpec, suite: Suite) -> str:
@@ -598,13 +598,14 @@ def _dispatch(client, suite: Suite, todo: list[Cell], folder: str,
                     row = fut.result()
                 except KilledWorker as exc:  # Dask tried it on allowed_failures + 1 workers
                     row = _failed_row(job, f"the worker died {exc.allowed_failures + 1} times "
-                                           "while running this (a crash, or out of memory); "
-                                           "not tried again (--force tries every cell again)")
+                                           f"while running this (a crash, or out of memory); "
+                                           f"{_NOT_AGAIN}")
                 except Exception as exc:  # noqa: BLE001 - a lost worker fails its cell only
                     row = _failed_row(job, f"worker: {type(exc).__name__}: {exc}")
             finish(row)
 
 
+_NOT_AGAIN = "not tried again (--force tries every cell again)"
 _LEAST_DEADLINE = 10.0  # s: a cold process's imports and an instance's loading fit in it
 _DEADLINE_RULE = {True: "(warmup + repeats + 1) x the suite's timeout",
                   False: "2 x the suite's timeout, for a set-up"}
