@@ -164,6 +164,9 @@ def _place_tasks(poly: shapely.Polygon, m: int, params: Params, margin: float, h
     return np.c_[xy, theta]
 
 
+_GRID_BLOCK = 1 << 22  # grid points per block of rows (~200 MB of temporaries)
+
+
 def _place_robots(poly: shapely.Polygon, m: int, params: Params, band: tuple[float, float],
                   layout: str, side: float, rng: np.random.Generator) -> np.ndarray:
     """M robots in the band round the object, on a jittered grid so they never overlap."""
@@ -173,9 +176,17 @@ def _place_robots(poly: shapely.Polygon, m: int, params: Params, band: tuple[flo
     region = shapely.difference(shapely.buffer(poly, band[1]), shapely.buffer(poly, band[0]))
     shapely.prepare(region)
     x0, y0, x1, y1 = region.bounds
-    gx, gy = np.meshgrid(np.arange(x0, x1, pitch), np.arange(y0, y1, pitch))
-    cells = np.c_[gx.ravel(), gy.ravel()] + rng.uniform(-jitter, jitter, (gx.size, 2))
-    cells = cells[shapely.contains_xy(region, cells[:, 0], cells[:, 1])]
+    xs, ys = np.arange(x0, x1, pitch), np.arange(y0, y1, pitch)
+    # The grid covers the bounding box, of area ~m^2 (the object grows with m), the band
+    # only ~m: a block of rows at a time keeps memory ~m (drawn in blocks, the jitter is
+    # the same stream as drawn at once).
+    block = max(1, _GRID_BLOCK // len(xs))
+    kept = []
+    for start in range(0, len(ys), block):
+        gx, gy = np.meshgrid(xs, ys[start:start + block])
+        pts = np.c_[gx.ravel(), gy.ravel()] + rng.uniform(-jitter, jitter, (gx.size, 2))
+        kept.append(pts[shapely.contains_xy(region, pts[:, 0], pts[:, 1])])
+    cells = np.concatenate(kept)
     if layout == "side":
         toward = np.array([math.cos(side), math.sin(side)])
         proj = (cells - np.asarray(poly.centroid.coords[0])) @ toward

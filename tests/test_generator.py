@@ -6,8 +6,9 @@ import shapely
 from scipy.spatial.distance import pdist
 
 import blabench
+from blabench import generator
 from blabench.errors import InfeasibleError, InvalidInstanceError
-from blabench.generator import LAYOUTS, SHAPES
+from blabench.generator import LAYOUTS, SHAPES, generate
 
 
 def check_independently(inst, band=(0.5, 3.0)):
@@ -112,3 +113,13 @@ def test_bad_generator_arguments(kwargs, field):
         blabench.generate(**kwargs)
     assert info.value.field == field
     assert str(info.value).startswith(field + ":")
+
+
+@pytest.mark.parametrize("layout", ["around", "side"])
+def test_robot_grid_in_blocks_is_the_grid_at_once(monkeypatch, layout):
+    # the grid is made a block of rows at a time (memory ~m, not ~m^2): same robots
+    whole = generate("spiral", robots=300, seed=4, layout=layout)
+    monkeypatch.setattr(generator, "_GRID_BLOCK", 97)  # many blocks, not whole rows
+    blocks = generate("spiral", robots=300, seed=4, layout=layout)
+    np.testing.assert_array_equal(whole.robots, blocks.robots)
+    np.testing.assert_array_equal(whole.tasks, blocks.tasks)
