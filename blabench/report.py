@@ -82,9 +82,10 @@ def _fmt(x: Any, digits: int = 4) -> str:
     return str(x)
 
 
-def _png(fig) -> bytes:
+def _png(fig, tight: bool = True) -> bytes:
+    """The figure as PNG bytes; ``tight=False`` for a figure laid out already (one draw less)."""
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight" if tight else None)
     return buf.getvalue()
 
 
@@ -371,14 +372,15 @@ def _scaling(sizes, kind: str, vary: str, hold: str, axis: str, report: Report, 
     if not fits:
         return
     fig, ax = plt.subplots(figsize=(7, 4.5))
+    fig.subplots_adjust(left=0.11, right=0.97, bottom=0.12, top=0.93)  # legend inside the axes
     for t, label in curves:
         ax.loglog(t.index, t.values, "o-", label=label)
     ax.set_xlabel(axis)
     ax.set_ylabel("seconds")
-    ax.set_title(f"{kind}: time against {vary}")
+    ax.set_title(f"{kind}: time against {vary}", y=1.0)  # placed: no search of the tick labels
     ax.legend(fontsize="small")
     report.figures.append(Figure(f"scaling-{kind}-{vary}", f"{kind}: log-log scaling in {vary}",
-                                 _png(fig)))
+                                 _png(fig, tight=False)))
     plt.close(fig)
     report.tables.append(Table(f"Fitted exponents ({kind}): time ~ {vary}^k",
                                ["method", "held", "k", "sizes"], fits,
