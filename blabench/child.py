@@ -59,6 +59,7 @@ class Child:
         self._setup = cloudpickle.dumps(setup)
         self._process: multiprocessing.process.BaseProcess | None = None
         self._conn = None
+        self._exitcode: int | None = None
 
     def __enter__(self) -> Child:
         return self
@@ -80,7 +81,8 @@ class Child:
         """
         from multiprocessing.connection import wait
 
-        if self._process is None:
+        if self._process is None or not self._process.is_alive():  # (killed while idle)
+            self.close()
             self._start()
         self._conn.send_bytes(cloudpickle.dumps((fn, args)))
         ready = wait([self._conn, self._process.sentinel], timeout=deadline)
@@ -122,15 +124,21 @@ def _serve(conn, setup: bytes) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole process group
     parent = multiprocessing.parent_process()
     threading.Thread(target=_exit_with, args=(parent.sentinel,), daemon=True).start()
-    setup = cloudpickle.loads(setup)
-    if setup is not None:
-        setup()
+    try:
+        setup = cloudpickle.loads(setup)
+        if setup is not None:
+            setup()
+        broken = None
+    except Exception as exc:  # noqa: BLE001 - every call answers with it
+        broken = exc
     while True:
         try:
             fn, args = cloudpickle.loads(conn.recv_bytes())
         except EOFError:  # the parent closed the pipe
             return
         try:
+            if broken is not None:
+                raise RuntimeError(f"the child's set-up failed: {broken!r}") from broken
             answer = (True, fn(*args))
         except Exception as exc:  # noqa: BLE001 - the parent raises it again
             answer = (False, exc)

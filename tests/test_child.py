@@ -70,3 +70,21 @@ def test_ctrl_c_reaches_the_parent_only():
         pid = child.call(_pid_plus, 0, deadline=30)
         os.kill(pid, signal.SIGINT)  # as a terminal's Ctrl-C, sent to the process group
         assert child.call(_pid_plus, 0, deadline=30) == pid
+
+
+def test_a_failed_set_up_is_raised_by_every_call():
+    def setup():
+        raise LookupError("no registry here")
+
+    with Child(setup=setup) as child:
+        for _ in range(2):
+            with pytest.raises(RuntimeError, match="the child's set-up failed: LookupError"):
+                child.call(_pid_plus, 0, deadline=30)
+
+
+def test_a_child_killed_while_idle_is_replaced():
+    with Child() as child:
+        pid = child.call(_pid_plus, 0, deadline=30)
+        os.kill(pid, signal.SIGKILL)
+        time.sleep(0.5)  # SIGKILL is at once; this leaves the process a zombie to reap
+        assert child.call(_pid_plus, 0, deadline=30) not in (pid, os.getpid())
