@@ -490,7 +490,10 @@ def _local_cluster(jobs: int):
     # which turns off glibc's adaptive mmap threshold: every large temporary array is then
     # a fresh mapping to fault in (measured: 2.8x the page faults, cells 10-40 % slower).
     # A run's workers live only as long as the run, so they keep glibc's default.
-    with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
+    # Nor do they sample their own stacks every 10 ms (Dask's profiler, for its dashboard):
+    # that would interrupt the code they time (measured: ~2 % on a pure-Python loop).
+    with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+                          "distributed.worker.profile.enabled": False}):
         # One numba thread per worker: the workers already fill the cores.
         return LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
                             dashboard_address=None, env={"NUMBA_NUM_THREADS": "1"},

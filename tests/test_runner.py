@@ -468,7 +468,7 @@ def test_dask_gets_one_task_per_worker_thread_set_ups_first(tmp_path, monkeypatc
             c for c in order if c.instance == spec]
 
 
-def test_local_workers_keep_glibcs_adaptive_malloc(monkeypatch):
+def test_local_workers_keep_glibcs_adaptive_malloc_and_run_no_profiler(monkeypatch):
     # Dask's default MALLOC_TRIM_THRESHOLD_ makes every large temporary a fresh mapping.
     from dask.distributed import Client
 
@@ -478,8 +478,12 @@ def test_local_workers_keep_glibcs_adaptive_malloc(monkeypatch):
     names = ("MALLOC_TRIM_THRESHOLD_", "OMP_NUM_THREADS", "NUMBA_NUM_THREADS")
     with _local_cluster(1) as cluster, Client(cluster) as client:
         (env,) = client.run(lambda: {k: os.environ.get(k) for k in names}).values()
+        client.submit(time.sleep, 1.2).result()  # a profiler would sample it (~20 times)
+        (profiled,) = client.run(lambda dask_worker: dask_worker.profile_recent["count"]
+                                 ).values()
     assert env == {"MALLOC_TRIM_THRESHOLD_": None, "OMP_NUM_THREADS": "1",
                    "NUMBA_NUM_THREADS": "1"}
+    assert profiled == 0  # Dask's sampling profiler interrupts no timed code
 
 
 @pytest.mark.parametrize(
