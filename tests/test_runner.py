@@ -196,54 +196,38 @@ def _not_ok(out) -> list[tuple]:
                            ).fetchall()
 
 
-def test_a_cell_that_kills_its_dask_workers_fails_alone(tmp_path, own_registry):
-    registry.register(_Crash)  # here only: the run gives its workers this registry
+_DIED = {None: "its process died (killed by SIGKILL: a crash, or the out-of-memory killer); "
+              "not tried again (--force tries every cell again)",
+         2: "the worker died 4 times while running this (a crash, or out of memory); "
+            "not tried again (--force tries every cell again)"}
+_STOPPED = {None: "", 2: "; its worker was restarted"}
+
+
+@pytest.mark.parametrize("jobs", [None, 2], ids=["serial", "dask"])
+def test_a_cell_that_kills_its_process_fails_alone(tmp_path, own_registry, jobs):
+    registry.register(_Crash)  # here only: the run gives its child or workers this registry
     suite = load_suite(write_suite(tmp_path, assignment='"linear", "test-crash"'))
-    counts = run_suite(suite, tmp_path / "out", jobs=2)
+    counts = run_suite(suite, tmp_path / "out", jobs=jobs)
     assert counts["failed"] == 1 and counts["ok"] == counts["total"] - 1
     ((instance, _, message),) = _not_ok(tmp_path / "out")
-    assert instance.startswith("hook-m5") and message.startswith("the worker died 4 times")
+    assert instance.startswith("hook-m5") and message == _DIED[jobs]
 
 
-def test_a_cell_past_its_deadline_on_dask_is_stopped_and_the_suite_completes(
-        tmp_path, own_registry):
+@pytest.mark.parametrize("jobs", [None, 2], ids=["serial", "dask"])
+def test_a_cell_past_its_deadline_is_stopped_and_the_suite_completes(tmp_path, own_registry,
+                                                                     jobs):
     registry.register(_Hang)
     # deadlines: 10 s for that cell, as for each set-up (the least deadline, for cold imports)
     text = TINY.format(assignment='"linear", "test-hang"').replace("timeout = 60", "timeout = 5")
     suite = load_suite(write_suite(tmp_path, text=text))
     t = time.monotonic()
-    counts = run_suite(suite, tmp_path / "out", jobs=2)
-    assert time.monotonic() - t < 50, "the hanging cell was waited for, not stopped"
-    assert counts["timeout"] == 1 and counts["ok"] == counts["total"] - 1
-    ((instance, _, message),) = _not_ok(tmp_path / "out")
-    assert instance.startswith("hook-m5")
-    assert message.startswith("still running after 10 s") and "its worker was restarted" in message
-
-
-def test_a_serial_cell_that_kills_its_process_fails_alone(tmp_path, own_registry):
-    registry.register(_Crash)  # in this process only: the run gives its child this registry
-    suite = load_suite(write_suite(tmp_path, assignment='"linear", "test-crash"'))
-    counts = run_suite(suite, tmp_path / "out")
-    assert counts["failed"] == 1 and counts["ok"] == counts["total"] - 1
-    ((instance, _, message),) = _not_ok(tmp_path / "out")
-    assert instance.startswith("hook-m5") and message == (
-        "its process died (killed by SIGKILL: a crash, or the out-of-memory killer); "
-        "not tried again (--force tries every cell again)")
-
-
-def test_a_serial_cell_past_its_deadline_is_stopped_and_the_suite_completes(
-        tmp_path, own_registry):
-    registry.register(_Hang)
-    text = TINY.format(assignment='"linear", "test-hang"').replace("timeout = 60", "timeout = 5")
-    suite = load_suite(write_suite(tmp_path, text=text))
-    t = time.monotonic()
-    counts = run_suite(suite, tmp_path / "out")
+    counts = run_suite(suite, tmp_path / "out", jobs=jobs)
     assert time.monotonic() - t < 50, "the hanging cell was waited for, not stopped"
     assert counts["timeout"] == 1 and counts["ok"] == counts["total"] - 1
     ((instance, status, message),) = _not_ok(tmp_path / "out")
     assert instance.startswith("hook-m5") and status == "timeout"
     assert message == ("still running after 10 s (the deadline is (warmup + repeats + 1) x "
-                       "the suite's timeout, at least 10 s): stopped")
+                       f"the suite's timeout, at least 10 s): stopped{_STOPPED[jobs]}")
 
 
 class _PathsDie(PathSolver):
