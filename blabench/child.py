@@ -113,7 +113,9 @@ class Child:
     def _start(self) -> None:
         ctx = multiprocessing.get_context("spawn")
         self._conn, theirs = ctx.Pipe()
-        self._process = ctx.Process(target=_serve, args=(theirs, self._setup), daemon=True,
+        # Not daemonic, so that a solver may start processes of its own; it dies with
+        # this process all the same (_exit_with), and close() ends it.
+        self._process = ctx.Process(target=_serve, args=(theirs, self._setup), daemon=False,
                                     name="blabench-cell")
         self._process.start()
         theirs.close()

@@ -88,3 +88,15 @@ def test_a_child_killed_while_idle_is_replaced():
         os.kill(pid, signal.SIGKILL)
         time.sleep(0.5)  # SIGKILL is at once; this leaves the process a zombie to reap
         assert child.call(_pid_plus, 0, deadline=30) not in (pid, os.getpid())
+
+
+def _pool_abs():
+    import multiprocessing
+
+    with multiprocessing.get_context("spawn").Pool(2) as pool:
+        return pool.map(abs, [-1, -2, -3])
+
+
+def test_a_call_may_start_processes_of_its_own():
+    with Child() as child:  # a daemonic child could not (a solver's own worker pool)
+        assert child.call(_pool_abs, deadline=60) == [1, 2, 3]
