@@ -5,8 +5,9 @@ in an endless loop, a C extension that never returns) is killed at its deadline,
 and one that crashes (a segfault, the out-of-memory killer) takes only the child
 with it: either way the run records a row and goes on in a fresh child.  The
 child is spawned, not forked (a fork of a process whose numba threads have run
-is unsafe); it ignores Ctrl-C, which the parent handles, and exits when the
-parent dies, so a killed run leaves no cell running.
+is unsafe) into a process group of its own, killed whole with it; it ignores
+Ctrl-C, which the parent handles, and exits when the parent dies, so a killed run
+leaves no cell running.
 """
 
 from __future__ import annotations
@@ -101,10 +102,13 @@ class Child:
         raise ChildDied(self._exitcode)
 
     def close(self) -> None:
-        """Kill the child, if there is one (it holds nothing that must be kept)."""
+        """Kill the child and what it started, if there is one (it holds nothing to keep)."""
         if self._process is None:
             return
-        self._process.kill()
+        try:  # its process group: processes a solver started go too
+            os.killpg(self._process.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError, AttributeError):  # no group (yet) of its own
+            self._process.kill()
         self._process.join()
         self._exitcode = self._process.exitcode
         self._conn.close()
@@ -123,7 +127,9 @@ class Child:
 
 def _serve(conn, setup: bytes) -> None:
     """The child's loop: run each call sent, answer ``(True, result)`` or ``(False, error)``."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole process group
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
+    if hasattr(os, "setpgrp"):
+        os.setpgrp()  # a group of its own, which close() kills whole
     parent = multiprocessing.parent_process()
     threading.Thread(target=_exit_with, args=(parent.sentinel,), daemon=True).start()
     try:
@@ -156,4 +162,6 @@ def _exit_with(sentinel: int) -> None:
     from multiprocessing.connection import wait
 
     wait([sentinel])
+    if hasattr(os, "killpg") and os.getpgrp() == os.getpid():
+        os.killpg(0, signal.SIGKILL)  # this process and what it started
     os._exit(1)

@@ -100,3 +100,39 @@ def _pool_abs():
 def test_a_call_may_start_processes_of_its_own():
     with Child() as child:  # a daemonic child could not (a solver's own worker pool)
         assert child.call(_pool_abs, deadline=60) == [1, 2, 3]
+
+
+def _start_sleeper_and_hang():
+    import subprocess
+
+    sleeper = subprocess.Popen(["sleep", "60"])
+    with open(os.environ["BLABENCH_TEST_PIDFILE"], "w") as f:
+        f.write(str(sleeper.pid))
+    time.sleep(60)
+
+
+def _gone(pid: int, within: float = 10) -> bool:
+    """Whether a process ends (or is left a zombie for its new parent to reap) in time."""
+    import psutil
+
+    deadline = time.monotonic() + within
+    while time.monotonic() < deadline:
+        try:
+            if psutil.Process(pid).status() == psutil.STATUS_ZOMBIE:
+                return True
+        except psutil.NoSuchProcess:
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def test_a_stopped_call_takes_the_processes_it_started_along(tmp_path, monkeypatch):
+    monkeypatch.setenv("BLABENCH_TEST_PIDFILE", str(tmp_path / "pid"))
+    with Child() as child, pytest.raises(ChildOverran):
+        child.call(_start_sleeper_and_hang, deadline=3)
+    pid = int((tmp_path / "pid").read_text())
+    try:
+        assert _gone(pid), "the call's own process outlived it"
+    finally:
+        if not _gone(pid, within=0):
+            os.kill(pid, signal.SIGKILL)
