@@ -400,7 +400,7 @@ def _run_here(suite: Suite, todo: list[Cell], folder: str, finish: Callable[[dic
     kills its process (a crash, the OOM killer) ends only that process: each is a
     row, and the next runs in a fresh child (:class:`blabench.child.Child`).
     """
-    from blabench.child import Child, ChildDied, ChildOverran
+    from blabench.child import Child, ChildOverran
 
     set_up_failed = {}
     with Child(setup=_solvers_here()) as child:
@@ -408,7 +408,7 @@ def _run_here(suite: Suite, todo: list[Cell], folder: str, finish: Callable[[dic
             try:  # a set-up that fails softly says so in its cells, which redo it
                 child.call(prepare, spec, folder, suite.reference_paths,
                            deadline=_deadline(spec, suite))
-            except (ChildDied, ChildOverran) as exc:
+            except Exception as exc:  # noqa: BLE001 - its cells say why
                 set_up_failed[spec.key] = f"set-up: {_stopped(exc, spec, suite)}"
         for cell in todo:
             if cell.instance.key in set_up_failed:
@@ -416,7 +416,7 @@ def _run_here(suite: Suite, todo: list[Cell], folder: str, finish: Callable[[dic
                 continue
             try:
                 row = child.call(run_cell, cell, deadline=_deadline(cell, suite))
-            except (ChildDied, ChildOverran) as exc:
+            except Exception as exc:  # noqa: BLE001 - one bad cell must not end the suite
                 row = _failed_row(cell, _stopped(exc, cell, suite))
                 if isinstance(exc, ChildOverran):
                     row["status"] = "timeout"
@@ -452,12 +452,18 @@ def _solvers_plugin():
 
 
 def _stopped(exc: Exception, job: Cell | InstanceSpec, suite: Suite) -> str:
-    """Why a job that ended its child process, or overran its deadline, has no result."""
-    from blabench.child import ChildOverran
+    """Why a job run in the child process has no result: it overran, died, or could not run.
+
+    (:func:`run_cell` and :func:`prepare` never raise: what does comes from the child's
+    own set-up, or from a result that does not pickle.)
+    """
+    from blabench.child import ChildDied, ChildOverran
 
     if isinstance(exc, ChildOverran):
         return _overran(job, suite)
-    return f"{exc}; {_NOT_AGAIN}"
+    if isinstance(exc, ChildDied):
+        return f"{exc}; {_NOT_AGAIN}"
+    return f"{type(exc).__name__}: {exc}"
 
 
 def _overran(job: Cell | InstanceSpec, suite: Suite) -> str:

@@ -230,6 +230,22 @@ def test_a_cell_past_its_deadline_is_stopped_and_the_suite_completes(tmp_path, o
                        f"the suite's timeout, at least 10 s): stopped{_STOPPED[jobs]}")
 
 
+def test_a_child_that_cannot_set_up_fails_each_cell_and_the_suite_completes(tmp_path,
+                                                                         monkeypatch):
+    from blabench import runner
+
+    def broken():
+        raise LookupError("no registry here")
+
+    monkeypatch.setattr(runner, "_solvers_here", lambda: broken)
+    suite = load_suite(write_suite(tmp_path, assignment='"linear"'))
+    counts = run_suite(suite, tmp_path / "out")
+    rows = _not_ok(tmp_path / "out")
+    assert counts["failed"] == counts["total"] == len(rows) == len(cells_of(suite))
+    assert all("the child's set-up failed: LookupError('no registry here')" in m
+               for _, _, m in rows), rows
+
+
 class _PathsDie(PathSolver):
     """Its set-up dies on m = 5, or hangs with ``hang=1``."""
 
