@@ -607,7 +607,7 @@ def _dispatch(client, suite: Suite, todo: list[Cell], folder: str,
                     row = fut.result()
                 except KilledWorker as exc:  # Dask tried it on allowed_failures + 1 workers
                     row = _failed_row(job, f"the worker died {exc.allowed_failures + 1} times "
-                                           f"while running this (a crash, or out of memory); "
+                                           "while running this (a crash, or out of memory); "
                                            f"{_NOT_AGAIN}")
                 except Exception as exc:  # noqa: BLE001 - a lost worker fails its cell only
                     row = _failed_row(job, f"worker: {type(exc).__name__}: {exc}")
