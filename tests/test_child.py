@@ -136,3 +136,17 @@ def test_a_stopped_call_takes_the_processes_it_started_along(tmp_path, monkeypat
     finally:
         if not _gone(pid, within=0):
             os.kill(pid, signal.SIGKILL)
+
+
+def _a_lock():
+    import threading
+
+    return threading.Lock()
+
+
+def test_a_result_that_does_not_pickle_is_an_error_here_and_the_child_lives_on():
+    with Child() as child:
+        pid = child.call(_pid_plus, 0, deadline=30)
+        with pytest.raises(RuntimeError, match="cannot pickle '_thread.lock' object"):
+            child.call(_a_lock, deadline=30)
+        assert child.call(_pid_plus, 0, deadline=30) == pid
