@@ -60,7 +60,6 @@ class Child:
         self._setup = cloudpickle.dumps(setup)
         self._process: multiprocessing.process.BaseProcess | None = None
         self._conn = None
-        self._exitcode: int | None = None
 
     def __enter__(self) -> Child:
         return self
@@ -96,10 +95,11 @@ class Child:
                 if ok:
                     return value
                 raise value
+        process = self._process
         self.close()
         if not ready:
             raise ChildOverran(f"still running after {deadline:g} s")
-        raise ChildDied(self._exitcode)
+        raise ChildDied(process.exitcode)
 
     def close(self) -> None:
         """Kill the child and what it started, if there is one (it holds nothing to keep)."""
@@ -110,7 +110,6 @@ class Child:
         except (ProcessLookupError, PermissionError, AttributeError):  # no group (yet) of its own
             self._process.kill()
         self._process.join()
-        self._exitcode = self._process.exitcode
         self._conn.close()
         self._process = self._conn = None
 

@@ -272,11 +272,11 @@ def _simulate_cell(cell: Cell, inst) -> tuple[dict, list[float]]:
 _KINDS = {"paths": _paths_cell, "assign": _assign_cell, "simulate": _simulate_cell}
 
 
-def _failed_row(cell: Cell, message: str) -> dict[str, Any]:
-    """The row of a cell that produced no result (yet)."""
+def _failed_row(cell: Cell, message: str, status: str = "failed") -> dict[str, Any]:
+    """The row of a cell that produced no result (yet): ``failed``, or ``timeout``."""
     return {"suite": cell.suite, "instance": cell.instance.key, "kind": cell.kind,
             "method": cell.label, "repeats": cell.repeats, "median_s": None, "spread_s": None,
-            "metrics": {}, "status": "failed", "message": message,
+            "metrics": {}, "status": status, "message": message,
             "finished_at": datetime.now(UTC).isoformat(timespec="seconds")}
 
 
@@ -417,9 +417,8 @@ def _run_here(suite: Suite, todo: list[Cell], folder: str, finish: Callable[[dic
             try:
                 row = child.call(run_cell, cell, deadline=_deadline(cell, suite))
             except Exception as exc:  # noqa: BLE001 - one bad cell must not end the suite
-                row = _failed_row(cell, _stopped(exc, cell, suite))
-                if isinstance(exc, ChildOverran):
-                    row["status"] = "timeout"
+                row = _failed_row(cell, _stopped(exc, cell, suite),
+                                  "timeout" if isinstance(exc, ChildOverran) else "failed")
             finish(row)
 
 
@@ -592,7 +591,8 @@ def _dispatch(client, suite: Suite, todo: list[Cell], folder: str,
         stopped = _stop(client, list(overdue)) if overdue else ""
         ended = [(f, sent.pop(f)[0]) for f in [*done, *overdue]]
         for _, job in ended:
-            if isinstance(job, InstanceSpec):  # a failed set-up: its cells redo it themselves
+            if isinstance(job, InstanceSpec):  # its cells are ready (after a failed set-up
+                # too: they redo it themselves)
                 for c in cells_of_instance[job.key]:
                     heapq.heappush(ready, ((1, rank[c.key]), c))
         send()  # before writing rows: the workers wait for nothing but the scheduler
@@ -600,8 +600,7 @@ def _dispatch(client, suite: Suite, todo: list[Cell], folder: str,
             if not isinstance(job, Cell):
                 continue
             if fut in overdue:
-                row = _failed_row(job, _overran(job, suite) + stopped)
-                row["status"] = "timeout"
+                row = _failed_row(job, _overran(job, suite) + stopped, "timeout")
             else:
                 try:
                     row = fut.result()
