@@ -6,11 +6,29 @@ the command line.  It knows no solver; the interchangeable solvers live in the
 ``solvers`` package.
 """
 
+from importlib import import_module
+
 from blabench import errors
-from blabench.generator import generate
-from blabench.instance import SCHEMA, Instance, Params, load_instance, save_instance
-from blabench.simulation import Simulation, simulate
+
+# The rest of the API is loaded on first use (PEP 562): it brings numba and scipy,
+# which the command line's --help and its light commands need not wait for.
+_LAZY = {"generate": "blabench.generator",
+         **dict.fromkeys(("SCHEMA", "Instance", "Params", "load_instance", "save_instance"),
+                         "blabench.instance"),
+         **dict.fromkeys(("Simulation", "simulate"), "blabench.simulation")}
 
 __all__ = ["SCHEMA", "Instance", "Params", "Simulation", "errors", "generate", "load_instance",
            "save_instance", "simulate"]
 __version__ = "0.1.0"
+
+
+def __getattr__(name: str):
+    if name not in _LAZY:
+        raise AttributeError(f"module 'blabench' has no attribute {name!r}")
+    value = getattr(import_module(_LAZY[name]), name)
+    globals()[name] = value  # once only
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_LAZY})

@@ -18,8 +18,12 @@ from rich.console import Console
 from typer.exceptions import TyperException
 
 from blabench.errors import BlabenchError
-from blabench.generator import HEADINGS, LAYOUTS, SHAPES, generate
-from blabench.instance import load_instance, save_instance, write_atomic
+
+# Spelled out here rather than imported: the generator loads numba and scipy, and every
+# --help would wait for them (a test checks these against blabench.generator).
+SHAPES = ("convex", "star", "comb", "spiral", "hook", "cross", "random")
+LAYOUTS = ("around", "side")
+HEADINGS = ("transport", "normal")
 
 app = typer.Typer(
     name="blabench",
@@ -86,6 +90,9 @@ def generate_cmd(
 
     Example: blabench generate --shape comb --robots 32 --seed 7 -o comb.json
     """
+    from blabench.generator import generate
+    from blabench.instance import save_instance
+
     options = dict(_parse_option(o) for o in option or [])
     if "band" in options and isinstance(options["band"], list):
         options["band"] = tuple(options["band"])
@@ -106,6 +113,8 @@ def validate_cmd(
     file: Annotated[Path, typer.Argument(help="Instance file to check.")],
 ) -> None:
     """Check an instance file against the schema and the geometry rules."""
+    from blabench.instance import load_instance
+
     inst = load_instance(file)
     console.print(f"ok: {file}: {inst.name or 'unnamed'}, m = {inst.m}, "
                   f"{inst.n_vertices} vertices", highlight=False)
@@ -117,6 +126,7 @@ def show_cmd(
     output: Annotated[Path, typer.Option("-o", "--output", help="PNG file to write.")],
 ) -> None:
     """Draw an instance: the object, task-points and robots with their PMDlines."""
+    from blabench.instance import load_instance
     from blabench.plotting import save_instance_plot
 
     _output_path(output)
@@ -147,6 +157,7 @@ def solve_cmd(
     import numpy as np
 
     import solvers
+    from blabench.instance import load_instance
 
     inst = load_instance(file)
     pc = solvers.path_costs(inst, method=paths)
@@ -250,6 +261,7 @@ def simulate_cmd(
     import numpy as np
 
     import solvers
+    from blabench.instance import load_instance, write_atomic
 
     for out, suffix in ((plot, ".png"), (trajectory, ".npz"), (gif, ".gif")):
         if out is not None:

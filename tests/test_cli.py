@@ -113,6 +113,31 @@ def test_help_everywhere(capsys, command):
     assert code == 0 and "Usage" in out
 
 
+def test_generate_help_names_every_choice():
+    from blabench import cli, generator
+
+    assert cli.SHAPES == tuple(generator.SHAPES)
+    assert (cli.LAYOUTS, cli.HEADINGS) == (generator.LAYOUTS, generator.HEADINGS)
+
+
+def test_help_loads_no_numerical_stack():
+    """``--help`` must not wait for numba and scipy (about 0.8 s on a 2-core machine)."""
+    code = ("import sys; from blabench.cli import main; main(['generate', '--help']); "
+            "print(sorted({'numba', 'scipy', 'numpy'} & set(sys.modules)))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True)
+    assert proc.stdout.strip().splitlines()[-1] == "[]", proc.stdout
+
+
+def test_package_api_loads_on_first_use():
+    import blabench
+
+    assert blabench.generate("hook", robots=3).m == 3
+    assert {"generate", "Instance", "simulate"} <= set(dir(blabench))
+    with pytest.raises(AttributeError, match="no_such_name"):
+        blabench.no_such_name  # noqa: B018
+
+
 def test_console_script_exit_status(tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text("{}")
