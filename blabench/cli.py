@@ -293,6 +293,14 @@ def simulate_cmd(
                   f"travelled/planned max {sim.detour.max():.3f}{stuck}", highlight=False)
 
 
+def _cpus() -> int:
+    """The CPUs this process may run on (its affinity, else all of them)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
 @app.command("run")
 def run_cmd(
     suite: Annotated[str, typer.Option("--suite", help="Suite name (paper, scale, stress, "
@@ -301,7 +309,8 @@ def run_cmd(
         Path | None, typer.Option("--out", help="Output folder (default: reports/<suite>).")
     ] = None,
     jobs: Annotated[
-        int | None, typer.Option("--jobs", min=1, help="Worker processes of a local Dask cluster.")
+        int | None, typer.Option("--jobs", min=1, help="Worker processes of a local Dask cluster "
+                                 "(at most one per CPU, or cells share cores and time slower).")
     ] = None,
     scheduler: Annotated[
         str | None, typer.Option("--scheduler", help="Address of a Dask scheduler, "
@@ -339,6 +348,10 @@ def run_cmd(
     total = len(keys)
     with Store(out) as store:  # a folder whose store is unusable fails before the bar shows
         already = 0 if force else len(keys & store.done(spec.name))
+    if jobs is not None and jobs > (cpus := _cpus()):  # after every check of the input
+        sys.stderr.write(f"warning: --jobs {jobs} exceeds the {cpus} CPU{'s' * (cpus != 1)} "
+                         "here: cells will share cores, so their times will be longer than "
+                         "on their own\n")
     failed = [0]
     columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                TextColumn("failed {task.fields[failed]}, remaining {task.remaining:.0f}"),

@@ -435,6 +435,25 @@ def test_dask_jobs_give_the_same_results_as_serial(tmp_path):
     pd.testing.assert_frame_equal(_comparable(a), _comparable(b))
 
 
+def test_more_jobs_than_cpus_are_warned_of(tmp_path, capsys, monkeypatch):
+    from blabench import cli
+
+    suite = write_suite(tmp_path)
+    out = tmp_path / "out"
+    assert main(["run", "--suite", str(suite), "--out", str(out), "--no-report"]) == 0
+    monkeypatch.setattr(cli, "_cpus", lambda: 2)
+    capsys.readouterr()
+    # every cell is stored, so these runs start no cluster
+    assert main(["run", "--suite", str(suite), "--out", str(out), "--no-report", "--jobs", "2"]
+                ) == 0
+    assert "warning" not in capsys.readouterr().err
+    assert main(["run", "--suite", str(suite), "--out", str(out), "--no-report", "--jobs", "3"]
+                ) == 0
+    err = capsys.readouterr().err
+    assert err.startswith("warning: --jobs 3 exceeds the 2 CPUs here: cells will share cores, "
+                          "so their times will be longer than on their own\n")
+
+
 def test_dask_gets_one_task_per_worker_thread_set_ups_first(tmp_path, monkeypatch):
     # Dask queues tasks on its workers ahead of time by its own guess of their durations;
     # the runner sends the next task only when a thread is free, in its own order.
