@@ -329,6 +329,9 @@ _SPAN = 4.0  # the least ratio of largest to smallest size an exponent is fitted
 
 
 def _runtimes(df, report: Report, plt) -> None:
+    # the latest run's way of running: side by side, cells time slower than one at a time
+    ran = (f"; cells ran {report.environment['execution']}"
+           if "execution" in report.environment else "")
     for kind, title in (("paths", "Path methods: search time (s, median of repeats)"),
                         ("assign", "Assignment methods: time (s, median of repeats)")):
         rows = _rows(df, kind)
@@ -345,7 +348,8 @@ def _runtimes(df, report: Report, plt) -> None:
         report.tables.append(Table(title, ["instance", *methods], table_rows,
                                    "± is the interquartile range of the timed repeats; "
                                    "exponents are fitted where at least 3 sizes span "
-                                   f"{_SPAN:g}x with the other size held (the scale suite)"))
+                                   f"{_SPAN:g}x with the other size held (the scale suite)"
+                                   + ran))
         sizes = rows.assign(m=[mm["m"] for mm in rows["metrics"]],
                             n=[mm["n"] for mm in rows["metrics"]], t=value)
         _scaling(sizes, kind, "m", "n", "m (robots)", report, plt)

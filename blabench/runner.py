@@ -316,6 +316,15 @@ def environment() -> list[tuple[str, str]]:
     return items
 
 
+def _execution(jobs: int | None, scheduler: str | None) -> str:
+    """How a run ran its cells, for the report: timings depend on it."""
+    if scheduler is not None:
+        return f"on the Dask cluster at {scheduler}"
+    if jobs is not None:
+        return f"on a local Dask cluster of {jobs} single-threaded worker{'s' * (jobs != 1)}"
+    return "serially, one cell at a time"
+
+
 def _schedule_order(cell: Cell) -> tuple[int, int]:
     """Biggest instance first, and within one, the kinds whose cells usually take longest."""
     return -_size(cell.instance), ("simulate", "assign", "paths").index(cell.kind)
@@ -365,7 +374,7 @@ def run_suite(suite: Suite, out: str | Path, *, jobs: int | None = None,
     with Store(out) as store:
         if force:
             store.forget(suite.name)
-        store.set_environment(environment())
+        store.set_environment([*environment(), ("execution", _execution(jobs, scheduler))])
         folder = str(out.resolve())
         cells = cells_of(suite, folder)
         done = store.done(suite.name)

@@ -20,6 +20,7 @@ import blabench.visgraph
 import solvers
 from blabench.cli import main
 from blabench.runner import cells_of, prepare, run_cell, run_suite
+from blabench.store import Store
 from blabench.suite import InvalidSuiteError, load_suite
 from solvers import registry
 from solvers.assignment.base import AssignmentSolver
@@ -60,6 +61,7 @@ def test_end_to_end_through_the_cli(tmp_path, capsys):
     assert set(df["status"]) == {"ok"}
     md = (out / "report.md").read_text()
     assert "The paper's claims, measured" in md and "Scenario hook-m5-s1" in md
+    assert "; cells ran serially, one cell at a time" in md  # beside the runtime tables
     html = (out / "report.html").read_text()
     images = re.findall(r'<img src="data:image/png;base64,([^"]+)"', html)
     assert len(images) >= 2  # the GL/BT trajectories of both scenarios
@@ -433,6 +435,10 @@ def test_dask_jobs_give_the_same_results_as_serial(tmp_path):
     assert main(["run", "--suite", str(suite), "--out", str(b), "--no-report", "--jobs", "2"]
                 ) == 0
     pd.testing.assert_frame_equal(_comparable(a), _comparable(b))
+    for folder, execution in ((a, "serially, one cell at a time"),
+                              (b, "on a local Dask cluster of 2 single-threaded workers")):
+        with Store(folder) as store:
+            assert store.environment()["execution"] == execution
 
 
 def test_more_jobs_than_cpus_are_warned_of(tmp_path, capsys, monkeypatch):
@@ -556,8 +562,6 @@ def test_a_folder_with_an_unusable_store_exits_2_and_keeps_the_file(tmp_path, ca
 
 
 def test_an_older_store_is_used_and_its_serial_run_marks_dropped(tmp_path):
-    from blabench.store import Store
-
     (tmp_path / "out").mkdir()
     with sqlite3.connect(tmp_path / "out" / "results.sqlite") as con:
         con.execute("CREATE TABLE started (suite, instance, kind, method, attempts)")
@@ -636,7 +640,6 @@ def test_report_fits_each_size_with_the_other_held(tmp_path):
     # Known laws: paths search ~ m^2 n^1.5, assignment ~ m^3.  At m = 10 there are three
     # object sizes, which a fit in m must not mix.
     from blabench.report import build_report
-    from blabench.store import Store
 
     sizes = [(m, 50) for m in (10, 20, 40, 80)] + [(10, n) for n in (100, 200)]
     with Store(tmp_path) as store:
