@@ -506,8 +506,16 @@ def _local_cluster(jobs: int):
     # A run's workers live only as long as the run, so they keep glibc's default.
     # Nor do they sample their own stacks every 10 ms (Dask's profiler, for its dashboard):
     # that would interrupt the code they time (measured: ~2 % on a pure-Python loop).
+    # Dask's other housekeeping wakes every 20-500 ms (event-loop health ticks, system and
+    # memory monitors, work stealing, of which _dispatch has no need): an idle 2-worker
+    # cluster took 10 % of a core, 2 % at these intervals (measured), and so much less
+    # from the cells it times.
     with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
-                          "distributed.worker.profile.enabled": False}):
+                          "distributed.worker.profile.enabled": False,
+                          "distributed.admin.tick.interval": "1s",
+                          "distributed.admin.system-monitor.interval": "5s",
+                          "distributed.worker.memory.monitor-interval": "1s",
+                          "distributed.scheduler.work-stealing": False}):
         # One numba thread per worker: the workers already fill the cores.
         return LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
                             dashboard_address=None, env={"NUMBA_NUM_THREADS": "1"},

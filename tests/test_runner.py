@@ -493,7 +493,11 @@ def test_dask_gets_one_task_per_worker_thread_set_ups_first(tmp_path, monkeypatc
             c for c in order if c.instance == spec]
 
 
-def test_local_workers_keep_glibcs_adaptive_malloc_and_run_no_profiler(monkeypatch):
+def _callback_ms(server) -> dict[str, float]:
+    return {name: pc.callback_time for name, pc in server.periodic_callbacks.items()}
+
+
+def test_local_workers_are_set_up_not_to_disturb_the_cells_they_time(monkeypatch):
     # Dask's default MALLOC_TRIM_THRESHOLD_ makes every large temporary a fresh mapping.
     from dask.distributed import Client
 
@@ -506,9 +510,20 @@ def test_local_workers_keep_glibcs_adaptive_malloc_and_run_no_profiler(monkeypat
         client.submit(time.sleep, 1.2).result()  # a profiler would sample it (~20 times)
         (profiled,) = client.run(lambda dask_worker: dask_worker.profile_recent["count"]
                                  ).values()
+        (worker,) = client.run(lambda dask_worker: _callback_ms(dask_worker)).values()
+        scheduler = client.run_on_scheduler(lambda dask_scheduler: _callback_ms(dask_scheduler))
+        (nanny,) = [_callback_ms(n) for n in cluster.workers.values()]
     assert env == {"MALLOC_TRIM_THRESHOLD_": None, "OMP_NUM_THREADS": "1",
                    "NUMBA_NUM_THREADS": "1"}
     assert profiled == 0  # Dask's sampling profiler interrupts no timed code
+    # nor does its housekeeping wake more than once a second (20 ms ticks by default),
+    # but for heartbeats (0.5-1 s, the scheduler's choice) and two cheap checks of the
+    # scheduler's that have no setting
+    assert {k for k, ms in worker.items() if ms < 1000} <= {"heartbeat"}, worker
+    assert min(nanny.values()) >= 1000, nanny
+    assert {k for k, ms in scheduler.items() if ms < 1000} == {"idle-timeout",
+                                                              "no-workers-timeout"}, scheduler
+    assert "stealing" not in scheduler  # _dispatch sends a task only to a free thread
 
 
 @pytest.mark.parametrize(
