@@ -23,6 +23,7 @@ __version__ = "0.1.0"
 
 
 def __getattr__(name: str):
+    """Import a name of the API from its module on first use."""
     if name not in _LAZY:
         raise AttributeError(f"module 'blabench' has no attribute {name!r}")
     value = getattr(import_module(_LAZY[name]), name)
@@ -31,4 +32,5 @@ def __getattr__(name: str):
 
 
 def __dir__() -> list[str]:
+    """The module's names, the ones not loaded yet among them."""
     return sorted({*globals(), *_LAZY})

@@ -507,9 +507,9 @@ def _local_cluster(jobs: int):
     # Nor do they sample their own stacks every 10 ms (Dask's profiler, for its dashboard):
     # that would interrupt the code they time (measured: ~2 % on a pure-Python loop).
     # Dask's other housekeeping wakes every 20-500 ms (event-loop health ticks, system and
-    # memory monitors, work stealing, of which _dispatch has no need): an idle 2-worker
-    # cluster took 10 % of a core, 2 % at these intervals (measured), and so much less
-    # from the cells it times.
+    # memory monitors, and work stealing, which _dispatch has no need of): it kept an idle
+    # 2-worker cluster 10 % of a core busy, 2 % at these intervals, and the scale suite
+    # ran 8 % faster (medians of 8 runs each, measured).
     with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
                           "distributed.worker.profile.enabled": False,
                           "distributed.admin.tick.interval": "1s",
