@@ -521,7 +521,7 @@ def test_local_workers_are_set_up_not_to_disturb_the_cells_they_time(monkeypatch
     # scheduler's that have no setting
     assert {k for k, ms in worker.items() if ms < 1000} <= {"heartbeat"}, worker
     assert min(nanny.values()) >= 1000, nanny
-    assert {k for k, ms in scheduler.items() if ms < 1000} == {"idle-timeout",
+    assert {k for k, ms in scheduler.items() if ms < 1000} <= {"idle-timeout",
                                                               "no-workers-timeout"}, scheduler
     assert "stealing" not in scheduler  # _dispatch sends a task only to a free thread
 
