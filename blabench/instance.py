@@ -8,6 +8,8 @@ naming the field, the index and the value.
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import json
 import math
 import os
@@ -263,6 +265,18 @@ class Instance:
     def n_vertices(self) -> int:
         """Number of polygon vertices."""
         return len(self.object)
+
+    @functools.cached_property
+    def digest(self) -> str:
+        """The SHA-256 of the instance's content: its object, poses and parameters.
+
+        Name and meta are left out (they change no result), so two files of one
+        instance share a digest, and an edited file gets a new one.  Results,
+        caches and visibility graphs are keyed by it, never by a file name.
+        """
+        content = {"object": self.object.tolist(), "robots": self.robots.tolist(),
+                   "tasks": self.tasks.tolist(), "params": asdict(self.params)}
+        return hashlib.sha256(json.dumps(content).encode()).hexdigest()
 
     # ------------------------------------------------------------------ JSON
 

@@ -197,3 +197,15 @@ def test_write_atomic_writes_text_or_bytes_whole_or_not_at_all(tmp_path):
         write_atomic(tmp_path / "a.npy", half_then_fail)
     np.testing.assert_array_equal(np.load(tmp_path / "a.npy"), np.arange(3))  # old file kept
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.npy", "a.txt"]  # no temporary left
+
+
+def test_digest_is_of_the_content_not_the_name():
+    from blabench import generate
+
+    a = generate("comb", robots=5, seed=1)
+    same = Instance(a.object, a.robots, a.tasks, a.params, name="other", meta={"x": 1})
+    moved = a.robots.copy()
+    moved[0, 2] += 0.5  # a heading is content too
+    assert same.digest == a.digest
+    assert Instance(a.object, moved, a.tasks, a.params).digest != a.digest
+    assert Instance(a.object, a.robots, a.tasks, {"DR": 0.14}).digest != a.digest
