@@ -12,6 +12,7 @@ leaves no cell running.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 import signal
@@ -24,13 +25,21 @@ import cloudpickle
 
 __all__ = ["Child", "ChildDied", "ChildOverran"]
 
+_START_S = 120.0  # s: a cold child's imports take about 1 s; far more is a child that hangs
+
 
 class ChildDied(Exception):
-    """The child process died during a call (``exitcode`` as ``multiprocessing`` gives it)."""
+    """The child process died during a call (``exitcode`` as ``multiprocessing`` gives it).
 
-    def __init__(self, exitcode: int | None):
+    ``started`` is False when it died before it could take a call: while importing
+    (a spawned child imports the parent's main module) or in its set-up.
+    """
+
+    def __init__(self, exitcode: int | None, started: bool = True):
         self.exitcode = exitcode
-        super().__init__(f"its process died ({_death(exitcode)})")
+        self.started = started
+        super().__init__(f"its process died ({_death(exitcode)})" if started else
+                         f"it did not start: {_death(exitcode)}")
 
 
 class ChildOverran(Exception):
@@ -114,6 +123,15 @@ class Child:
         self._process = self._conn = None
 
     def _start(self) -> None:
+        """Start a child and wait for its word that it is ready (its imports done).
+
+        Raises
+        ------
+        ChildDied
+            With ``started`` False, if it died, or did not answer in ``_START_S``.
+        """
+        from multiprocessing.connection import wait
+
         ctx = multiprocessing.get_context("spawn")
         self._conn, theirs = ctx.Pipe()
         # Not daemonic, so that a solver may start processes of its own; it dies with
@@ -122,6 +140,13 @@ class Child:
                                     name="blabench-cell")
         self._process.start()
         theirs.close()
+        if self._conn in wait([self._conn, self._process.sentinel], timeout=_START_S):
+            with contextlib.suppress(EOFError):  # (else it died as it answered)
+                self._conn.recv_bytes()
+                return
+        process = self._process
+        self.close()
+        raise ChildDied(process.exitcode, started=False)
 
 
 def _serve(conn, setup: bytes) -> None:
@@ -138,6 +163,7 @@ def _serve(conn, setup: bytes) -> None:
         broken = None
     except Exception as exc:  # noqa: BLE001 - every call answers with it
         broken = exc
+    conn.send_bytes(b"ready")
     while True:
         try:
             fn, args = cloudpickle.loads(conn.recv_bytes())

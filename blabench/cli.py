@@ -44,12 +44,23 @@ class Interrupted(Exception):
     """The user stopped a command with Ctrl-C (exit 130, the shell's code for SIGINT)."""
 
 
-def _output_path(path: Path) -> Path:
-    """Check before any work that an output file can be written where asked."""
+def _output_path(path: Path, *inputs: Path | None) -> Path:
+    """Check before any work that an output file can be written where asked.
+
+    Not into a missing folder, not over anything but a regular file (a FIFO, a
+    device, a folder or a symbolic link), and not over one of the command's inputs.
+    """
     if not path.parent.is_dir():
         raise UsageFailure(
             f"cannot write {str(path)!r}: folder {str(path.parent)!r} does not exist"
         )
+    if path.is_symlink() or (path.exists() and not path.is_file()):
+        raise UsageFailure(f"cannot write {str(path)!r}: it exists and is not a regular file "
+                           "(a link, a folder, a FIFO or a device); give another name")
+    for source in inputs:
+        if source is not None and source.exists() and path.exists() and path.samefile(source):
+            raise UsageFailure(f"cannot write {str(path)!r}: it is the input file "
+                               f"{str(source)!r}")
     return path
 
 
@@ -93,6 +104,8 @@ def generate_cmd(
     from blabench.generator import generate
     from blabench.instance import save_instance
 
+    if output is not None:
+        _output_path(output)
     options = dict(_parse_option(o) for o in option or [])
     if "band" in options and isinstance(options["band"], list):
         options["band"] = tuple(options["band"])
@@ -103,7 +116,7 @@ def generate_cmd(
     if output is None:
         sys.stdout.write(inst.to_json())
     else:
-        save_instance(inst, _output_path(output))
+        save_instance(inst, output)
         console.print(f"wrote {output}: {inst.name}, m = {inst.m}, {inst.n_vertices} vertices",
                       highlight=False)
 
@@ -129,7 +142,7 @@ def show_cmd(
     from blabench.instance import load_instance
     from blabench.plotting import save_instance_plot
 
-    _output_path(output)
+    _output_path(output, file)
     inst = load_instance(file)
     if output.suffix.lower() != ".png":
         raise UsageFailure(f"--output must be a .png file, got {str(output)!r}")
@@ -244,7 +257,7 @@ def simulate_cmd(
         str, typer.Option("--controller", help="Motion controller: moment or orca.")
     ] = "moment",
     max_steps: Annotated[
-        int | None, typer.Option("--max-steps", help="Step cap (default from the paths).")
+        int | None, typer.Option("--max-steps", min=1, help="Step cap (default from the paths).")
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
     plot: Annotated[Path | None, typer.Option("--plot", help="PNG of the run.")] = None,
@@ -263,9 +276,12 @@ def simulate_cmd(
     import solvers
     from blabench.instance import load_instance, write_atomic
 
+    outputs = [o for o in (plot, trajectory, gif) if o is not None]
+    if len({o.resolve() for o in outputs}) < len(outputs):
+        raise UsageFailure("--plot, --trajectory and --gif must name different files")
     for out, suffix in ((plot, ".png"), (trajectory, ".npz"), (gif, ".gif")):
         if out is not None:
-            _output_path(out)
+            _output_path(out, file)
             if out.suffix.lower() != suffix:
                 raise UsageFailure(f"{str(out)!r} must end in {suffix}")
     inst = load_instance(file)
@@ -317,6 +333,9 @@ def run_cmd(
                                  "e.g. tcp://host:8786.")
     ] = None,
     force: Annotated[bool, typer.Option("--force", help="Redo finished cells.")] = False,
+    retry_failed: Annotated[bool, typer.Option(
+        "--retry-failed", help="Run again the cells that failed, timed out or were "
+        "unavailable; keep the rest.")] = False,
     no_report: Annotated[bool, typer.Option("--no-report", help="Skip the reports.")] = False,
 ) -> None:
     """Run a suite: every instance x solver cell, stored as it finishes; resumes by default.
@@ -328,12 +347,13 @@ def run_cmd(
     process is a row with its status and message; the run goes on.
 
     Stopped (Ctrl-C exits 130) or killed, the same command resumes.
+    One run at a time may use an output folder; a second exits 2.
     """
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from blabench.report import build_report
     from blabench.runner import cells_of, check_scheduler, run_suite
-    from blabench.store import Store
+    from blabench.store import FolderLock, Store
     from blabench.suite import load_suite
 
     if jobs is not None and scheduler is not None:
@@ -346,35 +366,38 @@ def run_cmd(
         raise UsageFailure(f"--out {str(out)!r} is not a folder")
     keys = {c.key for c in cells_of(spec)}
     total = len(keys)
-    with Store(out) as store:  # a folder whose store is unusable fails before the bar shows
-        already = 0 if force else len(keys & store.done(spec.name))
-    if jobs is not None and jobs > (cpus := _cpus()):  # after every check of the input
-        sys.stderr.write(f"warning: --jobs {jobs} exceeds the {cpus} CPU{'s' * (cpus != 1)} "
-                         "here: cells will share cores, so their times will be longer than "
-                         "on their own\n")
-    failed = [0]
-    columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-               TextColumn("failed {task.fields[failed]}, remaining {task.remaining:.0f}"),
-               TimeElapsedColumn())
-    with Progress(*columns, console=Console(stderr=True), transient=False) as progress:
-        task = progress.add_task(spec.name, total=total, completed=already, failed=0)
+    with FolderLock(out):  # a second run on the folder fails before the bar shows
+        with Store(out) as store:  # so does a folder whose store is unusable
+            done = store.done(spec.name)
+        already = 0 if force else sum(k in done and not (retry_failed and done[k] != "ok")
+                                      for k in keys)
+        if jobs is not None and jobs > (cpus := _cpus()):  # after every check of the input
+            sys.stderr.write(f"warning: --jobs {jobs} exceeds the {cpus} CPU"
+                             f"{'s' * (cpus != 1)} here: cells will share cores, so their "
+                             "times will be longer than on their own\n")
+        failed = [0]
+        columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                   TextColumn("failed {task.fields[failed]}, remaining {task.remaining:.0f}"),
+                   TimeElapsedColumn())
+        with Progress(*columns, console=Console(stderr=True), transient=False) as progress:
+            task = progress.add_task(spec.name, total=total, completed=already, failed=0)
 
-        def on_row(row):
-            failed[0] += row["status"] != "ok"
-            progress.update(task, advance=1, failed=failed[0])
+            def on_row(row):
+                failed[0] += row["status"] != "ok"
+                progress.update(task, advance=1, failed=failed[0])
 
-        try:
-            counts = run_suite(spec, out, jobs=jobs, scheduler=scheduler, force=force,
-                               on_row=on_row)
-        except KeyboardInterrupt:
-            with Store(out) as store:
-                kept = len(keys & store.done(spec.name))
-            raise Interrupted(f"interrupted: {kept} of {total} cells are stored in {out}; "
-                              "the same command resumes the run") from None
-    with Store(out) as store:
-        store.export()
-    if not no_report:
-        build_report(out)
+            try:
+                counts = run_suite(spec, out, jobs=jobs, scheduler=scheduler, force=force,
+                                   retry_failed=retry_failed, on_row=on_row)
+            except KeyboardInterrupt:
+                with Store(out) as store:
+                    kept = len(keys & store.done(spec.name).keys())
+                raise Interrupted(f"interrupted: {kept} of {total} cells are stored in {out}; "
+                                  "the same command resumes the run") from None
+        with Store(out) as store:
+            store.export()
+        if not no_report:
+            build_report(out)
     console.print(f"{spec.name}: {counts['total']} cells, {counts['skipped']} already done, "
                   f"{counts['ok']} ok, {counts['failed']} failed, {counts['timeout']} timed out, "
                   f"{counts['unavailable']} unavailable"

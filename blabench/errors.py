@@ -12,10 +12,15 @@ from typing import Any
 
 __all__ = [
     "BlabenchError",
+    "CacheError",
     "ClusterError",
+    "FolderBusyError",
     "InvalidInstanceError",
     "InvalidMatrixError",
     "InfeasibleError",
+    "OutputError",
+    "RunnerError",
+    "StaleInstanceError",
     "SolverError",
     "StoreError",
     "SolverUnavailableError",
@@ -83,8 +88,20 @@ class ClusterError(BlabenchError):
     """A Dask cluster cannot be used: a malformed scheduler address, or none answers there."""
 
 
+class RunnerError(BlabenchError):
+    """A suite cannot be run as asked (its child process cannot start, say)."""
+
+
+class StaleInstanceError(BlabenchError):
+    """An instance file changed while a run used it, or a cached copy is not the instance."""
+
+
 class SolverError(BlabenchError):
     """A solver failed on input it accepted (a bug or a numerical failure)."""
+
+
+class FolderBusyError(BlabenchError):
+    """A results folder is held by another run (one run writes a folder at a time)."""
 
 
 class StoreError(BlabenchError):
@@ -97,3 +114,22 @@ class SolverUnavailableError(BlabenchError):
 
 class UnknownMethodError(_FieldError, ValueError):
     """A method string names no registered solver, or a parameter it does not have."""
+
+
+class CacheError(_FieldError):
+    """A cached file (a saved visibility graph) is damaged or belongs to another instance.
+
+    Nothing is wrong with the input: the cache is to be rebuilt.
+    """
+
+
+class OutputError(BlabenchError):
+    """An output file cannot be written where asked without harm.
+
+    Raised for an existing target that is not a regular file (a FIFO, a device,
+    a socket, a folder) or is a symbolic link; ``path`` names it.
+    """
+
+    def __init__(self, message: str, path: str):
+        self.path = path
+        super().__init__(f"{path}: {message}")

@@ -10,6 +10,7 @@ from __future__ import annotations
 import base64
 import io
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -17,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from blabench.instance import load_instance, write_atomic
-from blabench.store import STORE_NAME, Store
+from blabench.store import STORE_NAME, Store, instance_file, trajectory_file
 
 __all__ = ["build_report", "build_benchmark_report", "Claim"]
 
@@ -70,7 +71,8 @@ class Report:
     tables: list[Table] = field(default_factory=list)
     figures: list[Figure] = field(default_factory=list)
     failures: list[list[str]] = field(default_factory=list)
-    environment: dict[str, str] = field(default_factory=dict)
+    environment: dict[str, str] = field(default_factory=dict)  # of the latest run shown
+    executions: list[str] = field(default_factory=list)  # how the runs shown ran their cells
     availability: list[list[str]] = field(default_factory=list)
 
 
@@ -100,29 +102,36 @@ def _scenario_figures(folder: Path, df, report: Report, plt) -> None:
     from blabench.plotting import draw_simulation
 
     sims = _rows(df, "simulate")
-    for inst_key in sorted(sims["instance"].unique()):
-        rows = {r["method"].split("+")[0]: r for _, r in sims[sims["instance"] == inst_key]
-                .iterrows() if r["method"].endswith("+moment")}
+    for key in sorted(sims["key"].unique()):
+        grp = sims[sims["key"] == key]
+        shown = grp["instance"].iloc[0]
+        rows = {r["method"].split("+")[0]: r for _, r in grp.iterrows()
+                if r["method"].endswith("+moment")}
         if GL not in rows or BT not in rows:
             continue
-        inst = load_instance(folder / "instances" / f"{inst_key}.json")
+        try:
+            inst = load_instance(instance_file(folder, key))
+            trajectories = {name: _trajectory(folder, key, f"{name}+moment") for name in (GL, BT)}
+        except Exception as exc:  # noqa: BLE001 - a damaged file loses its figure, no more
+            report.failures.append([shown, "simulate", "linear, bottleneck-linear", "no figure",
+                                    f"a file of the results folder cannot be read: {exc}"])
+            continue
         fig, axes = plt.subplots(1, 2, figsize=(12, 5.5))
         runs = {}
         panels = ((axes[0], GL, "GL (linear)"), (axes[1], BT, "BT (bottleneck-linear)"))
         for ax, name, label in panels:
-            traj = np.load(folder / "trajectories" / f"{inst_key}__{name}+moment.npz")
+            poses, task_of = trajectories[name]
             metrics = rows[name]["metrics"]
-            sim = _SimView(traj["poses"], traj["task_of"], metrics)
-            draw_simulation(inst, sim, ax)
+            draw_simulation(inst, _SimView(poses, task_of, metrics), ax)
             ax.set_title(f"{label}: {metrics['status']} in {metrics['steps']} steps")
-            runs[name] = (metrics, traj["task_of"])
-        fig.suptitle(inst_key)
-        report.figures.append(Figure(f"trajectories-{inst_key}", f"{inst_key}: GL and BT",
-                                     _png(fig)))
+            runs[name] = (metrics, task_of)
+        fig.suptitle(shown)
+        report.figures.append(Figure(f"trajectories-{key.rpartition('@')[2]}",
+                                     f"{shown}: GL and BT", _png(fig)))
         plt.close(fig)
         (gl, gl_task), (bt, bt_task) = runs[GL], runs[BT]
         report.scenarios.append({
-            "instance": inst_key,
+            "instance": shown,
             "figure": report.figures[-1],
             "summary": [[label, _fmt(m["steps"]), m["status"], _fmt(m["planned_max"]),
                          _fmt(m["planned_sum"]), _fmt(m["travelled_max"]),
@@ -131,6 +140,31 @@ def _scenario_figures(folder: Path, df, report: Report, plt) -> None:
             "tasks": [[str(i), str(int(g)), str(int(b))] for i, (g, b) in
                       enumerate(zip(gl_task, bt_task, strict=True))],
         })
+
+
+def _trajectory(folder: Path, key: str, method: str) -> tuple[np.ndarray, np.ndarray]:
+    """The poses and task_of of a stored trajectory, checked for shape."""
+    with np.load(trajectory_file(folder, key, method)) as saved:
+        poses, task_of = saved["poses"], saved["task_of"]
+    if poses.ndim != 3 or poses.shape[1:] != (len(task_of), 3):
+        raise ValueError(f"trajectory of {method} has poses of shape {poses.shape}")
+    return poses, task_of
+
+
+def _shown_names(keys) -> dict[str, str]:
+    """How a report names each instance key: its name, with the tag where two names clash."""
+    names: dict[str, list[str]] = {}
+    for key in keys:
+        names.setdefault(key.rpartition("@")[0] or key, []).append(key)
+    return {key: (name if len(same) == 1 else key) for name, same in names.items()
+            for key in same}
+
+
+def _change(new: float, old: float) -> str:
+    """``new`` against ``old`` in per cent; a dash where ``old`` is 0 (robots already there)."""
+    if old == 0:
+        return "+0.0 %" if new == 0 else "–"
+    return f"{100 * (new / old - 1):+.1f} %"
 
 
 @dataclass
@@ -297,9 +331,9 @@ def _optimality(df, report: Report) -> None:
         if GL in by and BT in by:
             g, b = by[GL], by[BT]
             gains.append([inst_key, _fmt(g["max_cost"]), _fmt(b["max_cost"]),
-                          f"{100 * (b['max_cost'] / g['max_cost'] - 1):+.1f} %",
+                          _change(b["max_cost"], g["max_cost"]),
                           _fmt(g["sum_cost"]), _fmt(b["sum_cost"]),
-                          f"{100 * (b['sum_cost'] / g['sum_cost'] - 1):+.1f} %"])
+                          _change(b["sum_cost"], g["sum_cost"])])
     if gains:
         report.tables.append(Table("BT against GL on the planned paths",
                                    ["instance", "GL max", "BT max", "max change", "GL sum",
@@ -330,8 +364,7 @@ _SPAN = 4.0  # the least ratio of largest to smallest size an exponent is fitted
 
 def _runtimes(df, report: Report, plt) -> None:
     # the latest run's way of running: side by side, cells time slower than one at a time
-    ran = (f"; cells ran {report.environment['execution']}"
-           if "execution" in report.environment else "")
+    ran = f"; cells ran {' or '.join(report.executions)}" if report.executions else ""
     for kind, title in (("paths", "Path methods: search time (s, median of repeats)"),
                         ("assign", "Assignment methods: time (s, median of repeats)")):
         rows = _rows(df, kind)
@@ -399,7 +432,6 @@ def build_report(folder: str | Path) -> tuple[Path, Path]:
     (Path, Path)
         The Markdown and the HTML report.
     """
-    import jinja2
     import matplotlib
 
     matplotlib.use("Agg")
@@ -412,11 +444,15 @@ def build_report(folder: str | Path) -> tuple[Path, Path]:
         raise BlabenchError(f"{folder}: no results store ({STORE_NAME}) here")
     with Store(folder) as store:
         df = store.frame()
-        env = store.environment()
+        runs = store.runs()
+    df["key"] = df["instance"]
+    df["instance"] = df["key"].map(_shown_names(df["key"].unique()))
     suites = sorted(df["suite"].unique()) if len(df) else ["(empty)"]
+    used = sorted(set(df["run"]) & set(runs))  # the runs whose rows the report shows
     report = Report(suite=", ".join(suites), cells=len(df),
                     status_counts=df["status"].value_counts().to_dict() if len(df) else {},
-                    environment=env)
+                    environment=runs[used[-1]] if used else {},
+                    executions=sorted({runs[r].get("execution", "") for r in used} - {""}))
     if len(df):
         _scenario_figures(folder, df, report, plt)
         _claims(df, report)
@@ -434,16 +470,42 @@ def build_report(folder: str | Path) -> tuple[Path, Path]:
                                for r in solvers.available()]
     except Exception as exc:  # noqa: BLE001 - the report must render without solvers too
         report.availability = [["?", "?", "no", f"solvers not importable: {exc}"]]
-    env_j2 = jinja2.Environment(loader=jinja2.FileSystemLoader(TEMPLATES),
-                                autoescape=jinja2.select_autoescape(["html"]),
-                                trim_blocks=True, lstrip_blocks=True)
     fig_dir = folder / "figures"
     fig_dir.mkdir(exist_ok=True)
     for f in report.figures:
         (fig_dir / f"{f.name}.png").write_bytes(f.png)
-    md, html = (write_atomic(folder / name, env_j2.get_template(name + ".j2").render(r=report))
+    md, html = (write_atomic(folder / name, _render(name, r=report))
                 for name in ("report.md", "report.html"))
     return md, html
+
+
+class _Markdown(str):
+    """Text that is Markdown already (a table row of escaped cells)."""
+
+
+def _md_text(value: Any) -> str:
+    """Any value as plain text in Markdown: no HTML, no table break, no markup, one line."""
+    if isinstance(value, _Markdown):
+        return value
+    text = " ".join(str(value).split())
+    text = text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+    return re.sub(r"([\\`|\[\]])", r"\\\1", text)  # code, cells, links: plain
+
+
+def _render(name: str, **context: Any) -> str:
+    """Render template ``name`` (``.md`` or ``.html``), every value escaped for its format.
+
+    HTML autoescapes; in Markdown every printed value goes through :func:`_md_text`
+    (``finalize``), and ``cells`` joins a row of escaped values into a table row.
+    """
+    import jinja2
+
+    html = name.endswith(".html")
+    env = jinja2.Environment(loader=jinja2.FileSystemLoader(TEMPLATES), autoescape=html,
+                             finalize=None if html else _md_text, trim_blocks=True,
+                             lstrip_blocks=True, undefined=jinja2.StrictUndefined)
+    env.filters["cells"] = lambda row: _Markdown(" | ".join(map(_md_text, row)))
+    return env.get_template(name + ".j2").render(**context)
 
 
 # ----------------------------------------------------------------------------- benchmarks
@@ -477,7 +539,6 @@ def build_benchmark_report(folder: str | Path, out: str | Path | None = None) ->
     out : path, optional
         Where to write ``benchmarks.md`` and ``benchmarks.html`` (default: ``folder``).
     """
-    import jinja2
     import matplotlib
 
     matplotlib.use("Agg")
@@ -522,11 +583,9 @@ def build_benchmark_report(folder: str | Path, out: str | Path | None = None) ->
                   f"({previous['name'] if previous else 'none'})",
                   ["benchmark", "previous median s", "latest median s", "change"], rows,
                   "Runs on a shared machine swing by ±50 %; compare ratios within one run.")
-    env = jinja2.Environment(loader=jinja2.FileSystemLoader(TEMPLATES),
-                             autoescape=jinja2.select_autoescape(["html"]))
     out.mkdir(parents=True, exist_ok=True)
     for f in figures:  # the Markdown links them; the HTML inlines them
         (out / f"{f.name}.png").write_bytes(f.png)
-    md, html = (write_atomic(out / name, env.get_template(name + ".j2").render(
-        runs=runs, figures=figures, table=table)) for name in ("benchmarks.md", "benchmarks.html"))
+    md, html = (write_atomic(out / name, _render(name, runs=runs, figures=figures, table=table))
+                for name in ("benchmarks.md", "benchmarks.html"))
     return md, html

@@ -22,6 +22,7 @@ import functools
 import logging
 import os
 import platform
+import sys
 import time
 import traceback
 from collections.abc import Callable
@@ -33,8 +34,8 @@ from typing import Any
 
 import numpy as np
 
-from blabench.errors import ClusterError, SolverUnavailableError
-from blabench.store import Store
+from blabench.errors import ClusterError, RunnerError, SolverUnavailableError
+from blabench.store import FolderLock, Store, instance_file, trajectory_file
 from blabench.suite import InstanceSpec, Suite
 
 __all__ = ["Cell", "cells_of", "check_scheduler", "prepare", "run_cell", "run_suite",
@@ -107,85 +108,129 @@ def _paths_cell(cell: Cell, inst) -> tuple[dict, list[float]]:
     solver = solvers.get("paths", cell.method)
     graph = _graph_for(cell, inst, solver)
     pc, times = _timed(lambda: solver.run(inst, graph), cell.repeats, cell.warmup)
-    err = np.abs(pc.lengths - _reference_pcm(cell, inst, graph))
+    err = np.abs(pc.lengths - _reference_pcm(cell.folder, cell.instance, inst,
+                                             cell.reference_paths, graph))
     return {"m": inst.m, "n": inst.n_vertices, "visibility_s": pc.visibility_s,
             "prepare_s": pc.prepare_s, "search_s": pc.search_s,
             "max_abs_error": float(err.max()), "wrong_entries": int((err > 1e-9).sum()),
             "entries": int(err.size), "pcm_max": float(pc.lengths.max())}, times
 
 
-def _pcm_file(folder: str | Path, key: str, reference: str) -> Path:
-    return Path(folder) / "pcm" / f"{key}__{reference}.npy"
+# The set-up's files in the output folder: each named by its instance's content tag, and
+# checked against it when read; one that is damaged or not the instance's is made again.
+
+def _graph_file(folder: str | Path, spec: InstanceSpec) -> Path:
+    return Path(folder) / "visgraph" / f"{spec.tag}.npz"
 
 
-def _instance_file(folder: str | Path, key: str) -> Path:
-    return Path(folder) / "instances" / f"{key}.json"
+def _pcm_file(folder: str | Path, spec: InstanceSpec, reference: str) -> Path:
+    return Path(folder) / "pcm" / f"{spec.tag}__{reference}.npz"
 
 
-def _graph_file(folder: str | Path, key: str) -> Path:
-    return Path(folder) / "visgraph" / f"{key}.npz"
+def _cached(target: Path | None, read: Callable[[Path], Any], make: Callable[[], Any],
+            write: Callable[[Any, Any], None]) -> Any:
+    """What ``target`` holds if it reads back whole and right, else made (and saved there).
+
+    ``target`` None (no output folder) makes it.  Any failure to read (a truncated or
+    garbled file, another instance's) counts as no file: a cache is made again, never
+    trusted and never a reason for a cell to fail.
+    """
+    if target is not None and target.is_file():
+        try:
+            return read(target)
+        except Exception:  # noqa: BLE001, S110 - damaged or stale: made again below
+            pass
+    value = make()
+    if target is not None:
+        _write_atomically(target, lambda f: write(value, f))
+    return value
 
 
-def _visibility_graph(folder: str | Path, inst, key: str):
-    """An instance's visibility graph: the one :func:`prepare` saved in ``folder``, else built."""
-    from blabench.visgraph import load_graph, visibility_graph
+def _instance_of(spec: InstanceSpec, folder: str | Path = ""):
+    """The instance of a spec: the copy saved in ``folder`` if it is this content, else made.
 
-    cache = _graph_file(folder, key)
-    if folder and cache.is_file():
-        return load_graph(cache, inst)
-    return visibility_graph(inst)
+    Raises
+    ------
+    StaleInstanceError
+        If the spec's file no longer holds the instance the suite was loaded with.
+    """
+    from blabench.errors import StaleInstanceError
+    from blabench.instance import load_instance
+
+    def read(path):
+        inst = load_instance(path)
+        if inst.digest != spec.digest:
+            raise StaleInstanceError(f"{path} is not instance {spec.key}")
+        return inst
+
+    def make():
+        inst = spec.load()
+        if spec.digest is not None and inst.digest != spec.digest:
+            raise StaleInstanceError(
+                f"{spec.file or spec.name}: the instance changed after the suite was loaded "
+                "(its results would be mixed with the old one's); run the command again")
+        return inst
+
+    target = instance_file(folder, spec.key) if folder and spec.digest else None
+    return _cached(target, read, make, lambda inst, f: f.write(inst.to_json().encode()))
+
+
+def _visibility_graph(folder: str | Path, spec: InstanceSpec, inst):
+    """An instance's visibility graph: the one saved in ``folder``, else built (and saved)."""
+    from blabench.visgraph import load_graph, save_graph, visibility_graph
+
+    target = _graph_file(folder, spec) if folder else None
+    return _cached(target, lambda path: load_graph(path, inst),
+                   lambda: (_load_kernels(), visibility_graph(inst))[1], save_graph)
 
 
 def _graph_for(cell: Cell, inst, solver):
     """The cell's instance's visibility graph if ``solver`` searches one, else None."""
-    return (_visibility_graph(cell.folder, inst, cell.instance.key)
-            if solver.uses_visibility_graph else None)
+    return _visibility_graph(cell.folder, cell.instance, inst) \
+        if solver.uses_visibility_graph else None
 
 
-def _reference_pcm(cell: Cell, inst, graph=None) -> np.ndarray:
-    """The reference PCM of the cell's instance: the one saved by :func:`prepare`, else computed.
+def _reference_pcm(folder: str | Path, spec: InstanceSpec, inst, reference: str,
+                   graph=None) -> np.ndarray:
+    """The reference PCM of an instance: the one saved in ``folder``, else computed (and saved).
 
     ``graph``, the instance's visibility graph if the caller has it, spares building it again.
     """
     import solvers
 
-    cache = _pcm_file(cell.folder, cell.instance.key, cell.reference_paths)
-    if cell.folder and cache.is_file():
-        return np.load(cache)
-    return solvers.path_costs(inst, cell.reference_paths, graph).lengths
+    def read(path):
+        with np.load(path) as saved:  # an .npz: its members' CRC-32 catch a damaged file
+            pcm = saved["pcm"]
+            if str(saved["instance"]) != inst.digest or pcm.shape != (inst.m, inst.m):
+                raise ValueError(f"{path} is not the PCM of instance {spec.key}")
+        return pcm
+
+    def make():
+        g = graph if graph is not None or not solvers.get(
+            "paths", reference).uses_visibility_graph else _visibility_graph(folder, spec, inst)
+        return solvers.path_costs(inst, reference, g).lengths
+
+    target = _pcm_file(folder, spec, reference) if folder else None
+    return _cached(target, read, make,
+                   lambda pcm, f: np.savez(f, pcm=pcm, instance=np.str_(inst.digest)))
 
 
 def prepare(spec: InstanceSpec, folder: str | Path, reference_paths: str) -> str:
     """The set-up of one instance's cells, done once per output folder and not measured.
 
     Saves the instance file (so reports need nothing else), its visibility graph
-    and its reference PCM in ``folder``, skipping what is there already.  It runs
-    on a worker like a cell.
+    and its reference PCM in ``folder``, or checks the ones there.  It runs on a
+    worker like a cell.
 
     Returns
     -------
     str
-        ``""``, or why it failed; it never raises: the cells that need what is
-        missing then fail one by one with the same error, and the run goes on.
+        ``""``, or why it failed (then every cell of the instance fails with that
+        message, serial or on Dask); it never raises.
     """
-    import solvers
-    from blabench.instance import load_instance
-    from blabench.visgraph import save_graph
-
-    graph_file = _graph_file(folder, spec.key)
-    pcm_file = _pcm_file(folder, spec.key, reference_paths)
     try:
-        saved = _save_instance(spec, folder)
-        if graph_file.is_file() and pcm_file.is_file():
-            return ""
-        inst = load_instance(saved)
-        _load_kernels()
-        graph = _visibility_graph(folder, inst, spec.key)
-        if not graph_file.is_file():
-            _write_atomically(graph_file, lambda f: save_graph(graph, f))
-        if not pcm_file.is_file():
-            pcm = solvers.path_costs(inst, reference_paths, graph).lengths
-            _write_atomically(pcm_file, lambda f: np.save(f, pcm))
+        inst = _instance_of(spec, folder)
+        _reference_pcm(folder, spec, inst, reference_paths, _visibility_graph(folder, spec, inst))
     except Exception as exc:  # noqa: BLE001 - reported by the cells
         return f"{type(exc).__name__}: {exc}"
     return ""
@@ -212,30 +257,11 @@ def _write_atomically(target: Path, write: Callable[[Any], None]) -> None:
     write_atomic(target, write)
 
 
-def _save_instance(spec: InstanceSpec, folder: str | Path) -> Path:
-    """The instance's file in the output folder, written if missing."""
-    from blabench.instance import save_instance
-
-    saved = _instance_file(folder, spec.key)
-    if not saved.is_file():
-        saved.parent.mkdir(parents=True, exist_ok=True)
-        save_instance(spec.load(), saved)
-    return saved
-
-
-def _load(cell: Cell):
-    """The cell's instance: the copy saved in the output folder, else made from its spec."""
-    from blabench.instance import load_instance
-
-    saved = _instance_file(cell.folder, cell.instance.key)
-    return load_instance(saved) if cell.folder and saved.is_file() else cell.instance.load()
-
-
 def _assign_cell(cell: Cell, inst) -> tuple[dict, list[float]]:
     import solvers
     from blabench.validate import check_certificate
 
-    pcm = _reference_pcm(cell, inst)
+    pcm = _reference_pcm(cell.folder, cell.instance, inst, cell.reference_paths)
     a, times = _timed(lambda: solvers.assign(pcm, cell.method), cell.repeats, cell.warmup)
     return {"m": inst.m, "n": inst.n_vertices, "max_cost": a.max_cost, "sum_cost": a.sum_cost,
             "sorted_costs": _listed(a.sorted_costs), "status": a.status,
@@ -284,7 +310,7 @@ def run_cell(cell: Cell) -> dict[str, Any]:
     """Run one cell and return its row; never raises (a failure is a ``failed`` row)."""
     row = _failed_row(cell, "")
     try:
-        inst = _load(cell)
+        inst = _instance_of(cell.instance, cell.folder)
         metrics, times = _KINDS[cell.kind](cell, inst)
         q1, med, q3 = np.percentile(times, [25, 50, 75])
         row.update(metrics=metrics, median_s=float(med), spread_s=float(q3 - q1),
@@ -340,15 +366,22 @@ def _save_trajectory(folder: Path, row: dict) -> None:
     poses = row["metrics"].pop("poses", None)
     if poses is None:
         return
-    target = folder / "trajectories" / f"{row['instance']}__{row['method']}.npz"
+    target = trajectory_file(folder, row["instance"], row["method"])
     _write_atomically(target, lambda f: np.savez_compressed(
         f, poses=np.asarray(poses), task_of=np.asarray(row["metrics"]["task_of"])))
 
 
+_RETRIED = ("failed", "timeout", "unavailable")  # --retry-failed runs these cells again
+
+
 def run_suite(suite: Suite, out: str | Path, *, jobs: int | None = None,
-              scheduler: str | None = None, force: bool = False,
+              scheduler: str | None = None, force: bool = False, retry_failed: bool = False,
               on_row: Callable[[dict], None] | None = None) -> dict[str, int]:
     """Run every cell of a suite not already in the store of ``out``.
+
+    The folder is held for the run (:class:`blabench.store.FolderLock`): a second
+    run on it fails at once.  Rows of an instance whose content changed since they
+    were written (same name, another digest) are dropped from the store.
 
     Parameters
     ----------
@@ -358,6 +391,9 @@ def run_suite(suite: Suite, out: str | Path, *, jobs: int | None = None,
         Run on an existing Dask distributed cluster (``tcp://host:8786``).
     force : bool
         Forget the suite's finished cells and run them all again.
+    retry_failed : bool
+        Run again the cells whose row is ``failed``, ``timeout`` or ``unavailable``,
+        keeping the rest.
     on_row : callable, optional
         Called with each finished row (the CLI's progress bar).
 
@@ -366,24 +402,37 @@ def run_suite(suite: Suite, out: str | Path, *, jobs: int | None = None,
     dict
         Counts: ``total``, ``skipped`` (already done), ``ok``, ``failed``, ``timeout``,
         ``unavailable`` (a solver whose optional package is not installed here).
+
+    Raises
+    ------
+    FolderBusyError
+        If another run holds ``out``.
+    RunnerError
+        If the run's child process cannot start (e.g. a script that calls this
+        without ``if __name__ == "__main__":``).
     """
+    _refuse_in_a_child()
     if scheduler is not None:
         check_scheduler(scheduler)  # before anything is written
     out = Path(out)
     counts = {"total": 0, "skipped": 0, "ok": 0, "failed": 0, "timeout": 0, "unavailable": 0}
-    with Store(out) as store:
+    with FolderLock(out), Store(out) as store:
         if force:
             store.forget(suite.name)
-        store.set_environment([*environment(), ("execution", _execution(jobs, scheduler))])
+        names = {spec.name: spec.key for spec in suite.instances}
+        store.forget(suite.name, {key for key, _, _ in store.done(suite.name)
+                                  if _name_of(key) in names and names[_name_of(key)] != key})
+        run = store.begin_run([*environment(), ("execution", _execution(jobs, scheduler))])
         folder = str(out.resolve())
         cells = cells_of(suite, folder)
         done = store.done(suite.name)
-        todo = [c for c in cells if c.key not in done]
+        todo = [c for c in cells if c.key not in done
+                or (retry_failed and done[c.key] in _RETRIED)]
         counts.update(total=len(cells), skipped=len(cells) - len(todo))
 
         def finish(row):
             _save_trajectory(out, row)
-            store.write(row)
+            store.write(row, run)
             counts[row["status"]] += 1
             if on_row is not None:
                 on_row(row)
@@ -394,11 +443,35 @@ def run_suite(suite: Suite, out: str | Path, *, jobs: int | None = None,
             _run_on_dask(suite, todo, folder, finish, jobs, scheduler)
         # Reports need every instance here, and a remote cluster's disk may not be this one.
         for spec in suite.instances:
-            try:
-                _save_instance(spec, folder)
-            except Exception:  # noqa: BLE001, S112 - the instance's cells hold the error
-                continue
+            with contextlib.suppress(Exception):  # the instance's cells hold the error
+                _instance_of(spec, folder)
     return counts
+
+
+def _name_of(key: str) -> str:
+    return key.rpartition("@")[0]
+
+
+def _refuse_in_a_child() -> None:
+    """Refuse to start a run in a process that is importing a script to run a cell.
+
+    A spawned child imports the parent's main module; a script that calls
+    :func:`run_suite` outside ``if __name__ == "__main__":`` would start a run in it.
+    """
+    import multiprocessing
+
+    if multiprocessing.parent_process() is not None and getattr(
+            sys.modules.get("__main__"), "__name__", "") == "__mp_main__":
+        raise RunnerError(_UNGUARDED)
+
+
+_UNGUARDED = ('a script that runs a suite must do it under if __name__ == "__main__": '
+              "(the runner's child processes import the script, and would run it again)")
+
+
+def _set_up_rows(spec: InstanceSpec, cells: list[Cell], message: str) -> list[dict]:
+    """The rows of an instance's cells when its set-up failed: each says why (serial or Dask)."""
+    return [_failed_row(c, f"set-up: {message}") for c in cells if c.instance.key == spec.key]
 
 
 def _run_here(suite: Suite, todo: list[Cell], folder: str, finish: Callable[[dict], None]
@@ -408,20 +481,29 @@ def _run_here(suite: Suite, todo: list[Cell], folder: str, finish: Callable[[dic
     A set-up or cell still running at its :func:`_deadline` is stopped, one that
     kills its process (a crash, the OOM killer) ends only that process: each is a
     row, and the next runs in a fresh child (:class:`blabench.child.Child`).
+    A child that cannot even start ends the run (:class:`RunnerError`).
     """
-    from blabench.child import Child, ChildOverran
+    from blabench.child import Child, ChildDied, ChildOverran
 
-    set_up_failed = {}
+    failed = set()
     with Child(setup=_solvers_here()) as child:
         for spec in _instances_of(todo):
-            try:  # a set-up that fails softly says so in its cells, which redo it
-                child.call(prepare, spec, folder, suite.reference_paths,
-                           deadline=_deadline(spec, suite))
+            try:
+                message = child.call(prepare, spec, folder, suite.reference_paths,
+                                     deadline=_deadline(spec, suite))
+            except ChildDied as exc:
+                if not exc.started:
+                    raise RunnerError(f"the run's child process could not start ({exc}); "
+                                      f"its error is printed above; if {_UNGUARDED}") from None
+                message = _stopped(exc, spec, suite)
             except Exception as exc:  # noqa: BLE001 - its cells say why
-                set_up_failed[spec.key] = f"set-up: {_stopped(exc, spec, suite)}"
+                message = _stopped(exc, spec, suite)
+            if message:
+                failed.add(spec.key)
+                for row in _set_up_rows(spec, todo, message):
+                    finish(row)
         for cell in todo:
-            if cell.instance.key in set_up_failed:
-                finish(_failed_row(cell, set_up_failed[cell.instance.key]))
+            if cell.instance.key in failed:
                 continue
             try:
                 row = child.call(run_cell, cell, deadline=_deadline(cell, suite))
@@ -607,26 +689,28 @@ def _dispatch(client, suite: Suite, todo: list[Cell], folder: str,
         overdue = {f for f, (_, due) in sent.items() if due <= now and f not in done}
         stopped = _stop(client, list(overdue)) if overdue else ""
         ended = [(f, sent.pop(f)[0]) for f in [*done, *overdue]]
-        for _, job in ended:
-            if isinstance(job, InstanceSpec):  # its cells are ready (after a failed set-up
-                # too: they redo it themselves)
+        rows = []
+        for fut, job in ended:
+            if fut in overdue:
+                outcome = _overran(job, suite) + stopped
+            else:
+                try:
+                    outcome = fut.result()
+                except KilledWorker as exc:  # Dask tried it on allowed_failures + 1 workers
+                    outcome = (f"the worker died {exc.allowed_failures + 1} times while "
+                               f"running this (a crash, or out of memory); {_NOT_AGAIN}")
+                except Exception as exc:  # noqa: BLE001 - a lost worker fails its cell only
+                    outcome = f"worker: {type(exc).__name__}: {exc}"
+            if isinstance(job, Cell):
+                rows.append(outcome if isinstance(outcome, dict) else _failed_row(
+                    job, outcome, "timeout" if fut in overdue else "failed"))
+            elif outcome:  # a failed set-up fails its cells, as in a serial run
+                rows += _set_up_rows(job, cells_of_instance[job.key], outcome)
+            else:  # its cells are ready
                 for c in cells_of_instance[job.key]:
                     heapq.heappush(ready, ((1, rank[c.key]), c))
         send()  # before writing rows: the workers wait for nothing but the scheduler
-        for fut, job in ended:
-            if not isinstance(job, Cell):
-                continue
-            if fut in overdue:
-                row = _failed_row(job, _overran(job, suite) + stopped, "timeout")
-            else:
-                try:
-                    row = fut.result()
-                except KilledWorker as exc:  # Dask tried it on allowed_failures + 1 workers
-                    row = _failed_row(job, f"the worker died {exc.allowed_failures + 1} times "
-                                           "while running this (a crash, or out of memory); "
-                                           f"{_NOT_AGAIN}")
-                except Exception as exc:  # noqa: BLE001 - a lost worker fails its cell only
-                    row = _failed_row(job, f"worker: {type(exc).__name__}: {exc}")
+        for row in rows:
             finish(row)
 
 

@@ -3,44 +3,121 @@
 Schema (``results.sqlite``)::
 
     cells(suite, instance, kind, method, status, message, repeats,
-          median_s, spread_s, metrics, finished_at,
+          median_s, spread_s, metrics, finished_at, run,
           PRIMARY KEY (suite, instance, kind, method))
-    environment(key PRIMARY KEY, value)
+    runs(id INTEGER PRIMARY KEY, environment)
 
+``instance`` is ``name@tag``, the tag the first 16 hex digits of the instance's
+content digest (:attr:`blabench.instance.Instance.digest`), so two files of one
+name are two instances and an edited file a new one; its cached files in the
+folder are named by the tag (:func:`instance_file`, :func:`trajectory_file`).
 ``kind`` is ``paths``, ``assign`` or ``simulate``; ``status`` is ``ok``,
 ``failed``, ``timeout`` or ``unavailable``; ``spread_s`` is the interquartile range of the timed
 repeats; ``metrics`` is a JSON object of what the cell measured (costs, errors
-against the reference, steps, clearances...).  Each finished cell is written in
-its own transaction, so a killed run keeps every cell it finished, and a rerun
-skips them.
+against the reference, steps, clearances...); ``run`` is the run that wrote the
+row, whose ``environment`` (JSON: package versions, machine, how cells ran) is
+in ``runs``.  Each finished cell is written in its own transaction, so a killed
+run keeps every cell it finished, and a rerun skips them.  One run at a time
+holds a folder (:class:`FolderLock`).
 """
 
 from __future__ import annotations
 
+import fcntl
 import json
+import os
+import re
+import socket
 import sqlite3
 from collections.abc import Iterable
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from blabench.errors import StoreError
+from blabench.errors import FolderBusyError, StoreError
 
-__all__ = ["Store", "STORE_NAME"]
+__all__ = ["FolderLock", "Store", "STORE_NAME", "instance_file", "trajectory_file"]
 
 STORE_NAME = "results.sqlite"
+LOCK_NAME = ".blabench-run.lock"
+
+
+def _tag(instance_key: str) -> str:
+    return instance_key.rpartition("@")[2] or instance_key
+
+
+def instance_file(folder: str | Path, instance_key: str) -> Path:
+    """Where a results folder keeps the instance of a row (by its content tag)."""
+    return Path(folder) / "instances" / f"{_tag(instance_key)}.json"
+
+
+def trajectory_file(folder: str | Path, instance_key: str, method: str) -> Path:
+    """Where a results folder keeps the trajectory of a simulate row."""
+    safe = re.sub(r"[^A-Za-z0-9_.,=+\[\]-]", "_", method)  # a method string is no path
+    return Path(folder) / "trajectories" / f"{_tag(instance_key)}__{safe}.npz"
+
+
+class FolderLock:
+    """Hold a results folder for one run: a second run on it, from any process, is refused.
+
+    An advisory ``flock`` on a file in the folder, which the system releases when
+    the holder dies (a killed run leaves no stale lock).  Re-entrant within a
+    process, so the CLI and :func:`blabench.runner.run_suite` may both hold it.
+
+    Raises
+    ------
+    FolderBusyError
+        On entry, when another run holds the folder; naming its process.
+    """
+
+    _held: dict[Path, tuple[int, int]] = {}  # folder: (file descriptor, depth)
+
+    def __init__(self, folder: str | Path):
+        self.folder = Path(folder).resolve()
+
+    def __enter__(self) -> FolderLock:
+        if self.folder in self._held:
+            fd, depth = self._held[self.folder]
+            self._held[self.folder] = fd, depth + 1
+            return self
+        self.folder.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.folder / LOCK_NAME, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 500, 0).decode(errors="replace").strip() or "another process"
+            os.close(fd)
+            raise FolderBusyError(f"{self.folder} is in use by another run ({holder}); wait "
+                                  "for it to end, or give another --out") from None
+        os.ftruncate(fd, 0)
+        since = datetime.now(UTC).isoformat(timespec="seconds")
+        os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()}, since {since}\n".encode(),
+                  0)
+        self._held[self.folder] = fd, 1
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        fd, depth = self._held.pop(self.folder)
+        if depth > 1:
+            self._held[self.folder] = fd, depth - 1
+            return
+        os.ftruncate(fd, 0)
+        os.close(fd)  # releases the lock
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS cells (
     suite TEXT NOT NULL, instance TEXT NOT NULL, kind TEXT NOT NULL, method TEXT NOT NULL,
     status TEXT NOT NULL, message TEXT NOT NULL DEFAULT '', repeats INTEGER NOT NULL,
     median_s REAL, spread_s REAL, metrics TEXT NOT NULL DEFAULT '{}', finished_at TEXT NOT NULL,
+    run INTEGER NOT NULL DEFAULT 0,
     PRIMARY KEY (suite, instance, kind, method)
 );
-CREATE TABLE IF NOT EXISTS environment (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS runs (id INTEGER PRIMARY KEY, environment TEXT NOT NULL);
 DROP TABLE IF EXISTS started;  -- where older serial runs marked the cells they began
 """
 _COLUMNS = ("suite", "instance", "kind", "method", "status", "message", "repeats", "median_s",
-            "spread_s", "metrics", "finished_at")
+            "spread_s", "metrics", "finished_at", "run")
+_OLD_COLUMNS = _COLUMNS[:-1]  # a store of before runs were recorded: its rows are run 0
 
 
 class Store:
@@ -54,6 +131,7 @@ class Store:
         try:
             self._check_schema()
             self._db.execute("PRAGMA journal_mode=WAL")
+            self._upgrade()
             self._db.executescript(_SCHEMA)
         except BaseException:
             self._db.close()
@@ -68,11 +146,28 @@ class Store:
         except sqlite3.DatabaseError as exc:
             raise StoreError(f"{self.path}: not a results store ({exc}); move it away "
                              "or use another folder") from None
-        if not tables <= {"cells", "environment", "started"}:  # (started: see _SCHEMA)
+        if not tables <= {"cells", "runs", "environment", "started"}:  # older: see _upgrade
             raise StoreError(f"{self.path}: holds tables {sorted(tables)}, not a results store")
-        if "cells" in tables and columns != _COLUMNS:
+        if "cells" in tables and columns not in (_COLUMNS, _OLD_COLUMNS):
             raise StoreError(f"{self.path}: its table 'cells' has columns {columns}, not a "
                              f"results store's {_COLUMNS}")
+
+    def _upgrade(self) -> None:
+        """Bring an older store up to date: its one environment becomes run 0's."""
+        columns = tuple(r[1] for r in self._db.execute("PRAGMA table_info(cells)"))
+        tables = {r[0] for r in self._db.execute(
+            "SELECT name FROM sqlite_master WHERE type = 'table'")}
+        with self._db:
+            if columns == _OLD_COLUMNS:
+                self._db.execute("ALTER TABLE cells ADD COLUMN run INTEGER NOT NULL DEFAULT 0")
+            if "environment" in tables:
+                env = dict(self._db.execute("SELECT key, value FROM environment"))
+                self._db.execute("CREATE TABLE IF NOT EXISTS runs "
+                                 "(id INTEGER PRIMARY KEY, environment TEXT NOT NULL)")
+                if env:
+                    self._db.execute("INSERT OR REPLACE INTO runs VALUES (0, ?)",
+                                     (json.dumps(env),))
+                self._db.execute("DROP TABLE environment")
 
     def close(self) -> None:
         """Close the database."""
@@ -84,33 +179,46 @@ class Store:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def done(self, suite: str) -> set[tuple[str, str, str]]:
-        """The (instance, kind, method) of every finished cell of a suite."""
-        rows = self._db.execute("SELECT instance, kind, method FROM cells WHERE suite = ?",
-                                (suite,))
-        return {tuple(r) for r in rows}
+    def done(self, suite: str) -> dict[tuple[str, str, str], str]:
+        """The status of every finished cell of a suite, by (instance, kind, method)."""
+        rows = self._db.execute(
+            "SELECT instance, kind, method, status FROM cells WHERE suite = ?", (suite,))
+        return {(i, k, m): status for i, k, m, status in rows}
 
-    def write(self, row: dict[str, Any]) -> None:
-        """Write one finished cell in one transaction (replacing an older row of it)."""
+    def write(self, row: dict[str, Any], run: int = 0) -> None:
+        """Write one finished cell of ``run`` in one transaction (replacing an older row of it)."""
+        row = {**row, "run": run}
         values = [row[c] if c != "metrics" else json.dumps(row[c], default=float)
                   for c in _COLUMNS]
         with self._db:
             self._db.execute(f"INSERT OR REPLACE INTO cells ({', '.join(_COLUMNS)}) "
                              f"VALUES ({', '.join('?' * len(_COLUMNS))})", values)
 
-    def forget(self, suite: str) -> None:
-        """Delete every cell of a suite (``--force``)."""
+    def forget(self, suite: str, instances: Iterable[str] | None = None) -> None:
+        """Delete every cell of a suite (``--force``), or those of some of its instances."""
         with self._db:
-            self._db.execute("DELETE FROM cells WHERE suite = ?", (suite,))
+            if instances is None:
+                self._db.execute("DELETE FROM cells WHERE suite = ?", (suite,))
+            else:
+                self._db.executemany("DELETE FROM cells WHERE suite = ? AND instance = ?",
+                                     [(suite, i) for i in instances])
 
-    def set_environment(self, items: Iterable[tuple[str, str]]) -> None:
-        """Record the environment (package versions, machine) of a run."""
+    def begin_run(self, environment: Iterable[tuple[str, str]]) -> int:
+        """Record a run's environment (package versions, machine); return the run's id."""
         with self._db:
-            self._db.executemany("INSERT OR REPLACE INTO environment VALUES (?, ?)", items)
+            cur = self._db.execute("INSERT INTO runs (environment) VALUES (?)",
+                                   (json.dumps(dict(environment)),))
+        return int(cur.lastrowid)
+
+    def runs(self) -> dict[int, dict[str, str]]:
+        """The environment of every recorded run, by run id, oldest first."""
+        return {i: json.loads(env) for i, env in
+                self._db.execute("SELECT id, environment FROM runs ORDER BY id")}
 
     def environment(self) -> dict[str, str]:
-        """The recorded environment."""
-        return dict(self._db.execute("SELECT key, value FROM environment"))
+        """The environment of the latest run (empty if none was recorded)."""
+        runs = self.runs()
+        return runs[max(runs)] if runs else {}
 
     def frame(self):
         """Every cell as a pandas DataFrame, ``metrics`` parsed into dicts."""
@@ -123,15 +231,11 @@ class Store:
 
     def export(self) -> tuple[Path, Path]:
         """Write ``results.parquet`` and ``results.csv`` (metrics as JSON) beside the store."""
-        import os
+        from blabench.instance import write_atomic
 
         df = self.frame()
         df["metrics"] = df["metrics"].map(lambda d: json.dumps(d, default=float))
-        out = []
-        for name, writer in (("results.parquet", df.to_parquet), ("results.csv", df.to_csv)):
-            target = self.folder / name
-            tmp = self.folder / f".{name}.tmp"
-            writer(tmp, index=False)
-            os.replace(tmp, target)
-            out.append(target)
-        return out[0], out[1]
+        parquet = write_atomic(self.folder / "results.parquet",
+                               lambda f: df.to_parquet(f, index=False))
+        csv = write_atomic(self.folder / "results.csv", df.to_csv(index=False))
+        return parquet, csv

@@ -29,14 +29,16 @@ loaded, so a typo fails before any work is done.
 
 from __future__ import annotations
 
+import math
+import re
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from blabench.errors import BlabenchError
 
-__all__ = ["InvalidSuiteError", "InstanceSpec", "MethodSpec", "Suite", "load_suite",
+__all__ = ["DIGEST_CHARS", "InvalidSuiteError", "InstanceSpec", "MethodSpec", "Suite", "load_suite",
            "suite_path", "SUITES_DIR"]
 
 SUITES_DIR = Path(__file__).resolve().parents[1] / "instances"
@@ -53,10 +55,16 @@ class InvalidSuiteError(BlabenchError, ValueError):
 
 @dataclass(frozen=True)
 class InstanceSpec:
-    """One instance of a suite: a stored file or the arguments of ``blabench.generate``."""
+    """One instance of a suite: a stored file or the arguments of ``blabench.generate``.
+
+    ``digest`` is the :attr:`~blabench.instance.Instance.digest` of the instance it
+    made when the suite was loaded (None if it could not be made: its cells fail,
+    saying why).  Results and cached files are keyed by it, not by a file name.
+    """
 
     file: Path | None = None
     generate: dict[str, Any] | None = None
+    digest: str | None = None
 
     def load(self):
         """The instance (loaded or generated)."""
@@ -70,13 +78,26 @@ class InstanceSpec:
                         **args)
 
     @property
-    def key(self) -> str:
-        """A stable identifier of the instance within its suite."""
+    def name(self) -> str:
+        """A readable name: the file's stem, or the generator's arguments."""
         if self.file is not None:
             return self.file.stem
         g = dict(self.generate or {})
         rest = ",".join(f"{k}={g[k]}" for k in sorted(g) if k not in ("shape", "robots", "seed"))
         return f"{g['shape']}-m{g['robots']}-s{g.get('seed', 0)}" + (f"[{rest}]" if rest else "")
+
+    @property
+    def tag(self) -> str:
+        """What names the instance's cached files: its digest's first 16 hex digits."""
+        return self.digest[:DIGEST_CHARS] if self.digest else "unmade"
+
+    @property
+    def key(self) -> str:
+        """The instance's identity in the results store: ``name@tag``."""
+        return f"{self.name}@{self.tag}"
+
+
+DIGEST_CHARS = 16  # 64 bits of the SHA-256: no two instances of one folder share them
 
 
 @dataclass(frozen=True)
@@ -110,18 +131,30 @@ def _fail(path: Path, message: str) -> InvalidSuiteError:
     return InvalidSuiteError(f"{path}: {message}")
 
 
+def _count(path: Path, where: str, value: Any, least: int) -> int:
+    """An integer >= ``least`` (not a bool, which TOML would let pass as one)."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < least:
+        raise _fail(path, f"{where} must be an integer >= {least}, got {value!r}")
+    return value
+
+
 def _methods(path: Path, key: str, value: Any) -> tuple[MethodSpec, ...]:
     import solvers
 
     if not isinstance(value, list):
-        raise _fail(path, f"solvers.{key} must be a list of method strings")
+        raise _fail(path, f"solvers.{key} must be a list of method strings, got {value!r}")
     out = []
     for k, item in enumerate(value):
         if isinstance(item, str):
             spec = MethodSpec(item)
         elif isinstance(item, dict) and isinstance(item.get("method"), str) and set(item) <= {
                 "method", "repeats", "warmup"}:
-            spec = MethodSpec(item["method"], item.get("repeats"), item.get("warmup"))
+            where = f"solvers.{key}[{k}]"
+            spec = MethodSpec(item["method"],
+                              _count(path, f"{where}.repeats", item["repeats"], 1)
+                              if "repeats" in item else None,
+                              _count(path, f"{where}.warmup", item["warmup"], 0)
+                              if "warmup" in item else None)
         else:
             raise _fail(path, f"solvers.{key}[{k}] must be a method string or "
                               f"{{method = ..., repeats = ...}}, got {item!r}")
@@ -133,6 +166,9 @@ def _methods(path: Path, key: str, value: Any) -> tuple[MethodSpec, ...]:
     return tuple(out)
 
 
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*")
+
+
 def suite_path(name_or_path: str | Path) -> Path:
     """The file of a suite given by name (``paper``) or by path."""
     p = Path(name_or_path)
@@ -141,67 +177,104 @@ def suite_path(name_or_path: str | Path) -> Path:
     return SUITES_DIR / f"{name_or_path}.toml"
 
 
-def load_suite(name_or_path: str | Path) -> Suite:
-    """Read and check a suite file.
-
-    Raises
-    ------
-    InvalidSuiteError
-        Naming the file and the key: unknown keys, unknown solvers, missing
-        instance files, bad values.
-    """
-    path = suite_path(name_or_path)
+def _read(path: Path, name_or_path: str | Path) -> dict[str, Any]:
     if not path.is_file():
         known = sorted(p.stem for p in SUITES_DIR.glob("*.toml"))
         raise InvalidSuiteError(f"no suite {str(name_or_path)!r} (suites: {', '.join(known)})")
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise _fail(path, f"not UTF-8 text ({exc.reason} at byte {exc.start})") from None
     except tomllib.TOMLDecodeError as exc:
         raise _fail(path, f"not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise _fail(path, f"cannot read: {exc.strerror or exc}") from None
+
+
+def _instance(path: Path, k: int, item: Any) -> InstanceSpec:
+    """instances[k] of a suite file, made once to take its digest.
+
+    An instance whose data is wrong (a bad file, a bad generator argument) fails the
+    suite; one that is well formed but cannot be made (no room for its robots) stays,
+    and its cells fail saying why.
+    """
+    from blabench.errors import InfeasibleError
+
+    if not isinstance(item, dict) or set(item) not in ({"file"}, {"generate"}):
+        raise _fail(path, f"instances[{k}] must have exactly one of 'file' or 'generate'")
+    if "file" in item:
+        if not isinstance(item["file"], str) or not item["file"]:
+            raise _fail(path, f"instances[{k}].file must be a file name, got {item['file']!r}")
+        f = (path.parent / item["file"]).resolve()
+        if not f.is_file():
+            raise _fail(path, f"instances[{k}].file: no such instance file {item['file']!r}")
+        spec = InstanceSpec(file=f)
+    else:
+        g = item["generate"]
+        if not isinstance(g, dict) or not {"shape", "robots"} <= set(g):
+            raise _fail(path, f"instances[{k}].generate needs at least shape and robots")
+        spec = InstanceSpec(generate=dict(g))
+    try:
+        return replace(spec, digest=spec.load().digest)
+    except InfeasibleError:
+        return spec
+    except BlabenchError as exc:
+        raise _fail(path, f"instances[{k}]: {exc}") from None
+    except TypeError as exc:  # an argument the generator does not take
+        raise _fail(path, f"instances[{k}].generate: {exc}") from None
+
+
+def load_suite(name_or_path: str | Path) -> Suite:
+    """Read and check a suite file.
+
+    Every instance is made once (for its digest) and every method string is
+    looked up, so a mistake fails here, before any work is done.
+
+    Raises
+    ------
+    InvalidSuiteError
+        Naming the file and the key: unknown keys, values of the wrong type or
+        range, a name that is not a plain name, unknown solvers, missing or
+        invalid instances.
+    """
+    path = suite_path(name_or_path)
+    data = _read(path, name_or_path)
     for key in data:
         if key not in _TOP:
             raise _fail(path, f"unknown key {key!r} (allowed: {', '.join(sorted(_TOP))})")
+    name = data.get("name", path.stem)
+    # The name names the output folder (reports/<name>): a path would write elsewhere.
+    if not isinstance(name, str) or not _NAME.fullmatch(name) or ".." in name:
+        raise _fail(path, f"name must be a plain name (letters, digits, '_', '.', '+', '-'; "
+                          f"no '/' or '..'), got {name!r}")
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        raise _fail(path, f"description must be a string, got {description!r}")
     solvers_table = data.get("solvers", {})
+    if not isinstance(solvers_table, dict):
+        raise _fail(path, f"solvers must be a table, got {solvers_table!r}")
     for key in solvers_table:
         if key not in _SOLVER_KEYS:
             raise _fail(path, f"unknown key solvers.{key} "
                               f"(allowed: {', '.join(sorted(_SOLVER_KEYS))})")
-    specs = []
-    for k, item in enumerate(data.get("instances", [])):
-        if not isinstance(item, dict) or set(item) not in ({"file"}, {"generate"}):
-            raise _fail(path, f"instances[{k}] must have exactly one of 'file' or 'generate'")
-        if "file" in item:
-            f = (path.parent / item["file"]).resolve()
-            if not f.is_file():
-                raise _fail(path, f"instances[{k}].file: no such instance file {item['file']!r}")
-            specs.append(InstanceSpec(file=f))
-        else:
-            g = item["generate"]
-            if not isinstance(g, dict) or not {"shape", "robots"} <= set(g):
-                raise _fail(path, f"instances[{k}].generate needs at least shape and robots")
-            specs.append(InstanceSpec(generate=dict(g)))
+    repeats = _count(path, "repeats", data.get("repeats", 3), 1)
+    warmup = _count(path, "warmup", data.get("warmup", 1), 0)
+    timeout = data.get("timeout", 120.0)
+    if isinstance(timeout, bool) or not isinstance(timeout, int | float) or not (
+            0 < timeout < math.inf):
+        raise _fail(path, f"timeout must be a finite number of seconds > 0, got {timeout!r}")
+    ref = solvers_table.get("reference_paths", "csgraph-dijkstra")
+    if not isinstance(ref, str):
+        raise _fail(path, f"solvers.reference_paths must be a method string, got {ref!r}")
+    _methods(path, "paths", [ref])
+    methods = {key: _methods(path, key, solvers_table.get(key, default)) for key, default in (
+        ("paths", []), ("assignment", []), ("simulate", []), ("controllers", ["moment"]))}
+    items = data.get("instances", [])
+    if not isinstance(items, list):
+        raise _fail(path, f"instances must be an array of tables, got {items!r}")
+    specs = tuple(_instance(path, k, item) for k, item in enumerate(items))
     if not specs:
         raise _fail(path, "the suite has no instances")
-    for key in ("repeats", "warmup"):
-        v = data.get(key, 3 if key == "repeats" else 1)
-        if not isinstance(v, int) or v < (1 if key == "repeats" else 0):
-            raise _fail(path, f"{key} must be an integer >= {1 if key == 'repeats' else 0}")
-    timeout = data.get("timeout", 120.0)
-    if isinstance(timeout, bool) or not isinstance(timeout, int | float) or not timeout > 0:
-        raise _fail(path, f"timeout must be a number of seconds > 0, got {timeout!r}")
-    ref = solvers_table.get("reference_paths", "csgraph-dijkstra")
-    _methods(path, "paths", [ref])
-    return Suite(
-        name=str(data.get("name", path.stem)),
-        path=path,
-        description=str(data.get("description", "")),
-        repeats=data.get("repeats", 3),
-        warmup=data.get("warmup", 1),
-        timeout=float(timeout),
-        instances=tuple(specs),
-        paths=_methods(path, "paths", solvers_table.get("paths", [])),
-        assignment=_methods(path, "assignment", solvers_table.get("assignment", [])),
-        simulate=_methods(path, "simulate", solvers_table.get("simulate", [])),
-        controllers=_methods(path, "controllers", solvers_table.get("controllers", ["moment"])),
-        reference_paths=ref,
-    )
+    return Suite(name=name, path=path, description=description, repeats=repeats,
+                 warmup=warmup, timeout=float(timeout), instances=specs,
+                 reference_paths=ref, **methods)

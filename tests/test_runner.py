@@ -20,7 +20,7 @@ import blabench.visgraph
 import solvers
 from blabench.cli import main
 from blabench.runner import cells_of, prepare, run_cell, run_suite
-from blabench.store import Store
+from blabench.store import LOCK_NAME, Store
 from blabench.suite import InvalidSuiteError, load_suite
 from solvers import registry
 from solvers.assignment.base import AssignmentSolver
@@ -364,7 +364,7 @@ def test_cells_reuse_the_visibility_graph_saved_by_prepare(tmp_path, monkeypatch
     suite = load_suite(write_suite(tmp_path))
     spec = suite.instances[0]
     assert prepare(spec, tmp_path, suite.reference_paths) == ""
-    assert (tmp_path / "visgraph" / f"{spec.key}.npz").is_file()
+    assert (tmp_path / "visgraph" / f"{spec.tag}.npz").is_file()
 
     def built_again(instance):
         raise AssertionError("the visibility graph was built again")
@@ -531,7 +531,7 @@ def test_local_workers_are_set_up_not_to_disturb_the_cells_they_time(monkeypatch
     [
         (lambda t: t.replace('"two-direction"', '"two-directions"'), "unknown paths method"),
         (lambda t: t.replace("repeats = 1", "repeat = 1"), "unknown key 'repeat'"),
-        (lambda t: t.replace("timeout = 60", "timeout = -1"), "timeout must be a number"),
+        (lambda t: t.replace("timeout = 60", "timeout = -1"), "timeout must be a finite number"),
         (lambda t: t.replace('paths = [', 'pathz = ['), "unknown key solvers.pathz"),
         (lambda t: t + '[[instances]]\nfile = "missing.json"\n', "no such instance file"),
         (lambda t: t.replace("[solvers]", "[solvers"), "not valid TOML"),
@@ -573,7 +573,7 @@ def test_a_folder_with_an_unusable_store_exits_2_and_keeps_the_file(tmp_path, ca
         assert err.startswith(f"error: {store}: ") and err.count("\n") == 1, err
         assert ("not a results store" if kind == "not sqlite" else "('run', 'value')") in err
     assert store.read_bytes() == before
-    assert sorted(p.name for p in out.iterdir()) == ["results.sqlite"]
+    assert sorted(p.name for p in out.iterdir()) == [LOCK_NAME, "results.sqlite"]
 
 
 def test_an_older_store_is_used_and_its_serial_run_marks_dropped(tmp_path):
@@ -581,10 +581,28 @@ def test_an_older_store_is_used_and_its_serial_run_marks_dropped(tmp_path):
     with sqlite3.connect(tmp_path / "out" / "results.sqlite") as con:
         con.execute("CREATE TABLE started (suite, instance, kind, method, attempts)")
     with Store(tmp_path / "out") as store:
-        assert store.done("tiny") == set()
+        assert store.done("tiny") == {}
     with sqlite3.connect(tmp_path / "out" / "results.sqlite") as con:
         tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master")}
-    assert {"cells", "environment"} <= tables and "started" not in tables
+    assert {"cells", "runs"} <= tables and "started" not in tables
+
+
+def test_an_older_store_keeps_its_rows_and_environment_as_run_0(tmp_path):
+    (tmp_path / "out").mkdir()
+    columns = ("suite, instance, kind, method, status, message, repeats, median_s, spread_s, "
+               "metrics, finished_at")
+    with sqlite3.connect(tmp_path / "out" / "results.sqlite") as con:
+        con.execute(f"CREATE TABLE cells ({columns}, PRIMARY KEY (suite, instance, kind, method))")
+        con.execute("CREATE TABLE environment (key TEXT PRIMARY KEY, value TEXT NOT NULL)")
+        con.execute("INSERT INTO cells VALUES ('tiny', 'hook', 'assign', 'linear', 'ok', '', 1, "
+                    "0.1, 0.0, '{}', '2026-01-01')")
+        con.execute("INSERT INTO environment VALUES ('python', '3.11.7')")
+    with Store(tmp_path / "out") as store:
+        assert store.done("tiny") == {("hook", "assign", "linear"): "ok"}
+        assert store.runs() == {0: {"python": "3.11.7"}}
+        run = store.begin_run([("python", "3.12")])
+        assert run == 1 and store.environment() == {"python": "3.12"}
+        assert list(store.frame()["run"]) == [0]
 
 
 def test_unknown_suite_name(capsys):
