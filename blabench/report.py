@@ -460,8 +460,8 @@ def build_report(folder: str | Path) -> tuple[Path, Path]:
         _motion(df, report)
         _runtimes(df, report, plt)
         bad = df[df["status"] != "ok"]
-        report.failures = [[r["instance"], r["kind"], r["method"], r["status"], r["message"]]
-                           for _, r in bad.iterrows()]
+        report.failures += [[r["instance"], r["kind"], r["method"], r["status"], r["message"]]
+                            for _, r in bad.iterrows()]
     try:
         import solvers
 

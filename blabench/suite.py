@@ -272,7 +272,8 @@ def load_suite(name_or_path: str | Path) -> Suite:
     items = data.get("instances", [])
     if not isinstance(items, list):
         raise _fail(path, f"instances must be an array of tables, got {items!r}")
-    specs = tuple(_instance(path, k, item) for k, item in enumerate(items))
+    made = (_instance(path, k, item) for k, item in enumerate(items))
+    specs = tuple({spec.key: spec for spec in made}.values())  # one instance listed twice
     if not specs:
         raise _fail(path, "the suite has no instances")
     return Suite(name=name, path=path, description=description, repeats=repeats,

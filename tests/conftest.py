@@ -20,3 +20,12 @@ DATA = pathlib.Path(__file__).resolve().parent / "data"
 def shared_data():
     """Public test data kept in the repository (tests/data; see its README)."""
     return DATA
+
+
+@pytest.fixture
+def own_registry(monkeypatch):
+    """A copy of the solver registry that the test may add to."""
+    from solvers import registry
+
+    monkeypatch.setattr(registry, "_REGISTRY", {f: dict(v) for f, v in
+                                                registry._REGISTRY.items()})

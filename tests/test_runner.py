@@ -185,13 +185,6 @@ class _Hang(AssignmentSolver):
         return np.arange(len(self.cost)), "optimal", {}
 
 
-@pytest.fixture
-def own_registry(monkeypatch):
-    """A copy of the solver registry that the test may add to."""
-    monkeypatch.setattr(registry, "_REGISTRY", {f: dict(v) for f, v in
-                                                registry._REGISTRY.items()})
-
-
 def _not_ok(out) -> list[tuple]:
     with sqlite3.connect(out / "results.sqlite") as con:
         return con.execute("SELECT instance, status, message FROM cells WHERE status != 'ok'"

@@ -1,0 +1,428 @@
+"""Hostile input to the harness (suites, runner, store, report, CLI): issue #16's examples."""
+
+import json
+import os
+import re
+import sqlite3
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import blabench
+from blabench.cli import main
+from blabench.errors import FolderBusyError
+from blabench.instance import save_instance
+from blabench.report import build_benchmark_report, build_report
+from blabench.runner import cells_of, run_suite
+from blabench.store import FolderLock, Store
+from blabench.suite import InvalidSuiteError, load_suite
+from solvers import registry
+from solvers.assignment.base import AssignmentSolver
+
+HEAD = """name = "{name}"
+repeats = 1
+warmup = 0
+timeout = 60
+"""
+SOLVERS = """[solvers]
+paths = ["csgraph-dijkstra"]
+assignment = [{assignment}]
+simulate = [{simulate}]
+"""
+
+
+def suite_file(tmp_path, instances, name="hostile", assignment='"linear"', simulate="",
+               file="suite.toml", extra=""):
+    body = HEAD.format(name=name) + extra + "".join(
+        f'[[instances]]\nfile = "{f}"\n' for f in instances)
+    path = tmp_path / file
+    path.write_text(body + SOLVERS.format(assignment=assignment, simulate=simulate))
+    return path
+
+
+def instance_file(path, robots=4, seed=1, shape="hook"):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    save_instance(blabench.generate(shape, robots=robots, seed=seed), path)
+    return path
+
+
+def rows(out):
+    with sqlite3.connect(out / "results.sqlite") as con:
+        return pd.read_sql_query("SELECT * FROM cells", con)
+
+
+def one_error_line(capsys, *phrases):
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1, err
+    for p in phrases:
+        assert p in err, err
+    return err
+
+
+# ----------------------------------------------------------------------------- instance keys
+
+
+def test_two_files_of_one_name_are_two_instances(tmp_path, capsys):
+    instance_file(tmp_path / "a" / "inst.json", robots=4)
+    instance_file(tmp_path / "b" / "inst.json", robots=6, shape="comb")
+    suite = suite_file(tmp_path, ["a/inst.json", "b/inst.json"])
+    out = tmp_path / "out"
+    assert main(["run", "--suite", str(suite), "--out", str(out), "--no-report"]) == 0
+    err = capsys.readouterr().err
+    assert "4/4" in err and "remaining 0" in err  # the bar counts two instances' cells
+    df = rows(out)
+    assert len(df) == 4 and set(df["status"]) == {"ok"}
+    by_instance = {k: {json.loads(m)["m"] for m in g["metrics"]}
+                   for k, g in df.groupby("instance")}
+    assert sorted(by_instance.values(), key=min) == [{4}, {6}]
+    build_report(out)  # the names clash: the report shows the tags
+    html = (out / "report.html").read_text()
+    assert all(key in html for key in by_instance)
+
+
+def test_suites_sharing_an_output_folder_keep_their_instances_apart(tmp_path):
+    instance_file(tmp_path / "one" / "inst.json", robots=4)
+    instance_file(tmp_path / "two" / "inst.json", robots=5, seed=2)
+    out = tmp_path / "out"
+    for k, sub in enumerate(("one", "two")):
+        suite = load_suite(suite_file(tmp_path / sub, ["inst.json"], name=f"s{k}"))
+        run_suite(suite, out)
+    df = rows(out)
+    m = {s: {json.loads(x)["m"] for x in g["metrics"]} for s, g in df.groupby("suite")}
+    assert m == {"s0": {4}, "s1": {5}}
+
+
+def test_an_edited_instance_file_is_a_new_instance_and_its_old_rows_go(tmp_path):
+    path = instance_file(tmp_path / "inst.json", robots=4)
+    suite_path = suite_file(tmp_path, ["inst.json"])
+    out = tmp_path / "out"
+    run_suite(load_suite(suite_path), out)
+    old = set(rows(out)["instance"])
+    instance_file(path, robots=6)  # edited in place
+    for force in (False, True):
+        run_suite(load_suite(suite_path), out, force=force)
+        df = rows(out)
+        assert set(df["instance"]) != old and len(df) == 2
+        assert {json.loads(x)["m"] for x in df["metrics"]} == {6}
+        saved = blabench.load_instance(out / "instances" / f"{df['instance'][0][-16:]}.json")
+        assert saved.m == 6
+
+
+def test_an_instance_edited_during_the_run_fails_its_cells_not_mixes_them(tmp_path):
+    path = instance_file(tmp_path / "inst.json", robots=4)
+    suite = load_suite(suite_file(tmp_path, ["inst.json"]))
+    instance_file(path, robots=5)  # after the suite was loaded, before the set-up
+    counts = run_suite(suite, tmp_path / "out")
+    df = rows(tmp_path / "out")
+    assert counts["failed"] == 2 and df["message"].str.contains("changed after the suite").all()
+
+
+@pytest.mark.parametrize("damage", ["truncate", "garbage", "other instance"])
+def test_damaged_or_foreign_caches_are_made_again(tmp_path, damage):
+    instance_file(tmp_path / "inst.json", robots=4)
+    suite = load_suite(suite_file(tmp_path, ["inst.json"], simulate='"linear", '
+                                  '"bottleneck-linear"', assignment='"linear", '
+                                  '"bottleneck-linear"'))
+    out = tmp_path / "out"
+    assert run_suite(suite, out)["ok"] == 5
+    other = tmp_path / "other"
+    instance_file(tmp_path / "o" / "inst.json", robots=4, seed=3, shape="comb")
+    run_suite(load_suite(suite_file(tmp_path / "o", ["inst.json"])), other)
+    cached = [p for sub in ("instances", "visgraph", "pcm") for p in (out / sub).iterdir()]
+    assert len(cached) == 3
+    for p in cached:
+        if damage == "truncate":
+            p.write_bytes(p.read_bytes()[: len(p.read_bytes()) // 2])
+        elif damage == "garbage":
+            p.write_bytes(b"\x00not what it was\xff" * 5)
+        else:  # the same kind of file, of another instance
+            p.write_bytes(next((other / p.parent.name).iterdir()).read_bytes())
+    counts = run_suite(suite, out, force=True)
+    assert counts["ok"] == counts["total"] == 5, rows(out)["message"].tolist()
+    first = rows(out)
+    err = [json.loads(m)["max_abs_error"] for m, k in zip(first["metrics"], first["kind"],
+                                                         strict=True) if k == "paths"]
+    assert err == [0.0]
+    traj = next((out / "trajectories").iterdir())
+    traj.write_bytes(b"PK\x03\x04 broken")
+    md, html = build_report(out)  # one bad trajectory loses its figure, not the report
+    assert "cannot be read" in html.read_text()
+
+
+# ----------------------------------------------------------------------------- escaping
+
+HOSTILE = '<script>alert(1)</script><img src=x onerror=alert(2)>|`x`[l](javascript:y)'
+
+
+class _Shouts(AssignmentSolver):
+    name = "test-shouts"
+
+    def solve(self):
+        raise RuntimeError(HOSTILE)
+
+
+def _no_raw_html(text):
+    assert "<script>" not in text and "<img src=x" not in text, text[:2000]
+
+
+def test_every_field_that_reaches_a_report_is_escaped(tmp_path, own_registry):
+    registry.register(_Shouts)
+    stem = "<b onclick=x>bold&amp;"  # a file name a user may give
+    instance_file(tmp_path / f"{stem}.json", robots=4)
+    suite = load_suite(suite_file(tmp_path, [f"{stem}.json"], assignment='"test-shouts"',
+                                  extra=f'description = "{HOSTILE}"\n'))
+    run_suite(suite, tmp_path / "out")
+    md, html = build_report(tmp_path / "out")
+    for text in (md.read_text(), html.read_text()):
+        _no_raw_html(text)
+        assert "<b onclick" not in text
+    assert "&lt;script&gt;" in html.read_text() and "&lt;b onclick=x&gt;bold" in html.read_text()
+    table_rows = [line for line in md.read_text().splitlines() if "RuntimeError" in line]
+    assert table_rows and all(line.count(" | ") == 4 for line in table_rows)  # no cell broke
+
+
+def test_benchmark_names_are_escaped(tmp_path):
+    run = {"datetime": "2026-01-01T00:00:00", "benchmarks": [
+        {"fullname": f"tests/x.py::test[{HOSTILE}]", "group": HOSTILE,
+         "stats": {"median": 0.1}}]}
+    (tmp_path / "0001_x.json").write_text(json.dumps(run))
+    md, html = build_benchmark_report(tmp_path)
+    for text in (md.read_text(), html.read_text()):
+        _no_raw_html(text)
+
+
+# ----------------------------------------------------------------------------- paths and files
+
+
+@pytest.mark.parametrize("name", ["../../x", "/tmp/abs", "a/b", "..", "", "x\ny", 5])
+def test_a_suite_name_is_a_name_not_a_path(tmp_path, capsys, name):
+    instance_file(tmp_path / "inst.json")
+    path = suite_file(tmp_path, ["inst.json"], name="placeholder")
+    path.write_text(path.read_text().replace('"placeholder"', json.dumps(name)))
+    with pytest.raises(InvalidSuiteError, match="name must be a plain name"):
+        load_suite(path)
+    assert main(["run", "--suite", str(path)]) == 2
+    one_error_line(capsys, "plain name")
+
+
+def test_outputs_are_never_written_over_what_is_not_a_regular_file(tmp_path, capsys):
+    inst = instance_file(tmp_path / "inst.json")
+    fifo = tmp_path / "fifo.png"
+    os.mkfifo(fifo)
+    link = tmp_path / "link.png"
+    link.symlink_to(tmp_path / "target.png")
+    (tmp_path / "dir.png").mkdir()
+    for target in (fifo, link, tmp_path / "dir.png"):
+        assert main(["show", str(inst), "-o", str(target)]) == 2
+        one_error_line(capsys, "not a regular file")
+    assert fifo.is_fifo() and link.is_symlink() and not (tmp_path / "target.png").exists()
+    png = tmp_path / "x.png"
+    png.write_bytes(b"not an instance")
+    assert main(["show", str(png), "-o", str(png)]) == 2
+    one_error_line(capsys, "is the input file")
+    assert main(["simulate", str(inst), "--plot", str(tmp_path / "a.png"), "--gif",
+                 str(tmp_path / "a.png")]) == 2
+    one_error_line(capsys)
+    assert main(["generate", "--shape", "hook", "--robots", "3", "-o", str(fifo)]) == 2
+    one_error_line(capsys, "not a regular file")
+
+
+def test_simulate_max_steps_must_be_positive(tmp_path, capsys):
+    inst = instance_file(tmp_path / "inst.json")
+    assert main(["simulate", str(inst), "--max-steps", "-5"]) == 2
+    one_error_line(capsys, "--max-steps")
+
+
+# ----------------------------------------------------------------------------- one run a folder
+
+
+def test_a_second_run_on_a_folder_exits_2_naming_the_first(tmp_path, capsys):
+    instance_file(tmp_path / "inst.json")
+    suite = suite_file(tmp_path, ["inst.json"])
+    out = tmp_path / "out"
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time; from blabench.store import FolderLock\n"
+         f"with FolderLock({str(out)!r}):\n    print('held', flush=True); time.sleep(60)"],
+        stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline() == "held\n"
+        assert main(["run", "--suite", str(suite), "--out", str(out)]) == 2
+        one_error_line(capsys, "in use by another run", f"pid {holder.pid}")
+        with pytest.raises(FolderBusyError):
+            run_suite(load_suite(suite), out)
+        assert not (out / "results.sqlite").exists()
+    finally:
+        holder.kill()
+        holder.wait()
+    assert main(["run", "--suite", str(suite), "--out", str(out), "--no-report"]) == 0
+    with FolderLock(out), FolderLock(out):  # re-entrant in one process
+        pass
+
+
+def test_exports_and_reports_leave_no_temporary_files_and_honour_the_umask(tmp_path):
+    instance_file(tmp_path / "inst.json")
+    out = tmp_path / "out"
+    old = os.umask(0o022)
+    try:
+        run_suite(load_suite(suite_file(tmp_path, ["inst.json"])), out)
+        with Store(out) as store:
+            store.export()
+        build_report(out)
+    finally:
+        os.umask(old)
+    assert not [p for p in out.iterdir() if ".tmp" in p.name or p.name.startswith(".results")]
+    assert (out / "results.csv").stat().st_mode & 0o777 == 0o644
+
+
+# ----------------------------------------------------------------------------- serial = Dask
+
+
+@pytest.mark.parametrize("jobs", [None, 1], ids=["serial", "dask"])
+def test_a_failed_set_up_fails_its_cells_alike_serial_and_on_dask(tmp_path, jobs):
+    text = (HEAD.format(name="crowded") + '[[instances]]\ngenerate = { shape = "cross", '
+            'robots = 80, seed = 3, layout = "side", band = [0.5, 1.0] }\n'
+            '[[instances]]\ngenerate = { shape = "hook", robots = 4, seed = 1 }\n'
+            + SOLVERS.format(assignment='"linear"', simulate='"linear"'))
+    (tmp_path / "s.toml").write_text(text)
+    suite = load_suite(tmp_path / "s.toml")
+    counts = run_suite(suite, tmp_path / "out", jobs=jobs)
+    df = rows(tmp_path / "out")
+    bad = df[df["instance"].str.startswith("cross")]
+    assert counts["failed"] == len(bad) == 3 and counts["ok"] == 3
+    assert bad["message"].str.startswith("set-up: InfeasibleError: ").all()
+    assert bad["message"].str.contains("no room for m=80 robots").all()
+
+
+def test_each_run_records_its_environment_and_rows_keep_theirs(tmp_path):
+    instance_file(tmp_path / "inst.json")
+    path = suite_file(tmp_path, ["inst.json"])
+    out = tmp_path / "out"
+    run_suite(load_suite(path), out)
+    path.write_text(path.read_text().replace('"linear"', '"linear", "bottleneck"'))
+    run_suite(load_suite(path), out, jobs=1)
+    with Store(out) as store:
+        runs = store.runs()
+        df = store.frame()
+    assert [r["execution"] for r in runs.values()] == [
+        "serially, one cell at a time", "on a local Dask cluster of 1 single-threaded worker"]
+    first, second = runs
+    assert dict(zip(df["method"], df["run"], strict=True)) == {
+        "csgraph-dijkstra": first, "linear": first, "bottleneck": second}
+    build_report(out)
+    assert ("cells ran on a local Dask cluster of 1 single-threaded worker or serially, one "
+            "cell at a time") in (out / "report.md").read_text()
+
+
+class _FailsOnce(AssignmentSolver):
+    name = "test-fails-once"
+
+    def solve(self):  # (in the run's child process, which has this process's environment)
+        if not os.path.exists(os.environ["BLABENCH_TEST_FLAG"]):
+            raise RuntimeError("not yet")
+        return np.arange(len(self.cost)), "optimal", {}
+
+
+def test_retry_failed_runs_only_the_failed_cells(tmp_path, own_registry, monkeypatch):
+    flag = tmp_path / "flag"
+    monkeypatch.setenv("BLABENCH_TEST_FLAG", str(flag))
+    registry.register(_FailsOnce)
+    instance_file(tmp_path / "inst.json")
+    suite = load_suite(suite_file(tmp_path, ["inst.json"],
+                                  assignment='"linear", "test-fails-once"'))
+    out = tmp_path / "out"
+    assert run_suite(suite, out)["failed"] == 1
+    before = rows(out).set_index("method")
+    flag.touch()
+    assert run_suite(suite, out)["skipped"] == 3  # a resume does not retry
+    counts = run_suite(suite, out, retry_failed=True)
+    assert counts["skipped"] == 2 and counts["ok"] == 1
+    after = rows(out).set_index("method")
+    assert set(after["status"]) == {"ok"}
+    assert (after.loc[["linear", "csgraph-dijkstra"], "run"]
+            == before.loc[["linear", "csgraph-dijkstra"], "run"]).all()
+
+
+def test_a_script_without_a_main_guard_gets_an_error_that_says_so(tmp_path):
+    instance_file(tmp_path / "inst.json")
+    suite = suite_file(tmp_path, ["inst.json"])
+    script = tmp_path / "unguarded.py"
+    script.write_text(textwrap.dedent(f"""
+        from blabench.runner import run_suite
+        from blabench.suite import load_suite
+        run_suite(load_suite({str(suite)!r}), {str(tmp_path / "out")!r})
+        print("finished")
+    """))
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          timeout=300, cwd=tmp_path)
+    assert done.returncode != 0 and "finished" not in done.stdout
+    assert 'if __name__ == "__main__":' in done.stderr.splitlines()[-1], done.stderr[-2000:]
+    assert not len(rows(tmp_path / "out"))  # nothing stored as a failed cell
+
+
+# ----------------------------------------------------------------------------- odd but valid
+
+
+def test_robots_already_on_their_task_points_are_reported(tmp_path):
+    inst = blabench.generate("hook", robots=4, seed=1)
+    standing = blabench.Instance(inst.object, inst.tasks, inst.tasks, inst.params)
+    save_instance(standing, tmp_path / "there.json")
+    suite = load_suite(suite_file(tmp_path, ["there.json"], assignment='"linear", '
+                                  '"bottleneck-linear"', simulate='"linear", '
+                                  '"bottleneck-linear"'))
+    counts = run_suite(suite, tmp_path / "out")
+    assert counts["ok"] == counts["total"], rows(tmp_path / "out")["message"].tolist()
+    md, _ = build_report(tmp_path / "out")
+    assert "| +0.0 % |" in md.read_text()
+
+
+# ----------------------------------------------------------------------------- suite fields
+
+
+@pytest.mark.parametrize(("change", "phrase"), [
+    (lambda t: t.replace('file = "inst.json"', "file = 5"), "instances[0].file must be"),
+    (lambda t: t.replace('name = "hostile"', 'name = "hostile"\nsolvers = 5').split(
+        "[solvers]")[0], "solvers must be a table"),
+    (lambda t: t.replace("repeats = 1", "repeats = true"), "repeats must be an integer"),
+    (lambda t: t.replace('assignment = ["linear"]',
+                         'assignment = [{ method = "linear", repeats = 0 }]'),
+     "solvers.assignment[0].repeats must be an integer >= 1"),
+    (lambda t: t.replace('assignment = ["linear"]',
+                         'assignment = [{ method = "linear", warmup = -1 }]'),
+     "solvers.assignment[0].warmup must be an integer >= 0"),
+    (lambda t: t.replace("timeout = 60", "timeout = inf"), "timeout must be a finite"),
+    (lambda t: t.replace("timeout = 60", "timeout = nan"), "timeout must be a finite"),
+    (lambda t: t.replace('name = "hostile"', "description = 5"), "description must be"),
+    (lambda t: t.replace('file = "inst.json"', 'generate = { shape = "random", robots = 5, '
+                         'vertices = "abc" }'), "instances[0]"),
+    (lambda t: t.replace('paths = ["csgraph-dijkstra"]', 'paths = "csgraph-dijkstra"'),
+     "solvers.paths must be a list"),
+    (lambda t: t.replace("[solvers]", "[solvers]\nreference_paths = 5"),
+     "reference_paths must be a method string"),
+])
+def test_suite_fields_of_the_wrong_type_exit_2(tmp_path, capsys, change, phrase):
+    instance_file(tmp_path / "inst.json")
+    path = suite_file(tmp_path, ["inst.json"])
+    path.write_text(change(path.read_text()))
+    with pytest.raises(InvalidSuiteError, match=re.escape(phrase)):
+        load_suite(path)
+    assert main(["run", "--suite", str(path), "--out", str(tmp_path / "out")]) == 2
+    one_error_line(capsys, phrase.split()[0])
+
+
+def test_a_suite_that_is_not_utf8_exits_2(tmp_path, capsys):
+    path = tmp_path / "latin1.toml"
+    path.write_bytes('name = "caf\u00e9"\n'.encode("latin-1"))
+    assert main(["run", "--suite", str(path)]) == 2
+    one_error_line(capsys, "not UTF-8")
+
+
+def test_cells_of_a_suite_count_each_instance_once(tmp_path):
+    instance_file(tmp_path / "inst.json")
+    path = suite_file(tmp_path, ["inst.json", "inst.json"])  # the same file twice
+    suite = load_suite(path)
+    assert len(suite.instances) == 1
+    assert len(cells_of(suite)) == len({c.key for c in cells_of(suite)}) == 2
