@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -15,8 +16,33 @@ __all__ = ["Certificate", "Assignment", "as_cost_matrix"]
 FloatArray = npt.NDArray[np.float64]
 
 
+def _first(bad: np.ndarray) -> tuple[int, ...]:
+    return tuple(int(x) for x in np.argwhere(bad)[0])
+
+
+def _real_entries(a: np.ndarray, field: str) -> np.ndarray:
+    """The float64 values of an object matrix whose entries are all real numbers."""
+    out = np.empty(a.shape)
+    for idx, x in np.ndenumerate(a):
+        if isinstance(x, bool | np.bool_) or not isinstance(x, numbers.Real):
+            raise InvalidMatrixError(f"must be a numeric matrix, got dtype object with "
+                                     f"{type(x).__name__} {x!r}", field=field, index=idx,
+                                     value=x)
+        try:
+            out[idx] = float(x)
+        except OverflowError:
+            raise InvalidMatrixError(f"{x!r} is beyond the float range "
+                                     f"(largest {np.finfo(float).max!r})", field=field,
+                                     index=idx, value=x) from None
+    return out
+
+
 def as_cost_matrix(cost: Any, field: str = "cost") -> FloatArray:
-    """Check and convert a cost matrix: square, numeric, no NaN, no -inf (``inf`` = forbidden).
+    """Check and convert a cost matrix: square, real, no NaN, no -inf (``inf`` = forbidden).
+
+    Integer and float matrices are accepted, and object matrices of real numbers
+    within the float range; booleans, complex numbers, dates, durations and
+    strings are not costs.
 
     Returns
     -------
@@ -26,21 +52,37 @@ def as_cost_matrix(cost: Any, field: str = "cost") -> FloatArray:
     Raises
     ------
     InvalidMatrixError
-        Naming the shape, or the index and value of the first bad entry.
+        Naming the shape, the dtype, or the index and value of the first bad entry.
     """
     try:
-        a = np.array(cost, dtype=float)
+        raw = np.asarray(cost)
     except (TypeError, ValueError) as exc:
         raise InvalidMatrixError(f"must be a numeric matrix ({exc})", field=field,
                                  value=type(cost).__name__) from None
-    if a.ndim != 2 or a.shape[0] != a.shape[1]:
-        raise InvalidMatrixError(f"must be square, got shape {a.shape}", field=field,
-                                 value=a.shape)
+    if raw.ndim != 2 or raw.shape[0] != raw.shape[1]:
+        raise InvalidMatrixError(f"must be square, got shape {raw.shape}", field=field,
+                                 value=raw.shape)
+    if raw.dtype.kind == "O":
+        a = _real_entries(raw, field)
+    elif raw.dtype.kind in "iuf":
+        with np.errstate(over="ignore"):
+            a = raw.astype(float)
+        beyond = np.isinf(a) & np.isfinite(raw)  # e.g. a long double above 1.8e308
+        if beyond.any():
+            idx = _first(beyond)
+            raise InvalidMatrixError(f"{raw[idx]!r} is beyond the float range "
+                                     f"(largest {np.finfo(float).max!r})", field=field,
+                                     index=idx, value=raw[idx])
+    else:
+        what = {"b": "booleans", "c": "complex numbers", "M": "dates", "m": "durations"}
+        raise InvalidMatrixError(f"must be a numeric matrix of real costs, got dtype "
+                                 f"{raw.dtype} ({what.get(raw.dtype.kind, 'not numbers')})",
+                                 field=field, value=str(raw.dtype))
     for bad, what in ((np.isnan(a), "NaN"), (np.isneginf(a), "-inf")):
         if bad.any():
-            i, j = (int(x) for x in np.argwhere(bad)[0])
-            raise InvalidMatrixError(f"entries must not be {what}, got {a[i, j]!r}", field=field,
-                                     index=(i, j), value=float(a[i, j]))
+            idx = _first(bad)
+            raise InvalidMatrixError(f"entries must not be {what}, got {a[idx]!r}", field=field,
+                                     index=idx, value=float(a[idx]))
     a.setflags(write=False)
     return a
 
@@ -62,6 +104,10 @@ class Certificate:
     allowed_max : float or None
         The duals speak of entries ``<= allowed_max`` (z* for bottleneck-linear);
         None means every finite entry.
+    scale : int
+        The duals are in units of ``2**scale``: they speak of ``cost * 2**-scale``
+        (a power of two, so exact), which keeps their sums finite for entries
+        near the largest float.
     """
 
     bottleneck: float | None = None
@@ -70,6 +116,7 @@ class Certificate:
     u: FloatArray | None = None
     v: FloatArray | None = None
     allowed_max: float | None = None
+    scale: int = 0
 
 
 @dataclass(frozen=True, eq=False)

@@ -23,7 +23,7 @@ __all__ = [
     "motion_problems",
 ]
 
-_RTOL = 1e-9
+_ULPS = 8 * np.finfo(float).eps  # a few ulps: the solvers keep within 4, plus rounding
 
 
 def path_problems(instance: Instance, costs: PathCosts, *, rtol: float = 1e-9,
@@ -99,18 +99,47 @@ def assignment_cost(cost, task_of) -> tuple[float, float, np.ndarray]:
     return (float(c.max()) if len(c) else 0.0), float(c.sum()), np.sort(c)[::-1]
 
 
-def _tol(cost) -> float:
-    finite = np.abs(cost[np.isfinite(cost)])
-    return _RTOL * max(1.0, float(finite.max()) if finite.size else 1.0) * max(1, len(cost))
+def _dual_problems(cost, chosen_at, cert) -> list[str]:
+    """What the duals of a certificate fail to prove (see :func:`certificate_problems`)."""
+    m = len(cost)
+    c = np.ldexp(cost, -int(cert.scale))  # the units the duals are in
+    if not np.array_equal(np.ldexp(c, int(cert.scale)), cost):
+        return [f"the scale 2**{cert.scale} does not divide the matrix exactly"]
+    u, v = np.asarray(cert.u, float), np.asarray(cert.v, float)
+    if u.shape != (m,) or v.shape != (m,) or not (np.isfinite(u).all() and np.isfinite(v).all()):
+        return [f"the duals must be {m} finite numbers each"]
+    allowed = np.isfinite(c)
+    if cert.allowed_max is not None:
+        allowed &= cost <= cert.allowed_max
+        if m and cost[chosen_at].max() > cert.allowed_max:
+            return ["a chosen entry exceeds the allowed maximum"]
+    with np.errstate(invalid="ignore", over="ignore"):
+        slack = c - u[:, None] - v[None, :]
+    # Rounding is allowed for per inequality, relative to the numbers it involves.
+    tol = _ULPS * np.maximum(np.abs(c), np.maximum(np.abs(u)[:, None], np.abs(v)[None, :]))
+    problems = []
+    bad = allowed & ~(slack >= -tol)  # NaN (an overflow) fails too
+    if bad.any():
+        i, j = np.argwhere(bad)[0]
+        problems.append(f"dual infeasible at [{i}, {j}]: u + v exceeds the cost by "
+                        f"{-slack[i, j]:.3g} (2**{cert.scale} units)")
+    loose = ~(np.abs(slack[chosen_at]) <= tol[chosen_at])
+    if loose.any():
+        i = int(np.flatnonzero(loose)[0])
+        problems.append(f"chosen entry [{i}, {chosen_at[1][i]}] is not tight "
+                        f"(slack {slack[chosen_at][i]:.3g}, 2**{cert.scale} units)")
+    return problems
 
 
 def certificate_problems(cost, assignment: Assignment) -> list[str]:
     """Everything its certificate fails to prove about an assignment (empty when it holds).
 
     The bottleneck part holds when the cover has fewer than m lines, covers every
-    entry below z*, and the assignment's maximum is z*.  The sum part holds when
-    the duals satisfy ``u[i] + v[j] <= cost[i, j]`` on every allowed entry, with
-    equality on the chosen ones.  Each check is O(m**2).
+    entry below z*, and the assignment's maximum is z* (exact comparisons).  The
+    sum part holds when the duals, in units of ``2**scale``, satisfy
+    ``u[i] + v[j] <= cost[i, j]`` on every allowed entry, with equality on the
+    chosen ones, each to a few ulps of ``max(|u[i]|, |v[j]|, |cost[i, j]|)``.
+    Each check is O(m**2).
     """
     cost = np.asarray(cost, dtype=float)
     cert = assignment.certificate
@@ -121,8 +150,8 @@ def certificate_problems(cost, assignment: Assignment) -> list[str]:
     if not is_valid_assignment(cost, assignment.task_of):
         problems.append("not a permutation of finite entries")
         return problems
-    chosen = cost[np.arange(m), assignment.task_of]
-    tol = _tol(cost)
+    chosen_at = (np.arange(m), np.asarray(assignment.task_of))
+    chosen = cost[chosen_at]
     if cert.bottleneck is not None:
         z = cert.bottleneck
         if m and chosen.max() != z:
@@ -139,23 +168,7 @@ def certificate_problems(cost, assignment: Assignment) -> list[str]:
                 i, j = np.argwhere(loose)[0]
                 problems.append(f"entry [{i}, {j}] = {cost[i, j]!r} < z* is not covered")
     if cert.u is not None:
-        u, v = np.asarray(cert.u, float), np.asarray(cert.v, float)
-        allowed = np.isfinite(cost)
-        if cert.allowed_max is not None:
-            allowed &= cost <= cert.allowed_max
-            if m and chosen.max() > cert.allowed_max:
-                problems.append("a chosen entry exceeds the allowed maximum")
-        slack = cost - u[:, None] - v[None, :]
-        bad = allowed & (slack < -tol)
-        if bad.any():
-            i, j = np.argwhere(bad)[0]
-            problems.append(f"dual infeasible at [{i}, {j}]: u + v exceeds the cost by "
-                            f"{-slack[i, j]:.3g}")
-        tight = np.abs(slack[np.arange(m), assignment.task_of])
-        if m and tight.max() > tol:
-            i = int(tight.argmax())
-            problems.append(f"chosen entry [{i}, {assignment.task_of[i]}] is not tight "
-                            f"(slack {tight[i]:.3g})")
+        problems += _dual_problems(cost, chosen_at, cert)
     if cert.bottleneck is None and cert.u is None:
         problems.append("the certificate is empty")
     return problems

@@ -9,6 +9,7 @@ work; ``run`` times both and returns the family's result type.
 from __future__ import annotations
 
 import importlib.util
+import math
 from typing import Any, ClassVar
 
 from blabench.errors import SolverUnavailableError, UnknownMethodError
@@ -69,10 +70,11 @@ class Solver:
                 )
             grid = cls.parameters[key]
             if all(isinstance(g, int | float) and not isinstance(g, bool) for g in grid):
-                # A numeric parameter (e.g. a time limit) takes any positive number.
-                if isinstance(value, bool) or not isinstance(value, int | float) or value <= 0:
+                # A numeric parameter (e.g. a time limit) takes any finite positive number.
+                if (isinstance(value, bool) or not isinstance(value, int | float)
+                        or not math.isfinite(value) or value <= 0):
                     raise UnknownMethodError(
-                        f"{cls.name}[{key}] must be a positive number, got {value!r}",
+                        f"{cls.name}[{key}] must be a finite positive number, got {value!r}",
                         field="method", value=value,
                     )
             elif value not in grid:

@@ -113,6 +113,9 @@ def parse_method(text: str) -> tuple[str, dict[str, Any]]:
         if not sep or not key.strip():
             raise UnknownMethodError(f"parameter {item!r} in {text!r} is not k=v",
                                      field="method", value=text)
+        if key.strip() in params:
+            raise UnknownMethodError(f"parameter {key.strip()!r} is given twice in {text!r}",
+                                     field="method", value=text)
         params[key.strip()] = _value(raw.strip())
     return name, params
 

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import blabench
+import blabench.generator
 import solvers
 from blabench.errors import InfeasibleError, InvalidMatrixError
 from blabench.validate import (

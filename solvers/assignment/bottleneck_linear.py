@@ -3,20 +3,33 @@
 Threshold search with Hopcroft–Karp finds z*; the LSAP is then solved on the
 entries <= z* only.  That restricted graph is usually sparse, so with ``lap``
 installed the sparse Jonker–Volgenant ``lap.lapmod`` solves it (backend
-``auto`` or ``lap``); otherwise dense scipy LSAP with the rest forbidden.  The
-certificate is the König cover proving z* and the duals proving the sum.
+``auto`` or ``lap``); otherwise dense scipy LSAP with the rest forbidden.
+lapmod takes costs in [0, 1e6): the entries are shifted and scaled by a power
+of two into that range where that is exact, else scipy solves it (and
+``info["fallback"]`` says why).  The duals then prove the sum, any negative
+cycle they meet cancelled first.  The certificate is the König cover proving
+z* and the duals proving the sum.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from blabench.assignment import Certificate
-from blabench.errors import SolverError
 from solvers.assignment._duals import lsap_duals
+from solvers.assignment._exact import (
+    LAP_BITS,
+    LAP_LIMIT,
+    checked,
+    exact_lsap,
+    in_range,
+    may_cancel,
+    safe_scaled,
+    scipy_lsap,
+)
 from solvers.assignment._matching import bottleneck_threshold
 from solvers.assignment.base import AssignmentSolver
 from solvers.assignment.bottleneck import bottleneck_certificate
@@ -25,18 +38,22 @@ from solvers.registry import register
 _HAVE_LAP = importlib.util.find_spec("lap") is not None
 
 
-def restricted_lsap(cost: np.ndarray, z: float, graph, backend: str) -> np.ndarray:
-    """Minimum-sum assignment using only the entries <= z, whose CSR graph is given."""
-    indptr, cols = graph
-    if backend == "lap":
-        import lap
+def lap_sparse(cost: np.ndarray, graph) -> np.ndarray:
+    """``lap.lapmod`` on the entries of a CSR graph, shifted to >= 0 and scaled below 2**19.
 
-        rows = np.repeat(np.arange(len(cost)), np.diff(indptr))
-        values = cost[rows, cols]
-        # lapmod wants non-negative costs; a constant shift keeps the optimum.
-        _, x, _ = lap.lapmod(len(cost), values - min(values.min(), 0.0), indptr, cols)
-        return np.asarray(x)
-    return linear_sum_assignment(np.where(cost <= z, cost, np.inf))[1]
+    Raises
+    ------
+    OutOfRange
+        If the shift or the scaling would round an entry.
+    """
+    import lap
+
+    indptr, cols = graph
+    m = len(cost)
+    values = cost[np.repeat(np.arange(m), np.diff(indptr)), cols]
+    values = in_range(values, LAP_BITS - (4 * m).bit_length(), nonnegative=True)
+    _, x, _ = lap.lapmod(m, values, indptr, cols)
+    return np.asarray(x)
 
 
 @register
@@ -49,19 +66,60 @@ class BottleneckLinear(AssignmentSolver):
     summary = "the paper's BT: min max, then min sum (threshold + restricted LSAP)"
 
     def solve(self):
-        self._z, _, self._below, self._graph = bottleneck_threshold(self.cost)
+        self._z, _, self._below, graph = bottleneck_threshold(self.cost)
         backend = self.params["backend"]
         if backend == "auto":
             backend = "lap" if _HAVE_LAP else "scipy"
-        task_of = restricted_lsap(self.cost, self._z, self._graph, backend)
-        return task_of, "optimal", {"bottleneck": self._z, "lsap_backend": backend,
-                                    "restricted_entries": int(self._graph[1].size)}
+        info = {"bottleneck": self._z, "lsap_backend": backend,
+                "restricted_entries": int(graph[1].size)}
+        task_of, self._duals, self._scale = restricted_lsap(
+            self.cost, self._z, graph, backend, info)
+        return task_of, "optimal", info
 
     def certify(self, task_of):
         cover = bottleneck_certificate(self._z, self._below)
-        try:
-            u, v = lsap_duals(self.cost, *self._graph, task_of)
-        except SolverError as exc:
-            raise SolverError(f"{self.method}: restricted LSAP not optimal ({exc})") from None
-        return Certificate(bottleneck=self._z, cover_rows=cover.cover_rows,
-                           cover_cols=cover.cover_cols, u=u, v=v, allowed_max=self._z)
+        return dataclasses.replace(sum_certificate(self, task_of), bottleneck=self._z,
+                                   cover_rows=cover.cover_rows, cover_cols=cover.cover_cols)
+
+
+def sum_certificate(self, task_of) -> Certificate:
+    """The duals proving the sum minimal over the entries <= z* (a solver's ``certify``)."""
+    u, v = self._duals
+    return Certificate(u=u, v=v, allowed_max=self._z, scale=self._scale)
+
+
+def restricted_lsap(cost: np.ndarray, z: float, graph, backend: str, info: dict,
+                    solve=None):
+    """The minimum-sum assignment of the entries <= z (CSR ``graph``), proved by its duals.
+
+    Parameters
+    ----------
+    backend : str
+        ``"lap"`` (``lap.lapmod``), ``"scipy"``, or the name of ``solve``.
+    solve : callable, optional
+        ``scaled cost -> task_of``, another backend (a MIP, an LP); scipy takes
+        over where it fails, and ``info`` says so (``_exact.checked``).
+
+    Returns
+    -------
+    task_of, (u, v), scale
+        The duals are in units of ``2**scale``.
+    """
+    indptr, cols = graph
+    values = cost[np.repeat(np.arange(len(cost)), np.diff(indptr)), cols]
+    scaled, scale = safe_scaled(cost, values)
+    if scale:
+        info["scaled_by"] = f"2**-{scale}"
+    if solve is None:
+        solve = (lambda c: lap_sparse(c, graph)) if backend == "lap" else None
+    limit = LAP_LIMIT if backend == "lap" else f"{backend} works to tolerances"
+
+    def restricted():
+        return np.where(cost <= z, scaled, np.inf)
+
+    exact = (lambda: exact_lsap(restricted())) if may_cancel(values, len(cost)) else None
+    task_of, duals = checked(backend, limit,
+                             (lambda: solve(scaled)) if solve else lambda: scipy_lsap(restricted()),
+                             lambda t: lsap_duals(scaled, indptr, cols, t),
+                             lambda: scipy_lsap(restricted()), info, exact)
+    return task_of, duals, scale

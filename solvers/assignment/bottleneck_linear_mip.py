@@ -3,10 +3,14 @@
 Stage 1 minimises z subject to ``rank(d_ij) x_ij <= z``, on the ranks of the
 distinct costs, so CP-SAT's integers lose nothing.  Stage 2 forbids the entries
 above z* and minimises the sum, hinted with stage 1's solution.  CP-SAT needs
-integer costs in stage 2: each cost is rounded to a multiple of 1/scale (the
-scale and the bound m/(2 scale) on the error of the sum are in ``info``); the
-``scip`` backend solves stage 2 as a floating-point MIP instead.  A correctness
-cross-check and a speed reference, with a time limit and the status reported.
+integer costs in stage 2: the costs are scaled by a power of two to integers
+below 2**40 / m and rounded (exact when they are integers there:
+``info["integers_exact"]``); the ``scip`` backend solves stage 2 as a
+floating-point MIP on the costs scaled near 1 instead.  Either answer is then
+proved by the LSAP duals, negative cycles cancelled, or scipy takes over where
+the backend cannot take the entries or fails (``_exact``; ``info`` says so).
+A correctness cross-check and a speed reference, with a time limit and the
+status reported.
 """
 
 from __future__ import annotations
@@ -14,10 +18,13 @@ from __future__ import annotations
 import numpy as np
 
 from blabench.errors import SolverError
+from solvers.assignment._exact import in_range, integer_costs
+from solvers.assignment._matching import csr_at_most
 from solvers.assignment.base import AssignmentSolver
+from solvers.assignment.bottleneck_linear import restricted_lsap, sum_certificate
 from solvers.registry import register
 
-_SCALE_TOP = 1e9  # the largest scaled cost: the sum stays exact to m / (2 scale)
+_CP_SAT_BITS = 40  # integer costs below 2**40 / m: sums stay far inside int64
 
 
 def _cp_sat_stage(allowed, objective, time_limit, hint=None, minimize_max=False):
@@ -71,10 +78,14 @@ def _scip_sum_stage(cost, allowed, time_limit, hint):
         solver.Add(sum(x[i, j] for j in jj[ii == i].tolist()) == 1)
     for j in range(m):
         solver.Add(sum(x[i, j] for i in ii[jj == j].tolist()) == 1)
-    solver.Minimize(sum(float(cost[i, j]) * var for (i, j), var in x.items()))
+    # SCIP takes |costs| below its infinity 1e20 and works to absolute tolerances: near 1.
+    c = in_range(np.where(allowed, cost, np.inf), 0)
+    solver.Minimize(sum(float(c[i, j]) * var for (i, j), var in x.items()))
     solver.SetTimeLimit(int(time_limit * 1000))
     solver.SetHint([x[i, int(j)] for i, j in enumerate(hint)], [1.0] * m)
-    status = solver.Solve()
+    params = pywraplp.MPSolverParameters()
+    params.SetDoubleParam(params.RELATIVE_MIP_GAP, 0.0)  # the optimum, not one within 1e-4
+    status = solver.Solve(params)
     names = {pywraplp.Solver.OPTIMAL: "OPTIMAL", pywraplp.Solver.FEASIBLE: "FEASIBLE"}
     if status not in names:
         raise SolverError(f"SCIP found no solution (status {status})")
@@ -101,17 +112,26 @@ class BottleneckLinearMip(AssignmentSolver):
         limit = float(self.params["time_limit"])
         first, status1 = _cp_sat_stage(finite, rank, limit / 2, minimize_max=True)
         z = float(cost[np.arange(len(cost)), first].max())
-        allowed = finite & (cost <= z)
         info = {"bottleneck": z, "stage1_status": status1}
-        if self.params["backend"] == "scip":
-            task_of, status2 = _scip_sum_stage(cost, allowed, limit / 2, first)
-        else:
-            top = float(np.abs(cost[allowed]).max()) or 1.0
-            scale = _SCALE_TOP / (top * len(cost))
-            scaled = np.zeros_like(cost)
-            scaled[allowed] = np.rint(cost[allowed] * scale)
-            task_of, status2 = _cp_sat_stage(allowed, scaled, limit / 2, hint=first)
-            info.update(scale=scale, sum_error_bound=len(cost) / (2 * scale))
-        info["stage2_status"] = status2
-        proven = status1 == "OPTIMAL" and status2 == "OPTIMAL"
+        statuses = []
+
+        def stage2(scaled):
+            allowed = finite & (cost <= z)
+            if self.params["backend"] == "scip":
+                task_of, status = _scip_sum_stage(scaled, allowed, limit / 2, first)
+            else:
+                ints, k, exact = integer_costs(np.where(allowed, scaled, np.inf),
+                                               _CP_SAT_BITS - len(cost).bit_length())
+                info.update(integer_unit=f"2**{k}", integers_exact=exact)
+                task_of, status = _cp_sat_stage(allowed, ints, limit / 2, hint=first)
+            statuses.append(status)
+            return task_of
+
+        task_of, self._duals, self._scale = restricted_lsap(
+            cost, z, csr_at_most(cost, z, False), self.params["backend"], info, stage2)
+        info["stage2_status"] = statuses[0] if statuses else "not run"
+        self._z = z
+        proven = status1 == "OPTIMAL" and (not statuses or statuses[0] == "OPTIMAL")
         return task_of, "optimal" if proven else "feasible", info
+
+    certify = sum_certificate

@@ -100,7 +100,7 @@ def _fewest_at_level(cost, alive, w):
     c = np.where(alive, (cost == w).astype(float), np.inf)
     task_of = linear_sum_assignment(c)[1]
     indptr, cols = csr_at_most(c, 1.0, False)
-    u, v = lsap_duals(c, indptr, cols, task_of)
+    task_of, (u, v), _ = lsap_duals(c, indptr, cols, task_of)
     alive &= ~(c - u[:, None] - v[None, :] > 0.5)  # reduced costs are integers here
     m = len(cost)
     rows = np.asarray(task_of, dtype=np.int64)
