@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import numbers
 from dataclasses import dataclass, field
 from typing import Any
@@ -11,9 +12,18 @@ import numpy.typing as npt
 
 from blabench.errors import InvalidMatrixError
 
-__all__ = ["Certificate", "Assignment", "as_cost_matrix"]
+__all__ = ["Certificate", "Assignment", "as_cost_matrix", "rounded_sum"]
 
 FloatArray = npt.NDArray[np.float64]
+
+
+def rounded_sum(values: Any) -> float:
+    """The exact sum rounded once to a float (``math.fsum``), ``±inf`` past the float range."""
+    values = [float(x) for x in np.ravel(values)]
+    try:
+        return math.fsum(values)
+    except OverflowError:  # a partial sum overflowed: sum quarters (exact), then scale back
+        return math.fsum(math.ldexp(x, -2) for x in values) * 4.0
 
 
 def _first(bad: np.ndarray) -> tuple[int, ...]:
@@ -172,8 +182,8 @@ class Assignment:
 
     @property
     def sum_cost(self) -> float:
-        """The total path length."""
-        return float(self.costs.sum())
+        """The total path length (the exact sum, rounded once)."""
+        return rounded_sum(self.costs)
 
     @property
     def sorted_costs(self) -> FloatArray:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import shapely
 
-from blabench.assignment import Assignment
+from blabench.assignment import Assignment, rounded_sum
 from blabench.instance import Instance
 from blabench.paths import PathCosts
 
@@ -96,7 +96,7 @@ def assignment_cost(cost, task_of) -> tuple[float, float, np.ndarray]:
     """The maximum, the sum and the descending cost vector of an assignment, from the matrix."""
     cost = np.asarray(cost, dtype=float)
     c = cost[np.arange(len(cost)), np.asarray(task_of, dtype=np.intp)]
-    return (float(c.max()) if len(c) else 0.0), float(c.sum()), np.sort(c)[::-1]
+    return (float(c.max()) if len(c) else 0.0), rounded_sum(c), np.sort(c)[::-1]
 
 
 def _dual_problems(cost, chosen_at, cert) -> list[str]:
