@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+import warnings
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -205,8 +206,10 @@ def _read_matrix(path: Path):
         if path.suffix.lower() == ".npy":
             return np.load(path, allow_pickle=False)
         if path.suffix.lower() == ".csv":
-            return np.loadtxt(path, delimiter=",", dtype=float, ndmin=2)
-    except ValueError as exc:
+            with warnings.catch_warnings():
+                warnings.simplefilter("error")  # "input contained no data" is an error here
+                return np.loadtxt(path, delimiter=",", dtype=float, ndmin=2)
+    except (ValueError, UserWarning) as exc:
         raise InvalidMatrixError(f"cannot read the matrix: {exc}", value=str(path),
                                  source=str(path)) from None
     raise InvalidMatrixError(f"expected a .npy or .csv file, got {path.suffix or 'no suffix'!r}",
