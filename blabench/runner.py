@@ -458,15 +458,16 @@ def _refuse_in_a_child() -> None:
     A spawned child imports the parent's main module; a script that calls
     :func:`run_suite` outside ``if __name__ == "__main__":`` would start a run in it.
     """
-    import multiprocessing
+    frame = sys._getframe(1)
+    while frame is not None:  # a spawned process imports the main script as __mp_main__
+        if frame.f_globals.get("__name__") == "__mp_main__":
+            raise RunnerError(f"a process importing your script to run cells was asked to "
+                              f"start a run: {_UNGUARDED}")
+        frame = frame.f_back
 
-    if multiprocessing.parent_process() is not None and getattr(
-            sys.modules.get("__main__"), "__name__", "") == "__mp_main__":
-        raise RunnerError(_UNGUARDED)
 
-
-_UNGUARDED = ('a script that runs a suite must do it under if __name__ == "__main__": '
-              "(the runner's child processes import the script, and would run it again)")
+_UNGUARDED = ('call it under if __name__ == "__main__": (the runner\'s processes import '
+              "your script, and would run it again)")
 
 
 def _set_up_rows(spec: InstanceSpec, cells: list[Cell], message: str) -> list[dict]:
@@ -494,7 +495,8 @@ def _run_here(suite: Suite, todo: list[Cell], folder: str, finish: Callable[[dic
             except ChildDied as exc:
                 if not exc.started:
                     raise RunnerError(f"the run's child process could not start ({exc}); "
-                                      f"its error is printed above; if {_UNGUARDED}") from None
+                                      "its error is printed above; if you run a suite from "
+                                      f"a script, {_UNGUARDED}") from None
                 message = _stopped(exc, spec, suite)
             except Exception as exc:  # noqa: BLE001 - its cells say why
                 message = _stopped(exc, spec, suite)
@@ -609,7 +611,11 @@ def _run_on_dask(suite: Suite, todo: list[Cell], folder: str, finish: Callable[[
     """Prepare the instances and run the cells on Dask workers; ``finish`` each row here."""
     from dask.distributed import Client
 
-    cluster = _local_cluster(jobs) if scheduler is None else None
+    try:
+        cluster = _local_cluster(jobs) if scheduler is None else None
+    except Exception as exc:  # noqa: BLE001 - e.g. workers that died importing the script
+        raise RunnerError(f"the local Dask cluster could not start ({type(exc).__name__}: "
+                          f"{exc}); if you run a suite from a script, {_UNGUARDED}") from None
     try:
         try:
             client = Client(cluster if cluster is not None else scheduler)

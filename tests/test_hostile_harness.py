@@ -346,14 +346,15 @@ def test_retry_failed_runs_only_the_failed_cells(tmp_path, own_registry, monkeyp
             == before.loc[["linear", "csgraph-dijkstra"], "run"]).all()
 
 
-def test_a_script_without_a_main_guard_gets_an_error_that_says_so(tmp_path):
+@pytest.mark.parametrize("jobs", [None, 1], ids=["serial", "dask"])
+def test_a_script_without_a_main_guard_gets_an_error_that_says_so(tmp_path, jobs):
     instance_file(tmp_path / "inst.json")
     suite = suite_file(tmp_path, ["inst.json"])
     script = tmp_path / "unguarded.py"
     script.write_text(textwrap.dedent(f"""
         from blabench.runner import run_suite
         from blabench.suite import load_suite
-        run_suite(load_suite({str(suite)!r}), {str(tmp_path / "out")!r})
+        run_suite(load_suite({str(suite)!r}), {str(tmp_path / "out")!r}, jobs={jobs})
         print("finished")
     """))
     done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
