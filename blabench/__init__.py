@@ -22,8 +22,15 @@ __all__ = ["SCHEMA", "Instance", "Params", "Simulation", "errors", "generate", "
 __version__ = "0.1.0"
 
 
+_MODULES = {"assignment", "benchcheck", "child", "cli", "generator", "geometry", "instance",
+            "motion", "paths", "plotting", "report", "runner", "simulation", "store", "suite",
+            "threads", "validate", "visgraph"}
+
+
 def __getattr__(name: str):
-    """Import a name of the API from its module on first use."""
+    """Import a name of the API (or a submodule, as an eager package would have) on first use."""
+    if name in _MODULES:
+        return import_module(f"blabench.{name}")
     if name not in _LAZY:
         raise AttributeError(f"module 'blabench' has no attribute {name!r}")
     value = getattr(import_module(_LAZY[name]), name)

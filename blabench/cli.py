@@ -195,25 +195,36 @@ def solve_cmd(
 
 
 def _read_matrix(path: Path):
-    """A cost matrix from .npy or .csv (``inf`` allowed in either)."""
+    """A cost matrix from .npy or .csv (``inf`` allowed in either, and only where written)."""
     import numpy as np
 
     from blabench.errors import InvalidMatrixError
 
+    suffix = path.suffix.lower()
     if not path.is_file():
         raise InvalidMatrixError("no such file", value=str(path), source=str(path))
+    if suffix not in (".npy", ".csv"):
+        raise InvalidMatrixError(f"expected a .npy or .csv file, got {suffix or 'no suffix'!r}",
+                                 value=str(path), source=str(path))
     try:
-        if path.suffix.lower() == ".npy":
+        if suffix == ".npy":
             return np.load(path, allow_pickle=False)
-        if path.suffix.lower() == ".csv":
-            with warnings.catch_warnings():
-                warnings.simplefilter("error")  # "input contained no data" is an error here
-                return np.loadtxt(path, delimiter=",", dtype=float, ndmin=2)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # "input contained no data" is an error here
+            text = np.char.strip(np.loadtxt(path, delimiter=",", dtype=str, ndmin=2))
+        cost = text.astype(float)
     except (ValueError, UserWarning) as exc:
         raise InvalidMatrixError(f"cannot read the matrix: {exc}", value=str(path),
                                  source=str(path)) from None
-    raise InvalidMatrixError(f"expected a .npy or .csv file, got {path.suffix or 'no suffix'!r}",
-                             value=str(path), source=str(path))
+    # "1e400" reads as inf, a forbidden pair: a value the user did not write
+    spelled = np.isin(np.char.lstrip(np.char.lower(text), "+-"), ("inf", "infinity"))
+    beyond = np.argwhere(np.isinf(cost) & ~spelled)
+    if beyond.size:
+        i, j = (int(k) for k in beyond[0])
+        raise InvalidMatrixError(f"{str(text[i, j])!r} is beyond the float range (write inf "
+                                 "for a forbidden pair)", field="cost", index=(i, j),
+                                 value=str(text[i, j]), source=str(path))
+    return cost
 
 
 @app.command("assign")
@@ -355,7 +366,7 @@ def run_cmd(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from blabench.report import build_report
-    from blabench.runner import cells_of, check_scheduler, run_suite
+    from blabench.runner import cells_of, check_output_folder, check_scheduler, run_suite
     from blabench.store import FolderLock, Store
     from blabench.suite import load_suite
 
@@ -372,6 +383,7 @@ def run_cmd(
     with FolderLock(out):  # a second run on the folder fails before the bar shows
         with Store(out) as store:  # so does a folder whose store is unusable
             done = store.done(spec.name)
+        check_output_folder(out)  # and one with a link out of it
         already = 0 if force else sum(k in done and not (retry_failed and done[k] != "ok")
                                       for k in keys)
         if jobs is not None and jobs > (cpus := _cpus()):  # after every check of the input

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from blabench.instance import load_instance, write_atomic
-from blabench.store import STORE_NAME, Store, instance_file, trajectory_file
+from blabench.store import STORE_NAME, Store, instance_file, subfolder, trajectory_file
 
 __all__ = ["build_report", "build_benchmark_report", "Claim"]
 
@@ -470,10 +470,9 @@ def build_report(folder: str | Path) -> tuple[Path, Path]:
                                for r in solvers.available()]
     except Exception as exc:  # noqa: BLE001 - the report must render without solvers too
         report.availability = [["?", "?", "no", f"solvers not importable: {exc}"]]
-    fig_dir = folder / "figures"
-    fig_dir.mkdir(exist_ok=True)
+    fig_dir = subfolder(folder, "figures")
     for f in report.figures:
-        (fig_dir / f"{f.name}.png").write_bytes(f.png)
+        write_atomic(fig_dir / f"{f.name}.png", lambda fh, f=f: fh.write(f.png))
     md, html = (write_atomic(folder / name, _render(name, r=report))
                 for name in ("report.md", "report.html"))
     return md, html
@@ -585,7 +584,7 @@ def build_benchmark_report(folder: str | Path, out: str | Path | None = None) ->
                   "Runs on a shared machine swing by ±50 %; compare ratios within one run.")
     out.mkdir(parents=True, exist_ok=True)
     for f in figures:  # the Markdown links them; the HTML inlines them
-        (out / f"{f.name}.png").write_bytes(f.png)
+        write_atomic(out / f"{f.name}.png", lambda fh, f=f: fh.write(f.png))
     md, html = (write_atomic(out / name, _render(name, runs=runs, figures=figures, table=table))
                 for name in ("benchmarks.md", "benchmarks.html"))
     return md, html

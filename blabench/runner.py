@@ -35,11 +35,11 @@ from typing import Any
 import numpy as np
 
 from blabench.errors import ClusterError, RunnerError, SolverUnavailableError
-from blabench.store import FolderLock, Store, instance_file, trajectory_file
+from blabench.store import FolderLock, Store, instance_file, subfolder, trajectory_file
 from blabench.suite import InstanceSpec, Suite
 
-__all__ = ["Cell", "cells_of", "check_scheduler", "prepare", "run_cell", "run_suite",
-           "environment"]
+__all__ = ["Cell", "cells_of", "check_output_folder", "check_scheduler", "prepare", "run_cell",
+           "run_suite", "environment"]
 
 _MAX_LISTED = 60  # longest cost vector / assignment kept in a row's metrics
 
@@ -253,7 +253,7 @@ def _write_atomically(target: Path, write: Callable[[Any], None]) -> None:
     """Write a file of the output folder whole or not at all (a killed run leaves no part)."""
     from blabench.instance import write_atomic
 
-    target.parent.mkdir(parents=True, exist_ok=True)
+    subfolder(target.parent.parent, target.parent.name)
     write_atomic(target, write)
 
 
@@ -371,7 +371,8 @@ def _save_trajectory(folder: Path, row: dict) -> None:
         f, poses=np.asarray(poses), task_of=np.asarray(row["metrics"]["task_of"])))
 
 
-_RETRIED = ("failed", "timeout", "unavailable")  # --retry-failed runs these cells again
+_RETRIED = ("failed", "timeout", "unavailable")
+_SUBFOLDERS = ("instances", "visgraph", "pcm", "trajectories")
 
 
 def run_suite(suite: Suite, out: str | Path, *, jobs: int | None = None,
@@ -417,6 +418,7 @@ def run_suite(suite: Suite, out: str | Path, *, jobs: int | None = None,
     out = Path(out)
     counts = {"total": 0, "skipped": 0, "ok": 0, "failed": 0, "timeout": 0, "unavailable": 0}
     with FolderLock(out), Store(out) as store:
+        check_output_folder(out)
         if force:
             store.forget(suite.name)
         names = {spec.name: spec.key for spec in suite.instances}
@@ -446,6 +448,18 @@ def run_suite(suite: Suite, out: str | Path, *, jobs: int | None = None,
             with contextlib.suppress(Exception):  # the instance's cells hold the error
                 _instance_of(spec, folder)
     return counts
+
+
+def check_output_folder(out: str | Path) -> None:
+    """Make the folders a run writes in ``out``, refusing links that would lead out of it.
+
+    Raises
+    ------
+    OutputError
+        If one of them is a symbolic link or not a folder.
+    """
+    for name in _SUBFOLDERS:
+        subfolder(out, name)
 
 
 def _name_of(key: str) -> str:

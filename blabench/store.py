@@ -34,9 +34,9 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from blabench.errors import FolderBusyError, StoreError
+from blabench.errors import FolderBusyError, OutputError, StoreError
 
-__all__ = ["FolderLock", "Store", "STORE_NAME", "instance_file", "trajectory_file"]
+__all__ = ["FolderLock", "Store", "STORE_NAME", "instance_file", "subfolder", "trajectory_file"]
 
 STORE_NAME = "results.sqlite"
 LOCK_NAME = ".blabench-run.lock"
@@ -44,6 +44,23 @@ LOCK_NAME = ".blabench-run.lock"
 
 def _tag(instance_key: str) -> str:
     return instance_key.rpartition("@")[2] or instance_key
+
+
+def subfolder(folder: str | Path, name: str) -> Path:
+    """A folder of a results folder (``figures``, ``pcm``...), made if missing.
+
+    Raises
+    ------
+    OutputError
+        If it is a symbolic link or not a folder: what is written there would land
+        outside the results folder, or nowhere.
+    """
+    path = Path(folder) / name
+    if path.is_symlink() or (path.exists() and not path.is_dir()):
+        raise OutputError("is a link or not a folder: blabench writes only inside the results "
+                          "folder; move it away", str(path))
+    path.mkdir(parents=True, exist_ok=True)
+    return path
 
 
 def instance_file(folder: str | Path, instance_key: str) -> Path:

@@ -3,6 +3,7 @@
 import json
 import os
 import re
+import shutil
 import sqlite3
 import subprocess
 import sys
@@ -231,6 +232,25 @@ def test_outputs_are_never_written_over_what_is_not_a_regular_file(tmp_path, cap
     one_error_line(capsys, "not a regular file")
 
 
+@pytest.mark.parametrize("name", ["figures", "trajectories", "pcm"])
+def test_nothing_is_written_through_a_link_out_of_the_results_folder(tmp_path, capsys, name):
+    instance_file(tmp_path / "inst.json")
+    suite = suite_file(tmp_path, ["inst.json"])
+    out = tmp_path / "out"
+    assert main(["run", "--suite", str(suite), "--out", str(out), "--no-report"]) == 0
+    capsys.readouterr()
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    if (out / name).exists():
+        shutil.rmtree(out / name)
+    (out / name).symlink_to(outside)
+    argv = ["report", str(out)] if name == "figures" else ["run", "--suite", str(suite),
+                                                           "--out", str(out), "--force"]
+    assert main(argv) == 2
+    one_error_line(capsys, "a link or not a folder")
+    assert not list(outside.iterdir())
+
+
 def test_simulate_max_steps_must_be_positive(tmp_path, capsys):
     inst = instance_file(tmp_path / "inst.json")
     assert main(["simulate", str(inst), "--max-steps", "-5"]) == 2
@@ -427,3 +447,20 @@ def test_cells_of_a_suite_count_each_instance_once(tmp_path):
     suite = load_suite(path)
     assert len(suite.instances) == 1
     assert len(cells_of(suite)) == len({c.key for c in cells_of(suite)}) == 2
+
+
+def test_a_csv_value_beyond_the_float_range_is_not_read_as_forbidden(tmp_path, capsys):
+    path = tmp_path / "c.csv"
+    path.write_text("1,1e400\n2, inf\n")
+    assert main(["assign", str(path)]) == 2
+    one_error_line(capsys, "cost[0][1]", "'1e400' is beyond the float range")
+    path.write_text("1,2\n2, +INF\n")
+    assert main(["assign", str(path), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["task_of"] == [0, 1]
+
+
+def test_submodules_load_on_first_use_as_attributes():
+    code = "import blabench; print(blabench.generator.DECIMALS, blabench.store.STORE_NAME)"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True)
+    assert done.stdout.split() == ["9", "results.sqlite"]
