@@ -456,7 +456,7 @@ def test_a_csv_value_beyond_the_float_range_is_not_read_as_forbidden(tmp_path, c
     one_error_line(capsys, "cost[0][1]", "'1e400' is beyond the float range")
     path.write_text("1,2\n2, +INF\n")
     assert main(["assign", str(path), "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["task_of"] == [0, 1]
+    assert json.loads(capsys.readouterr().out)["task_of"] == [1, 0]  # the one finite choice
 
 
 def test_submodules_load_on_first_use_as_attributes():
