@@ -225,7 +225,7 @@ def _claims(df, report: Report) -> None:
                 "The travelled paths differ only slightly from the planned optimal ones.",
                 "holds" if med <= 1.10 else "does not hold",
                 f"total travelled / total planned length per formed run: median {med:.3f}, "
-                f"worst {worst:.3f} (threshold for 'slightly': median <= 1.10)"))
+                f"worst {worst:.3f} (threshold for 'slightly': median ≤ 1.10)"))
         pairs = []
         for inst_key, grp in moment.groupby("instance"):
             by = {r["method"].split("+")[0]: r["metrics"] for _, r in grp.iterrows()}

@@ -2,7 +2,7 @@
 
 A suite file (``instances/<name>.toml``)::
 
-    name = "paper"
+    name = "paper"         # a plain name (the output folder is reports/<name>), no path
     description = "..."
     repeats = 3            # timed repeats per cell (median and spread are kept)
     warmup = 1             # untimed runs before them
@@ -23,8 +23,10 @@ A suite file (``instances/<name>.toml``)::
     simulate = ["linear", "bottleneck-linear"]   # assignments to drive, on the exact PCM
     reference_paths = "csgraph-dijkstra"         # the PCM the assignments are computed on
 
-Every method string is checked against the solver registry when the suite is
-loaded, so a typo fails before any work is done.
+Every value is type-checked, every method string looked up in the solver registry
+and every instance made once (for its content digest) when the suite is loaded, so
+a mistake fails before any work is done; an instance that is well formed but cannot
+be made (no room for its robots) stays, and its cells fail saying why.
 """
 
 from __future__ import annotations
