@@ -13,13 +13,11 @@ from typing import Any
 __all__ = [
     "BlabenchError",
     "CacheError",
-    "CacheError",
     "ClusterError",
     "FolderBusyError",
     "InvalidInstanceError",
     "InvalidMatrixError",
     "InfeasibleError",
-    "OutputError",
     "OutputError",
     "RunnerError",
     "StaleInstanceError",
@@ -117,24 +115,6 @@ class SolverUnavailableError(BlabenchError):
 class UnknownMethodError(_FieldError, ValueError):
     """A method string names no registered solver, or a parameter it does not have."""
 
-
-class CacheError(_FieldError):
-    """A cached file (a saved visibility graph) is damaged or belongs to another instance.
-
-    Nothing is wrong with the input: the cache is to be rebuilt.
-    """
-
-
-class OutputError(BlabenchError):
-    """An output file cannot be written where asked without harm.
-
-    Raised for an existing target that is not a regular file (a FIFO, a device,
-    a socket, a folder) or is a symbolic link; ``path`` names it.
-    """
-
-    def __init__(self, message: str, path: str):
-        self.path = path
-        super().__init__(f"{path}: {message}")
 
 class CacheError(_FieldError):
     """A cached file (a saved visibility graph) is damaged or belongs to another instance.
