@@ -18,7 +18,8 @@ from scipy.spatial import cKDTree
 from blabench.errors import InfeasibleError, InvalidInstanceError
 from blabench.instance import Instance, Params
 
-__all__ = ["SHAPES", "LAYOUTS", "HEADINGS", "DECIMALS", "generate"]
+__all__ = ["SHAPES", "LAYOUTS", "HEADINGS", "DECIMALS", "MAX_ROBOTS", "MAX_BAND_CELLS",
+           "max_grid_work",            "OPTION_LIMITS", "SHAPE_OPTIONS", "generate"]
 
 DECIMALS = 9
 LAYOUTS = ("around", "side")
@@ -89,11 +90,6 @@ def _random(rng: np.random.Generator, vertices: int = 60) -> np.ndarray:
     that grows with its radius), which keeps it simple but curls its lobes
     round each other; draws whose chords cross are redrawn.
     """
-    if vertices < 3:
-        raise InvalidInstanceError(
-            f"a polygon needs at least 3 vertices, got {vertices}", field="vertices",
-            value=vertices,
-        )
     t = 2 * np.pi * np.arange(vertices) / vertices
     freqs = np.arange(1, 6)
     for _ in range(1000):
@@ -124,8 +120,119 @@ SHAPES: dict[str, Callable[..., np.ndarray]] = {
 }
 """Shape name → builder ``(rng, **shape_options) -> (n, 2)`` at scale 1."""
 
-_SHAPE_OPTIONS = {"convex": {"sides"}, "star": {"vertices"}, "comb": {"teeth"},
-                  "spiral": {"turns"}, "hook": set(), "cross": {"arm"}, "random": {"vertices"}}
+
+# ----------------------------------------------------------------------------- limits
+# Every option is checked against these before any work.  The size caps are what the
+# generator builds in a few seconds on one core (measured at m = 10, seed 1, 2-core
+# machine under load): star vertices 1000 1.3 s (2000: 6.8 s, 5000: > 30 s and 3 GB,
+# its spikes make the band's buffers slow), random vertices 2000 4.4 s (3000 and more
+# find no simple polygon: an InfeasibleError in ~2 s), sides 5000 0.02 s, comb teeth
+# 1000 0.27 s (10000: 38 s), spiral turns 100 0.6 s (300: 12 s), cross arm 1000 1.4 s,
+# scale 500 ~1.5 s (300: 0.9 s, 1000: 5.2 s; the robots' grid covers the bounding box:
+# ~scale^2), band 1000 1.8 s, task_margin 100 0.01 s.  Combinations are bounded by
+# max_grid_work and MAX_BAND_CELLS.
+
+MAX_ROBOTS = 100_000
+"""Largest m: 100000 robots take ~46 s (the object grows with m, its grid ~m^2)."""
+
+GRID_WORK_BASE = 6e7
+GRID_WORK_PER_M2 = 0.2
+
+
+def max_grid_work(m: int) -> float:
+    """The most work allowed for drawing m robots: ``GRID_WORK_BASE + GRID_WORK_PER_M2 m^2``.
+
+    The work is the number of points of the jittered grid (it covers the bounding
+    box of the object and its band) times sqrt(n), n the object's vertices: each
+    point's containment test in the band costs ~5e-8 sqrt(n) s (measured: convex
+    scale 300, 1.2e7 units in 0.74 s; comb of 1000 teeth at scale 3, 1.4e7 in 1.15 s).
+    The base, ~4 s, bounds explicit options (scale, band, teeth) at small m; the
+    automatic scale grows the object with m, its grid ~m^2: at m = MAX_ROBOTS it
+    needs 1.2e9 (convex, the 46 s run), 1.9e9 (star), 0.4e9-1.2e9 (comb, spiral,
+    hook, cross), within the cap; random (60 vertices) needs 5.6e9 there and is
+    refused above m ~ 60000.
+    """
+    return GRID_WORK_BASE + GRID_WORK_PER_M2 * float(m) ** 2
+
+
+MAX_BAND_CELLS = 2e7
+"""Most grid points inside the band (kept in memory, ~16 bytes each; m needs ~m).
+
+A far band round a large object holds millions: scale 1000 with band 0.5-1000 kept
+5e7 (27 s, over 1 GB).  At m = MAX_ROBOTS the automatic scale needs under 1e6.
+"""
+
+OPTION_LIMITS: dict[str, tuple[type, float, float]] = {
+    "scale": (float, 0.01, 500.0),
+    "task_margin": (float, 0.0, 100.0),
+    "band": (float, 0.0, 1000.0),  # each distance; also DR <= near < far
+    "transport": (float, -1e6, 1e6),
+    "side": (float, -1e6, 1e6),
+}
+"""Kind and closed range of every general option (angles in radians)."""
+
+SHAPE_OPTIONS: dict[str, dict[str, tuple[type, float, float]]] = {
+    "convex": {"sides": (int, 3, 5000)},
+    "star": {"vertices": (int, 3, 1000)},
+    "comb": {"teeth": (int, 1, 1000)},
+    "spiral": {"turns": (float, 0.5, 100.0)},
+    "hook": {},
+    "cross": {"arm": (float, 0.05, 1000.0)},
+    "random": {"vertices": (int, 3, 2000)},
+}
+"""Each shape's options: kind and closed range."""
+
+
+def _check_number(name: str, value: Any, kind: type, lo: float, hi: float) -> Any:
+    """``value`` as a plain int or float in [lo, hi], or raise naming ``name``.
+
+    Bools, strings, lists and floats where an int is needed are refused; a plain
+    Python number is returned as given (so ``meta`` keeps its spelling).
+    """
+    what = "an integer" if kind is int else "a number"
+    bad = InvalidInstanceError(f"must be {what} in [{lo:g}, {hi:g}], got {_brief(value)}",
+                               field=name, value=value)
+    allowed = (int, np.integer) if kind is int else (int, float, np.integer, np.floating)
+    if isinstance(value, bool | np.bool_) or not isinstance(value, allowed):
+        raise bad
+    try:
+        number = float(value)
+    except OverflowError:  # an int beyond float range
+        raise bad from None
+    if not (math.isfinite(number) and lo <= number <= hi):
+        raise bad
+    if type(value) in (int, float):
+        return value
+    return int(value) if kind is int else number
+
+
+def _brief(value: Any) -> str:
+    """A short repr, safe for huge ints and deep nesting."""
+    from blabench.instance import brief
+
+    return brief(value)
+
+
+def _check_options(shape: str, band: Any, shape_options: dict[str, Any],
+                   **general: Any) -> tuple[tuple[float, float], dict[str, Any], dict[str, Any]]:
+    """Check every option up front; return the band, the shape options and the rest."""
+    allowed = SHAPE_OPTIONS[shape]
+    unknown = set(shape_options) - set(allowed)
+    if unknown:
+        key = sorted(unknown, key=str)[0]
+        raise InvalidInstanceError(
+            f"unknown option {key!r} for shape {shape!r} (options: "
+            f"{', '.join([*sorted(allowed), *OPTION_LIMITS, 'params']) or 'none'})",
+            field=str(key), value=shape_options[key],
+        )
+    shaped = {k: _check_number(k, v, *allowed[k]) for k, v in shape_options.items()}
+    rest = {k: v if v is None else _check_number(k, v, *OPTION_LIMITS[k])
+            for k, v in general.items()}
+    if not isinstance(band, list | tuple | np.ndarray) or len(band) != 2:
+        raise InvalidInstanceError(f"must be two distances [near, far], got {_brief(band)}",
+                                   field="band", value=band)
+    near, far = (_check_number("band", b, *OPTION_LIMITS["band"]) for b in band)
+    return (near, far), shaped, rest
 
 
 # ----------------------------------------------------------------------------- placement
@@ -164,14 +271,44 @@ def _place_tasks(poly: shapely.Polygon, m: int, params: Params, margin: float, h
     return np.c_[xy, theta]
 
 
+def _grid_spacing(params: Params) -> tuple[float, float]:
+    """The least gap between robot centres and the pitch of the grid they are drawn from."""
+    gap = 2 * params.DR + 0.1
+    return gap, 1.5 * gap
+
+
+def _check_grid(poly: shapely.Polygon, params: Params, band: tuple[float, float],
+                scale: float, m: int) -> None:
+    """Refuse a robot grid beyond :func:`max_grid_work` or :data:`MAX_BAND_CELLS`.
+
+    Estimated before anything is drawn: the grid covers the bounding box (time),
+    its points in the band are kept (memory; the band's area is at most the
+    perimeter times its width plus the ring of a disc).
+    """
+    near, far = band
+    x0, y0, x1, y1 = poly.bounds
+    pitch = _grid_spacing(params)[1]
+    points = ((x1 - x0 + 2 * far) / pitch + 1) * ((y1 - y0 + 2 * far) / pitch + 1)
+    work = points * math.sqrt(len(poly.exterior.coords) - 1)
+    cells = (poly.length * (far - near) + math.pi * (far**2 - near**2)) / pitch**2
+    for count, cap, what in ((work, max_grid_work(m), "grid work (points x sqrt(vertices))"),
+                             (cells, MAX_BAND_CELLS, "grid points in the band")):
+        if count > cap:
+            raise InvalidInstanceError(
+                f"the robots' band round an object {x1 - x0:.4g} x {y1 - y0:.4g} across "
+                f"(scale {scale:g}, band {near:g}-{far:g}, m={m}) needs {what} of "
+                f"{count:.3g}, more than the {cap:.3g} allowed: choose a smaller scale, band "
+                "or shape option", field="scale", value=scale,
+            )
+
+
 _GRID_BLOCK = 1 << 22  # grid points per block of rows (~200 MB of temporaries)
 
 
 def _place_robots(poly: shapely.Polygon, m: int, params: Params, band: tuple[float, float],
                   layout: str, side: float, rng: np.random.Generator) -> np.ndarray:
     """M robots in the band round the object, on a jittered grid so they never overlap."""
-    gap = 2 * params.DR + 0.1
-    pitch = 1.5 * gap
+    gap, pitch = _grid_spacing(params)
     jitter = (pitch - gap) / 2  # neighbours stay at least `gap` apart
     region = shapely.difference(shapely.buffer(poly, band[1]), shapely.buffer(poly, band[0]))
     shapely.prepare(region)
@@ -202,9 +339,9 @@ def _place_robots(poly: shapely.Polygon, m: int, params: Params, band: tuple[flo
 
 
 def _check_choice(name: str, value: Any, choices: tuple[str, ...]) -> None:
-    if value not in choices:
+    if not isinstance(value, str) or value not in choices:
         raise InvalidInstanceError(
-            f"must be one of {', '.join(choices)}, got {value!r}", field=name, value=value
+            f"must be one of {', '.join(choices)}, got {_brief(value)}", field=name, value=value
         )
 
 
@@ -254,8 +391,12 @@ def generate(
     task_margin : float
         Task-points lie DR + task_margin from the object, at least 2 DR +
         task_margin apart along the offset curve.
-    params : Params, optional
+    params : Params or dict, optional
         Robot parameters (the paper's by default).
+
+    Every option is checked before any work against the limits in
+    :data:`SHAPE_OPTIONS` and :data:`OPTION_LIMITS` (sizes capped at what builds
+    in a few seconds; see the comment there for the measurements).
 
     Returns
     -------
@@ -266,31 +407,35 @@ def generate(
     Raises
     ------
     InvalidInstanceError
-        On an unknown shape, layout, heading or option, or a bad count.
+        On an unknown shape, layout, heading or option; an option of the wrong
+        kind (a bool, string or list for a number, a float for an integer) or
+        outside its range (:data:`SHAPE_OPTIONS`, :data:`OPTION_LIMITS`, at
+        most :data:`MAX_ROBOTS` robots); or when the robots' grid would exceed
+        :func:`max_grid_work` or :data:`MAX_BAND_CELLS`.  The message names
+        the option, its value and the allowed range.
     InfeasibleError
         If the object (at a given ``scale``) is too small for m.
     """
-    params = params or Params()
-    if isinstance(robots, bool) or not isinstance(robots, int | np.integer) or robots < 1:
-        raise InvalidInstanceError(f"must be an integer >= 1, got {robots!r}", field="robots",
-                                   value=robots)
+    if params is None:
+        params = Params()
+    elif not isinstance(params, Params):
+        params = Params.from_dict(params)
+    robots = _check_number("robots", robots, int, 1, MAX_ROBOTS)
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-        raise InvalidInstanceError(f"must be an integer >= 0, got {seed!r}", field="seed",
+        raise InvalidInstanceError(f"must be an integer >= 0, got {_brief(seed)}", field="seed",
                                    value=seed)
     _check_choice("layout", layout, LAYOUTS)
     _check_choice("heading", heading, HEADINGS)
     _check_choice("shape", shape, tuple(SHAPES))
-    unknown = set(shape_options) - _SHAPE_OPTIONS[shape]
-    if unknown:
-        key = sorted(unknown)[0]
+    band, shape_options, checked = _check_options(
+        shape, band, shape_options, scale=scale, task_margin=task_margin, transport=transport,
+        side=side)
+    scale, task_margin, transport, side = (checked[k] for k in ("scale", "task_margin",
+                                                                "transport", "side"))
+    if not (params.DR <= band[0] < band[1]):
         raise InvalidInstanceError(
-            f"unknown option {key!r} for shape {shape!r} "
-            f"(options: {', '.join(sorted(_SHAPE_OPTIONS[shape])) or 'none'})",
-            field=key, value=shape_options[key],
-        )
-    if not (0 < band[0] < band[1]) or band[0] < params.DR:
-        raise InvalidInstanceError(
-            f"must be two distances with DR <= near < far, got {band!r}", field="band", value=band
+            f"must be two distances with DR <= near < far, got {_brief(list(band))}",
+            field="band", value=band,
         )
     m = int(robots)
     rng = np.random.default_rng(seed)
@@ -309,6 +454,7 @@ def generate(
             current = round(current * 1.25 ** max(1, math.ceil(math.log(grow, 1.25))), 6)
     else:  # pragma: no cover - 40 steps of 25 % cover any m that fits in memory
         raise InfeasibleError(f"no scale holds m={m} task-points", field="robots", value=m)
+    _check_grid(poly, params, band, current, m)
     robot_poses = _place_robots(poly, m, params, band, layout, side, rng)
     options = {"layout": layout, "heading": heading, "transport": transport, "band": list(band),
                "side": side, "scale": current, "task_margin": task_margin, **shape_options}

@@ -13,8 +13,12 @@ import hashlib
 import json
 import math
 import os
+import reprlib
+import stat
+import sys
 import tempfile
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -24,16 +28,55 @@ import numpy.typing as npt
 import shapely
 from scipy.spatial import cKDTree
 
-from blabench.errors import InvalidInstanceError
+from blabench.errors import InvalidInstanceError, OutputError
 from blabench.geometry import normalize_polygon
 
-__all__ = ["SCHEMA", "Params", "Instance", "load_instance", "save_instance"]
+__all__ = ["SCHEMA", "COORD_LIMIT", "RESOLUTION", "PARAM_LIMITS", "Params", "Instance",
+           "load_instance", "save_instance", "write_atomic", "atomic_path", "brief"]
 
 SCHEMA = "blabench.instance/1"
 _KEYS = ("schema", "name", "object", "robots", "tasks", "params", "meta")
 _REQUIRED = ("schema", "object", "robots", "tasks")
 # Discs may touch to within this fraction of DR: coordinates are stored rounded.
 _TOUCH = 1e-9
+
+COORD_LIMIT = 1e15
+"""Largest magnitude of any coordinate or heading (and of DR, SR, DS).
+
+Far below float overflow: differences and products of coordinates stay finite.
+"""
+
+RESOLUTION = 1e-6
+"""DR, SR, DS and the object's extent must be at least this times max(1, R).
+
+R is the largest |coordinate| of the instance.  Below it, float spacing and the
+geometry's tolerance (1e-9 of the scene, ``blabench.geometry.EPS_REL``) are no
+longer small against a robot, and a step SR that small would make a simulation
+run ~1e6 * R / SR steps.  The floor max(1, R) keeps lengths above 1e-6, where
+squares of lengths cannot underflow.
+"""
+
+PARAM_LIMITS: dict[str, tuple[float, float]] = {
+    "DR": (RESOLUTION, COORD_LIMIT),
+    "SR": (RESOLUTION, COORD_LIMIT),
+    "DS": (RESOLUTION, COORD_LIMIT),
+    "lambda_a": (1e-6, 100.0),
+    "delta_theta": (1e-3, math.pi),  # the safety filter tries up to pi / delta_theta headings
+}
+"""The closed range of every parameter (before the relative rule of :data:`RESOLUTION`)."""
+
+
+def brief(value: Any, limit: int = 60) -> str:
+    """A short repr of any value, safe for huge ints, long strings and deep nesting."""
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 64:
+        return f"an integer of {value.bit_length()} bits"
+    short = reprlib.Repr()
+    short.maxlevel, short.maxstring, short.maxother, short.maxlong = 3, limit, limit, 40
+    try:
+        text = short.repr(value)
+    except (ValueError, RecursionError):  # an int too long for str(), a deep custom object
+        return f"a {type(value).__name__}"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 @dataclass(frozen=True)
@@ -63,16 +106,22 @@ class Params:
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, int | float):
+            lo, hi = PARAM_LIMITS[f.name]
+            where = {"field": f"params.{f.name}", "value": value}
+            if isinstance(value, bool | np.bool_) or not isinstance(
+                    value, int | float | np.integer | np.floating):
+                raise InvalidInstanceError(f"must be a number, got {brief(value)}", **where)
+            try:
+                number = float(value)
+            except OverflowError:  # an int beyond float range
+                number = math.inf
+            if not math.isfinite(number) or number <= 0:
                 raise InvalidInstanceError(
-                    f"must be a number, got {value!r}", field=f"params.{f.name}", value=value
-                )
-            if not math.isfinite(value) or value <= 0:
+                    f"must be a finite positive number, got {brief(value)}", **where)
+            if not lo <= number <= hi:
                 raise InvalidInstanceError(
-                    f"must be a finite positive number, got {value!r}",
-                    field=f"params.{f.name}", value=value,
-                )
-            object.__setattr__(self, f.name, float(value))
+                    f"must lie in [{lo:g}, {hi:g}], got {number!r}", **where)
+            object.__setattr__(self, f.name, number)
 
     @classmethod
     def from_dict(cls, data: Any) -> Params:
@@ -85,70 +134,97 @@ class Params:
         for key in data:
             if key not in known:
                 raise InvalidInstanceError(
-                    f"unknown parameter {key!r} (known: {', '.join(sorted(known))})",
+                    f"unknown parameter {brief(key)} (known: {', '.join(sorted(known))})",
                     field="params", value=key,
                 )
         return cls(**data)
 
 
-def _pose_array(value: Any, name: str) -> npt.NDArray[np.float64]:
-    """Parse an (m, 3) array of [x, y, heading] rows, naming the bad row."""
+def _number_rows(value: Any, name: str, width: int, what: str) -> npt.NDArray[np.float64]:
+    """Parse rows of ``width`` numbers, naming the first bad row or entry.
+
+    Entries must be real numbers (no bools, strings or nested lists), finite and
+    at most :data:`COORD_LIMIT` in magnitude.
+    """
     if isinstance(value, np.ndarray):
+        if value.dtype.kind not in "iuf":
+            raise InvalidInstanceError(f"must hold real numbers, got dtype {value.dtype}",
+                                       field=name, value=str(value.dtype))
         arr = value.astype(float, copy=True)
     else:
         if not isinstance(value, list | tuple):
             raise InvalidInstanceError(
-                f"must be a list of [x, y, heading], got {type(value).__name__}",
-                field=name, value=value,
+                f"must be a list of {what}, got {type(value).__name__}", field=name, value=value
             )
         for i, row in enumerate(value):
-            if not isinstance(row, list | tuple | np.ndarray) or len(row) != 3:
+            if not isinstance(row, list | tuple | np.ndarray) or len(row) != width:
                 raise InvalidInstanceError(
-                    f"must be [x, y, heading], got {row!r}", field=name, index=i, value=row
+                    f"must be {what}, got {brief(row)}", field=name, index=i, value=row
                 )
             for k, x in enumerate(row):
-                if isinstance(x, bool) or not isinstance(x, int | float | np.number):
+                if isinstance(x, bool | np.bool_) or not isinstance(
+                        x, int | float | np.integer | np.floating):
                     raise InvalidInstanceError(
-                        f"must be a number, got {x!r}", field=name, index=(i, k), value=x
+                        f"must be a number, got {brief(x)}", field=name, index=(i, k), value=x
                     )
-        arr = np.array(value, dtype=float).reshape(len(value), 3)
-    if arr.ndim != 2 or arr.shape[1] != 3:
+                if isinstance(x, int) and abs(x) > COORD_LIMIT:  # maybe beyond float range
+                    raise InvalidInstanceError(
+                        f"must be at most {COORD_LIMIT:g} in magnitude, got {brief(x)}",
+                        field=name, index=(i, k), value=x)
+        arr = np.array(value, dtype=float).reshape(len(value), width)
+    if arr.ndim != 2 or arr.shape[1] != width:
         raise InvalidInstanceError(
-            f"must have shape (m, 3), got {arr.shape}", field=name, value=arr.shape
+            f"must have shape (m, {width}), got {arr.shape}", field=name, value=arr.shape
         )
-    if len(arr) == 0:
-        raise InvalidInstanceError("needs at least one entry (m >= 1)", field=name, value=0)
     bad = np.argwhere(~np.isfinite(arr))
     if bad.size:
         i, k = (int(x) for x in bad[0])
         raise InvalidInstanceError(
             f"non-finite number {arr[i, k]!r}", field=name, index=(i, k), value=float(arr[i, k])
         )
+    big = np.argwhere(np.abs(arr) > COORD_LIMIT)
+    if big.size:
+        i, k = (int(x) for x in big[0])
+        raise InvalidInstanceError(
+            f"must be at most {COORD_LIMIT:g} in magnitude, got {arr[i, k]!r}", field=name,
+            index=(i, k), value=float(arr[i, k]))
+    return arr
+
+
+def _pose_array(value: Any, name: str) -> npt.NDArray[np.float64]:
+    """Parse an (m, 3) array of [x, y, heading] rows, naming the bad row."""
+    arr = _number_rows(value, name, 3, "[x, y, heading]")
+    if len(arr) == 0:
+        raise InvalidInstanceError("needs at least one entry (m >= 1)", field=name, value=0)
     return arr
 
 
 def _polygon_array(value: Any) -> npt.NDArray[np.float64]:
-    if not isinstance(value, list | tuple | np.ndarray):
-        raise InvalidInstanceError(
-            f"must be a list of [x, y] vertices, got {type(value).__name__}",
-            field="object", value=value,
-        )
-    if not isinstance(value, np.ndarray):
-        for i, row in enumerate(value):
-            if not isinstance(row, list | tuple) or len(row) != 2:
-                raise InvalidInstanceError(
-                    f"must be [x, y], got {row!r}", field="object", index=i, value=row
-                )
-            for k, x in enumerate(row):
-                if isinstance(x, bool) or not isinstance(x, int | float):
-                    raise InvalidInstanceError(
-                        f"must be a number, got {x!r}", field="object", index=(i, k), value=x
-                    )
-    if len(value) == 0:
+    if isinstance(value, np.ndarray) and value.ndim != 2:
+        return normalize_polygon(value, field="object")  # names the shape
+    arr = _number_rows(value, "object", 2, "[x, y]")
+    if len(arr) == 0:
         raise InvalidInstanceError(
             "a polygon needs at least 3 distinct vertices, got 0", field="object", value=0
         )
-    return normalize_polygon(value, field="object")
+    return normalize_polygon(arr, field="object")
+
+
+def _check_resolution(poly: np.ndarray, robots: np.ndarray, tasks: np.ndarray,
+                      params: Params) -> None:
+    """The :data:`RESOLUTION` rule: lengths not lost in the float spacing of the coordinates."""
+    reach = max(1.0, float(np.abs(poly).max()), float(np.abs(robots[:, :2]).max()),
+                float(np.abs(tasks[:, :2]).max()))
+    floor = RESOLUTION * reach
+    extent = float(np.ptp(poly, axis=0).max())
+    lengths = {f"params.{k}": getattr(params, k) for k in ("DR", "SR", "DS")}
+    for name, value in {**lengths, "object": extent}.items():
+        if value < floor:
+            what = "its extent " if name == "object" else ""
+            raise InvalidInstanceError(
+                f"{what}{value:g} is below {RESOLUTION:g} x the largest coordinate "
+                f"{reach:g}: too small to resolve at that distance from the origin (scale "
+                "or translate the instance)", field=name, value=value)
 
 
 def _check_clear_of_object(poses: np.ndarray, polygon: shapely.Polygon, dr: float, name: str):
@@ -236,7 +312,13 @@ class Instance:
                 f"must be an object, got {type(self.meta).__name__}", field="meta",
                 value=self.meta,
             )
-        set_(self, "meta", json.loads(json.dumps(dict(self.meta))))  # a JSON-clean copy
+        try:  # a JSON-clean copy
+            set_(self, "meta", json.loads(json.dumps(dict(self.meta))))
+        except (TypeError, ValueError, RecursionError) as exc:
+            raise InvalidInstanceError(
+                f"must be plain JSON (numbers, strings, lists, objects, nested at most "
+                f"~{sys.getrecursionlimit() // 2} deep): {type(exc).__name__}: {brief(str(exc))}",
+                field="meta", value=type(self.meta).__name__) from None
         poly = _polygon_array(self.object)
         robots = _pose_array(self.robots, "robots")
         tasks = _pose_array(self.tasks, "tasks")
@@ -245,6 +327,7 @@ class Instance:
                 f"{len(robots)} robots but {len(tasks)} task-points: the counts must match",
                 field="tasks", value=len(tasks),
             )
+        _check_resolution(poly, robots, tasks, self.params)
         dr = self.params.DR
         shape = shapely.Polygon(poly)
         shapely.prepare(shape)
@@ -317,16 +400,16 @@ class Instance:
         for key in data:
             if key not in _KEYS:
                 raise InvalidInstanceError(
-                    f"unknown key {key!r} (allowed: {', '.join(_KEYS)})", field=str(key),
-                    value=key,
+                    f"unknown key {brief(key)} (allowed: {', '.join(_KEYS)})",
+                    field=key if isinstance(key, str) else brief(key), value=key,
                 )
         for key in _REQUIRED:
             if key not in data:
                 raise InvalidInstanceError("missing required key", field=key)
-        if data["schema"] != SCHEMA:
+        if not isinstance(data["schema"], str) or data["schema"] != SCHEMA:
             raise InvalidInstanceError(
-                f"unsupported schema {data['schema']!r}, expected {SCHEMA!r}", field="schema",
-                value=data["schema"],
+                f"unsupported schema {brief(data['schema'])}, expected {SCHEMA!r}",
+                field="schema", value=data["schema"],
             )
         return cls(
             object=data["object"],
@@ -344,28 +427,36 @@ def load_instance(path: str | os.PathLike[str]) -> Instance:
     Raises
     ------
     InvalidInstanceError
-        If the file cannot be read, is not JSON, or holds an invalid instance;
-        the message starts with the file name.
+        If the file is not a regular file, cannot be read, is not UTF-8 JSON
+        (nested too deep, a number too long), or holds an invalid instance; the
+        message starts with the file name.
     """
     path = Path(path)
+
+    def fail(message: str) -> InvalidInstanceError:
+        return InvalidInstanceError(message, value=str(path), source=str(path))
+
     try:
+        if path.exists() and not path.is_file():  # a FIFO or a device would block or not end
+            raise fail("cannot read: not a regular file (a folder, FIFO or device)")
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
-        raise InvalidInstanceError(
-            f"cannot read: {exc.__class__.__name__}: {exc}", value=str(path), source=str(path)
-        ) from None
+        raise fail(f"cannot read: {exc.__class__.__name__}: {exc}") from None
     try:
         # NaN and Infinity parse, so that validation can name their field and index.
         data = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise InvalidInstanceError(
-            f"not valid JSON: {exc.msg} (line {exc.lineno}, column {exc.colno})",
-            value=str(path), source=str(path),
-        ) from None
+        raise fail(f"not valid JSON: {exc.msg} (line {exc.lineno}, column {exc.colno})") from None
+    except RecursionError:
+        raise fail("not usable JSON: nested too deep") from None
+    except ValueError as exc:  # e.g. an integer of more than 4300 digits
+        raise fail(f"not usable JSON: {exc}") from None
     try:
         return Instance.from_dict(data)
     except InvalidInstanceError as exc:
         raise exc.with_source(str(path)) from None
+    except RecursionError:  # pragma: no cover - every nested value is checked before use
+        raise fail("not usable JSON: nested too deep") from None
 
 
 def save_instance(instance: Instance, path: str | os.PathLike[str]) -> Path:
@@ -373,23 +464,88 @@ def save_instance(instance: Instance, path: str | os.PathLike[str]) -> Path:
     return write_atomic(path, instance.to_json())
 
 
-def write_atomic(path: str | os.PathLike[str], content: str | Callable[[BinaryIO], Any]) -> Path:
-    """Write ``path`` through a temporary file, so no partial file is ever left.
+def _umask() -> int:
+    """The process's umask, read without changing it where the system tells it."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    mask = os.umask(0o022)  # elsewhere: set and restore (not thread-safe, but brief)
+    os.umask(mask)
+    return mask
 
-    ``content`` is text, or a function that writes the binary file it is given
-    (``lambda f: np.save(f, a)``).
+
+def _check_target(path: Path) -> os.stat_result | None:
+    """The status of an existing output target, or None; refuse all but a regular file."""
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        raise OutputError(f"cannot write: {exc.strerror}", str(path)) from None
+    if stat.S_ISLNK(st.st_mode):
+        raise OutputError("is a symbolic link: refusing to replace it (write to its target "
+                          "or remove it first)", str(path))
+    if not stat.S_ISREG(st.st_mode):
+        kind = {stat.S_IFIFO: "a FIFO", stat.S_IFCHR: "a character device",
+                stat.S_IFBLK: "a block device", stat.S_IFSOCK: "a socket",
+                stat.S_IFDIR: "a folder"}.get(stat.S_IFMT(st.st_mode), "not a regular file")
+        raise OutputError(f"is {kind}, not a regular file: refusing to replace it", str(path))
+    return st
+
+
+@contextmanager
+def atomic_path(path: str | os.PathLike[str], suffix: str = "") -> Iterator[Path]:
+    """A unique temporary file next to ``path``, renamed onto it when the block ends.
+
+    If the block raises (KeyboardInterrupt included) the temporary file is removed
+    and ``path`` is untouched.  An existing ``path`` must be a regular file, not a
+    symbolic link, FIFO, device, socket or folder
+    (:class:`~blabench.errors.OutputError`): replacing those with a regular file
+    would do harm (``-o /dev/full`` as root).  A new file gets the mode the umask
+    gives (0644 under umask 022); a replaced file keeps its mode.
+
+    Parameters
+    ----------
+    path : path-like
+    suffix : str
+        The temporary file's suffix, for writers that choose a format by it.
     """
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent or ".")
+    existing = _check_target(path)
+    mode = (stat.S_IMODE(existing.st_mode) if existing is not None
+            else 0o666 & ~_umask())
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent or ".")
     try:
-        if isinstance(content, str):
-            with os.fdopen(fd, "w", encoding="utf-8") as fh:
-                fh.write(content)
-        else:
-            with os.fdopen(fd, "wb") as fh:
-                content(fh)
+        os.fchmod(fd, mode)  # mkstemp makes it 0600
+        os.close(fd)
+        yield Path(tmp)
+        _check_target(path)  # it may have been made a link or FIFO meanwhile
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def write_atomic(path: str | os.PathLike[str], content: str | Callable[[BinaryIO], Any]) -> Path:
+    """Write ``path`` through a temporary file, so no partial file is ever left.
+
+    ``content`` is text, or a function that writes the binary file it is given
+    (``lambda f: np.save(f, a)``).  The target rules of :func:`atomic_path` apply.
+
+    Raises
+    ------
+    OutputError
+        If ``path`` exists and is not a regular file, or is a symbolic link.
+    """
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        if isinstance(content, str):
+            tmp.write_text(content, encoding="utf-8")
+        else:
+            with open(tmp, "wb") as fh:
+                content(fh)
     return path

@@ -72,6 +72,9 @@ class PathCosts:
         Seconds of the method's own untimed set-up (e.g. building its graph).
     search_s : float
         Seconds of the search itself: what the paper's efficiency claim is about.
+    digest : str
+        The :attr:`~blabench.Instance.digest` of the instance they were computed
+        for ("" when made by hand); the simulator refuses them for any other.
     """
 
     lengths: FloatArray
@@ -81,6 +84,7 @@ class PathCosts:
     search_s: float = 0.0
     tree: PathTree | None = None
     polylines: tuple[tuple[FloatArray, ...], ...] | None = field(default=None, repr=False)
+    digest: str = ""
 
     def __post_init__(self) -> None:
         lengths = np.asarray(self.lengths, dtype=float)

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from blabench.instance import Instance
+from blabench.instance import Instance, atomic_path
 
 __all__ = ["draw_instance", "save_instance_plot", "draw_simulation", "save_simulation_plot",
            "save_simulation_gif"]
@@ -23,9 +23,8 @@ def _save_png(fig, path: Path, dpi: int) -> Path:
     import matplotlib.pyplot as plt
 
     try:
-        tmp = path.with_name(f".{path.name}.tmp.png")
-        fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
-        os.replace(tmp, path)
+        with atomic_path(path, suffix=".png") as tmp:
+            fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
     finally:
         plt.close(fig)
     return path
@@ -173,9 +172,9 @@ def save_simulation_gif(instance: Instance, sim, path: str | os.PathLike[str],
             return (discs,)
 
         anim = FuncAnimation(fig, show, frames=frames, blit=False)
-        tmp = path.with_name(f".{path.name}.tmp.gif")
-        anim.save(tmp, writer=PillowWriter(fps=fps))
-        os.replace(tmp, path)
+        # A unique temporary file, removed on any exception (Ctrl-C included).
+        with atomic_path(path, suffix=".gif") as tmp:
+            anim.save(tmp, writer=PillowWriter(fps=fps))
     finally:
         plt.close(fig)
     return path

@@ -29,7 +29,7 @@ from scipy.spatial import cKDTree
 
 from blabench.assignment import Assignment
 from blabench.errors import InvalidInstanceError
-from blabench.instance import Instance
+from blabench.instance import Instance, brief
 from blabench.motion import ARRIVE, SHORT, WAIT, advance_waypoints, nearest_boundary, safety_filter
 from blabench.paths import PathCosts
 
@@ -136,7 +136,13 @@ class Simulation:
 
 
 def check_inputs(instance: Instance, assignment: Assignment, costs: PathCosts) -> np.ndarray:
-    """Check that an assignment and path costs belong to an instance; return ``task_of``."""
+    """Check that an assignment and path costs belong to an instance; return ``task_of``.
+
+    The path costs must carry the instance's digest (or none, when made by hand:
+    then their paths must join its robots to its task-points), and the
+    assignment's costs must be those path costs' entries of its pairs (so it was
+    computed on them).
+    """
     m = instance.m
     task_of = np.asarray(assignment.task_of)
     if task_of.shape != (m,):
@@ -146,9 +152,23 @@ def check_inputs(instance: Instance, assignment: Assignment, costs: PathCosts) -
     if sorted(task_of.tolist()) != list(range(m)):
         raise InvalidInstanceError("task_of is not a permutation of the task-points",
                                    field="assignment", value=task_of.tolist()[:10])
+    task_of = task_of.astype(np.intp)
     if costs.m != m:
         raise InvalidInstanceError(f"are {costs.m}x{costs.m} for an instance of {m} robots",
                                    field="path_costs", value=costs.m)
+    if costs.digest and costs.digest != instance.digest:
+        raise InvalidInstanceError(
+            f"were computed for another instance (digest {costs.digest[:12]}..., this one's is "
+            f"{instance.digest[:12]}...)", field="path_costs", value=costs.digest)
+    chosen = costs.lengths[np.arange(m), task_of]
+    given = np.asarray(assignment.costs, dtype=float)
+    if given.shape != (m,) or not np.array_equal(given, chosen):
+        i = 0 if given.shape != (m,) else int(np.flatnonzero(given != chosen)[0])
+        raise InvalidInstanceError(
+            "was not computed on these path costs: robot "
+            f"{i}'s cost {brief(given.tolist()[i] if given.shape == (m,) else given.shape)} is "
+            f"not path_costs.lengths[{i}, {int(task_of[i])}] = {chosen[i]!r}",
+            field="assignment", index=i, value=given.tolist()[:10])
     for i in range(m):
         p = costs.path(i, int(task_of[i]))
         if not (np.array_equal(p[0], instance.robots[i, :2])
@@ -156,7 +176,7 @@ def check_inputs(instance: Instance, assignment: Assignment, costs: PathCosts) -
             raise InvalidInstanceError(
                 "path_costs were computed for another instance: the path of robot "
                 f"{i} does not join it to its task-point", field="path_costs", index=i)
-    return task_of.astype(np.intp)
+    return task_of
 
 
 def route_waypoints(instance: Instance, costs: PathCosts, task_of: np.ndarray, margin: float):
@@ -275,14 +295,26 @@ def simulate(instance: Instance, assignment: Assignment, path_costs: PathCosts, 
     Raises
     ------
     InvalidInstanceError
-        If the assignment has the wrong length or is not a permutation, or the
-        path costs belong to another instance; or on an unknown option.
+        If the assignment has the wrong length, is not a permutation or was not
+        computed on ``path_costs``, or the path costs belong to another
+        instance; on an unknown option, an option outside [0, 1e6] (``max_turn``
+        [0, pi]), or a ``max_steps`` that is not an integer >= 1.
     """
     unknown = set(options) - set(DEFAULTS)
     if unknown:
         key = sorted(unknown)[0]
         raise InvalidInstanceError(f"unknown simulator option {key!r} (options: "
                                    f"{', '.join(DEFAULTS)})", field=key, value=options[key])
+    for key, value in options.items():
+        hi = math.pi if key == "max_turn" else 1e6
+        if (isinstance(value, bool) or not isinstance(value, int | float)
+                or not 0 <= value <= hi):
+            raise InvalidInstanceError(f"must be a number in [0, {hi:g}], got {brief(value)}",
+                                       field=key, value=value)
+    if max_steps is not None and (isinstance(max_steps, bool) or not isinstance(
+            max_steps, int | np.integer) or max_steps < 1):
+        raise InvalidInstanceError(f"must be an integer >= 1, got {brief(max_steps)}",
+                                   field="max_steps", value=max_steps)
     opt = {**DEFAULTS, **options}
     start = time.perf_counter()
     task_of = check_inputs(instance, assignment, path_costs)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import time
+import zipfile
 from dataclasses import dataclass
 from typing import BinaryIO
 
@@ -18,11 +19,11 @@ import numpy as np
 import numpy.typing as npt
 from scipy.spatial.distance import cdist
 
-from blabench.errors import InvalidInstanceError
+from blabench.errors import CacheError, InvalidInstanceError
 from blabench.geometry import point_point_visibility, point_vertex_visibility, vertex_visibility
 from blabench.instance import Instance
 
-__all__ = ["VisibilityGraph", "visibility_graph", "save_graph", "load_graph"]
+__all__ = ["VisibilityGraph", "visibility_graph", "save_graph", "load_graph", "check_graph"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -50,6 +51,9 @@ class VisibilityGraph:
         Robot–task lengths of the direct segments.
     build_s : float
         Seconds taken to build it.
+    digest : str
+        The :attr:`~blabench.Instance.digest` of the instance it was built for
+        (the path solvers refuse it for any other).
     """
 
     vertices: FloatArray
@@ -60,6 +64,7 @@ class VisibilityGraph:
     tv: FloatArray
     rt: FloatArray
     build_s: float
+    digest: str = ""
 
     @property
     def n(self) -> int:
@@ -87,7 +92,8 @@ def visibility_graph(instance: Instance) -> VisibilityGraph:
     rv = _lengths(r, v, point_vertex_visibility(r, v))
     tv = _lengths(t, v, point_vertex_visibility(t, v))
     rt = _lengths(r, t, point_point_visibility(r, t, v))
-    return VisibilityGraph(v, r, t, vv, rv, tv, rt, time.perf_counter() - start)
+    return VisibilityGraph(v, r, t, vv, rv, tv, rt, time.perf_counter() - start,
+                           digest=instance.digest)
 
 
 _MATRICES = ("vv", "rv", "tv", "rt")
@@ -96,10 +102,11 @@ _MATRICES = ("vv", "rv", "tv", "rt")
 def save_graph(graph: VisibilityGraph, path: str | os.PathLike | BinaryIO) -> None:
     """Save a visibility graph as its visibility bits (``.npz``); see :func:`load_graph`.
 
-    Only which pairs see each other is stored (one bit a pair: 0.5 MB at m = 2000);
-    the lengths are the coordinates' distances, recomputed on loading.
+    Only which pairs see each other is stored (one bit a pair: 0.5 MB at m = 2000),
+    with the digest of its instance; the lengths are the coordinates' distances,
+    recomputed on loading.
     """
-    np.savez(path, build_s=graph.build_s, **{
+    np.savez(path, build_s=graph.build_s, digest=np.str_(graph.digest), **{
         k: np.packbits(np.isfinite(getattr(graph, k)), axis=1) for k in _MATRICES})
 
 
@@ -111,19 +118,46 @@ def load_graph(path: str | os.PathLike | BinaryIO, instance: Instance) -> Visibi
 
     Raises
     ------
-    InvalidInstanceError
-        If the saved graph's shape is not the instance's (another instance's file).
+    CacheError
+        If the file is damaged (truncated, not an NPZ, missing arrays) or was saved
+        for another instance (its digest or its shapes differ); the caller can
+        rebuild the graph.
     """
     v, r, t = instance.object, instance.robots[:, :2], instance.tasks[:, :2]
     points = {"vv": (v, v), "rv": (r, v), "tv": (t, v), "rt": (r, t)}
-    with np.load(path) as saved:
-        bits, build_s = {k: saved[k] for k in _MATRICES}, float(saved["build_s"])
+    source = path if isinstance(path, str | os.PathLike) else getattr(path, "name", None)
+    where = {"source": None if source is None else str(source)}
+    try:
+        with np.load(path, allow_pickle=False) as saved:
+            bits = {k: np.asarray(saved[k]) for k in _MATRICES}
+            build_s, digest = float(saved["build_s"]), str(saved["digest"])
+    # A truncated or foreign file fails in zipfile, numpy's header parser or a lookup.
+    except (OSError, EOFError, ValueError, KeyError, TypeError, zipfile.BadZipFile) as exc:
+        raise CacheError(f"not a saved visibility graph ({type(exc).__name__}: {exc})",
+                         field="graph", value=str(source), **where) from None
+    if digest != instance.digest:
+        raise CacheError(f"saved for another instance (digest {digest[:12]}..., this one's "
+                         f"is {instance.digest[:12]}...)", field="digest", value=digest, **where)
     lengths = {}
     for k, (a, b) in points.items():
-        if bits[k].shape != (len(a), (len(b) + 7) // 8):
-            raise InvalidInstanceError(
+        if bits[k].dtype != np.uint8 or bits[k].shape != (len(a), (len(b) + 7) // 8):
+            raise CacheError(
                 f"shape {bits[k].shape} is not that of {len(a)} x {len(b)} visibility bits",
-                field=k, value=bits[k].shape, source=str(path))
+                field=k, value=bits[k].shape, **where)
         visible = np.unpackbits(bits[k], axis=1, count=len(b)).astype(bool)
         lengths[k] = _lengths(a, b, visible)
-    return VisibilityGraph(v, r, t, **lengths, build_s=build_s)
+    return VisibilityGraph(v, r, t, **lengths, build_s=build_s, digest=instance.digest)
+
+
+def check_graph(graph: VisibilityGraph, instance: Instance) -> None:
+    """Refuse a visibility graph that was not built for ``instance``.
+
+    Raises
+    ------
+    InvalidInstanceError
+        Naming both digests (a graph made by hand, without one, is refused too).
+    """
+    if graph.digest != instance.digest:
+        raise InvalidInstanceError(
+            f"was built for another instance (digest {graph.digest[:12] or 'none'}..., this "
+            f"one's is {instance.digest[:12]}...)", field="graph", value=graph.digest)

@@ -11,7 +11,7 @@ from scipy.sparse.csgraph import dijkstra
 
 import blabench
 import solvers
-from blabench.errors import InvalidInstanceError
+from blabench.errors import CacheError, InvalidInstanceError
 from blabench.generator import LAYOUTS, SHAPES
 from blabench.validate import path_problems
 from blabench.visgraph import load_graph, save_graph, visibility_graph
@@ -190,9 +190,52 @@ def test_a_saved_graph_of_another_instance_is_refused(tmp_path):
     path = tmp_path / "hook.npz"
     save_graph(visibility_graph(blabench.generate("hook", robots=5, seed=1)), path)
     comb = blabench.generate("comb", robots=6, seed=1)
-    with pytest.raises(InvalidInstanceError, match=f"hook.npz: vv: shape .* is not that of "
-                                                   f"{comb.n_vertices} x {comb.n_vertices}"):
+    with pytest.raises(CacheError, match=r"hook.npz: digest: saved for another instance"):
         load_graph(path, comb)
+    # the same m and shape: only the digest tells them apart
+    other = blabench.generate("hook", robots=5, seed=2)
+    with pytest.raises(CacheError, match=r"digest: saved for another instance"):
+        load_graph(path, other)
+
+
+def test_a_saved_graph_of_the_wrong_shape_is_refused(tmp_path):
+    inst = blabench.generate("hook", robots=5, seed=1)
+    g = visibility_graph(inst)
+    path = tmp_path / "g.npz"
+    np.savez(path, build_s=0.0, digest=np.str_(inst.digest), vv=np.zeros((2, 1), np.uint8),
+             **{k: np.packbits(np.isfinite(getattr(g, k)), axis=1) for k in ("rv", "tv", "rt")})
+    with pytest.raises(CacheError, match=r"vv: shape \(2, 1\) is not that of"):
+        load_graph(path, inst)
+
+
+@pytest.mark.parametrize("damage", ["truncated", "garbage", "empty", "no digest", "pickle"])
+def test_a_damaged_graph_file_is_a_cache_error(tmp_path, damage):
+    inst = blabench.generate("hook", robots=5, seed=1)
+    path = tmp_path / "g.npz"
+    save_graph(visibility_graph(inst), path)
+    data = path.read_bytes()
+    if damage == "truncated":
+        path.write_bytes(data[: len(data) // 2])
+    elif damage == "garbage":
+        path.write_bytes(b"PK\x03\x04" + bytes(range(256)) * 4)
+    elif damage == "empty":
+        path.write_bytes(b"")
+    elif damage == "no digest":  # saved by an older blabench
+        np.savez(path, build_s=0.0, vv=np.zeros((1, 1), np.uint8))
+    else:
+        np.savez(path, build_s=0.0, digest=np.array([{"x": 1}], dtype=object))
+    with pytest.raises(CacheError, match=r"g.npz: graph: not a saved visibility graph"):
+        load_graph(path, inst)
+
+
+@pytest.mark.parametrize("method", [REFERENCE, "two-direction", "visibility-dijkstra"])
+def test_a_graph_of_another_instance_is_refused_by_the_path_solvers(method):
+    a = blabench.generate("comb", robots=6, seed=1)
+    b = blabench.generate("comb", robots=6, seed=2)  # the same m: shapes agree
+    with pytest.raises(InvalidInstanceError, match=r"graph: was built for another instance"):
+        solvers.path_costs(a, method, graph=visibility_graph(b))
+    pc = solvers.path_costs(a, method, graph=visibility_graph(a))
+    assert pc.digest == a.digest
 
 
 # ------------------------------------------------------------------ variants and peers

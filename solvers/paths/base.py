@@ -10,7 +10,7 @@ import numpy as np
 from blabench.errors import SolverError, SolverUnavailableError
 from blabench.instance import Instance
 from blabench.paths import PathCosts, PathTree
-from blabench.visgraph import VisibilityGraph, visibility_graph
+from blabench.visgraph import VisibilityGraph, check_graph, visibility_graph
 from solvers.base import Solver
 
 __all__ = ["PathSolver", "PerPairPeer", "frame"]
@@ -40,7 +40,8 @@ class PathSolver(Solver):
         instance : Instance
         graph : VisibilityGraph, optional
             A visibility graph of this instance to reuse (its build time is still
-            reported as ``visibility_s``).
+            reported as ``visibility_s``); one of another instance is refused
+            with an :class:`~blabench.errors.InvalidInstanceError`.
         """
         reason = self.skip(instance)
         if reason:
@@ -48,6 +49,8 @@ class PathSolver(Solver):
                                          f"{reason}")
         if self.uses_visibility_graph and graph is None:
             graph = visibility_graph(instance)
+        elif graph is not None:
+            check_graph(graph, instance)
         t0 = time.perf_counter()
         self.prepare(instance, graph if self.uses_visibility_graph else None)
         t1 = time.perf_counter()
@@ -66,6 +69,7 @@ class PathSolver(Solver):
             search_s=t2 - t1,
             tree=tree,
             polylines=None if tree is not None else paths,
+            digest=instance.digest,
         )
 
 
