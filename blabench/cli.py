@@ -108,6 +108,9 @@ def generate_cmd(
     if output is not None:
         _output_path(output)
     options = dict(_parse_option(o) for o in option or [])
+    taken = sorted(options.keys() & {"shape", "robots", "seed", "layout", "heading"})
+    if taken:
+        raise UsageFailure(f"--option {taken[0]}=...: give it as --{taken[0]}")
     if "band" in options and isinstance(options["band"], list):
         options["band"] = tuple(options["band"])
     try:

@@ -25,6 +25,7 @@ import platform
 import sys
 import time
 import traceback
+import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -34,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from blabench.errors import ClusterError, RunnerError, SolverUnavailableError
+from blabench.errors import BlabenchError, ClusterError, RunnerError, SolverUnavailableError
 from blabench.store import FolderLock, Store, instance_file, subfolder, trajectory_file
 from blabench.suite import InstanceSpec, Suite
 
@@ -127,6 +128,11 @@ def _pcm_file(folder: str | Path, spec: InstanceSpec, reference: str) -> Path:
     return Path(folder) / "pcm" / f"{spec.tag}__{reference}.npz"
 
 
+# What reading a damaged, truncated or foreign file raises (numpy's and zipfile's own among
+# them); any other error is a bug, and fails the cell.
+_UNREADABLE = (BlabenchError, OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile)
+
+
 def _cached(target: Path | None, read: Callable[[Path], Any], make: Callable[[], Any],
             write: Callable[[Any, Any], None]) -> Any:
     """What ``target`` holds if it reads back whole and right, else made (and saved there).
@@ -136,10 +142,8 @@ def _cached(target: Path | None, read: Callable[[Path], Any], make: Callable[[],
     trusted and never a reason for a cell to fail.
     """
     if target is not None and target.is_file():
-        try:
+        with contextlib.suppress(*_UNREADABLE):  # damaged or stale: made again below
             return read(target)
-        except Exception:  # noqa: BLE001, S110 - damaged or stale: made again below
-            pass
     value = make()
     if target is not None:
         _write_atomically(target, lambda f: write(value, f))
@@ -199,7 +203,7 @@ def _reference_pcm(folder: str | Path, spec: InstanceSpec, inst, reference: str,
     import solvers
 
     def read(path):
-        with np.load(path) as saved:  # an .npz: its members' CRC-32 catch a damaged file
+        with np.load(path, allow_pickle=False) as saved:  # (an .npz: CRC-32 per member)
             pcm = saved["pcm"]
             if str(saved["instance"]) != inst.digest or pcm.shape != (inst.m, inst.m):
                 raise ValueError(f"{path} is not the PCM of instance {spec.key}")

@@ -464,3 +464,8 @@ def test_submodules_load_on_first_use_as_attributes():
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           check=True)
     assert done.stdout.split() == ["9", "results.sqlite"]
+
+
+def test_generate_options_that_are_arguments_say_which_flag(capsys):
+    assert main(["generate", "--shape", "hook", "--robots", "3", "--option", "robots=5"]) == 2
+    one_error_line(capsys, "give it as --robots")
