@@ -22,9 +22,11 @@ from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
+import blabench
 import solvers
 from blabench.errors import BlabenchError, InfeasibleError, InvalidMatrixError
 from blabench.validate import check_certificate
+from solvers.assignment._exact import exact_lsap
 
 METHODS = ["linear", "linear[backend=lap]", "linear[backend=ortools]", "bottleneck",
            "bottleneck-linear", "bottleneck-linear[backend=scipy]",
@@ -171,6 +173,34 @@ CASES = [
     [[1e308, 1.7e308], [1.7976931348623157e308, 1e308]],  # sums overflow
     [[1e-300, 1e300], [-1e300, -3e-300]],  # float sums cancel
 ]
+# Two assignments 1-2 ulps of the sum apart: float duals prove either (seed 1 of the full run).
+ULP_TIES = {
+    "linear[backend=ortools]": [  # integers rounded (1e187 is no multiple of 2**586)
+        [[1e187, np.inf, 2e187, np.inf, 1e187], [3e187, np.inf, 0.0, 0.0, 1e187],
+         [np.inf, 3e187, np.inf, 1e187, np.inf], [np.inf, 2e187, 3e187, 0.0, np.inf],
+         [np.inf, 1e187, 3e187, np.inf, 1e187]],
+        [[3.0000000000000004e91, 2e91, 1e91, 2e91, np.inf],
+         [3.0000000000000004e91, 2e91, 1e91, 2e91, np.inf],
+         [0.0, 2e91, 3.0000000000000004e91, 0.0, 1e91],
+         [2e91, 3.0000000000000004e91, 3.0000000000000004e91, 3.0000000000000004e91, np.inf],
+         [0.0, 3.0000000000000004e91, 0.0, np.inf, 2e91]],
+    ],
+    "bottleneck-linear-lp": [  # HiGHS' tolerance
+        [[3.867773988052822e176, 5.31290160736574e-214, 1.0684584993662659e24,
+          2.1029424288759537e-228, 2.682088939021595e146, 1.1442180803854007e-105],
+         [4.172623896432344e-86, 2.001871526242387e-238, 5.219572485144856e170,
+          1.0680533254923453e215, 2.309258844848544e194, 3.6834888944300976e220],
+         [7.419751786045687e103, 3.0833636293224066e-175, 6.135431377157739e-292,
+          1.8022574686196318e211, 1.3858267955327803e110, 4.675291039417191e-102],
+         [4.644847667465555e276, 5.327354300976227e-168, 6.6493646971458065e-133,
+          1.0405188890676132e-101, 1.3143861466269415e-61, 2.2510428031862933e142],
+         [1.0666855818321084e-137, 6.625143308246867e-138, 3.705142396421034e161,
+          4.611329325855908e-179, 1.251116847820212e-153, 2.745850014003186e275],
+         [6.080012922639947e253, 1.324364353184209e-274, 3.143910634999481e-266,
+          3.5234859854436535e22, 4.165941944321946e252, 2.000954471536781e296]],
+    ],
+}
+CASES += [case for cases in ULP_TIES.values() for case in cases]
 
 
 @pytest.mark.parametrize("cost", CASES)
@@ -182,6 +212,38 @@ def test_reported_cases(method, cost):
     a = solvers.assign(cost, method)
     if a.certificate is not None:
         assert check_certificate(cost, a)
+
+
+@pytest.mark.parametrize(("method", "cost"),
+                         [(method, c) for method, cases in ULP_TIES.items() for c in cases])
+def test_ulp_ties_are_repaired_exactly(method, cost):
+    _runnable(method)
+    cost = np.array(cost)
+    a = solvers.assign(cost, method)
+    assert wrong_answers(method, [cost]) == (0, 1)
+    assert a.info["repaired"].startswith("exact: ") and check_certificate(cost, a)
+
+
+def _exact_sum(cost, task_of):
+    return sum(_exact(x) for x in cost[np.arange(len(cost)), task_of])
+
+
+@pytest.mark.parametrize("seed", [3, 11])
+def test_geometric_pcms_are_exactly_optimal(seed):
+    # Paths around an object share their ends: many sums tie but for rounding, and
+    # float duals prove an assignment an ulp worse (about 1 in 3 of these, before).
+    inst = blabench.generate("comb", robots=36, seed=seed, layout="side")
+    cost = solvers.path_costs(inst, "two-direction").lengths
+    best = _exact_sum(cost, exact_lsap(cost)[0])
+    for method in ("linear", "linear[backend=lap]", "linear[backend=ortools]"):
+        _runnable(method)
+        assert _exact_sum(cost, solvers.assign(cost, method).task_of) == best, method
+    z = solvers.assign(cost, "bottleneck").max_cost
+    best = _exact_sum(cost, exact_lsap(np.where(cost <= z, cost, np.inf))[0])
+    for method in ("bottleneck-linear", "bottleneck-linear[backend=scipy]",
+                   "bottleneck-linear-lp"):
+        _runnable(method)
+        assert _exact_sum(cost, solvers.assign(cost, method).task_of) == best, method
 
 
 def test_fallback_is_said():

@@ -5,9 +5,10 @@ it is exact while no entry falls below the normal range.  So each backend works
 on a copy scaled into the range it handles: scipy and the duals on one whose
 sums of 4m entries stay finite, ``lap`` below its fixed ``LARGE`` (1e6), the
 integer backends on integers.  A backend whose range cannot hold the entries
-exactly, or whose answer its duals do not prove optimal (rounding to integers
-can tie two sums, a MIP or LP solver works to tolerances), gives way to scipy,
-and ``info["fallback"]`` says why.
+exactly, or fails, gives way to scipy, and ``info["fallback"]`` says why.
+Whatever answers, its duals then make it optimal in exact arithmetic
+(``_duals``): rounding to integers can tie two sums and a MIP or LP solver
+works to tolerances, so a cycle only exact sums see is cancelled there.
 """
 
 from __future__ import annotations
@@ -135,13 +136,15 @@ def checked(name: str, limit: str, solve: Callable[[], np.ndarray],
         The backend; it raises :class:`OutOfRange` if it cannot take the entries,
         :class:`SolverError` if it fails.
     duals : callable
-        ``task_of -> (task_of, (u, v), cancelled)`` (``_duals``), raising
-        :class:`SolverError` if ``task_of`` is not an assignment of allowed entries.
+        ``task_of -> (task_of, (u, v), notes)`` (``_duals``): the optimum reached
+        from ``task_of``, proved in exact arithmetic, raising :class:`SolverError`
+        if ``task_of`` is not an assignment of allowed entries.
     fallback : callable
         scipy on the same problem.
     info : dict
         Gets ``"fallback"`` when the answer is not the backend's,
-        ``"cycles_cancelled"`` when the backend's answer was not optimal.
+        ``"cycles_cancelled"`` when the backend's answer was not optimal, and
+        ``"repaired"`` when only exact arithmetic showed it.
     exact : callable, optional
         :func:`exact_lsap` on the same problem, which then answers instead
         (for entries whose float sums can cancel: :func:`may_cancel`).
@@ -155,19 +158,17 @@ def checked(name: str, limit: str, solve: Callable[[], np.ndarray],
                             "signs, beyond 2**53 in range) can cancel")
         return exact()
     try:
-        task_of, uv, cancelled = duals(solve())
+        task_of, uv, notes = duals(solve())
     except OutOfRange as exc:
         note = f"{limit}, and {exc}"
     except SolverError as exc:
         note = f"{limit}; {name} failed here ({exc})"
     else:
-        if cancelled:
-            info["cycles_cancelled"] = cancelled
+        info.update(notes)
         return task_of, uv
     info["fallback"] = f"scipy: {note}"
-    task_of, uv, cancelled = duals(fallback())
-    if cancelled:
-        info["cycles_cancelled"] = cancelled
+    task_of, uv, notes = duals(fallback())
+    info.update(notes)
     return task_of, uv
 
 

@@ -7,8 +7,8 @@ installed the sparse Jonker–Volgenant ``lap.lapmod`` solves it (backend
 lapmod takes costs in [0, 1e6): the entries are shifted and scaled by a power
 of two into that range where that is exact, else scipy solves it (and
 ``info["fallback"]`` says why).  The duals then prove the sum, any negative
-cycle they meet cancelled first.  The certificate is the König cover proving
-z* and the duals proving the sum.
+cycle they meet cancelled first, exactly (``_duals``; ``info["repaired"]``).
+The certificate is the König cover proving z* and the duals proving the sum.
 """
 
 from __future__ import annotations

@@ -4,8 +4,9 @@ The assignment LP is totally unimodular, so its vertices are integral; HiGHS
 returns a vertex (an interior-point solver could return a fractional point on
 ties), which is rounded; the costs are scaled by a power of two near 1 (HiGHS
 works to absolute tolerances) and the rounded vertex is proved by the LSAP
-duals, negative cycles cancelled, or scipy takes over (``_exact``; ``info``
-says so).
+duals, negative cycles cancelled (also those within HiGHS' tolerance, found
+in exact arithmetic: ``info["repaired"]``), or scipy takes over (``_exact``;
+``info`` says so).
 """
 
 from __future__ import annotations

@@ -7,7 +7,8 @@ integer costs in stage 2: the costs are scaled by a power of two to integers
 below 2**40 / m and rounded (exact when they are integers there:
 ``info["integers_exact"]``); the ``scip`` backend solves stage 2 as a
 floating-point MIP on the costs scaled near 1 instead.  Either answer is then
-proved by the LSAP duals, negative cycles cancelled, or scipy takes over where
+proved by the LSAP duals, negative cycles cancelled (exactly: rounded
+integers can tie two sums, ``info["repaired"]``), or scipy takes over where
 the backend cannot take the entries or fails (``_exact``; ``info`` says so).
 A correctness cross-check and a speed reference, with a time limit and the
 status reported.

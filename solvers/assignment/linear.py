@@ -5,9 +5,10 @@ and ``ortools`` (``LinearSumAssignment``, integer costs).  Each works on the
 matrix scaled by a power of two into its range (``_exact``): scipy's sums stay
 finite, lap's costs below its 1e6, OR-Tools' integers exact where the entries
 allow.  Every answer is then proved by the LSAP duals, any negative
-cycle they meet cancelled first (``_duals``); a backend that cannot take the
-entries, or fails, gives way to scipy, with the reason in ``info["fallback"]``.
-The certificate is the duals.
+cycle they meet cancelled first, and checked in exact arithmetic where floats
+cannot tell two sums apart (``_duals``; ``info["repaired"]``); a backend that
+cannot take the entries, or fails, gives way to scipy, with the reason in
+``info["fallback"]``.  The certificate is the duals.
 """
 
 from __future__ import annotations
