@@ -38,6 +38,20 @@ MAX_ULPS = 4 * ULPS  # doubled while rounding alone closes a negative cycle, up 
 
 
 @numba.njit(cache=True)
+def _pred_cycle(pred):  # pragma: no cover - compiled
+    """A column on a cycle of the predecessors, or -1: O(m), each column walked once."""
+    mark = np.full(pred.size, -1, dtype=np.int64)
+    for s in range(pred.size):
+        j = s
+        while j >= 0 and mark[j] < 0:
+            mark[j] = s
+            j = pred[j]
+        if j >= 0 and mark[j] == s:
+            return j
+    return -1
+
+
+@numba.njit(cache=True)
 def _column_potentials(vals, own, indptr, cols, task_of, tol):  # pragma: no cover - compiled
     # vals: each allowed entry's value (CSR order); own: the value of each row's chosen entry.
     # Not compiled (``.py_func``) it runs on Python integers too: delta takes own's dtype.
@@ -53,6 +67,7 @@ def _column_potentials(vals, own, indptr, cols, task_of, tol):  # pragma: no cov
     head, tail, size = 0, m, m
     hops = np.zeros(m, dtype=np.int64)  # edges on the current shortest path to each column
     pred = np.full(m, -1, dtype=np.int64)  # the column each one was last reached from
+    relaxed = 0
     while size > 0:
         j = queue[head]
         head = (head + 1) % (m + 1)
@@ -69,6 +84,11 @@ def _column_potentials(vals, own, indptr, cols, task_of, tol):  # pragma: no cov
                 pred[k] = j
                 if hops[k] > m:
                     return delta, pred, k  # a path longer than m columns: a negative cycle
+                relaxed += 1
+                if relaxed % m == 0:  # a cycle of the predecessors is negative: found sooner
+                    c = _pred_cycle(pred)
+                    if c >= 0:
+                        return delta, pred, c
                 if not in_queue[k]:
                     in_queue[k] = True
                     queue[tail] = k
