@@ -8,6 +8,7 @@ stopped with Ctrl-C.
 from __future__ import annotations
 
 import json
+import math
 import os
 import sys
 import warnings
@@ -63,6 +64,22 @@ def _output_path(path: Path, *inputs: Path | None) -> Path:
             raise UsageFailure(f"cannot write {str(path)!r}: it is the input file "
                                f"{str(source)!r}")
     return path
+
+
+def _finite(value: Any) -> Any:
+    """``value`` with every non-finite float (an unreachable pair, an overflowed sum) as None."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    return value
+
+
+def _print_json(value: Any) -> None:
+    """Print one standard JSON object (no Infinity or NaN: those print as null)."""
+    sys.stdout.write(json.dumps(_finite(value), allow_nan=False) + "\n")
 
 
 def _parse_option(text: str) -> tuple[str, Any]:
@@ -169,7 +186,7 @@ def solve_cmd(
     """Compute the path cost matrix (PCM) of an instance, and assign task-points.
 
     --json prints {"pcm", "task_of", "max_cost", "sum_cost", "paths_s", "assign_s"};
-    without --assign the assignment fields are null.
+    without --assign the assignment fields are null, and so is an unreachable pair.
     """
     import numpy as np
 
@@ -185,7 +202,7 @@ def solve_cmd(
         result.update(task_of=a.task_of.tolist(), max_cost=a.max_cost, sum_cost=a.sum_cost,
                       assign_s=a.seconds)
     if as_json:
-        sys.stdout.write(json.dumps(result) + "\n")
+        _print_json(result)
         return
     finite = pc.lengths[np.isfinite(pc.lengths)]
     console.print(f"{inst.name or file}: m = {inst.m}, {inst.n_vertices} vertices", highlight=False)
@@ -204,8 +221,11 @@ def _read_matrix(path: Path):
     from blabench.errors import InvalidMatrixError
 
     suffix = path.suffix.lower()
-    if not path.is_file():
+    if not path.exists():
         raise InvalidMatrixError("no such file", value=str(path), source=str(path))
+    if not path.is_file():
+        raise InvalidMatrixError("not a regular file (a folder, a FIFO or a device)",
+                                 value=str(path), source=str(path))
     if suffix not in (".npy", ".csv"):
         raise InvalidMatrixError(f"expected a .npy or .csv file, got {suffix or 'no suffix'!r}",
                                  value=str(path), source=str(path))
@@ -216,9 +236,14 @@ def _read_matrix(path: Path):
             warnings.simplefilter("error")  # "input contained no data" is an error here
             text = np.char.strip(np.loadtxt(path, delimiter=",", dtype=str, ndmin=2))
         cost = text.astype(float)
-    except (ValueError, UserWarning) as exc:
-        raise InvalidMatrixError(f"cannot read the matrix: {exc}", value=str(path),
-                                 source=str(path)) from None
+    except (ValueError, UserWarning, EOFError, OSError) as exc:  # EOFError: an empty .npy
+        raise InvalidMatrixError(f"cannot read the matrix: {exc or type(exc).__name__}",
+                                 value=str(path), source=str(path)) from None
+    spaced = np.char.find(text, "_") >= 0  # Python reads "1_000" as 1000: not a CSV number
+    if spaced.any():
+        i, j = (int(k) for k in np.argwhere(spaced)[0])
+        raise InvalidMatrixError(f"{str(text[i, j])!r} is not a number", field="cost",
+                                 index=(i, j), value=str(text[i, j]), source=str(path))
     # "1e400" reads as inf, a forbidden pair: a value the user did not write
     spelled = np.isin(np.char.lstrip(np.char.lower(text), "+-"), ("inf", "infinity"))
     beyond = np.argwhere(np.isinf(cost) & ~spelled)
@@ -242,7 +267,8 @@ def assign_cmd(
 ) -> None:
     """Assign a raw square cost matrix: one column (task) per row (robot).
 
-    --json prints {"task_of", "max_cost", "sum_cost", "status", "certified", "assign_s"}.
+    --json prints {"task_of", "max_cost", "sum_cost", "status", "certified", "assign_s"};
+    a sum beyond the float range is null.
     """
     import solvers
     from blabench.errors import InvalidMatrixError
@@ -257,7 +283,7 @@ def assign_cmd(
     result = {"task_of": a.task_of.tolist(), "max_cost": a.max_cost, "sum_cost": a.sum_cost,
               "status": a.status, "certified": certified, "assign_s": a.seconds}
     if as_json:
-        sys.stdout.write(json.dumps(result) + "\n")
+        _print_json(result)
         return
     console.print(f"{a.method}: m = {a.m}, max {a.max_cost:.6g}, sum {a.sum_cost:.6g}, "
                   f"{a.status}{', certificate checked' if certified else ''} "
@@ -317,7 +343,7 @@ def simulate_cmd(
 
         save_simulation_gif(inst, sim, gif)
     if as_json:
-        sys.stdout.write(json.dumps(sim.summary()) + "\n")
+        _print_json(sim.summary())
         return
     stuck = (f"; stuck: {len(sim.stalled)} robots ({', '.join(sorted(set(sim.stalled.values())))})"
              if sim.stalled else "")
@@ -338,8 +364,8 @@ def _cpus() -> int:
 def run_cmd(
     suite: Annotated[str, typer.Option("--suite", help="Suite name (paper, scale, stress, "
                                        "peers) or a suite .toml file.")],
-    out: Annotated[
-        Path | None, typer.Option("--out", help="Output folder (default: reports/<suite>).")
+    out: Annotated[  # a str: a Path would turn '' into the current folder
+        str | None, typer.Option("--out", help="Output folder (default: reports/<suite>).")
     ] = None,
     jobs: Annotated[
         int | None, typer.Option("--jobs", min=1, help="Worker processes of a local Dask cluster "
@@ -378,7 +404,9 @@ def run_cmd(
     spec = load_suite(suite)
     if scheduler is not None:
         check_scheduler(scheduler)
-    out = out or Path("reports") / spec.name
+    if out is not None and not out.strip():
+        raise UsageFailure(f"--out must name a folder, got {out!r}")
+    out = Path(out) if out is not None else Path("reports") / spec.name
     if out.exists() and not out.is_dir():
         raise UsageFailure(f"--out {str(out)!r} is not a folder")
     keys = {c.key for c in cells_of(spec)}

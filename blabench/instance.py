@@ -444,7 +444,9 @@ def load_instance(path: str | os.PathLike[str]) -> Instance:
         raise fail(f"cannot read: {exc.__class__.__name__}: {exc}") from None
     try:
         # NaN and Infinity parse, so that validation can name their field and index.
-        data = json.loads(text)
+        data = json.loads(text, object_pairs_hook=_unique_keys)
+    except _DuplicateKey as exc:
+        raise fail(f"key {exc.args[0]!r} is given twice in one object") from None
     except json.JSONDecodeError as exc:
         raise fail(f"not valid JSON: {exc.msg} (line {exc.lineno}, column {exc.colno})") from None
     except RecursionError:
@@ -457,6 +459,20 @@ def load_instance(path: str | os.PathLike[str]) -> Instance:
         raise exc.with_source(str(path)) from None
     except RecursionError:  # pragma: no cover - every nested value is checked before use
         raise fail("not usable JSON: nested too deep") from None
+
+
+class _DuplicateKey(Exception):
+    pass
+
+
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """A JSON object, refusing a key given twice (JSON would keep the last one silently)."""
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise _DuplicateKey(key)
+        out[key] = value
+    return out
 
 
 def save_instance(instance: Instance, path: str | os.PathLike[str]) -> Path:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import base64
 import io
 import math
+import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -438,7 +439,7 @@ def build_report(folder: str | Path) -> tuple[Path, Path]:
     import matplotlib.pyplot as plt
 
     folder = Path(folder)
-    if not (folder / STORE_NAME).is_file():
+    if not os.path.lexists(folder / STORE_NAME):  # (a link or a folder: Store says so)
         from blabench.errors import BlabenchError
 
         raise BlabenchError(f"{folder}: no results store ({STORE_NAME}) here")
@@ -488,7 +489,7 @@ def _md_text(value: Any) -> str:
         return value
     text = " ".join(str(value).split())
     text = text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
-    return re.sub(r"([\\`|\[\]])", r"\\\1", text)  # code, cells, links: plain
+    return re.sub(r"([\\`|\[\]*_~])", r"\\\1", text)  # code, cells, links, emphasis
 
 
 def _render(name: str, **context: Any) -> str:

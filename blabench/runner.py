@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import json
 import logging
 import os
 import platform
@@ -367,12 +368,32 @@ def _size(spec: InstanceSpec) -> int:
 
 
 def _save_trajectory(folder: Path, row: dict) -> None:
+    """Save a simulate row's poses beside the store (``metrics["trajectory"]`` says if it is).
+
+    One that cannot be saved (a link planted in its place) fails its row, not the run.
+    """
     poses = row["metrics"].pop("poses", None)
     if poses is None:
         return
     target = trajectory_file(folder, row["instance"], row["method"])
-    _write_atomically(target, lambda f: np.savez_compressed(
-        f, poses=np.asarray(poses), task_of=np.asarray(row["metrics"]["task_of"])))
+    try:
+        _write_atomically(target, lambda f: np.savez_compressed(
+            f, poses=np.asarray(poses), task_of=np.asarray(row["metrics"]["task_of"])))
+    except BlabenchError as exc:
+        row.update(status="failed", message=f"its trajectory cannot be saved: {exc}")
+    else:
+        row["metrics"]["trajectory"] = True
+
+
+def _trajectory_lost(folder: Path, key: tuple[str, str, str], metrics: str) -> bool:
+    """Whether a simulate row saved a trajectory that is now missing or damaged."""
+    if key[1] != "simulate" or not json.loads(metrics).get("trajectory"):
+        return False
+    try:
+        with zipfile.ZipFile(trajectory_file(folder, key[0], key[2])) as z:
+            return z.testzip() is not None  # reads every member, checking its CRC-32
+    except (OSError, zipfile.BadZipFile):
+        return True
 
 
 _RETRIED = ("failed", "timeout", "unavailable")
@@ -425,14 +446,17 @@ def run_suite(suite: Suite, out: str | Path, *, jobs: int | None = None,
         check_output_folder(out)
         if force:
             store.forget(suite.name)
-        names = {spec.name: spec.key for spec in suite.instances}
-        store.forget(suite.name, {key for key, _, _ in store.done(suite.name)
-                                  if _name_of(key) in names and names[_name_of(key)] != key})
+        keys = {spec.key for spec in suite.instances}
+        names = {_name_of(key) for key in keys}
+        store.forget(suite.name, {key for key, _, _ in store.done(suite.name)  # edited files
+                                  if _name_of(key) in names and key not in keys})
         run = store.begin_run([*environment(), ("execution", _execution(jobs, scheduler))])
         folder = str(out.resolve())
         cells = cells_of(suite, folder)
         done = store.done(suite.name)
-        todo = [c for c in cells if c.key not in done
+        lost = {k for k, m in store.metrics(suite.name, "simulate").items()
+                if _trajectory_lost(out, k, m)}  # the report's figures need them: run again
+        todo = [c for c in cells if c.key not in done or c.key in lost
                 or (retry_failed and done[c.key] in _RETRIED)]
         counts.update(total=len(cells), skipped=len(cells) - len(todo))
 

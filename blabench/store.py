@@ -144,6 +144,10 @@ class Store:
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.path = self.folder / STORE_NAME
+        if self.path.is_symlink() or (self.path.exists() and not self.path.is_file()):
+            # a link would write another folder's store (WAL files beside the link, too)
+            raise StoreError(f"{self.path}: a link or not a regular file, not a results "
+                             "store; move it away or use another folder")
         self._db = sqlite3.connect(self.path, timeout=60)
         try:
             self._check_schema()
@@ -201,6 +205,12 @@ class Store:
         rows = self._db.execute(
             "SELECT instance, kind, method, status FROM cells WHERE suite = ?", (suite,))
         return {(i, k, m): status for i, k, m, status in rows}
+
+    def metrics(self, suite: str, kind: str) -> dict[tuple[str, str, str], str]:
+        """The metrics (JSON text) of a suite's ``ok`` cells of one kind."""
+        rows = self._db.execute("SELECT instance, kind, method, metrics FROM cells WHERE "
+                                "suite = ? AND kind = ? AND status = 'ok'", (suite, kind))
+        return {(i, k, m): metrics for i, k, m, metrics in rows}
 
     def write(self, row: dict[str, Any], run: int = 0) -> None:
         """Write one finished cell of ``run`` in one transaction (replacing an older row of it)."""

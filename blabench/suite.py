@@ -31,7 +31,6 @@ be made (no room for its robots) stays, and its cells fail saying why.
 
 from __future__ import annotations
 
-import math
 import re
 import tomllib
 from dataclasses import dataclass, field, replace
@@ -133,10 +132,16 @@ def _fail(path: Path, message: str) -> InvalidSuiteError:
     return InvalidSuiteError(f"{path}: {message}")
 
 
+_MOST_REPEATS = 10_000  # timed repeats or warm-up runs of one cell
+_MOST_TIMEOUT = 1e6  # s (11 days): past it, a deadline is no deadline
+
+
 def _count(path: Path, where: str, value: Any, least: int) -> int:
-    """An integer >= ``least`` (not a bool, which TOML would let pass as one)."""
-    if isinstance(value, bool) or not isinstance(value, int) or value < least:
-        raise _fail(path, f"{where} must be an integer >= {least}, got {value!r}")
+    """An integer from ``least`` to ``_MOST_REPEATS`` (not a bool, which TOML lets pass)."""
+    if isinstance(value, bool) or not isinstance(value, int) or not (
+            least <= value <= _MOST_REPEATS):
+        raise _fail(path, f"{where} must be an integer from {least} to {_MOST_REPEATS}, "
+                          f"got {value!r}")
     return value
 
 
@@ -161,10 +166,13 @@ def _methods(path: Path, key: str, value: Any) -> tuple[MethodSpec, ...]:
             raise _fail(path, f"solvers.{key}[{k}] must be a method string or "
                               f"{{method = ..., repeats = ...}}, got {item!r}")
         try:
-            solvers.registry.solver_class(_FAMILY[key], spec.method)
+            cls = solvers.registry.solver_class(_FAMILY[key], spec.method)
         except BlabenchError as exc:
             raise _fail(path, f"solvers.{key}[{k}]: {exc}") from None
-        out.append(spec)
+        # one name for one solver: defaults dropped, so "linear[backend=scipy]" is "linear"
+        canonical = cls.method_of(solvers.registry.parse_method(spec.method)[1])
+        if canonical not in {s.method for s in out}:  # listed twice: run once
+            out.append(replace(spec, method=canonical))
     return tuple(out)
 
 
@@ -263,8 +271,9 @@ def load_suite(name_or_path: str | Path) -> Suite:
     warmup = _count(path, "warmup", data.get("warmup", 1), 0)
     timeout = data.get("timeout", 120.0)
     if isinstance(timeout, bool) or not isinstance(timeout, int | float) or not (
-            0 < timeout < math.inf):
-        raise _fail(path, f"timeout must be a finite number of seconds > 0, got {timeout!r}")
+            0 < timeout <= _MOST_TIMEOUT):
+        raise _fail(path, f"timeout must be a finite number of seconds > 0 and at most "
+                          f"{_MOST_TIMEOUT:g}, got {timeout!r}")
     ref = solvers_table.get("reference_paths", "csgraph-dijkstra")
     if not isinstance(ref, str):
         raise _fail(path, f"solvers.reference_paths must be a method string, got {ref!r}")

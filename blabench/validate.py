@@ -228,7 +228,12 @@ def motion_problems(instance: Instance, sim, *, tol: float = 1e-9) -> list[str]:
         problems.append(f"robot {r} counts as arrived but stands {off[r]:.3g} from its "
                         f"task-point with heading error {err[r]:.3g}")
     travelled = np.linalg.norm(np.diff(poses[:, :, :2], axis=0), axis=2).sum(axis=0)
-    for r in np.flatnonzero(arrived & (travelled < np.asarray(sim.planned) - 1e-9)):
+    planned = np.asarray(sim.planned)
+    # Each step's length rounds by about an ulp of the coordinates (1e14 is an ulp of 0.016),
+    # and so does each segment of the planned path: allow that much per step.
+    scale = np.maximum(np.abs(poses[:, :, :2]).max(axis=(0, 2)), planned)
+    slack = 1e-9 + 8 * np.finfo(float).eps * len(poses) * scale
+    for r in np.flatnonzero(arrived & (travelled < planned - slack)):
         problems.append(f"robot {r} travelled {travelled[r]:.6g}, less than its planned "
                         f"{sim.planned[r]:.6g}")
     if sim.status == "formed" and not arrived.all():

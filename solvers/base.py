@@ -88,8 +88,22 @@ class Solver:
     @property
     def method(self) -> str:
         """The full method string, naming the parameters that differ from the defaults."""
-        changed = {k: v for k, v in self.params.items() if v != self.parameters[k][0]}
-        return method_name(self.name, changed)
+        return self.method_of(self.params)
+
+    @classmethod
+    def method_of(cls, params: dict[str, Any]) -> str:
+        """The method string of these parameters: one string for one solver.
+
+        Defaults are left out, so ``linear[backend=scipy]`` is ``linear``.
+
+        Raises
+        ------
+        UnknownMethodError
+            On an unknown parameter or a value outside the grid.
+        """
+        full = cls.check_params(params)
+        return method_name(cls.name, {k: v for k, v in full.items()
+                                      if v != cls.parameters[k][0]})
 
     @classmethod
     def unavailable_reason(cls) -> str | None:

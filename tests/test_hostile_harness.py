@@ -410,10 +410,10 @@ def test_robots_already_on_their_task_points_are_reported(tmp_path):
     (lambda t: t.replace("repeats = 1", "repeats = true"), "repeats must be an integer"),
     (lambda t: t.replace('assignment = ["linear"]',
                          'assignment = [{ method = "linear", repeats = 0 }]'),
-     "solvers.assignment[0].repeats must be an integer >= 1"),
+     "solvers.assignment[0].repeats must be an integer from 1"),
     (lambda t: t.replace('assignment = ["linear"]',
                          'assignment = [{ method = "linear", warmup = -1 }]'),
-     "solvers.assignment[0].warmup must be an integer >= 0"),
+     "solvers.assignment[0].warmup must be an integer from 0"),
     (lambda t: t.replace("timeout = 60", "timeout = inf"), "timeout must be a finite"),
     (lambda t: t.replace("timeout = 60", "timeout = nan"), "timeout must be a finite"),
     (lambda t: t.replace('name = "hostile"', "description = 5"), "description must be"),
@@ -469,3 +469,153 @@ def test_submodules_load_on_first_use_as_attributes():
 def test_generate_options_that_are_arguments_say_which_flag(capsys):
     assert main(["generate", "--shape", "hook", "--robots", "3", "--option", "robots=5"]) == 2
     one_error_line(capsys, "give it as --robots")
+
+
+# ----------------------------------------------------------------------------- an outside pass
+
+
+def test_a_store_that_is_a_link_or_a_folder_is_refused(tmp_path, capsys):
+    instance_file(tmp_path / "inst.json")
+    suite = suite_file(tmp_path, ["inst.json"])
+    other = tmp_path / "other"
+    assert main(["run", "--suite", str(suite), "--out", str(other), "--no-report"]) == 0
+    before = (other / "results.sqlite").read_bytes()
+    linked = tmp_path / "linked"
+    linked.mkdir()
+    (linked / "results.sqlite").symlink_to(other / "results.sqlite")
+    folder = tmp_path / "folder"
+    (folder / "results.sqlite").mkdir(parents=True)
+    capsys.readouterr()
+    for out in (linked, folder):
+        for argv in (["run", "--suite", str(suite), "--out", str(out), "--force"],
+                     ["report", str(out)]):
+            assert main(argv) == 2
+            one_error_line(capsys, "a link or not a regular file")
+    assert (other / "results.sqlite").read_bytes() == before
+
+
+def test_two_files_of_one_name_resume_as_done(tmp_path):
+    instance_file(tmp_path / "x" / "inst.json", robots=4)
+    instance_file(tmp_path / "y" / "inst.json", robots=5, shape="comb")
+    suite = load_suite(suite_file(tmp_path, ["x/inst.json", "y/inst.json"]))
+    run_suite(suite, tmp_path / "out")
+    again = run_suite(suite, tmp_path / "out")
+    assert again["skipped"] == again["total"] == 4
+
+
+def test_equivalent_method_strings_are_one_method(tmp_path):
+    instance_file(tmp_path / "inst.json")
+    path = suite_file(tmp_path, ["inst.json"], assignment='"linear", "linear", '
+                      '"linear[backend=scipy]", "linear[ backend = lap ]"')
+    path.write_text(path.read_text().replace('paths = ["csgraph-dijkstra"]', 'paths = '
+                    '["two-direction", "two-direction[variant=exact]", "two-direction"]'))
+    suite = load_suite(path)
+    assert [m.method for m in suite.assignment] == ["linear", "linear[backend=lap]"]
+    assert [m.method for m in suite.paths] == ["two-direction"]
+    counts = run_suite(suite, tmp_path / "out")
+    assert counts["total"] == counts["ok"] == len(rows(tmp_path / "out")) == 3
+
+
+@pytest.mark.parametrize("value", ["1000000000000", "10001"])
+def test_absurd_repeats_are_refused_when_the_suite_loads(tmp_path, capsys, value):
+    instance_file(tmp_path / "inst.json")
+    path = suite_file(tmp_path, ["inst.json"])
+    path.write_text(path.read_text().replace("repeats = 1", f"repeats = {value}"))
+    assert main(["run", "--suite", str(path), "--out", str(tmp_path / "out")]) == 2
+    one_error_line(capsys, "repeats must be an integer from 1 to 10000")
+    path.write_text(path.read_text().replace(f"repeats = {value}", "repeats = 1").replace(
+        "timeout = 60", "timeout = 1e300"))
+    assert main(["run", "--suite", str(path), "--out", str(tmp_path / "out")]) == 2
+    one_error_line(capsys, "timeout must be")
+
+
+def test_an_empty_out_is_not_the_current_folder(tmp_path, capsys, monkeypatch):
+    instance_file(tmp_path / "inst.json")
+    suite = suite_file(tmp_path, ["inst.json"])
+    monkeypatch.chdir(tmp_path)
+    for out in ("", "  "):
+        assert main(["run", "--suite", str(suite), "--out", out]) == 2
+        one_error_line(capsys, "--out must name a folder")
+    assert not (tmp_path / "results.sqlite").exists()
+
+
+def test_matrix_files_that_are_not_matrices_exit_2(tmp_path, capsys):
+    (tmp_path / "empty.npy").write_bytes(b"")
+    assert main(["assign", str(tmp_path / "empty.npy")]) == 2  # not 130, "aborted"
+    one_error_line(capsys, "cannot read the matrix")
+    (tmp_path / "d.npy").mkdir()
+    assert main(["assign", str(tmp_path / "d.npy")]) == 2
+    one_error_line(capsys, "not a regular file")
+    (tmp_path / "u.csv").write_text("1_000,2\n3,4\n")
+    assert main(["assign", str(tmp_path / "u.csv")]) == 2
+    one_error_line(capsys, "'1_000' is not a number")
+
+
+def test_json_output_is_standard_json(tmp_path, capsys):
+    np.save(tmp_path / "big.npy", np.array([[1e308, 1e308], [1e308, 1.7e308]]))
+    assert main(["assign", str(tmp_path / "big.npy"), "--json"]) == 0
+    got = json.loads(capsys.readouterr().out, parse_constant=pytest.fail)
+    assert got["sum_cost"] is None and got["max_cost"] == 1e308
+
+
+def test_an_instance_file_with_a_key_given_twice_is_refused(tmp_path, capsys):
+    inst = instance_file(tmp_path / "inst.json")
+    text = inst.read_text().replace('"name":', '"name": "a", "name":', 1)
+    inst.write_text(text)
+    assert main(["validate", str(inst)]) == 2
+    one_error_line(capsys, "key 'name' is given twice")
+
+
+def test_markdown_emphasis_in_names_is_plain(tmp_path):
+    instance_file(tmp_path / "a*b*_c_~d~.json")
+    run_suite(load_suite(suite_file(tmp_path, ["a*b*_c_~d~.json"])), tmp_path / "out")
+    md, _ = build_report(tmp_path / "out")
+    assert r"a\*b\*\_c\_\~d\~" in md.read_text()
+
+
+def test_a_lost_trajectory_is_made_again_and_a_linked_one_fails_its_cell(tmp_path):
+    instance_file(tmp_path / "inst.json")
+    suite = load_suite(suite_file(tmp_path, ["inst.json"], simulate='"linear", '
+                                  '"bottleneck-linear"', assignment='"linear", '
+                                  '"bottleneck-linear"'))
+    out = tmp_path / "out"
+    run_suite(suite, out)
+    gl, bt = sorted((out / "trajectories").iterdir())
+    gl.write_bytes(gl.read_bytes()[:40])
+    md, _ = build_report(out)
+    assert "Scenario" not in md.read_text() and "cannot be read" in md.read_text()
+    again = run_suite(suite, out)
+    assert again["ok"] == 1 and again["skipped"] == again["total"] - 1
+    md, _ = build_report(out)
+    assert "Scenario" in md.read_text()
+    bt.unlink()
+    bt.symlink_to(tmp_path / "elsewhere.npz")
+    counts = run_suite(suite, out, force=True)
+    assert counts["failed"] == 1 and counts["ok"] == counts["total"] - 1
+    failed = rows(out).query("status == 'failed'")
+    assert failed["message"].str.contains("trajectory cannot be saved").all()
+    assert not (tmp_path / "elsewhere.npz").exists()
+
+
+def test_peers_are_not_listed_exact_and_fail_with_a_message(capsys, shared_data):
+    assert main(["solvers", "--json"]) == 0
+    listed = {r["name"]: r["exact"] for r in json.loads(capsys.readouterr().out)}
+    assert listed["pyvisgraph"] is listed["extremitypathfinder"] is False
+    assert listed["two-direction"] is True
+    code = main(["solve", str(shared_data / "hostile" / "notch_1e6.json"), "--paths",
+                 "pyvisgraph"])
+    if code == 2:  # pyvisgraph rounds the points it is given, then cannot find them
+        one_error_line(capsys, "pyvisgraph failed on robot")
+    else:
+        assert code == 0
+
+
+def test_rounding_at_1e14_is_no_safety_violation(shared_data):
+    import solvers
+    from blabench.validate import motion_problems
+
+    inst = blabench.load_instance(shared_data / "hostile" / "fork_1e14.json")
+    pc = solvers.path_costs(inst, "csgraph-dijkstra")
+    for method in ("linear", "bottleneck-linear"):
+        sim = blabench.simulate(inst, solvers.assign(pc.lengths, method), pc)
+        assert sim.status == "formed" and motion_problems(inst, sim) == []

@@ -81,6 +81,10 @@ class PerPairPeer(PathSolver):
 
     uses_visibility_graph: ClassVar[bool] = False
     max_queries: ClassVar[int] = 250_000
+    # As shipped, the peers are not exact: measured, pyvisgraph is up to 27 % off on an
+    # instance shifted by 1e5 and extremitypathfinder finds no path for a quarter of the
+    # pairs shifted by 1e9; the runner compares them with the reference PCM.
+    exact: ClassVar[bool] = False
 
     def skip(self, instance: Instance) -> str | None:
         """Decline instances whose m**2 queries would take too long."""
@@ -100,7 +104,14 @@ class PerPairPeer(PathSolver):
         for i in range(m):
             row = []
             for j in range(m):
-                line = np.asarray(self.query(tuple(robots[i]), tuple(tasks[j])), dtype=float)
+                start, goal = tuple(robots[i]), tuple(tasks[j])
+                try:
+                    line = np.asarray(self.query(start, goal), dtype=float).reshape(-1, 2)
+                except Exception as exc:  # noqa: BLE001 - a peer's own failure, named
+                    raise SolverError(f"{self.name} failed on robot {i}, task {j}: "
+                                      f"{type(exc).__name__}: {exc}") from None
+                if len(line) < 2 and start == goal:  # a robot already on its task-point
+                    line = np.array([start, goal])
                 if len(line) >= 2:
                     lengths[i, j] = np.linalg.norm(np.diff(line, axis=0), axis=1).sum()
                 row.append(line)
