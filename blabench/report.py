@@ -489,7 +489,7 @@ def _md_text(value: Any) -> str:
         return value
     text = " ".join(str(value).split())
     text = text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
-    return re.sub(r"([\\`|\[\]*_~])", r"\\\1", text)  # code, cells, links, emphasis
+    return re.sub(r"([\\`|\[\]*_])", r"\\\1", text)  # code, cells, links, emphasis
 
 
 def _render(name: str, **context: Any) -> str:

@@ -88,7 +88,7 @@ class Solver:
     @property
     def method(self) -> str:
         """The full method string, naming the parameters that differ from the defaults."""
-        return self.method_of(self.params)
+        return self._method(self.params)
 
     @classmethod
     def method_of(cls, params: dict[str, Any]) -> str:
@@ -101,8 +101,11 @@ class Solver:
         UnknownMethodError
             On an unknown parameter or a value outside the grid.
         """
-        full = cls.check_params(params)
-        return method_name(cls.name, {k: v for k, v in full.items()
+        return cls._method(cls.check_params(params))
+
+    @classmethod
+    def _method(cls, params: dict[str, Any]) -> str:
+        return method_name(cls.name, {k: v for k, v in params.items()
                                       if v != cls.parameters[k][0]})
 
     @classmethod

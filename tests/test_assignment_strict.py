@@ -102,14 +102,14 @@ def _one_error_line(err):
     return len(lines) == 1 and lines[0].startswith("error: ") and "Traceback" not in err
 
 
-ANSWERS = [  # matrix, method, max, sum
+ANSWERS = [  # matrix, method, max, sum (a sum beyond the float range prints as null)
     ([[1e6, 2e6], [3e6, 1e6]], "bottleneck-linear", 1e6, 2e6),
     ([[2e6, 1.0], [1.0, 2e6]], "linear[backend=lap]", 1.0, 2.0),
     ([[3e-300, 1e-300], [1e-300, 3e-300]], "linear[backend=ortools]", 1e-300, 2e-300),
-    ([[1e308, 1.7e308], [1.7976931348623157e308, 1e308]], "linear", 1e308, np.inf),
+    ([[1e308, 1.7e308], [1.7976931348623157e308, 1e308]], "linear", 1e308, None),
     ([[1e308, 1.7e308], [1.7976931348623157e308, 1e308]], "bottleneck-linear-mip[backend=scip]",
-     1e308, np.inf),
-    ([[1e308, 1.7e308], [1.7976931348623157e308, 1e308]], "bottleneck-linear-lp", 1e308, np.inf),
+     1e308, None),
+    ([[1e308, 1.7e308], [1.7976931348623157e308, 1e308]], "bottleneck-linear-lp", 1e308, None),
 ]
 
 

@@ -567,10 +567,10 @@ def test_an_instance_file_with_a_key_given_twice_is_refused(tmp_path, capsys):
 
 
 def test_markdown_emphasis_in_names_is_plain(tmp_path):
-    instance_file(tmp_path / "a*b*_c_~d~.json")
-    run_suite(load_suite(suite_file(tmp_path, ["a*b*_c_~d~.json"])), tmp_path / "out")
+    instance_file(tmp_path / "a*b*_c_.json")
+    run_suite(load_suite(suite_file(tmp_path, ["a*b*_c_.json"])), tmp_path / "out")
     md, _ = build_report(tmp_path / "out")
-    assert r"a\*b\*\_c\_\~d\~" in md.read_text()
+    assert r"a\*b\*\_c\_" in md.read_text()
 
 
 def test_a_lost_trajectory_is_made_again_and_a_linked_one_fails_its_cell(tmp_path):
