@@ -15,10 +15,18 @@ def measured():
     return benchcheck.measure(repeats=5)
 
 
-def test_passes_against_the_committed_baseline(measured):
+def test_measures_every_pair_of_the_committed_baseline(measured):
+    # Whether this machine is as fast as the baseline's is not for pytest to say: with
+    # other work on both cores the ratios drift past it (#17).  `blabench bench-check`
+    # says it; here, every pair is measured and a ratio is judged against its baseline.
     base = benchcheck.load_baseline()
-    assert set(base) == {p.name for p in benchcheck.PAIRS}
-    assert benchcheck.check(measured, base) == []
+    assert set(base) == set(measured) == {p.name for p in benchcheck.PAIRS}
+    for m in measured.values():
+        assert m["ratio"] == pytest.approx(m["slow_s"] / m["fast_s"]) and m["fast_s"] > 0
+    same = {name: m["ratio"] for name, m in measured.items()}
+    assert benchcheck.check(measured, same) == []
+    halved = {name: r / 2.01 for name, r in same.items()}
+    assert len(benchcheck.check(measured, halved)) == len(same)
 
 
 def test_fails_on_an_injected_slow_down(monkeypatch):
