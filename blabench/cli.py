@@ -412,11 +412,9 @@ def run_cmd(
     keys = {c.key for c in cells_of(spec)}
     total = len(keys)
     with FolderLock(out):  # a second run on the folder fails before the bar shows
-        with Store(out) as store:  # so does a folder whose store is unusable
-            done = store.done(spec.name)
+        with Store(out):  # so does a folder whose store is unusable
+            pass
         check_output_folder(out)  # and one with a link out of it
-        already = 0 if force else sum(k in done and not (retry_failed and done[k] != "ok")
-                                      for k in keys)
         if jobs is not None and jobs > (cpus := _cpus()):  # after every check of the input
             sys.stderr.write(f"warning: --jobs {jobs} exceeds the {cpus} CPU"
                              f"{'s' * (cpus != 1)} here: cells will share cores, so their "
@@ -426,7 +424,10 @@ def run_cmd(
                    TextColumn("failed {task.fields[failed]}, remaining {task.remaining:.0f}"),
                    TimeElapsedColumn())
         with Progress(*columns, console=Console(stderr=True), transient=False) as progress:
-            task = progress.add_task(spec.name, total=total, completed=already, failed=0)
+            task = progress.add_task(spec.name, total=total, failed=0)
+
+            def on_plan(cells, done):
+                progress.update(task, total=cells, completed=done)
 
             def on_row(row):
                 failed[0] += row["status"] != "ok"
@@ -434,7 +435,7 @@ def run_cmd(
 
             try:
                 counts = run_suite(spec, out, jobs=jobs, scheduler=scheduler, force=force,
-                                   retry_failed=retry_failed, on_row=on_row)
+                                   retry_failed=retry_failed, on_plan=on_plan, on_row=on_row)
             except KeyboardInterrupt:
                 with Store(out) as store:
                     kept = len(keys & store.done(spec.name).keys())

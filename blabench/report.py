@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from blabench.instance import load_instance, write_atomic
-from blabench.store import STORE_NAME, Store, instance_file, subfolder, trajectory_file
+from blabench.store import STORE_NAME, Store, instance_file, read_trajectory, subfolder
 
 __all__ = ["build_report", "build_benchmark_report", "Claim"]
 
@@ -112,7 +112,8 @@ def _scenario_figures(folder: Path, df, report: Report, plt) -> None:
             continue
         try:
             inst = load_instance(instance_file(folder, key))
-            trajectories = {name: _trajectory(folder, key, f"{name}+moment") for name in (GL, BT)}
+            trajectories = {name: read_trajectory(folder, key, f"{name}+moment", inst.m)
+                            for name in (GL, BT)}
         except Exception as exc:  # noqa: BLE001 - a damaged file loses its figure, no more
             report.failures.append([shown, "simulate", "linear, bottleneck-linear", "no figure",
                                     f"a file of the results folder cannot be read: {exc}"])
@@ -141,15 +142,6 @@ def _scenario_figures(folder: Path, df, report: Report, plt) -> None:
             "tasks": [[str(i), str(int(g)), str(int(b))] for i, (g, b) in
                       enumerate(zip(gl_task, bt_task, strict=True))],
         })
-
-
-def _trajectory(folder: Path, key: str, method: str) -> tuple[np.ndarray, np.ndarray]:
-    """The poses and task_of of a stored trajectory, checked for shape."""
-    with np.load(trajectory_file(folder, key, method)) as saved:
-        poses, task_of = saved["poses"], saved["task_of"]
-    if poses.ndim != 3 or poses.shape[1:] != (len(task_of), 3):
-        raise ValueError(f"trajectory of {method} has poses of shape {poses.shape}")
-    return poses, task_of
 
 
 def _shown_names(keys) -> dict[str, str]:

@@ -37,7 +37,15 @@ from typing import Any
 import numpy as np
 
 from blabench.errors import BlabenchError, ClusterError, RunnerError, SolverUnavailableError
-from blabench.store import FolderLock, Store, instance_file, subfolder, trajectory_file
+from blabench.store import (
+    FolderLock,
+    Store,
+    instance_file,
+    read_trajectory,
+    save_trajectory,
+    subfolder,
+    trajectory_file,
+)
 from blabench.suite import InstanceSpec, Suite
 
 __all__ = ["Cell", "cells_of", "check_output_folder", "check_scheduler", "prepare", "run_cell",
@@ -377,8 +385,8 @@ def _save_trajectory(folder: Path, row: dict) -> None:
         return
     target = trajectory_file(folder, row["instance"], row["method"])
     try:
-        _write_atomically(target, lambda f: np.savez_compressed(
-            f, poses=np.asarray(poses), task_of=np.asarray(row["metrics"]["task_of"])))
+        _write_atomically(target, lambda f: save_trajectory(
+            f, row["instance"], row["method"], poses, row["metrics"]["task_of"]))
     except BlabenchError as exc:
         row.update(status="failed", message=f"its trajectory cannot be saved: {exc}")
     else:
@@ -386,22 +394,24 @@ def _save_trajectory(folder: Path, row: dict) -> None:
 
 
 def _trajectory_lost(folder: Path, key: tuple[str, str, str], metrics: str) -> bool:
-    """Whether a simulate row saved a trajectory that is now missing or damaged."""
-    if key[1] != "simulate" or not json.loads(metrics).get("trajectory"):
+    """Whether a simulate row saved a trajectory that is now missing, damaged or another's."""
+    saved = json.loads(metrics)
+    if key[1] != "simulate" or not saved.get("trajectory"):
         return False
     try:
-        with zipfile.ZipFile(trajectory_file(folder, key[0], key[2])) as z:
-            return z.testzip() is not None  # reads every member, checking its CRC-32
-    except (OSError, zipfile.BadZipFile):
+        read_trajectory(folder, key[0], key[2], saved.get("m"))
+    except ValueError:
         return True
+    return False
 
 
 _RETRIED = ("failed", "timeout", "unavailable")
-_SUBFOLDERS = ("instances", "visgraph", "pcm", "trajectories")
+_SUBFOLDERS = ("instances", "visgraph", "pcm", "trajectories", "figures")
 
 
 def run_suite(suite: Suite, out: str | Path, *, jobs: int | None = None,
               scheduler: str | None = None, force: bool = False, retry_failed: bool = False,
+              on_plan: Callable[[int, int], None] | None = None,
               on_row: Callable[[dict], None] | None = None) -> dict[str, int]:
     """Run every cell of a suite not already in the store of ``out``.
 
@@ -420,6 +430,8 @@ def run_suite(suite: Suite, out: str | Path, *, jobs: int | None = None,
     retry_failed : bool
         Run again the cells whose row is ``failed``, ``timeout`` or ``unavailable``,
         keeping the rest.
+    on_plan : callable, optional
+        Called once with the number of cells and of those already done, before any runs.
     on_row : callable, optional
         Called with each finished row (the CLI's progress bar).
 
@@ -459,6 +471,8 @@ def run_suite(suite: Suite, out: str | Path, *, jobs: int | None = None,
         todo = [c for c in cells if c.key not in done or c.key in lost
                 or (retry_failed and done[c.key] in _RETRIED)]
         counts.update(total=len(cells), skipped=len(cells) - len(todo))
+        if on_plan is not None:
+            on_plan(counts["total"], counts["skipped"])
 
         def finish(row):
             _save_trajectory(out, row)

@@ -29,6 +29,7 @@ import os
 import re
 import socket
 import sqlite3
+import zipfile
 from collections.abc import Iterable
 from datetime import UTC, datetime
 from pathlib import Path
@@ -36,7 +37,8 @@ from typing import Any
 
 from blabench.errors import FolderBusyError, OutputError, StoreError
 
-__all__ = ["FolderLock", "Store", "STORE_NAME", "instance_file", "subfolder", "trajectory_file"]
+__all__ = ["FolderLock", "Store", "STORE_NAME", "instance_file", "read_trajectory",
+           "save_trajectory", "subfolder", "trajectory_file"]
 
 STORE_NAME = "results.sqlite"
 LOCK_NAME = ".blabench-run.lock"
@@ -72,6 +74,41 @@ def trajectory_file(folder: str | Path, instance_key: str, method: str) -> Path:
     """Where a results folder keeps the trajectory of a simulate row."""
     safe = re.sub(r"[^A-Za-z0-9_.,=+\[\]-]", "_", method)  # a method string is no path
     return Path(folder) / "trajectories" / f"{_tag(instance_key)}__{safe}.npz"
+
+
+def read_trajectory(folder: str | Path, instance_key: str, method: str, m: int | None = None
+                    ) -> tuple[Any, Any]:
+    """The ``poses`` (steps+1, m, 3) and ``task_of`` (m,) a run saved for a simulate row.
+
+    Raises
+    ------
+    ValueError
+        If the file is not a regular file, is damaged (CRC-32), belongs to another row
+        or instance, or has the wrong shapes (``m`` robots, when given).
+    """
+    import numpy as np
+
+    path = trajectory_file(folder, instance_key, method)
+    if not path.is_file():  # (a FIFO would block the reader)
+        raise ValueError(f"{path}: no trajectory file")
+    try:
+        with np.load(path, allow_pickle=False) as saved:
+            poses, task_of, key = saved["poses"], saved["task_of"], str(saved["row"])
+    except (OSError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+        raise ValueError(f"{path}: {type(exc).__name__}: {exc}") from None
+    want = m if m is not None else len(task_of)
+    if key != f"{instance_key} {method}" or poses.ndim != 3 or poses.shape[1:] != (want, 3) \
+            or task_of.shape != (want,):
+        raise ValueError(f"{path} is not the trajectory of {method} on {instance_key}")
+    return poses, task_of
+
+
+def save_trajectory(file: Any, instance_key: str, method: str, poses: Any, task_of: Any) -> None:
+    """Write a trajectory for :func:`read_trajectory` (to a binary file object)."""
+    import numpy as np
+
+    np.savez_compressed(file, poses=np.asarray(poses), task_of=np.asarray(task_of),
+                        row=np.str_(f"{instance_key} {method}"))
 
 
 class FolderLock:

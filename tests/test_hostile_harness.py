@@ -619,3 +619,28 @@ def test_rounding_at_1e14_is_no_safety_violation(shared_data):
     for method in ("linear", "bottleneck-linear"):
         sim = blabench.simulate(inst, solvers.assign(pc.lengths, method), pc)
         assert sim.status == "formed" and motion_problems(inst, sim) == []
+
+
+def test_a_foreign_or_fifo_trajectory_neither_breaks_the_report_nor_hangs(tmp_path, capsys):
+    for sub, robots in (("a", 4), ("b", 6)):
+        instance_file(tmp_path / sub / "inst.json", robots=robots)
+    paths = {sub: suite_file(tmp_path / sub, ["inst.json"], simulate='"linear", '
+                             '"bottleneck-linear"') for sub in ("a", "b")}
+    for sub in ("a", "b"):
+        assert main(["run", "--suite", str(paths[sub]), "--out", str(tmp_path / sub / "out"),
+                     "--no-report"]) == 0
+    mine = sorted((tmp_path / "a" / "out" / "trajectories").iterdir())
+    theirs = sorted((tmp_path / "b" / "out" / "trajectories").iterdir())
+    mine[0].write_bytes(theirs[0].read_bytes())  # another instance's, m = 6
+    out = str(tmp_path / "a" / "out")
+    assert main(["report", out]) == 0
+    capsys.readouterr()
+    assert main(["run", "--suite", str(paths["a"]), "--out", out, "--no-report"]) == 0
+    err = capsys.readouterr().err
+    assert "4/4" in err and "remaining 0" in err  # the bar counts the cell run again once
+    mine[1].unlink()
+    os.mkfifo(mine[1])
+    assert main(["report", out]) == 0  # would block reading the FIFO
+    assert main(["run", "--suite", str(paths["a"]), "--out", out, "--no-report"]) == 0
+    failed = rows(tmp_path / "a" / "out").query("status == 'failed'")
+    assert len(failed) == 1 and "trajectory cannot be saved" in failed["message"].iloc[0]
