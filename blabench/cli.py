@@ -52,13 +52,13 @@ def _output_path(path: Path, *inputs: Path | None) -> Path:
     Not into a missing folder, not over anything but a regular file (a FIFO, a
     device, a folder or a symbolic link), and not over one of the command's inputs.
     """
+    from blabench.instance import check_output
+
     if not path.parent.is_dir():
         raise UsageFailure(
             f"cannot write {str(path)!r}: folder {str(path.parent)!r} does not exist"
         )
-    if path.is_symlink() or (path.exists() and not path.is_file()):
-        raise UsageFailure(f"cannot write {str(path)!r}: it exists and is not a regular file "
-                           "(a link, a folder, a FIFO or a device); give another name")
+    check_output(path)
     for source in inputs:
         if source is not None and source.exists() and path.exists() and path.samefile(source):
             raise UsageFailure(f"cannot write {str(path)!r}: it is the input file "

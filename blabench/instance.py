@@ -494,8 +494,14 @@ def _umask() -> int:
     return mask
 
 
-def _check_target(path: Path) -> os.stat_result | None:
-    """The status of an existing output target, or None; refuse all but a regular file."""
+def check_output(path: str | os.PathLike[str]) -> os.stat_result | None:
+    """The status of an existing output target, or None; refuse all but a regular file.
+
+    Raises
+    ------
+    OutputError
+        If ``path`` is a symbolic link, a FIFO, a device, a socket or a folder.
+    """
     try:
         st = os.lstat(path)
     except FileNotFoundError:
@@ -531,7 +537,7 @@ def atomic_path(path: str | os.PathLike[str], suffix: str = "") -> Iterator[Path
         The temporary file's suffix, for writers that choose a format by it.
     """
     path = Path(path)
-    existing = _check_target(path)
+    existing = check_output(path)
     mode = (stat.S_IMODE(existing.st_mode) if existing is not None
             else 0o666 & ~_umask())
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent or ".")
@@ -539,7 +545,7 @@ def atomic_path(path: str | os.PathLike[str], suffix: str = "") -> Iterator[Path
         os.fchmod(fd, mode)  # mkstemp makes it 0600
         os.close(fd)
         yield Path(tmp)
-        _check_target(path)  # it may have been made a link or FIFO meanwhile
+        check_output(path)  # it may have been made a link or FIFO meanwhile
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -407,6 +407,7 @@ def _trajectory_lost(folder: Path, key: tuple[str, str, str], metrics: str) -> b
 
 _RETRIED = ("failed", "timeout", "unavailable")
 _SUBFOLDERS = ("instances", "visgraph", "pcm", "trajectories", "figures")
+_OUTPUTS = ("results.parquet", "results.csv", "report.md", "report.html")
 
 
 def run_suite(suite: Suite, out: str | Path, *, jobs: int | None = None,
@@ -498,10 +499,15 @@ def check_output_folder(out: str | Path) -> None:
     Raises
     ------
     OutputError
-        If one of them is a symbolic link or not a folder.
+        If one of them is a symbolic link or not a folder, or an export or report file
+        is not a regular file.
     """
+    from blabench.instance import check_output
+
     for name in _SUBFOLDERS:
         subfolder(out, name)
+    for name in _OUTPUTS:  # written after the run: refused now, before any work
+        check_output(Path(out) / name)
 
 
 def _name_of(key: str) -> str:

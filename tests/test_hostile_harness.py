@@ -219,7 +219,7 @@ def test_outputs_are_never_written_over_what_is_not_a_regular_file(tmp_path, cap
     (tmp_path / "dir.png").mkdir()
     for target in (fifo, link, tmp_path / "dir.png"):
         assert main(["show", str(inst), "-o", str(target)]) == 2
-        one_error_line(capsys, "not a regular file")
+        one_error_line(capsys, "refusing to replace it")
     assert fifo.is_fifo() and link.is_symlink() and not (tmp_path / "target.png").exists()
     png = tmp_path / "x.png"
     png.write_bytes(b"not an instance")
@@ -229,10 +229,11 @@ def test_outputs_are_never_written_over_what_is_not_a_regular_file(tmp_path, cap
                  str(tmp_path / "a.png")]) == 2
     one_error_line(capsys)
     assert main(["generate", "--shape", "hook", "--robots", "3", "-o", str(fifo)]) == 2
-    one_error_line(capsys, "not a regular file")
+    one_error_line(capsys, "is a FIFO, not a regular file")
 
 
-@pytest.mark.parametrize("name", ["figures", "trajectories", "pcm"])
+@pytest.mark.parametrize("name", ["figures", "trajectories", "pcm", "report.md",
+                                  "results.csv"])
 def test_nothing_is_written_through_a_link_out_of_the_results_folder(tmp_path, capsys, name):
     instance_file(tmp_path / "inst.json")
     suite = suite_file(tmp_path, ["inst.json"])
@@ -241,13 +242,14 @@ def test_nothing_is_written_through_a_link_out_of_the_results_folder(tmp_path, c
     capsys.readouterr()
     outside = tmp_path / "outside"
     outside.mkdir()
-    if (out / name).exists():
+    if (out / name).is_dir():
         shutil.rmtree(out / name)
-    (out / name).symlink_to(outside)
+    (out / name).unlink(missing_ok=True)
+    (out / name).symlink_to(outside if "." not in name else outside / name)
     argv = ["report", str(out)] if name == "figures" else ["run", "--suite", str(suite),
                                                            "--out", str(out), "--force"]
-    assert main(argv) == 2
-    one_error_line(capsys, "a link or not a folder")
+    assert main(argv) == 2  # before any work: one line, no progress bar
+    one_error_line(capsys, "a link or not a folder" if "." not in name else "symbolic link")
     assert not list(outside.iterdir())
 
 
