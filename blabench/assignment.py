@@ -78,6 +78,14 @@ def as_cost_matrix(cost: Any, field: str = "cost") -> FloatArray:
         with np.errstate(over="ignore"):
             a = raw.astype(float)
         beyond = np.isinf(a) & np.isfinite(raw)  # e.g. a long double above 1.8e308
+        if raw.dtype.kind in "iu":  # an integer the float rounds would change the answer
+            inexact = a.astype(raw.dtype, casting="unsafe") != raw
+            inexact |= np.abs(a) > 2.0**63  # (the cast back is undefined past int64)
+            if inexact.any():
+                idx = _first(inexact)
+                raise InvalidMatrixError(f"{raw[idx]!r} has no exact float (integers are "
+                                         "exact up to 2**53)", field=field, index=idx,
+                                         value=int(raw[idx]))
         if beyond.any():
             idx = _first(beyond)
             raise InvalidMatrixError(f"{raw[idx]!r} is beyond the float range "

@@ -138,7 +138,8 @@ def generate_cmd(
         sys.stdout.write(inst.to_json())
     else:
         save_instance(inst, output)
-        console.print(f"wrote {output}: {inst.name}, m = {inst.m}, {inst.n_vertices} vertices",
+        console.print(f"wrote {_plain(output)}: {_plain(inst.name)}, m = {inst.m}, "
+                      f"{inst.n_vertices} vertices",
                       highlight=False)
 
 
@@ -150,7 +151,7 @@ def validate_cmd(
     from blabench.instance import load_instance
 
     inst = load_instance(file)
-    console.print(f"ok: {file}: {inst.name or 'unnamed'}, m = {inst.m}, "
+    console.print(f"ok: {_plain(file)}: {_plain(inst.name or 'unnamed')}, m = {inst.m}, "
                   f"{inst.n_vertices} vertices", highlight=False)
 
 
@@ -205,7 +206,8 @@ def solve_cmd(
         _print_json(result)
         return
     finite = pc.lengths[np.isfinite(pc.lengths)]
-    console.print(f"{inst.name or file}: m = {inst.m}, {inst.n_vertices} vertices", highlight=False)
+    console.print(f"{_plain(inst.name or file)}: m = {inst.m}, {inst.n_vertices} vertices",
+                  highlight=False)
     console.print(f"paths  {pc.method}: PCM {inst.m}x{inst.m}, lengths {finite.min():.4g} to "
                   f"{finite.max():.4g}; visibility {pc.visibility_s:.3f} s, set-up "
                   f"{pc.prepare_s:.3f} s, search {pc.search_s:.3f} s", highlight=False)
@@ -347,7 +349,8 @@ def simulate_cmd(
         return
     stuck = (f"; stuck: {len(sim.stalled)} robots ({', '.join(sorted(set(sim.stalled.values())))})"
              if sim.stalled else "")
-    console.print(f"{inst.name or file}: {sim.status} in {sim.steps} steps ({sim.controller}); "
+    console.print(f"{_plain(inst.name or file)}: {sim.status} in {sim.steps} steps "
+                  f"({sim.controller}); "
                   f"min clearance {sim.min_clearance:.4g}, collisions {sim.collisions}, "
                   f"travelled/planned max {sim.detour.max():.3f}{stuck}", highlight=False)
 
@@ -550,8 +553,17 @@ def solvers_cmd(
     console.print(table)
 
 
+def _plain(text: Any) -> str:
+    """Text safe to print: control characters (escape sequences, NUL) spelled out, no markup."""
+    from rich.markup import escape
+
+    return escape("".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text)))
+
+
 def _fail(message: str, code: int) -> int:
-    sys.stderr.write("error: " + " ".join(message.split()) + "\n")
+    line = " ".join(message.split())  # one line
+    sys.stderr.write("error: " + "".join(c if c.isprintable() else repr(c)[1:-1]
+                                         for c in line) + "\n")
     return code
 
 

@@ -513,11 +513,15 @@ def _benchmark_runs(folder: Path) -> list[dict]:
             data = json.loads(path.read_text())
         except (OSError, ValueError):
             continue
-        if "benchmarks" not in data:
+        try:  # a file that is not a pytest-benchmark run is passed over, like bad JSON
+            marks = data["benchmarks"]
+            runs.append({"name": path.stem, "datetime": str(data.get("datetime", "")),
+                         "medians": {str(b["fullname"]): float(b["stats"]["median"])
+                                     for b in marks},
+                         "groups": {str(b["fullname"]): str(b.get("group") or "")
+                                    for b in marks}})
+        except (KeyError, TypeError, ValueError, AttributeError):
             continue
-        runs.append({"name": path.stem, "datetime": data.get("datetime", ""),
-                     "medians": {b["fullname"]: b["stats"]["median"] for b in data["benchmarks"]},
-                     "groups": {b["fullname"]: b.get("group") or "" for b in data["benchmarks"]}})
     return sorted(runs, key=lambda r: (r["datetime"], r["name"]))
 
 

@@ -451,6 +451,8 @@ def run_suite(suite: Suite, out: str | Path, *, jobs: int | None = None,
         without ``if __name__ == "__main__":``).
     """
     _refuse_in_a_child()
+    if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1):
+        raise RunnerError(f"jobs must be a whole number of worker processes >= 1, got {jobs!r}")
     if scheduler is not None:
         check_scheduler(scheduler)  # before anything is written
     out = Path(out)

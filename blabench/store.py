@@ -135,7 +135,11 @@ class FolderLock:
             self._held[self.folder] = fd, depth + 1
             return self
         self.folder.mkdir(parents=True, exist_ok=True)
-        fd = os.open(self.folder / LOCK_NAME, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+        lock = self.folder / LOCK_NAME
+        if lock.is_symlink() or (lock.exists() and not lock.is_file()):
+            raise StoreError(f"{lock}: a link or not a regular file, not blabench's lock; "
+                             "move it away")
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o666)  # (the umask's)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -185,6 +189,8 @@ class Store:
             # a link would write another folder's store (WAL files beside the link, too)
             raise StoreError(f"{self.path}: a link or not a regular file, not a results "
                              "store; move it away or use another folder")
+        if not self.path.exists():  # SQLite makes it 0644 whatever the umask: made here
+            os.close(os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
         self._db = sqlite3.connect(self.path, timeout=60)
         try:
             self._check_schema()

@@ -47,7 +47,7 @@ SUITES_DIR = Path(__file__).resolve().parents[1] / "instances"
 _TOP = {"name", "description", "repeats", "warmup", "timeout", "instances", "solvers"}
 _SOLVER_KEYS = {"paths", "assignment", "simulate", "reference_paths", "controllers"}
 _FAMILY = {"paths": "paths", "assignment": "assignment", "simulate": "assignment",
-           "controllers": "motion"}
+           "controllers": "motion", "reference_paths": "paths"}
 
 
 class InvalidSuiteError(BlabenchError, ValueError):
@@ -210,6 +210,10 @@ def _instance(path: Path, k: int, item: Any) -> InstanceSpec:
     """
     from blabench.errors import InfeasibleError
 
+    if isinstance(item, dict) and set(item) - {"file", "generate"}:
+        raise _fail(path, f"instances[{k}]: unknown key "
+                          f"{sorted(set(item) - {'file', 'generate'})[0]!r} (allowed: file, "
+                          "generate)")
     if not isinstance(item, dict) or set(item) not in ({"file"}, {"generate"}):
         raise _fail(path, f"instances[{k}] must have exactly one of 'file' or 'generate'")
     if "file" in item:
@@ -277,7 +281,7 @@ def load_suite(name_or_path: str | Path) -> Suite:
     ref = solvers_table.get("reference_paths", "csgraph-dijkstra")
     if not isinstance(ref, str):
         raise _fail(path, f"solvers.reference_paths must be a method string, got {ref!r}")
-    _methods(path, "paths", [ref])
+    _methods(path, "reference_paths", [ref])
     methods = {key: _methods(path, key, solvers_table.get(key, default)) for key, default in (
         ("paths", []), ("assignment", []), ("simulate", []), ("controllers", ["moment"]))}
     items = data.get("instances", [])

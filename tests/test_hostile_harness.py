@@ -646,3 +646,74 @@ def test_a_foreign_or_fifo_trajectory_neither_breaks_the_report_nor_hangs(tmp_pa
     assert main(["run", "--suite", str(paths["a"]), "--out", out, "--no-report"]) == 0
     failed = rows(tmp_path / "a" / "out").query("status == 'failed'")
     assert len(failed) == 1 and "trajectory cannot be saved" in failed["message"].iloc[0]
+
+
+# ----------------------------------------------------------------------------- a second pass
+
+
+def test_integers_without_an_exact_float_are_refused(tmp_path, capsys):
+    np.save(tmp_path / "i.npy", np.array([[2**62, 2**62 + 1], [2**62 + 1, 2**62]]))
+    assert main(["assign", str(tmp_path / "i.npy"), "--json"]) == 2
+    one_error_line(capsys, "has no exact float")
+    np.save(tmp_path / "j.npy", np.array([[2**53, 1], [1, 2**53]]))
+    assert main(["assign", str(tmp_path / "j.npy"), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["task_of"] == [1, 0]
+
+
+def test_the_store_and_the_lock_honour_the_umask_and_a_fifo_lock_is_named(tmp_path, capsys):
+    instance_file(tmp_path / "inst.json")
+    suite = suite_file(tmp_path, ["inst.json"])
+    old = os.umask(0o002)
+    try:
+        assert main(["run", "--suite", str(suite), "--out", str(tmp_path / "o"),
+                     "--no-report"]) == 0
+    finally:
+        os.umask(old)
+    for name in ("results.sqlite", ".blabench-run.lock"):
+        assert (tmp_path / "o" / name).stat().st_mode & 0o777 == 0o664, name
+    (tmp_path / "f").mkdir()
+    os.mkfifo(tmp_path / "f" / ".blabench-run.lock")
+    capsys.readouterr()
+    assert main(["run", "--suite", str(suite), "--out", str(tmp_path / "f")]) == 2
+    one_error_line(capsys, ".blabench-run.lock: a link or not a regular file")
+
+
+@pytest.mark.parametrize("jobs", [0, -1, True, 2.5, "2"])
+def test_run_suite_refuses_a_job_count_that_is_not_one(tmp_path, jobs):
+    from blabench.errors import RunnerError
+
+    instance_file(tmp_path / "inst.json")
+    with pytest.raises(RunnerError, match="jobs must be a whole number"):
+        run_suite(load_suite(suite_file(tmp_path, ["inst.json"])), tmp_path / "o", jobs=jobs)
+    assert not (tmp_path / "o").exists()
+
+
+def test_suite_errors_name_the_key_at_fault(tmp_path):
+    instance_file(tmp_path / "inst.json")
+    path = suite_file(tmp_path, ["inst.json"])
+    text = path.read_text()
+    path.write_text(text.replace('file = "inst.json"', 'file = "inst.json"\nbar = 2'))
+    with pytest.raises(InvalidSuiteError, match=r"instances\[0\]: unknown key 'bar'"):
+        load_suite(path)
+    path.write_text(text.replace("[solvers]", '[solvers]\nreference_paths = "foo"'))
+    with pytest.raises(InvalidSuiteError, match=r"solvers.reference_paths\[0\]: .*'foo'"):
+        load_suite(path)
+
+
+def test_a_malformed_benchmark_file_is_passed_over(tmp_path):
+    good = {"datetime": "2026-01-01T00:00:00", "benchmarks": [
+        {"fullname": "t.py::a", "group": "g", "stats": {"median": 0.1}}]}
+    (tmp_path / "0001_good.json").write_text(json.dumps(good))
+    (tmp_path / "0002_bad.json").write_text('{"benchmarks": [{"name": 5}], "datetime": 7}')
+    md, _ = build_benchmark_report(tmp_path)
+    assert "1 saved runs: 0001\\_good." in md.read_text()  # (escaped for Markdown)
+
+
+def test_control_characters_in_names_are_not_sent_to_the_terminal(tmp_path, capsys):
+    inst = blabench.generate("hook", robots=3, seed=1)
+    named = blabench.Instance(inst.object, inst.robots, inst.tasks, inst.params,
+                              name="\x1b[2J\x1b]0;PWNED\x07[red]x")
+    save_instance(named, tmp_path / "n.json")
+    assert main(["validate", str(tmp_path / "n.json")]) == 0
+    out = capsys.readouterr().out
+    assert "\x1b" not in out and "\x07" not in out and "\\x1b[2J" in out and "[red]x" in out
