@@ -195,8 +195,8 @@ class Store:
         try:
             self._check_schema()
             self._db.execute("PRAGMA journal_mode=WAL")
-            self._upgrade()
             self._db.executescript(_SCHEMA)
+            self._upgrade()
         except BaseException:
             self._db.close()
             raise
@@ -224,10 +224,8 @@ class Store:
         with self._db:
             if columns == _OLD_COLUMNS:
                 self._db.execute("ALTER TABLE cells ADD COLUMN run INTEGER NOT NULL DEFAULT 0")
-            if "environment" in tables:
+            if "environment" in tables:  # (_SCHEMA has made the runs table)
                 env = dict(self._db.execute("SELECT key, value FROM environment"))
-                self._db.execute("CREATE TABLE IF NOT EXISTS runs "
-                                 "(id INTEGER PRIMARY KEY, environment TEXT NOT NULL)")
                 if env:
                     self._db.execute("INSERT OR REPLACE INTO runs VALUES (0, ?)",
                                      (json.dumps(env),))
