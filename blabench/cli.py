@@ -553,17 +553,20 @@ def solvers_cmd(
     console.print(table)
 
 
+def _printable(text: Any) -> str:
+    """``text`` with its control characters (escape sequences, NUL) spelled out."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
+
+
 def _plain(text: Any) -> str:
-    """Text safe to print: control characters (escape sequences, NUL) spelled out, no markup."""
+    """Text safe to print on the console: printable, and no rich markup."""
     from rich.markup import escape
 
-    return escape("".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text)))
+    return escape(_printable(text))
 
 
 def _fail(message: str, code: int) -> int:
-    line = " ".join(message.split())  # one line
-    sys.stderr.write("error: " + "".join(c if c.isprintable() else repr(c)[1:-1]
-                                         for c in line) + "\n")
+    sys.stderr.write("error: " + _printable(" ".join(message.split())) + "\n")  # one line
     return code
 
 
