@@ -171,6 +171,8 @@ OPTION_LIMITS: dict[str, tuple[type, float, float]] = {
 }
 """Kind and closed range of every general option (angles in radians)."""
 
+_AUTOMATIC = {"scale"}  # the general options whose None means "chosen to fit m"
+
 SHAPE_OPTIONS: dict[str, dict[str, tuple[type, float, float]]] = {
     "convex": {"sides": (int, 3, 5000)},
     "star": {"vertices": (int, 3, 1000)},
@@ -226,7 +228,7 @@ def _check_options(shape: str, band: Any, shape_options: dict[str, Any],
             field=str(key), value=shape_options[key],
         )
     shaped = {k: _check_number(k, v, *allowed[k]) for k, v in shape_options.items()}
-    rest = {k: v if v is None else _check_number(k, v, *OPTION_LIMITS[k])
+    rest = {k: v if v is None and k in _AUTOMATIC else _check_number(k, v, *OPTION_LIMITS[k])
             for k, v in general.items()}
     if not isinstance(band, list | tuple | np.ndarray) or len(band) != 2:
         raise InvalidInstanceError(f"must be two distances [near, far], got {_brief(band)}",

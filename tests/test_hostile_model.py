@@ -394,3 +394,11 @@ def test_ctrl_c_while_writing_a_gif_leaves_no_temporary_file(tmp_path, monkeypat
     with pytest.raises(KeyboardInterrupt):
         save_simulation_gif(inst, sim, tmp_path / "run.gif", max_frames=3)
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("option", ["task_margin", "side", "transport"])
+def test_none_is_no_value_for_an_option_with_a_default(option):
+    # found by the property test above: task_margin=None crashed with a TypeError
+    with pytest.raises(InvalidInstanceError, match=option):
+        blabench.generate("comb", robots=1, seed=1, **{option: None})
+    assert blabench.generate("comb", robots=1, seed=1, scale=None).m == 1  # None: fitted
