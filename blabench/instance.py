@@ -39,6 +39,13 @@ _KEYS = ("schema", "name", "object", "robots", "tasks", "params", "meta")
 _REQUIRED = ("schema", "object", "robots", "tasks")
 # Discs may touch to within this fraction of DR: coordinates are stored rounded.
 _TOUCH = 1e-9
+# Reachability grows the object by DR (1 - _REACH_TOL): a gap exactly 2 DR wide (discs
+# touching both walls, within _TOUCH) stays open by 2e-6 DR, far above float noise at any
+# scale (DR >= RESOLUTION x the coordinates).  Arcs are drawn with _REACH_QUAD_SEGS
+# segments a quarter, inscribed: a gap between two corners may look open up to 3e-4 DR
+# narrower than 2 DR, never closed when it is not.
+_REACH_TOL = 1e-6
+_REACH_QUAD_SEGS = 32
 
 COORD_LIMIT = 1e15
 """Largest magnitude of any coordinate or heading (and of DR, SR, DS).
@@ -247,6 +254,38 @@ def _check_clear_of_object(poses: np.ndarray, polygon: shapely.Polygon, dr: floa
         )
 
 
+def _closed_off(polygon: shapely.Polygon, dr: float) -> shapely.MultiPolygon | None:
+    """The regions a disc of radius ``dr`` cannot reach from outside the object, or None.
+
+    They are the holes of the object grown by ``dr``: the bounded components of
+    the plane minus the grown object, closed off where the object's gaps (a
+    ring's mouth, a slot) are narrower than 2 ``dr``.  One buffer; None (the
+    usual case) when it has no hole.
+    """
+    grown = shapely.buffer(polygon, dr * (1 - _REACH_TOL), quad_segs=_REACH_QUAD_SEGS)
+    holes = [shapely.Polygon(ring) for part in shapely.get_parts(grown)
+             for ring in part.interiors]
+    if not holes:
+        return None
+    region = shapely.MultiPolygon(holes)
+    shapely.prepare(region)
+    return region
+
+
+def _check_reachable(poses: np.ndarray, closed: shapely.MultiPolygon | None, dr: float,
+                     name: str) -> None:
+    if closed is None:
+        return
+    shut = np.flatnonzero(shapely.contains_xy(closed, poses[:, 0], poses[:, 1]))
+    if shut.size:
+        i = int(shut[0])
+        raise InvalidInstanceError(
+            f"centre {poses[i, :2].tolist()}: a disc of radius DR={dr:g} cannot reach it from "
+            "outside the object (it lies in a region closed off where the object's gaps are "
+            "narrower than 2 DR)", field=name, index=i, value=poses[i, :2].tolist(),
+        )
+
+
 def _check_spacing(poses: np.ndarray, min_dist: float, name: str, what: str) -> None:
     pairs = cKDTree(poses[:, :2]).query_pairs(min_dist * (1 - _TOUCH), output_type="ndarray")
     if len(pairs):
@@ -288,8 +327,10 @@ class Instance:
     InvalidInstanceError
         On any input listed under "Bad input" in ``DESIGN.md``: a bad polygon,
         non-finite numbers, robots or task-points inside the object or with
-        discs overlapping it, robots overlapping each other, task-points closer
-        than 2 DR, or mismatched counts.
+        discs overlapping it, robots or task-points a disc of radius DR cannot
+        reach from outside the object (in a region closed off where its gaps
+        are narrower than 2 DR), robots overlapping each other, task-points
+        closer than 2 DR, or mismatched counts.
     """
 
     object: npt.NDArray[np.float64]
@@ -333,6 +374,9 @@ class Instance:
         shapely.prepare(shape)
         _check_clear_of_object(robots, shape, dr, "robots")
         _check_clear_of_object(tasks, shape, dr, "tasks")
+        closed = _closed_off(shape, dr)
+        _check_reachable(robots, closed, dr, "robots")
+        _check_reachable(tasks, closed, dr, "tasks")
         _check_spacing(robots, 2 * dr, "robots", "disc overlaps robot")
         _check_spacing(tasks, 2 * dr, "tasks", "too close to task-point")
         set_(self, "object", _readonly(poly))

@@ -118,6 +118,10 @@ MALFORMED = [
     ((("tasks",), [[1.0, -0.1, 0.0], [1.0, 2.3, 0.0]]), "tasks[0]", "overlaps the object"),
     ((("tasks",), [[1.0, -0.3, 0.0], [1.2, -0.3, 0.0]]), "tasks[1]", "too close"),
     ((("tasks",), [[1.0, -0.3, True], [1.0, 2.3, 0.0]]), "tasks[0][2]", "number"),
+    # a C round robots[1] whose mouth (0.2) is narrower than 2 DR: closed off
+    ((("object",), [[2, 0], [4, 0], [4, 0.9], [3.5, 0.9], [3.5, 0.5], [2.5, 0.5], [2.5, 1.5],
+                    [3.5, 1.5], [3.5, 1.1], [4, 1.1], [4, 2], [2, 2]]),
+     "robots[1]", "cannot reach it from outside"),
     ((("name",), 5), "name", "string"),
     ((("meta",), [1, 2]), "meta", "object"),
 ]
@@ -209,3 +213,57 @@ def test_digest_is_of_the_content_not_the_name():
     assert same.digest == a.digest
     assert Instance(a.object, moved, a.tasks, a.params).digest != a.digest
     assert Instance(a.object, a.robots, a.tasks, {"DR": 0.14}).digest != a.digest
+
+
+# ------------------------------------------------------------------ reachability
+
+
+def ring_instance(mouth, scale=1.0, tasks=((20, 20), (-6, 20)), robots=((-6, 30), (50, 20))):
+    """A square C, 40 across, walls 8 thick, entered through ``mouth`` in its right wall.
+
+    DR = 2: the inside (centre (20, 20)) is reachable when ``mouth`` >= 2 DR = 4.
+    Every length, DR, SR and DS included, is multiplied by ``scale``.
+    """
+    lo, hi = 20 - mouth / 2, 20 + mouth / 2
+    ring = [(0, 0), (40, 0), (40, lo), (32, lo), (32, 8), (8, 8), (8, 32), (32, 32), (32, hi),
+            (40, hi), (40, 40), (0, 40)]
+    return {"schema": SCHEMA, "object": (np.array(ring) * scale).tolist(),
+            "robots": [[x * scale, y * scale, 0.0] for x, y in robots],
+            "tasks": [[x * scale, y * scale, 0.0] for x, y in tasks],
+            "params": {"DR": 2 * scale, "SR": 3 * scale, "DS": 16 * scale}}
+
+
+@pytest.mark.parametrize("scale", [1e-6, 1.0, 1e6])
+def test_a_mouth_of_exactly_2dr_lets_a_disc_in(scale):
+    # (36, 20) sits in the mouth, its disc touching both of the mouth's walls
+    d = ring_instance(4.0, scale, tasks=((20, 20), (36, 20)), robots=((-6, 30), (24, 24)))
+    inst = Instance.from_dict(d)
+    assert inst.m == 2
+
+
+@pytest.mark.parametrize("scale", [1e-6, 1.0, 1e6])
+@pytest.mark.parametrize("field", ["tasks", "robots"])
+def test_a_mouth_narrower_than_2dr_closes_the_inside_off(scale, field):
+    outside = ((-6, 10), (-6, 20)) if field == "tasks" else ((-6, 10), (-6, 30))
+    d = ring_instance(4.0 * (1 - 1e-4), scale, tasks=outside, robots=((50, 20), (-6, 30)))
+    inside = [20 * scale, 20 * scale, 0.0]
+    d[field][1] = inside  # the other field all outside
+    with pytest.raises(InvalidInstanceError) as info:
+        Instance.from_dict(d)
+    err = info.value
+    assert (err.field, err.index, err.value) == (field, 1, inside[:2])
+    assert str(err).startswith(f"{field}[1]: centre [")
+    assert f"a disc of radius DR={2 * scale:g} cannot reach it from outside the object" in str(err)
+    assert "narrower than 2 DR" in str(err)
+
+
+def test_validate_command_names_the_unreachable_task_point(tmp_path, capsys):
+    from blabench.cli import main
+
+    path = tmp_path / "ring.json"
+    path.write_text(json.dumps(ring_instance(3.0)))
+    assert main(["validate", str(path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"error: {path}: tasks[0]: centre [20.0, 20.0]")
+    path.write_text(json.dumps(ring_instance(4.0)))
+    assert main(["validate", str(path)]) == 0
