@@ -9,17 +9,17 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import shapely
 from scipy.spatial import cKDTree
 
 from blabench.errors import InfeasibleError, InvalidInstanceError
-from blabench.instance import Instance, Params
+from blabench.instance import Instance, Params, _closed_off
 
 __all__ = ["SHAPES", "LAYOUTS", "HEADINGS", "DECIMALS", "MAX_ROBOTS", "MAX_BAND_CELLS",
-           "max_grid_work",            "OPTION_LIMITS", "SHAPE_OPTIONS", "generate"]
+           "max_grid_work", "narrowest_slot", "OPTION_LIMITS", "SHAPE_OPTIONS", "generate"]
 
 DECIMALS = 9
 LAYOUTS = ("around", "side")
@@ -28,8 +28,38 @@ _MAX_SCALE_STEPS = 40
 
 
 # ----------------------------------------------------------------------------- shapes
+
+
+class _Fit(NamedTuple):
+    """What a builder of :data:`_FITTED` is told: the scale and the robots' size."""
+
+    scale: float
+    dr: float
+    margin: float  # task_margin
+
+
+def _task_gap(dr: float, margin: float) -> float:
+    """The least distance :func:`_place_tasks` allows between two task-points."""
+    return 2 * dr * (1 + 1e-6) + margin / 2
+
+
+def narrowest_slot(dr: float, margin: float) -> float:
+    """The narrowest slot a disc of radius ``dr`` enters with task-points on both walls.
+
+    Task-points lie ``dr + margin`` from each wall, so two level on opposite walls are
+    ``width - 2 (dr + margin)`` apart, and :func:`_place_tasks` needs that to be at least
+    ``2 dr (1 + 1e-6) + margin / 2``: the width is ``4 dr + 2.5 margin`` and a hair,
+    rounded up to 1e-6 (0.725001 for the paper's DR = 0.15 and task_margin 0.05).
+    A narrower slot is refused when task-points come level on its walls.
+    """
+    return math.ceil((2 * (dr + margin) + _task_gap(dr, margin)) * (1 + 1e-7) * 1e6) / 1e6
+
+
 # Each builder returns the polygon at scale 1, about 4 units across, with
 # pockets and channels about 1.2 wide: wide enough for robots of radius 0.15.
+# The hard shapes (slot, fork, teeth, ring, castle) are those outside testers drew:
+# slot and castle are built at the scale tried (_FITTED), their slots and notches as
+# narrow in scene units as the robots allow, however large the object grows.
 
 
 def _convex(rng: np.random.Generator, sides: int = 8) -> np.ndarray:
@@ -109,6 +139,118 @@ def _random(rng: np.random.Generator, vertices: int = 60) -> np.ndarray:
     )
 
 
+def _teeth(rng: np.random.Generator, teeth: int = 4) -> np.ndarray:
+    """A comb whose teeth have unequal heights, each drawn from 0.4-2.4.
+
+    Its pockets have unequal depth; a short tooth leaves a step between deep pockets.
+    """
+    tooth, gap, base = 0.6, 1.2, 0.8
+    heights = rng.uniform(0.4, 2.4, teeth).round(3)
+    width = teeth * tooth + (teeth - 1) * gap
+    pts = [(0.0, 0.0), (width, 0.0)]
+    for k in reversed(range(teeth)):
+        x0 = k * (tooth + gap)
+        pts += [(x0 + tooth, base + heights[k]), (x0, base + heights[k])]
+        if k:
+            pts += [(x0, base), (x0 - gap, base)]
+    return np.array(pts) - [width / 2, base]
+
+
+def _fork(rng: np.random.Generator, prongs: int = 3) -> np.ndarray:
+    """A handle under a crossbar that carries ``prongs`` prongs, 1.2 apart (the pockets)."""
+    prong, gap, length, bar, handle, grip = 0.5, 1.2, 2.0, 0.6, 0.6, 1.6
+    width = prongs * prong + (prongs - 1) * gap
+    h0, h1 = (width - handle) / 2, (width + handle) / 2
+    pts = [(h0, 0.0), (h1, 0.0), (h1, grip), (width, grip)]  # the handle, the bar's right
+    for k in reversed(range(prongs)):
+        x0 = k * (prong + gap)
+        pts += [(x0 + prong, grip + bar + length), (x0, grip + bar + length)]
+        if k:
+            pts += [(x0, grip + bar), (x0 - gap, grip + bar)]
+    pts += [(0.0, grip), (h0, grip)]
+    return np.array(pts) - [width / 2, (grip + bar + length) / 2]
+
+
+def _ring(rng: np.random.Generator, mouth: float = 1.2) -> np.ndarray:
+    """A round C (48-gon arcs, radii 2 and 1.3) entered through a straight cut ``mouth`` wide.
+
+    A mouth of at least 2 DR lets a disc in; from 2 (DR + task_margin) up the task-points
+    line the inside too; below 2 DR the inside is closed off (no robot is placed there).
+    """
+    r_out, r_in, n = 2.0, 1.3, 48
+    a_out, a_in = math.asin(mouth / 2 / r_out), math.asin(mouth / 2 / r_in)
+    t_out = np.linspace(a_out, 2 * np.pi - a_out, n + 1)
+    t_in = np.linspace(2 * np.pi - a_in, a_in, n + 1)
+    return np.r_[r_out * np.c_[np.cos(t_out), np.sin(t_out)],
+                 r_in * np.c_[np.cos(t_in), np.sin(t_in)]]
+
+
+def _fitted_defaults(shape: str, dr: float, margin: float) -> dict[str, float]:
+    """The widths in scene units a fitted shape takes unless given, set against DR."""
+    if shape == "slot":
+        return {"width": narrowest_slot(dr, margin)}
+    return {"notch": round(5 * dr + 2.25 * margin, 9)}  # castle
+
+
+def _check_slot_width(options: dict[str, Any], dr: float, margin: float) -> None:
+    """Refuse a slot or notch between 2 (DR + margin) and :func:`narrowest_slot` wide.
+
+    Task-points enter it but, level on its two walls, come closer than
+    :func:`_place_tasks` allows; growing the object would not widen it.
+    """
+    key, what = ("width", "slot") if "width" in options else ("notch", "notch")
+    w, lo, hi = options[key], 2 * (dr + margin), narrowest_slot(dr, margin)
+    if lo <= w < hi:
+        raise InfeasibleError(
+            f"task-points enter a {what} {w:g} wide but, level on its two walls, come closer "
+            f"than 2 DR + task_margin / 2: give at least {hi:g} (narrowest_slot), or less than "
+            f"2 (DR + task_margin) = {lo:g} for one they stay out of", field=key, value=w)
+
+
+def _slot(rng: np.random.Generator, fit: _Fit, slots: int = 2,
+          width: float | None = None) -> np.ndarray:
+    """A block 2 high cut from the top by ``slots`` slots 1.4 deep, between walls 1 thick.
+
+    Built at the scale (``fit``): the slots' ``width`` is in scene units and does not
+    grow with the object; by default the narrowest where task-points line both walls
+    (:func:`narrowest_slot`: 0.725 for the paper's DR and the default task_margin).
+    """
+    w = _fitted_defaults("slot", fit.dr, fit.margin)["width"] if width is None else width
+    s = fit.scale
+    wall, height, depth = 1.0 * s, 2.0 * s, 1.4 * s
+    total = (slots + 1) * wall + slots * w
+    pts = [(0.0, 0.0), (total, 0.0), (total, height)]
+    for k in reversed(range(slots)):
+        x1 = (k + 1) * (wall + w)
+        pts += [(x1, height), (x1, height - depth), (x1 - w, height - depth), (x1 - w, height)]
+    pts += [(0.0, height)]
+    return np.array(pts) - [total / 2, height / 2]
+
+
+def _castle(rng: np.random.Generator, fit: _Fit, posts: int = 3,
+            notch: float | None = None) -> np.ndarray:
+    """A bar 0.7 thick over ``posts`` posts 1.4 long, overhanging the outer ones by 0.6.
+
+    Under the bar are re-entrant corners: notches between the posts, ``notch`` wide in
+    scene units (kept as the object is scaled), and the open corners under the overhangs.
+    The default notch, 5 DR + 2.25 task_margin (0.8625 for the paper's DR), lies halfway
+    between the narrowest that admits task-points on both walls (:func:`narrowest_slot`)
+    and 6 DR + 2 task_margin, under which two robots level on the walls near its top
+    leave no way for a disc between them: robots on the corner task-points seal off a
+    task-point on the notch's top edge.
+    """
+    w = _fitted_defaults("castle", fit.dr, fit.margin)["notch"] if notch is None else notch
+    s = fit.scale
+    post, length, bar, over = 0.5 * s, 1.4 * s, 0.7 * s, 0.6 * s
+    total = 2 * over + posts * post + (posts - 1) * w
+    pts = [(0.0, length)]
+    for k in range(posts):
+        x0 = over + k * (post + w)
+        pts += [(x0, length), (x0, 0.0), (x0 + post, 0.0), (x0 + post, length)]
+    pts += [(total, length), (total, length + bar), (0.0, length + bar)]
+    return np.array(pts) - [total / 2, (length + bar) / 2]
+
+
 SHAPES: dict[str, Callable[..., np.ndarray]] = {
     "convex": _convex,
     "star": _star,
@@ -117,8 +259,18 @@ SHAPES: dict[str, Callable[..., np.ndarray]] = {
     "hook": _hook,
     "cross": _cross,
     "random": _random,
+    "slot": _slot,
+    "fork": _fork,
+    "teeth": _teeth,
+    "ring": _ring,
+    "castle": _castle,
 }
-"""Shape name → builder ``(rng, **shape_options) -> (n, 2)`` at scale 1."""
+"""Shape name → builder ``(rng, **shape_options) -> (n, 2)`` at scale 1.
+
+The builders in :data:`_FITTED` take ``(rng, fit, **shape_options)`` and build at the
+scale ``fit.scale`` themselves: some of their widths are in scene units, set against
+the robots' size, and do not grow with the object.
+"""
 
 
 # ----------------------------------------------------------------------------- limits
@@ -129,8 +281,9 @@ SHAPES: dict[str, Callable[..., np.ndarray]] = {
 # find no simple polygon: an InfeasibleError in ~2 s), sides 5000 0.02 s, comb teeth
 # 1000 0.27 s (10000: 38 s), spiral turns 100 0.6 s (300: 12 s), cross arm 1000 1.4 s,
 # scale 500 ~1.5 s (300: 0.9 s, 1000: 5.2 s; the robots' grid covers the bounding box:
-# ~scale^2), band 1000 1.8 s, task_margin 100 0.01 s.  Combinations are bounded by
-# max_grid_work and MAX_BAND_CELLS.
+# ~scale^2), band 1000 1.8 s, task_margin 100 0.01 s, slot slots 1000 0.8 s, fork
+# prongs 1000 0.3 s, teeth teeth 1000 0.3 s, castle posts 1000 0.14 s.  Combinations
+# are bounded by max_grid_work and MAX_BAND_CELLS.
 
 MAX_ROBOTS = 100_000
 """Largest m: 100000 robots take ~46 s (the object grows with m, its grid ~m^2)."""
@@ -181,8 +334,16 @@ SHAPE_OPTIONS: dict[str, dict[str, tuple[type, float, float]]] = {
     "hook": {},
     "cross": {"arm": (float, 0.05, 1000.0)},
     "random": {"vertices": (int, 3, 2000)},
+    "slot": {"slots": (int, 1, 1000), "width": (float, 0.001, 100.0)},
+    "fork": {"prongs": (int, 2, 1000)},
+    "teeth": {"teeth": (int, 1, 1000)},
+    "ring": {"mouth": (float, 0.01, 2.4)},
+    "castle": {"posts": (int, 1, 1000), "notch": (float, 0.001, 100.0)},
 }
 """Each shape's options: kind and closed range."""
+
+_FITTED = {"slot", "castle"}  # builders told the scale and DR: their widths are in scene units
+_AUTOMATIC_SHAPE = {"width", "notch"}  # shape options whose None means "set against DR"
 
 
 def _check_number(name: str, value: Any, kind: type, lo: float, hi: float) -> Any:
@@ -227,7 +388,8 @@ def _check_options(shape: str, band: Any, shape_options: dict[str, Any],
             f"{', '.join([*sorted(allowed), *OPTION_LIMITS, 'params']) or 'none'})",
             field=str(key), value=shape_options[key],
         )
-    shaped = {k: _check_number(k, v, *allowed[k]) for k, v in shape_options.items()}
+    shaped = {k: v if v is None and k in _AUTOMATIC_SHAPE else _check_number(k, v, *allowed[k])
+              for k, v in shape_options.items()}
     rest = {k: v if v is None and k in _AUTOMATIC else _check_number(k, v, *OPTION_LIMITS[k])
             for k, v in general.items()}
     if not isinstance(band, list | tuple | np.ndarray) or len(band) != 2:
@@ -256,7 +418,7 @@ def _place_tasks(poly: shapely.Polygon, m: int, params: Params, margin: float, h
     xy = shapely.get_coordinates(shapely.line_interpolate_point(ring, s))
     if m > 1:
         d, _ = cKDTree(xy).query(xy, k=2)
-        if d[:, 1].min() < 2 * dr * (1 + 1e-6) + margin / 2:
+        if d[:, 1].min() < _task_gap(dr, margin):
             raise InfeasibleError(
                 f"object too small for m={m} task-points: points on opposite walls of a pocket "
                 f"come {d[:, 1].min():.4g} apart, less than 2 DR", field="robots", value=m,
@@ -313,6 +475,9 @@ def _place_robots(poly: shapely.Polygon, m: int, params: Params, band: tuple[flo
     gap, pitch = _grid_spacing(params)
     jitter = (pitch - gap) / 2  # neighbours stay at least `gap` apart
     region = shapely.difference(shapely.buffer(poly, band[1]), shapely.buffer(poly, band[0]))
+    closed = _closed_off(poly, params.DR)  # inside a ring whose mouth a disc cannot pass
+    if closed is not None:
+        region = shapely.difference(region, closed)
     shapely.prepare(region)
     x0, y0, x1, y1 = region.bounds
     xs, ys = np.arange(x0, x1, pitch), np.arange(y0, y1, pitch)
@@ -366,10 +531,24 @@ def generate(
 
     Parameters
     ----------
-    shape : {'convex', 'star', 'comb', 'spiral', 'hook', 'cross', 'random'}
+    shape : {'convex', 'star', 'comb', 'spiral', 'hook', 'cross', 'random', \
+'slot', 'fork', 'teeth', 'ring', 'castle'}
         The object.  Shape options: ``sides`` (convex), ``vertices`` (star,
-        random; random takes 1000 and more), ``teeth`` (comb), ``turns``
-        (spiral), ``arm`` (cross).
+        random; random takes 1000 and more), ``teeth`` (comb, teeth), ``turns``
+        (spiral), ``arm`` (cross), ``prongs`` (fork), ``mouth`` (ring), ``slots``
+        and ``width`` (slot), ``posts`` and ``notch`` (castle).  The hard shapes:
+        ``slot`` a block cut by slots just wide enough for task-points on both
+        walls; ``fork`` a handle and prongs; ``teeth`` a comb of unequal teeth;
+        ``ring`` a round C entered through a mouth, ``mouth`` wide at scale 1
+        (task-points line the inside when it is at least 2 (DR + task_margin)
+        wide; below 2 DR the inside is closed off and holds no robot);
+        ``castle`` a bar over posts, whose narrow notches and overhangs make
+        re-entrant corners under the bar.
+        The slot ``width`` and castle ``notch`` are in scene units, not scaled
+        with the object; by default :func:`narrowest_slot` and 5 DR + 2.25
+        task_margin (for the paper's DR, 0.725001 and 0.8625).  A width from
+        2 (DR + task_margin) up to :func:`narrowest_slot` raises
+        :class:`~blabench.errors.InfeasibleError`.
     robots : int
         m, the number of robots and of task-points (at least 1).
     seed : int
@@ -441,21 +620,35 @@ def generate(
         )
     m = int(robots)
     rng = np.random.default_rng(seed)
-    base = _round(SHAPES[shape](rng, **shape_options))
+    builder = SHAPES[shape]
+    if shape in _FITTED:  # built at each scale tried, from the same draws
+        given = {k: v for k, v in shape_options.items() if v is not None}
+        shape_options = {**_fitted_defaults(shape, params.DR, task_margin), **given}
+        _check_slot_width(shape_options, params.DR, task_margin)
+        start = rng.bit_generator.state
+    else:
+        base = _round(builder(rng, **shape_options))
     current = 1.0 if scale is None else float(scale)
     for _ in range(_MAX_SCALE_STEPS):
-        poly = shapely.Polygon(_round(current * base))
+        if shape in _FITTED:
+            rng.bit_generator.state = start
+            fit = _Fit(current, params.DR, task_margin)
+            poly = shapely.Polygon(_round(builder(rng, fit, **shape_options)))
+        else:
+            poly = shapely.Polygon(_round(current * base))
         try:
             tasks = _place_tasks(poly, m, params, task_margin, heading, transport)
             break
-        except InfeasibleError:
+        except InfeasibleError as exc:
             if scale is not None:
                 raise
+            last, tried = exc, current
             ring = shapely.buffer(poly, params.DR + task_margin).exterior.length
             grow = 1.1 * m * (2 * params.DR + task_margin) / ring
             current = round(current * 1.25 ** max(1, math.ceil(math.log(grow, 1.25))), 6)
-    else:  # pragma: no cover - 40 steps of 25 % cover any m that fits in memory
-        raise InfeasibleError(f"no scale holds m={m} task-points", field="robots", value=m)
+    else:  # the slots of a fitted shape, too narrow for task-points on both walls at any scale
+        raise InfeasibleError(f"no scale up to {tried:g} holds m={m} task-points; at that one: "
+                              f"{last.reason}", field="robots", value=m)
     _check_grid(poly, params, band, current, m)
     robot_poses = _place_robots(poly, m, params, band, layout, side, rng)
     options = {"layout": layout, "heading": heading, "transport": transport, "band": list(band),

@@ -106,6 +106,10 @@ def test_fixed_scale_too_small_fails_clearly():
         ({"shape": "comb", "robots": 3, "vertices": 9}, "vertices"),
         ({"shape": "comb", "robots": 3, "band": (2.0, 1.0)}, "band"),
         ({"shape": "random", "robots": 3, "vertices": 2}, "vertices"),
+        ({"shape": "fork", "robots": 3, "prongs": 1}, "prongs"),
+        ({"shape": "ring", "robots": 3, "mouth": 3.0}, "mouth"),
+        ({"shape": "slot", "robots": 3, "width": "narrow"}, "width"),
+        ({"shape": "castle", "robots": 3, "posts": 0}, "posts"),
     ],
 )
 def test_bad_generator_arguments(kwargs, field):
@@ -123,3 +127,111 @@ def test_robot_grid_in_blocks_is_the_grid_at_once(monkeypatch, layout):
     blocks = generate("spiral", robots=300, seed=4, layout=layout)
     np.testing.assert_array_equal(whole.robots, blocks.robots)
     np.testing.assert_array_equal(whole.tasks, blocks.tasks)
+
+
+# ------------------------------------------------------------------ the hard shapes
+
+HARD = ["slot", "fork", "teeth", "ring", "castle"]
+
+
+def pockets(inst):
+    """The parts of the convex hull the object leaves open: its slots, notches, pockets."""
+    poly = shapely.Polygon(inst.object)
+    return list(shapely.get_parts(shapely.difference(poly.convex_hull, poly)))
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+@pytest.mark.parametrize("m", [10, 23, 43, 80])
+@pytest.mark.parametrize("shape", HARD)
+def test_hard_shapes_are_valid_reachable_and_deterministic(shape, m, layout):
+    for seed in (0, 1, 2):
+        inst = generate(shape, robots=m, seed=seed, layout=layout)
+        assert inst.m == m and shape in SHAPES and shape in generator.SHAPE_OPTIONS
+        check_independently(inst)
+        back = blabench.Instance.from_dict(inst.to_dict())  # validates, reachability too
+        assert back.to_json() == inst.to_json()
+        assert generate(shape, robots=m, seed=seed, layout=layout).to_json() == inst.to_json()
+        poly = shapely.Polygon(inst.object)
+        # every robot and task-point outside the holes of the object grown by DR
+        grown = shapely.buffer(poly, 0.99 * inst.params.DR)
+        for ring in grown.interiors:
+            hole = shapely.Polygon(ring)
+            assert not shapely.contains_xy(hole, *inst.robots[:, :2].T).any()
+            assert not shapely.contains_xy(hole, *inst.tasks[:, :2].T).any()
+
+
+def test_default_slot_is_the_narrowest_the_real_check_lets_task_points_line():
+    from blabench.generator import _Fit, _place_tasks
+
+    params, margin = blabench.Params(), 0.05
+    w0 = generator.narrowest_slot(params.DR, margin)
+    assert w0 == 0.725001  # 4 DR + 2.5 task_margin and a hair, for the paper's DR
+    refused = {}
+    for width in (w0, w0 * (1 - 1e-3)):
+        poly = shapely.Polygon(SHAPES["slot"](None, _Fit(1.0, params.DR, margin), slots=3,
+                                              width=width))
+        refused[width] = []
+        for m in range(8, 50):
+            try:
+                _place_tasks(poly, m, params, margin, "transport", 0.0)
+            except InfeasibleError as exc:
+                assert "opposite walls" in str(exc)
+                refused[width].append(m)
+    assert refused[w0] == []
+    assert len(refused[w0 * (1 - 1e-3)]) >= 5  # where task-points come level on the walls
+    with pytest.raises(InfeasibleError, match="give at least 0.725001") as info:
+        generate("slot", robots=23, seed=0, width=0.725)
+    assert info.value.field == "width"
+    generate("slot", robots=23, seed=0, width=0.39)  # below 2 (DR + margin): none enters
+
+
+@pytest.mark.parametrize("m", [23, 80])
+def test_slots_stay_narrowest_and_lined_on_both_walls_as_the_object_grows(m):
+    inst = generate("slot", robots=m, seed=1)
+    assert inst.meta["options"]["width"] == generator.narrowest_slot(0.15, 0.05)
+    slots = pockets(inst)
+    assert len(slots) == 2
+    for slot in slots:
+        x0, _, x1, _ = slot.bounds
+        assert x1 - x0 == pytest.approx(0.725001, abs=1e-8)
+        inside = inst.tasks[shapely.contains_xy(slot, *inst.tasks[:, :2].T)]
+        left, right = inside[inside[:, 0] < (x0 + x1) / 2], inside[inside[:, 0] > (x0 + x1) / 2]
+        assert len(left) >= 2 and len(right) >= 2
+    assert m == 23 or inst.meta["options"]["scale"] > 2  # the block grew, not the slots
+    assert generate("slot", robots=m, seed=1, width=None).to_json() == inst.to_json()
+
+
+def test_castle_notches_seal_and_keep_their_width():
+    dr, margin = 0.15, 0.05
+    for m in (23, 80):
+        inst = generate("castle", robots=m, seed=0)
+        notch = inst.meta["options"]["notch"]
+        assert notch == 5 * dr + 2.25 * margin
+        # task-points on both walls, but two robots level on them leave no room for a disc
+        assert generator.narrowest_slot(dr, margin) <= notch < 6 * dr + 2 * margin
+        widths = sorted(round(p.bounds[2] - p.bounds[0], 6) for p in pockets(inst))
+        assert widths.count(notch) == 2  # the notches between 3 posts; the rest overhangs
+    t_shape = generate("castle", robots=10, seed=0, posts=1)
+    assert t_shape.n_vertices == 8
+
+
+def test_ring_is_lined_inside_through_its_mouth_or_closed_off():
+    inst = generate("ring", robots=43, seed=0)
+    inner = shapely.Point(0, 0).buffer(1.3 * inst.meta["options"]["scale"] - 0.1)
+    assert shapely.contains_xy(inner, *inst.tasks[:, :2].T).sum() >= 8
+    for seed in (0, 1, 2):
+        for layout in LAYOUTS:
+            shut = generate("ring", robots=23, seed=seed, mouth=0.2, layout=layout)
+            assert shut.meta["options"]["scale"] == 1.0  # a mouth narrower than 2 DR
+            assert not shapely.contains_xy(inner, *shut.tasks[:, :2].T).any()
+            assert not shapely.contains_xy(inner, *shut.robots[:, :2].T).any()
+
+
+def test_fork_prongs_and_teeth_of_unequal_depth():
+    for prongs in (2, 5):
+        assert generate("fork", robots=10, seed=0, prongs=prongs).n_vertices == 4 * prongs + 4
+    a = SHAPES["teeth"](np.random.default_rng(0), teeth=6)
+    heights = np.unique(a[:, 1].round(9))
+    assert len(heights) >= 1 + 1 + 6  # the bottom, the gaps' floor and six tooth tops
+    b = SHAPES["teeth"](np.random.default_rng(0), teeth=6)
+    np.testing.assert_array_equal(a, b)
