@@ -104,14 +104,14 @@ def _pair_clear(px, py, dvx, dvy, qx, qy, dwx, dwy, min_d):  # pragma: no cover 
 
 
 @numba.njit(cache=True)
-def safety_filter(pos, desired, goal, may_arrive, moving, order, nbr_ptr, nbr, poly,
+def safety_filter(pos, desired, length, goal, may_arrive, moving, order, nbr_ptr, nbr, poly,
                   dr, sr, dtheta, max_turns):  # pragma: no cover - compiled
     """Choose each robot's move for one step, safe over the whole swept step.
 
     Robots are taken in ``order``; each tries, in turn, a step onto its
     task-point (when within SR and ``may_arrive``), then headings ``desired``,
     ``desired +- dtheta``, ... (up to ``max_turns`` increments) at step lengths
-    SR, SR/2, SR/4, and takes the first whose disc keeps DR from the object and
+    ``length``, ``length``/2, ``length``/4 (``length`` at most SR), and takes the first whose disc keeps DR from the object and
     2 DR from every neighbour (moving as already decided, or standing) over the
     whole step; else it waits.  Returns the moves (m, 2) and a code per robot.
     """
@@ -140,9 +140,9 @@ def safety_filter(pos, desired, goal, may_arrive, moving, order, nbr_ptr, nbr, p
                 q = c - 1
                 level, k = q // (2 * max_turns + 1), q % (2 * max_turns + 1)
                 turn = (k + 1) // 2 * (1 if k % 2 == 1 else -1)
-                length = sr / (2.0**level)
+                step = length[i] / (2.0**level)
                 ang = desired[i] + turn * dtheta
-                dvx, dvy = length * np.cos(ang), length * np.sin(ang)
+                dvx, dvy = step * np.cos(ang), step * np.sin(ang)
                 kind = MOVE if level == 0 else SHORT
             if segment_object_distance(px, py, px + dvx, py + dvy, poly, obj_min) < obj_min:
                 continue
@@ -158,3 +158,14 @@ def safety_filter(pos, desired, goal, may_arrive, moving, order, nbr_ptr, nbr, p
                 code[i] = kind
                 break
     return move, code
+
+
+@numba.njit(cache=True)
+def in_view(pos, target, active, poly, clearance):  # pragma: no cover - compiled
+    """Whether each active robot could slide straight to its target, ``clearance`` off the object."""
+    out = np.ones(pos.shape[0], dtype=np.bool_)
+    for i in range(pos.shape[0]):
+        if active[i]:
+            out[i] = segment_object_distance(pos[i, 0], pos[i, 1], target[i, 0], target[i, 1],
+                                             poly, clearance) >= clearance
+    return out

@@ -1,9 +1,9 @@
-"""Motion controllers: drive the robots of an instance to their assigned task-points.
+"""Motion controllers: steer the robots of an instance to their assigned task-points.
 
-``moment`` is blabench's own artificial-moment controller
-(:func:`blabench.simulate`); ``orca`` is the ORCA baseline through the peer
-``pyrvo``.  Both return a :class:`blabench.simulation.Simulation`, scored by
-blabench's own metrics.
+``moment`` is the paper's artificial-moment controller, rebuilt; ``orca`` is the
+ORCA baseline through the peer ``pyrvo``.  Both are driven through the shared
+world (:mod:`blabench.world`) by :func:`blabench.simulate`, and return a
+:class:`blabench.simulation.Simulation` scored by blabench's own metrics.
 """
 
 from solvers.motion import moment, orca  # noqa: F401 - imported to register

@@ -1,18 +1,151 @@
-"""``moment``: blabench's artificial-moment controller with its safety filter."""
+"""``moment``: the paper's improved artificial-moment controller (Section 5, Algorithms 3-4).
+
+[paper] Each robot feels an attractive moment from its attractive point, repulsive
+moments from the object within DS and coordinated moments from robots within DS;
+its PMDline turns along the total moment and it steps SR along it.
+
+[reconstruction] The equations were lost; what is built here:
+
+* **Attractive segment (Algorithm 3).**  A_st is the robot's current route point
+  (the world moves it on while the next is in view).  Before the last route
+  point, A_end lies ``lambda_a * DS`` from A_st, at the angle ``sgn * theta_a``
+  from the direction robot -> A_st, sgn the route's turning sign at A_st, and
+  ``theta_a = pi/2`` if the angle between A_st -> next point and A_st -> robot
+  exceeds pi/2, else that angle + delta_theta.  At the last route point the
+  attractive point is the task-point.  *Choice (the paper does not say which
+  point of the segment attracts):* the point of A_st -> A_end farthest from
+  A_st, of t = 1, 1/2, 1/4, 1/8, 0, that the robot's disc can slide to in a
+  straight line; so the robot starts to round a corner before it reaches it,
+  and never aims at a point it cannot see.
+* **Moments as vectors.**  Attractive: ``k_attract`` times the unit vector to the
+  attractive point.  Repulsive: ``k_object (DS - d) / DS`` along the outward
+  normal, for a robot within DS of the object and heading into it (not in the
+  final approach to its task-point).  Coordinated, between moving robots within
+  DS: the one farther from its goal steps aside to its right (``k_sidestep``)
+  when the two close on each other, and both keep apart (``k_separate``)
+  inside ``2 DR + SR`` otherwise.  The PMDline turns to the direction of the
+  sum, and the world's safety filter takes the step.
+* **Heading.**  *Choice:* the final approach is not bent towards the task
+  heading (along a dense fence of task-points that heading often runs through
+  the neighbours' places); a robot faces the way it moves, and turns in place
+  on its task-point (the world, at most ``max_turn`` a step).
+"""
 
 from __future__ import annotations
 
-from blabench.simulation import simulate
+import math
+
+import numba
+import numpy as np
+
+from blabench.motion import nearest_boundary, segment_object_distance
+from blabench.world import Command
 from solvers.motion.base import MotionSolver
 from solvers.registry import register
 
 
+@numba.njit(cache=True)
+def attractive_points(pos, before, a_st, after, is_last, lam_ds, dtheta, poly,
+                      clearance):  # pragma: no cover - compiled
+    """The attractive point of each robot on its attractive segment (Algorithm 3).
+
+    ``before``, ``a_st``, ``after``: the route points before, at and after A_st;
+    the route's turning sign at A_st is that of before -> A_st -> after.
+    """
+    m = pos.shape[0]
+    out = a_st.copy()
+    for i in range(m):
+        if is_last[i]:
+            continue
+        dx, dy = a_st[i, 0] - pos[i, 0], a_st[i, 1] - pos[i, 1]
+        d = math.hypot(dx, dy)
+        nx, ny = after[i, 0] - a_st[i, 0], after[i, 1] - a_st[i, 1]
+        nn = math.hypot(nx, ny)
+        bx, by = a_st[i, 0] - before[i, 0], a_st[i, 1] - before[i, 1]
+        bb = math.hypot(bx, by)
+        if d == 0 or nn == 0 or bb == 0:
+            continue
+        cross = (bx * ny - by * nx) / (bb * nn)
+        if abs(cross) < math.sin(dtheta):
+            continue  # the route goes straight on at A_st: no segment
+        sgn = 1.0 if cross > 0 else -1.0
+        ux, uy = dx / d, dy / d
+        # angle between A_st -> next and A_st -> robot
+        phi = math.acos(min(1.0, max(-1.0, (-ux * nx - uy * ny) / nn)))
+        theta = math.pi / 2 if phi > math.pi / 2 else phi + dtheta
+        c, s = math.cos(sgn * theta), math.sin(sgn * theta)
+        ex = a_st[i, 0] + lam_ds * (c * ux - s * uy)
+        ey = a_st[i, 1] + lam_ds * (s * ux + c * uy)
+        t = 1.0
+        for _ in range(4):
+            px = a_st[i, 0] + t * (ex - a_st[i, 0])
+            py = a_st[i, 1] + t * (ey - a_st[i, 1])
+            if segment_object_distance(pos[i, 0], pos[i, 1], px, py, poly,
+                                       clearance) >= clearance:
+                out[i, 0], out[i, 1] = px, py
+                break
+            t /= 2
+    return out
+
+
 @register
 class Moment(MotionSolver):
-    """The paper's improved artificial-moment controller (reconstructed; see blabench.simulate)."""
+    """The paper's improved artificial-moment controller (reconstructed)."""
 
     name = "moment"
-    summary = "artificial-moment controller with a swept safety filter (the paper's, rebuilt)"
+    summary = "artificial-moment controller: Algorithm 3's attractive segment, moments, world"
+    options = {
+        "k_attract": (1.0, 0.0, 1e6),  # gain of the attractive moment
+        "k_object": (0.6, 0.0, 1e6),  # gain of the repulsive moment from the object
+        "k_sidestep": (0.8, 0.0, 1e6),  # gain of the keep-right sidestep of closing robots
+        "k_separate": (0.5, 0.0, 1e6),  # gain of the separation of robots inside 2 DR + SR
+    }
 
-    def run(self, instance, assignment, path_costs, **options):
-        return simulate(instance, assignment, path_costs, **options)
+    def command(self, world) -> Command:
+        p, o = world.params, self.opt
+        pos, goal = world.pos, world.goal
+        # Coordination is between robots on their way; one standing or held back by
+        # the arrival order is an obstacle, left to the safety filter.
+        active = ~world.reached & ~world.held
+        before = np.where((world.cur > world.first)[:, None],
+                          world.route_point(world.cur - 1), pos)
+        at = attractive_points(pos, np.ascontiguousarray(before),
+                               np.ascontiguousarray(world.waypoint),
+                               np.ascontiguousarray(world.next_waypoint()),
+                               world.cur == world.last, p.lambda_a * p.DS, p.delta_theta,
+                               world.polygon, p.DR * (1 + 1e-6))
+        to = at - pos
+        attract = o["k_attract"] * to / np.maximum(np.linalg.norm(to, axis=1), 1e-300)[:, None]
+        d_obj, near = nearest_boundary(pos, world.polygon)
+        away = (pos - near) / np.maximum(d_obj, 1e-300)[:, None]
+        final = np.linalg.norm(goal - pos, axis=1) < p.DS
+        pushing = np.einsum("ij,ij->i", attract, away) < 0
+        weight = o["k_object"] * np.clip((p.DS - d_obj) / p.DS, 0, 1) * (pushing & ~final)
+        vec = attract + weight[:, None] * away
+        self._coordinate(world, vec, attract, active)
+        return Command(heading=np.arctan2(vec[:, 1], vec[:, 0]))
+
+    def _coordinate(self, world, vec, attract, active) -> None:
+        """Add the coordinated moments of pairs of moving robots within DS."""
+        from scipy.spatial import cKDTree
+
+        p, o, pos = world.params, self.opt, world.pos
+        pairs = cKDTree(pos).query_pairs(p.DS, output_type="ndarray")
+        pairs = pairs[active[pairs[:, 0]] & active[pairs[:, 1]]] if len(pairs) else pairs
+        if not len(pairs):
+            return
+        rank = np.empty(world.m, dtype=np.int64)
+        rank[np.argsort(world.remaining, kind="stable")] = np.arange(world.m)
+        # orient each pair (i, j) so that i gives way: j is nearer its goal
+        swap = rank[pairs[:, 0]] < rank[pairs[:, 1]]
+        i = np.where(swap, pairs[:, 1], pairs[:, 0])
+        j = np.where(swap, pairs[:, 0], pairs[:, 1])
+        d = pos[j] - pos[i]
+        dist = np.maximum(np.linalg.norm(d, axis=1), 1e-300)
+        u = d / dist[:, None]
+        closing = np.einsum("ij,ij->i", attract[i] - attract[j], u) > 0
+        side = o["k_sidestep"] * (1 - dist / p.DS) * closing
+        sep = o["k_separate"] * np.clip(1 - dist / (2 * p.DR + p.SR), 0, 1) * ~closing
+        right = np.c_[u[:, 1], -u[:, 0]]
+        np.add.at(vec, i, side[:, None] * right - sep[:, None] * u)
+        np.add.at(vec, j, sep[:, None] * u)

@@ -1,0 +1,233 @@
+"""Disc routes: shortest paths a robot of radius DR can drive round the object.
+
+The point paths of the path cost matrix touch the object; a disc cannot follow
+them.  Its free space is the plane outside the object grown by DR.  Here the
+grown object is ``shapely.buffer(object, d)`` with round joins of
+:data:`QUAD_SEGS` chords a quarter turn, and ``d = DR (1 + MARGIN) /
+cos(pi / (4 QUAD_SEGS))`` so that every chord of the arcs lies at least
+``DR (1 + MARGIN)`` from the object: a segment outside the grown polygon keeps
+the disc clear.  Shortest routes bend only at the grown polygon's convex
+vertices, so those are the graph's nodes, joined where they see each other
+(:func:`blabench.geometry.vertex_visibility`, the project's visibility code),
+and a route from any point is one Dijkstra away (scipy's csgraph, once per
+task-point, from the task-point outwards).
+
+An end point closer to the object than ``d`` (a task-point exactly DR from
+the object, say) is joined through a *portal*: the point straight out from
+its nearest object point at distance ``d``, driven to or from in a straight
+line.  All lengths are relative to DR, so routes do not depend on units.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+import numpy.typing as npt
+import shapely
+from scipy.sparse import coo_array
+from scipy.sparse.csgraph import dijkstra
+
+from blabench.geometry import normalize_polygon, point_vertex_visibility, vertex_visibility
+from blabench.motion import nearest_boundary
+
+__all__ = ["DiscRoutes", "MARGIN", "QUAD_SEGS"]
+
+QUAD_SEGS = 4
+"""Chords per quarter turn of the grown object's arcs (4: routes ~0.5 % of DR longer)."""
+
+MARGIN = 1e-3
+"""Relative clearance of routes beyond DR (absorbs rounding of the buffer)."""
+
+FloatArray = npt.NDArray[np.float64]
+
+
+class DiscRoutes:
+    """Shortest disc routes from anywhere to each of a set of goals.
+
+    Parameters
+    ----------
+    polygon : ndarray, shape (n, 2)
+        The object (normal form).
+    goals : ndarray, shape (g, 2)
+        Where routes end (task-points).
+    radius : float
+        The robots' radius DR.
+
+    Attributes
+    ----------
+    grown : ndarray, shape (k, 2)
+        The grown object's vertices; ``nodes`` indexes its convex ones.
+    dist : ndarray, shape (g, len(nodes))
+        Route length from each node to each goal (inf: none).
+    """
+
+    def __init__(self, polygon: FloatArray, goals: FloatArray, radius: float) -> None:
+        self.polygon = np.ascontiguousarray(polygon, dtype=float)
+        self.radius = float(radius)
+        self.offset = radius * (1 + MARGIN) / math.cos(math.pi / (4 * QUAD_SEGS))
+        grown = shapely.buffer(shapely.Polygon(self.polygon), self.offset, quad_segs=QUAD_SEGS)
+        if grown.geom_type != "Polygon":  # pragma: no cover - a buffer of one polygon is one
+            grown = max(grown.geoms, key=lambda g: g.area)
+        # Holes of the grown object are regions a disc cannot enter from outside
+        # (validated away for robots and task-points), so only its exterior counts.
+        self.grown = normalize_polygon(np.asarray(grown.exterior.coords), field="grown object")
+        self._shape = shapely.Polygon(self.grown)
+        shapely.prepare(self._shape)
+        g = self.grown
+        a, b = g - np.roll(g, 1, axis=0), np.roll(g, -1, axis=0) - g
+        turn = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+        self.nodes = np.flatnonzero(turn > 0)
+        pts = g[self.nodes]
+        vis = vertex_visibility(g)[np.ix_(self.nodes, self.nodes)]
+        k = len(self.nodes)
+        self.goals = np.ascontiguousarray(goals, dtype=float)[:, :2]
+        self._goal_portal = self._portals(self.goals)
+        sees = point_vertex_visibility(self._goal_portal, g)[:, self.nodes]
+        # Graph: the nodes, then one node per goal (its portal); Dijkstra from each goal.
+        # Goal nodes have outgoing edges only, so no route passes through another goal.
+        i, j = np.nonzero(vis & ~np.eye(k, dtype=bool))
+        gi, gj = np.nonzero(sees)
+        w = np.concatenate([np.linalg.norm(pts[i] - pts[j], axis=1),
+                            np.linalg.norm(self._goal_portal[gi] - pts[gj], axis=1)])
+        n_all = k + len(self.goals)
+        graph = coo_array((w, (np.concatenate([i, k + gi]), np.concatenate([j, gj]))),
+                          shape=(n_all, n_all)).tocsr()
+        d, pred = dijkstra(graph, directed=True, indices=k + np.arange(len(self.goals)),
+                           return_predecessors=True)
+        self.dist = d[:, :k]
+        self._pred = pred
+        self._k = k
+        self._edges = (i, j, w[:len(i)])
+        self._goal_edges = (gi, gj, w[len(i):])
+
+    # --------------------------------------------------------------------- geometry
+
+    def _portals(self, points: FloatArray) -> FloatArray:
+        """Each point, or its portal when it lies closer to the object than the offset."""
+        dist, foot = nearest_boundary(np.ascontiguousarray(points), self.polygon)
+        out = points.copy()
+        near = dist < self.offset
+        if near.any():
+            u = (points[near] - foot[near]) / np.maximum(dist[near], 1e-300)[:, None]
+            out[near] = foot[near] + self.offset * (1 + 1e-6) * u
+        return out
+
+    def route(self, start: npt.ArrayLike, goal: int, avoid: FloatArray | None = None,
+              ) -> FloatArray | None:
+        """The shortest disc route from ``start`` to goal ``goal``, or None if there is none.
+
+        Parameters
+        ----------
+        start : array_like, shape (2,)
+        goal : int
+        avoid : ndarray, shape (s, 2), optional
+            Centres of standing discs of radius DR the route must pass clear of
+            (2 DR between centres).
+
+        Returns
+        -------
+        ndarray, shape (q, 2) or None
+            From ``start`` to the goal, through portals and grown-object vertices.
+        """
+        p = np.asarray(start, dtype=float)[:2].reshape(1, 2)
+        entry = self._portals(p)
+        exit_ = self._goal_portal[goal:goal + 1]
+        ends = [p[0], entry[0], exit_[0], self.goals[goal]]
+        if avoid is not None and len(avoid) == 0:
+            avoid = None
+        # Legs from the start or into the goal may begin or end touching a standing
+        # disc (the start) or pass a neighbour placed 2 DR off (the goal): no margin.
+        touch = 2 * self.radius * (1 - 1e-6)
+        if avoid is not None and _near(np.array([ends[0], ends[2]]), np.array([ends[1], ends[3]]),
+                                       avoid, touch).any():
+            return None  # a standing disc sits on the first or the last straight leg
+        chain: list[FloatArray] = []
+        if not self._sees(entry, exit_)[0] or (avoid is not None and _near(
+                entry, exit_, avoid, touch)[0]):
+            found = self._chain(entry, goal, avoid)
+            if found is None:
+                return None
+            chain = found
+        points = [ends[0], ends[1], *chain, ends[2], ends[3]]
+        keep = [True] + [not np.array_equal(a, b) for a, b in zip(points, points[1:])]
+        return np.array([q for q, k in zip(points, keep) if k])
+
+    def _chain(self, entry: FloatArray, goal: int, avoid: FloatArray | None):
+        """The grown-object vertices of the shortest route from ``entry`` to the goal."""
+        pts = self.grown[self.nodes]
+        sees = point_vertex_visibility(entry, self.grown)[0, self.nodes]
+        if avoid is None:
+            dist, pred = self.dist[goal], self._pred[goal]
+        else:  # a Dijkstra of its own, on the edges that pass clear of the standing discs
+            reach = 2 * self.radius * (1 + MARGIN)
+            i, j, w = self._edges
+            ok = ~_near(pts[i], pts[j], avoid, reach)
+            gi, gj, gw = self._goal_edges
+            mine = np.flatnonzero(gi == goal)
+            mine = mine[~_near(self._goal_portal[[goal] * len(mine)], pts[gj[mine]], avoid,
+                               2 * self.radius * (1 - 1e-6))]
+            k = self._k
+            rows = np.concatenate([i[ok], np.full(len(mine), k)])
+            cols = np.concatenate([j[ok], gj[mine]])
+            graph = coo_array((np.concatenate([w[ok], gw[mine]]), (rows, cols)),
+                              shape=(k + 1, k + 1)).tocsr()
+            d, pr = dijkstra(graph, directed=True, indices=k, return_predecessors=True)
+            dist, pred = d[:k], np.where(pr[:k] == k, -9999, pr[:k])
+            sees &= ~_near(np.repeat(entry, len(pts), axis=0), pts, avoid,
+                           2 * self.radius * (1 - 1e-6))
+        total = np.where(sees, np.linalg.norm(pts - entry, axis=1) + dist, np.inf)
+        v = int(np.argmin(total))
+        if not np.isfinite(total[v]):
+            return None
+        chain = []
+        while 0 <= v < self._k:
+            chain.append(pts[v])
+            v = int(pred[v])
+        return chain
+
+    def _sees(self, a: FloatArray, b: FloatArray) -> npt.NDArray[np.bool_]:
+        from blabench.geometry import segments_blocked
+
+        return ~segments_blocked(a, b, self.grown)
+
+    def clear(self, a: FloatArray, b: FloatArray) -> npt.NDArray[np.bool_]:
+        """Whether each segment a→b keeps a disc of radius DR clear of the object."""
+        from blabench.motion import segment_object_distance
+
+        a = np.asarray(a, dtype=float).reshape(-1, 2)
+        b = np.asarray(b, dtype=float).reshape(-1, 2)
+        need = self.radius * (1 + 1e-9)
+        return np.array([segment_object_distance(a[i, 0], a[i, 1], b[i, 0], b[i, 1],
+                                                 self.polygon, need) >= need
+                         for i in range(len(a))], dtype=bool)
+
+
+@numba.njit(cache=True)
+def _near_kernel(a, b, s, r):  # pragma: no cover - compiled
+    out = np.zeros(a.shape[0], dtype=np.bool_)
+    rr = r * r
+    for e in range(a.shape[0]):
+        ax, ay, bx, by = a[e, 0], a[e, 1], b[e, 0], b[e, 1]
+        lo_x, hi_x = min(ax, bx) - r, max(ax, bx) + r
+        lo_y, hi_y = min(ay, by) - r, max(ay, by) + r
+        vx, vy = bx - ax, by - ay
+        vv = vx * vx + vy * vy
+        for q in range(s.shape[0]):
+            px, py = s[q, 0], s[q, 1]
+            if px < lo_x or px > hi_x or py < lo_y or py > hi_y:
+                continue
+            t = 0.0 if vv == 0 else min(1.0, max(0.0, ((px - ax) * vx + (py - ay) * vy) / vv))
+            dx, dy = ax + t * vx - px, ay + t * vy - py
+            if dx * dx + dy * dy < rr:
+                out[e] = True
+                break
+    return out
+
+
+def _near(a: FloatArray, b: FloatArray, points: FloatArray, r: float) -> npt.NDArray[np.bool_]:
+    """Whether each segment a[e] -> b[e] passes within ``r`` of any of the points."""
+    return _near_kernel(np.ascontiguousarray(a, dtype=float).reshape(-1, 2),
+                        np.ascontiguousarray(b, dtype=float).reshape(-1, 2),
+                        np.ascontiguousarray(points, dtype=float).reshape(-1, 2), float(r))

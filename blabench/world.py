@@ -1,0 +1,431 @@
+"""The simulator's world: robots, routes, arrival order and the swept safety check.
+
+The world knows no controller.  Each step a controller (a ``solvers/motion``
+plugin, see :class:`Controller`) looks at the world and proposes a
+:class:`Command` — a direction and a step length per robot; the world then
+
+1. keeps every robot's **disc route** (:class:`blabench.routes.DiscRoutes`) up
+   to date: the current waypoint moves on while the next one is in view, and a
+   robot whose waypoint is no longer in view (pushed off its route) is
+   re-planned from where it stands;
+2. derives the **arrival order** from geometry: robot j *waits for* robot k
+   while j's disc, standing on its task-point, would come within
+   ``(2 + block_margin) DR`` of k's remaining route.  Two robots that wait for
+   each other exchange their task-points (robots are identical; once per
+   pair); in any other cycle of waits the robot nearest its goal goes first.
+   A waiting robot stays off the routes of the robots it waits for, stepping
+   away from them if it is too close;
+3. moves the robots through the **safety filter**
+   (:func:`blabench.motion.safety_filter`): the first candidate step, at most
+   ``max_deviation`` from the proposed direction, whose swept disc keeps DR
+   from the object and 2 DR from every other disc over the whole step;
+4. lets a robot that reaches its task-point **turn in place** by at most
+   ``max_turn`` a step to the task heading (a moving robot faces the way it
+   moves, so the heading on arrival is earned, and the turning steps count);
+5. flags a robot that makes no progress along its route for ``patience``
+   steps, by itself: ``deadlock`` if it barely moved, ``livelock`` if it
+   moved without getting closer, ``waits`` if it waits for flagged robots.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+import numpy.typing as npt
+import shapely
+from scipy.sparse import coo_array
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from blabench.instance import Instance
+from blabench.motion import ARRIVE, SHORT, WAIT, advance_waypoints, in_view, safety_filter
+from blabench.routes import DiscRoutes
+
+__all__ = ["World", "Command", "Controller", "WORLD_OPTIONS"]
+
+FloatArray = npt.NDArray[np.float64]
+
+WORLD_OPTIONS: dict[str, tuple[float, float, float]] = {
+    "max_turn": (math.pi / 6, 0.0, math.pi),  # largest turn in place per step (rad)
+    "max_deviation": (math.pi / 2, 0.0, math.pi),  # largest deviation the filter may take
+    "block_margin": (0.1, 0.0, 10.0),  # in DR: j blocks k within (2 + margin) DR of k's route
+    "patience": (150, 1, 1e6),  # steps without progress before a robot is flagged
+}
+"""World options: default and closed range (angles in radians, lengths in DR)."""
+
+
+@dataclass
+class Command:
+    """What a controller proposes for one step.
+
+    Attributes
+    ----------
+    heading : ndarray, shape (m,)
+        Direction each robot wants to move in.
+    length : ndarray, shape (m,), optional
+        Step length each wants, at most SR (default SR).
+    order : ndarray of intp, shape (m,), optional
+        The order in which the safety filter decides (default: nearest its goal
+        first, so that robots about to arrive are not held up).
+    """
+
+    heading: FloatArray
+    length: FloatArray | None = None
+    order: npt.NDArray[np.intp] | None = None
+
+
+class Controller(Protocol):
+    """A motion controller: ``start`` once, then a ``command`` every step."""
+
+    name: str
+
+    def start(self, world: World, **options: float) -> None:
+        """Set up for a run (the world's routes are ready; ``options`` checked)."""
+
+    def command(self, world: World) -> Command:
+        """The proposed step of every robot (ignored for robots that are not ``moving``)."""
+
+
+def _wrap(a):
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+class World:
+    """The shared state of a formation run; see the module docstring for a step.
+
+    Parameters
+    ----------
+    instance : Instance
+    task_of : ndarray of intp, shape (m,)
+        Each robot's task-point (it may change by exchanges).
+    planned_lengths : ndarray, shape (m, m)
+        The path cost matrix the assignment was made on (for the planned
+        length of a robot after an exchange).
+    max_steps : int
+    **options
+        :data:`WORLD_OPTIONS`.
+    """
+
+    def __init__(self, instance: Instance, task_of: np.ndarray, planned_lengths: np.ndarray,
+                 max_steps: int, **options: float) -> None:
+        self.instance = instance
+        self.params = p = instance.params
+        self.m = m = instance.m
+        self.options = {k: v[0] for k, v in WORLD_OPTIONS.items()} | options
+        self.polygon = np.ascontiguousarray(instance.object)
+        self.max_steps = max_steps
+        self.task_of = np.array(task_of, dtype=np.intp)
+        self.planned_lengths = planned_lengths
+        self.task_of_planned = self.task_of.copy()
+        self.pos = instance.robots[:, :2].copy()
+        self.heading = instance.robots[:, 2].copy()
+        self.reached = np.zeros(m, bool)  # stands on its task-point
+        self.aligned = np.zeros(m, bool)  # ... facing its heading: arrived
+        self.reach_step = np.full(m, -1, np.int64)
+        self.arrival_step = np.full(m, -1, np.int64)
+        self.reach_error = np.full(m, np.nan)
+        self.routes = DiscRoutes(self.polygon, instance.tasks[:, :2], p.DR)
+        self.step_no = 0
+        self.counts = dict.fromkeys(("shortened", "waits", "holds", "turn_steps", "replans",
+                                     "exchanges", "overrides", "no_route", "sealed"), 0)
+        self._avoid_tried = np.zeros(m, np.int64)
+        self._exchanged: set[tuple[int, int]] = set()
+        self.waits_for: list[list[int]] = [[] for _ in range(m)]
+        self.held = np.zeros(m, bool)
+        self.stalled: dict[int, str] = {}
+        self.stall_detail: dict[int, str] = {}
+        self._best = np.full(m, np.inf)
+        self._best_at = np.zeros(m, np.int64)
+        self._moved_since = np.zeros(m)
+        self.poses = [np.c_[self.pos, self.heading]]
+        self._wp = np.zeros((0, 2))
+        self._after = np.zeros(0)
+        self.cur = np.zeros(m, np.int64)
+        self.last = np.zeros(m, np.int64)
+        self.first = np.zeros(m, np.int64)
+        for i in range(m):
+            self._plan(i)
+
+    # --------------------------------------------------------------------- routes
+
+    @property
+    def goal(self) -> FloatArray:
+        """Each robot's task-point, (m, 2)."""
+        return self.instance.tasks[self.task_of, :2]
+
+    @property
+    def goal_heading(self) -> FloatArray:
+        """Each robot's task heading, (m,)."""
+        return self.instance.tasks[self.task_of, 2]
+
+    @property
+    def waypoint(self) -> FloatArray:
+        """Each robot's current route point, (m, 2)."""
+        return self._wp[self.cur]
+
+    def route_of(self, i: int) -> FloatArray:
+        """Robot i's route from its current waypoint to its task-point."""
+        return self._wp[self.cur[i]:self.last[i] + 1]
+
+    def route_point(self, index: np.ndarray) -> FloatArray:
+        """Route points by their index in the world's route store (``cur``, ``first``, ``last``)."""
+        return self._wp[index]
+
+    def next_waypoint(self) -> FloatArray:
+        """Each robot's route point after the current one (the current one at the end)."""
+        return self._wp[np.minimum(self.cur + 1, self.last)]
+
+    @property
+    def remaining(self) -> FloatArray:
+        """Length of each robot's remaining route, (m,)."""
+        return np.linalg.norm(self.waypoint - self.pos, axis=1) + self._after[self.cur]
+
+    def _plan(self, i: int, avoid: FloatArray | None = None) -> bool:
+        """(Re-)plan robot i's disc route from where it stands; False if there is none.
+
+        With ``avoid`` (standing robots' centres) the route passes clear of those
+        discs; when there is no such route the old one is kept.
+        """
+        route = self.routes.route(self.pos[i], int(self.task_of[i]), avoid)
+        if route is None and avoid is not None:
+            return False
+        if route is None:  # boxed in by the grown object: head straight for the goal
+            self.counts["no_route"] += 1
+            route = np.array([self.pos[i], self.goal[i]])
+        route = route[1:] if len(route) > 1 else route  # the first point is where it stands
+        seg = np.linalg.norm(np.diff(route, axis=0), axis=1)
+        after = np.concatenate([np.cumsum(seg[::-1])[::-1], [0.0]])
+        self.first[i] = len(self._wp)
+        self.cur[i] = self.first[i]
+        self._wp = np.vstack([self._wp, route])
+        self._after = np.concatenate([self._after, after])
+        self.last[i] = len(self._wp) - 1
+        return True
+
+    def _update_routes(self) -> None:
+        p = self.params
+        moving = ~self.reached
+        advance_waypoints(self.pos, moving, self.cur, self.last, self._wp, self.polygon,
+                          p.DR * (1 + 1e-6), p.SR / 2)
+        lost = moving & ~in_view(self.pos, self.waypoint, moving, self.polygon, p.DR * (1 - 1e-9))
+        for i in np.flatnonzero(lost):
+            self._plan(int(i))
+            self.counts["replans"] += 1
+        self._avoid_standing()
+
+    def _avoid_standing(self) -> None:
+        """Re-plan round the standing robots any route that one of them blocks.
+
+        Tried again for a robot only when more robots stand than at its last try.
+        """
+        p = self.params
+        standing = np.flatnonzero(self.reached)
+        movers = np.flatnonzero(~self.reached)
+        if not len(standing) or not len(movers):
+            return
+        lines = self._remaining_routes()[movers]
+        tree = shapely.STRtree(shapely.points(self.pos[standing]))
+        li, _ = tree.query(lines, predicate="dwithin", distance=2 * p.DR * (1 + 1e-3))
+        for k in np.unique(movers[li]).tolist():
+            if self._avoid_tried[k] >= len(standing):
+                continue
+            self._avoid_tried[k] = len(standing)
+            if self._plan(k, self.pos[standing]):
+                self.counts["replans"] += 1
+            else:
+                self.counts["sealed"] += 1
+
+    # --------------------------------------------------------------------- order
+
+    def _remaining_routes(self) -> np.ndarray:
+        """Shapely linestrings of every robot's remaining route, position first, (m,)."""
+        n = self.last - self.cur + 2  # the position, then the route from the current point
+        index = np.repeat(np.arange(self.m), n)
+        at = np.arange(len(index)) - np.repeat(np.cumsum(n) - n, n)  # 0 .. n-1 in each
+        src = np.where(at == 0, -1, np.repeat(self.cur - 1, n) + at)
+        coords = np.where((src < 0)[:, None], self.pos[index], self._wp[np.maximum(src, 0)])
+        return shapely.linestrings(coords, indices=index)
+
+    def _blocks(self, lines: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pairs (j, k): j, standing on its task-point, would block k's remaining route."""
+        movers = np.flatnonzero(~self.reached)
+        if len(movers) < 2:
+            return np.zeros(0, np.intp), np.zeros(0, np.intp)
+        goals = shapely.points(self.goal[movers])
+        reach = (2 + self.options["block_margin"]) * self.params.DR
+        li, gi = shapely.STRtree(goals).query(lines[movers], predicate="dwithin", distance=reach)
+        j, k = movers[gi], movers[li]
+        keep = j != k
+        return j[keep], k[keep]
+
+    def _update_order(self) -> None:
+        """Who waits for whom this step; exchange the task-points of mutual waiters."""
+        m = self.m
+        lines = self._remaining_routes()
+        j, k = self._blocks(lines)
+        if len(j):
+            w = coo_array((np.ones(len(j)), (j, k)), shape=(m, m)).tocsr()
+            mutual = w.multiply(w.T).tocoo()
+            swapped = False
+            for a, b in zip(mutual.row.tolist(), mutual.col.tolist()):
+                pair = (min(a, b), max(a, b))
+                if a < b and pair not in self._exchanged:
+                    self._exchanged.add(pair)
+                    self.task_of[[a, b]] = self.task_of[[b, a]]
+                    self._plan(a)
+                    self._plan(b)
+                    self.counts["exchanges"] += 1
+                    swapped = True
+            if swapped:
+                lines = self._remaining_routes()
+                j, k = self._blocks(lines)
+        waits: list[list[int]] = [[] for _ in range(m)]
+        for a, b in zip(j.tolist(), k.tolist()):
+            waits[a].append(b)
+        if len(j):
+            # Any remaining cycle of waits: in each, the robot nearest its goal goes first.
+            w = coo_array((np.ones(len(j)), (j, k)), shape=(m, m)).tocsr()
+            n, label = connected_components(w, directed=True, connection="strong")
+            sizes = np.bincount(label, minlength=n)
+            rem = self.remaining
+            for c in np.flatnonzero(sizes > 1):
+                members = np.flatnonzero(label == c)
+                first = int(members[np.argmin(rem[members])])
+                waits[first] = [b for b in waits[first] if label[b] != c]
+                self.counts["overrides"] += 1
+        self.waits_for = waits
+        self.held = np.array([bool(w) for w in waits]) & ~self.reached
+        self._lines = lines
+
+    def _hold_moves(self, heading: FloatArray, length: FloatArray) -> np.ndarray:
+        """Held robots wait off their blockers' routes, or step away from them; mask of waiters."""
+        p = self.params
+        parked = np.zeros(self.m, bool)
+        pairs = [(j, k) for j in np.flatnonzero(self.held).tolist() for k in self.waits_for[j]]
+        if not pairs:
+            return parked
+        j, k = np.array(pairs).T
+        d = shapely.distance(shapely.points(self.pos[j]), self._lines[k])
+        nearest = np.full(self.m, np.inf)
+        np.minimum.at(nearest, j, d)
+        clear = (2 + self.options["block_margin"]) * p.DR
+        parked = self.held & (nearest >= clear) & (nearest < clear + p.SR)
+        close = np.flatnonzero(self.held & (nearest < clear))
+        for r in close.tolist():
+            # Too close: step straight away from the nearest blocking route.
+            mine = np.flatnonzero(j == r)
+            e = mine[np.argmin(d[mine])]
+            foot = np.asarray(shapely.shortest_line(shapely.points(self.pos[r]),
+                                                    self._lines[k[e]]).coords)[1]
+            away = self.pos[r] - foot
+            if np.hypot(*away) > 0:
+                heading[r] = math.atan2(away[1], away[0])
+                length[r] = min(p.SR, clear - nearest[r])
+            else:
+                parked[r] = True
+        return parked
+
+    # --------------------------------------------------------------------- the step
+
+    def step(self, command: Command) -> None:
+        """Apply one command: filter, move, arrive, turn, and judge progress."""
+        p, m = self.params, self.m
+        self.step_no += 1
+        heading = np.array(command.heading, dtype=float)
+        length = (np.full(m, p.SR) if command.length is None
+                  else np.clip(np.asarray(command.length, dtype=float), 0, p.SR))
+        parked = self._hold_moves(heading, length)
+        turning = self.reached & ~self.aligned
+        moving = ~self.reached & ~parked
+        rem = self.remaining
+        order = (np.argsort(rem, kind="stable") if command.order is None
+                 else np.asarray(command.order)).astype(np.int64)
+        reach = 2 * p.DR + 2 * p.SR + 1e-9 * p.DR
+        tree = cKDTree(self.pos)
+        ptr, nbr = _neighbour_csr(tree, m, reach)
+        max_turns = int(round(self.options["max_deviation"] / p.delta_theta))
+        goal = np.ascontiguousarray(self.goal)
+        move, code = safety_filter(self.pos, heading, length, goal, ~self.held, moving, order,
+                                   ptr, nbr, self.polygon, p.DR, p.SR, p.delta_theta, max_turns)
+        moved = np.any(move != 0, axis=1)
+        self.pos = self.pos + move
+        self.heading = np.where(moved, np.arctan2(move[:, 1], move[:, 0]), self.heading)
+        now = code == ARRIVE
+        self.pos[now] = goal[now]
+        self.reached |= now
+        self.reach_step[now] = self.step_no
+        self.reach_error[now] = np.abs(_wrap(self.heading[now] - self.goal_heading[now]))
+        # Robots that stood on their points at the start of the step turn in place
+        # towards the task heading (one that just stepped on starts next step).
+        err = _wrap(self.goal_heading - self.heading)
+        limit = self.options["max_turn"]
+        done = turning & (np.abs(err) <= limit)
+        self.heading = np.where(turning, self.heading + np.clip(err, -limit, limit), self.heading)
+        self.heading[done] = self.goal_heading[done]
+        self.counts["turn_steps"] += int(turning.sum())
+        newly = done | (now & (err == 0))
+        self.aligned |= newly
+        self.arrival_step[newly] = self.step_no
+        self.counts["shortened"] += int((code == SHORT).sum())
+        self.counts["waits"] += int(((code == WAIT) & moving).sum())
+        self.counts["holds"] += int((self.held & ~self.reached).sum())
+        self.poses.append(np.c_[self.pos, self.heading])
+        self._judge(np.linalg.norm(move, axis=1), rem)
+
+    def _judge(self, step_len: FloatArray, rem_before: FloatArray) -> None:
+        """Per-robot progress: flag robots that get no closer for ``patience`` steps."""
+        p = self.params
+        rem = self.remaining
+        better = rem < self._best - p.SR / 4
+        excused = self.reached | self.held  # standing, turning or waiting by the order
+        self._moved_since += step_len
+        reset = better | excused
+        self._best = np.where(better, rem, self._best)
+        self._best_at = np.where(reset, self.step_no, self._best_at)
+        self._moved_since[reset] = 0.0
+        patience = self.options["patience"]
+        stalled: dict[int, str] = {}
+        detail: dict[int, str] = {}
+        for i in np.flatnonzero(~excused & (self.step_no - self._best_at >= patience)).tolist():
+            kind = "livelock" if self._moved_since[i] > 2 * p.SR else "deadlock"
+            stalled[i] = kind
+            detail[i] = (f"{kind}: no progress for {self.step_no - self._best_at[i]} steps at "
+                         f"{np.round(self.pos[i], 4).tolist()}, {rem[i]:.4g} from its task-point"
+                         + ("" if kind == "deadlock" else
+                            f", moving {self._moved_since[i]:.4g} meanwhile"))
+        for i in np.flatnonzero(self.held & ~self.reached).tolist():
+            if self.waits_for[i] and all(k in stalled for k in self.waits_for[i]):
+                stalled[i] = "waits"
+                detail[i] = f"waits for stalled robots {self.waits_for[i]}"
+        self.stalled, self.stall_detail = stalled, detail
+
+    # --------------------------------------------------------------------- the run
+
+    def run(self, controller: Controller) -> dict[str, Any]:
+        """Step a started controller until every robot has arrived, every one left is
+        flagged, or the step cap."""
+        start = time.perf_counter()
+        while self.step_no < self.max_steps and not self.aligned.all():
+            self._update_routes()
+            self._update_order()
+            self.step(controller.command(self))
+            if self.stalled and len(self.stalled) == int((~self.aligned).sum()):
+                break
+        if not self.aligned.all():
+            for i in np.flatnonzero(~self.aligned).tolist():
+                if i not in self.stalled:
+                    self.stalled[i] = "step cap"
+                    self.stall_detail[i] = f"step cap {self.max_steps} reached"
+        return {"seconds": time.perf_counter() - start}
+
+
+def _neighbour_csr(tree: cKDTree, m: int, radius: float):
+    pairs = tree.query_pairs(radius, output_type="ndarray")
+    both = np.concatenate([pairs, pairs[:, ::-1]]) if len(pairs) else np.zeros((0, 2), int)
+    both = both[np.argsort(both[:, 0], kind="stable")]
+    ptr = np.searchsorted(both[:, 0], np.arange(m + 1)).astype(np.int64)
+    return ptr, both[:, 1].astype(np.int64)
