@@ -1,7 +1,9 @@
 """The instance model: validation, normalisation, JSON round trip."""
 
 import copy
+import importlib.util
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -267,3 +269,58 @@ def test_validate_command_names_the_unreachable_task_point(tmp_path, capsys):
     assert len(err) == 1 and err[0].startswith(f"error: {path}: tasks[0]: centre [20.0, 20.0]")
     path.write_text(json.dumps(ring_instance(4.0)))
     assert main(["validate", str(path)]) == 0
+
+
+# ------------------------------------------------------------------ motion fixtures
+
+MOTION = Path(__file__).resolve().parent / "data" / "motion"
+
+
+def motion_fixtures():
+    spec = importlib.util.spec_from_file_location("make_fixtures", MOTION / "make_fixtures.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("path", sorted(MOTION.glob("*.json")), ids=lambda p: p.stem)
+def test_every_motion_fixture_loads_and_is_valid(path):
+    inst = load_instance(path)  # every rule, reachability included
+    assert 10 <= inst.m <= 30
+    factor = float(path.stem.split("-x")[1]) if "-x" in path.stem else 1.0
+    assert inst.params == Params(DR=0.15 * factor, SR=0.24 * factor, DS=1.2 * factor)
+    if factor != 1.0:  # the side layout, every length scaled
+        side = load_instance(MOTION / f"{path.stem.split('-x')[0]}.json")
+        for name in ("object", "robots", "tasks"):
+            a, b = getattr(inst, name), getattr(side, name)
+            np.testing.assert_allclose(a[:, :2], factor * b[:, :2], rtol=1e-11, atol=0)
+        np.testing.assert_array_equal(inst.tasks[:, 2], side.tasks[:, 2])
+
+
+def test_motion_fixtures_are_complete_and_made_again_by_their_script():
+    built = motion_fixtures().build()
+    objects = ("slot", "fork", "teeth", "ring", "castle")
+    assert sorted(built) == sorted(f"{o}-{v}" for o in objects
+                                   for v in ("around", "side", "side-x0.01", "side-x10000"))
+    assert sorted(p.stem for p in MOTION.glob("*.json")) == sorted(built)
+    for name, inst in built.items():
+        kept = load_instance(MOTION / f"{name}.json")
+        assert (kept.name, kept.meta, kept.params) == (inst.name, inst.meta, inst.params)
+        for field in ("object", "robots", "tasks"):  # to the last bits GEOS may change
+            np.testing.assert_allclose(getattr(kept, field), getattr(inst, field), rtol=1e-9,
+                                       atol=1e-9 * inst.params.DR)
+
+
+def test_motion_fixtures_hold_the_hard_arrangements():
+    dr = 0.15
+    slot = load_instance(MOTION / "slot-around.json")
+    pairs = slot.tasks[:10, :2].reshape(5, 2, 2)  # level pairs on the slot's two walls
+    across = np.hypot(*(pairs[:, 0] - pairs[:, 1]).T)
+    np.testing.assert_allclose(across, 0.725001 - 2 * (dr + 0.05), atol=1e-8)
+    castle = load_instance(MOTION / "castle-side.json")
+    for top, left, right in castle.tasks[:6, :2].reshape(2, 3, 2):
+        assert top[1] > left[1] == right[1] and left[0] < top[0] < right[0]
+        assert np.hypot(*(right - left)) - 2 * dr < 2 * dr  # no disc passes between them
+    ring = load_instance(MOTION / "ring-around.json")
+    inside = (np.abs(ring.tasks[:, :2]) < 1.2).all(axis=1)  # within the inner square
+    assert inside.sum() >= 3
