@@ -127,6 +127,10 @@ def safety_filter(pos, desired, length, goal, may_arrive, moving, order, nbr_ptr
         if not moving[i]:
             continue
         px, py = pos[i, 0], pos[i, 1]
+        # A robot left touching the object (or a disc) by the rounding of its last
+        # step may move as long as it gets no closer: else it would be stuck for good.
+        need = min(obj_min, max(segment_object_distance(px, py, px, py, poly, obj_min)
+                                * (1 - 1e-12), dr * (1 - 1e-6)))
         gx, gy = goal[i, 0] - px, goal[i, 1] - py
         to_goal = np.hypot(gx, gy)
         n_cand = 1 + 3 * (2 * max_turns + 1)
@@ -144,13 +148,15 @@ def safety_filter(pos, desired, length, goal, may_arrive, moving, order, nbr_ptr
                 ang = desired[i] + turn * dtheta
                 dvx, dvy = step * np.cos(ang), step * np.sin(ang)
                 kind = MOVE if level == 0 else SHORT
-            if segment_object_distance(px, py, px + dvx, py + dvy, poly, obj_min) < obj_min:
+            if segment_object_distance(px, py, px + dvx, py + dvy, poly, need) < need:
                 continue
             ok = True
             for e in range(nbr_ptr[i], nbr_ptr[i + 1]):
                 j = nbr[e]
                 wx, wy = (move[j, 0], move[j, 1]) if decided[j] else (0.0, 0.0)
-                if not _pair_clear(px, py, dvx, dvy, pos[j, 0], pos[j, 1], wx, wy, rob_min):
+                gap = min(rob_min, max(np.hypot(px - pos[j, 0], py - pos[j, 1]) * (1 - 1e-12),
+                                       2 * dr * (1 - 1e-6)))
+                if not _pair_clear(px, py, dvx, dvy, pos[j, 0], pos[j, 1], wx, wy, gap):
                     ok = False
                     break
             if ok:

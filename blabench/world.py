@@ -13,8 +13,8 @@ plugin, see :class:`Controller`) looks at the world and proposes a
    ``(2 + block_margin) DR`` of k's remaining route.  Two robots that wait for
    each other exchange their task-points (robots are identical; once per
    pair); in any other cycle of waits the robot nearest its goal goes first.
-   A waiting robot stays off the routes of the robots it waits for, stepping
-   away from them if it is too close;
+   A waiting robot stays off the routes of the robots it waits for and of every
+   robot on its way, stepping away from them if it is too close;
 3. moves the robots through the **safety filter**
    (:func:`blabench.motion.safety_filter`): the first candidate step, at most
    ``max_deviation`` from the proposed direction, whose swept disc keeps DR
@@ -302,17 +302,26 @@ class World:
         self._lines = lines
 
     def _hold_moves(self, heading: FloatArray, length: FloatArray) -> np.ndarray:
-        """Held robots wait off their blockers' routes, or step away from them; mask of waiters."""
+        """Held robots wait off the others' routes, or step away from them; mask of waiters."""
         p = self.params
         parked = np.zeros(self.m, bool)
-        pairs = [(j, k) for j in np.flatnonzero(self.held).tolist() for k in self.waits_for[j]]
+        held = np.flatnonzero(self.held)
+        if not len(held):
+            return parked
+        clear = (2 + self.options["block_margin"]) * p.DR
+        # A held robot keeps off the routes of the robots it waits for, and off the
+        # route of every robot on its way (not held), so that it blocks nobody.
+        going = np.flatnonzero(~self.reached & ~self.held)
+        li, hi = shapely.STRtree(shapely.points(self.pos[held])).query(
+            self._lines[going], predicate="dwithin", distance=clear + p.SR)
+        pairs = {(j, k) for j in held.tolist() for k in self.waits_for[j]}
+        pairs |= set(zip(held[hi].tolist(), going[li].tolist()))
         if not pairs:
             return parked
-        j, k = np.array(pairs).T
+        j, k = np.array(sorted(pairs)).T
         d = shapely.distance(shapely.points(self.pos[j]), self._lines[k])
         nearest = np.full(self.m, np.inf)
         np.minimum.at(nearest, j, d)
-        clear = (2 + self.options["block_margin"]) * p.DR
         parked = self.held & (nearest >= clear) & (nearest < clear + p.SR)
         close = np.flatnonzero(self.held & (nearest < clear))
         for r in close.tolist():

@@ -80,8 +80,12 @@ def attractive_points(pos, before, a_st, after, is_last, lam_ds, dtheta, poly,
         for _ in range(4):
             px = a_st[i, 0] + t * (ex - a_st[i, 0])
             py = a_st[i, 1] + t * (ey - a_st[i, 1])
-            if segment_object_distance(pos[i, 0], pos[i, 1], px, py, poly,
-                                       clearance) >= clearance:
+            if (segment_object_distance(pos[i, 0], pos[i, 1], px, py, poly,
+                                        clearance) >= clearance
+                    and segment_object_distance(a_st[i, 0], a_st[i, 1], px, py, poly,
+                                                clearance) >= clearance
+                    and segment_object_distance(px, py, after[i, 0], after[i, 1], poly,
+                                                clearance) >= clearance):
                 out[i, 0], out[i, 1] = px, py
                 break
             t /= 2
