@@ -68,7 +68,9 @@ class Report:
     cells: int
     status_counts: dict[str, int]
     claims: list[Claim] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)  # lines under the claims: not claims
     scenarios: list[dict[str, Any]] = field(default_factory=list)
+    scenarios_left_out: str = ""  # why some instances have no scenario section
     tables: list[Table] = field(default_factory=list)
     figures: list[Figure] = field(default_factory=list)
     failures: list[list[str]] = field(default_factory=list)
@@ -99,11 +101,97 @@ def _rows(df, kind):
 # ----------------------------------------------------------------------------- sections
 
 
+_NAME_SHAPE = re.compile(r"([A-Za-z]+)-m\d+")
+
+
+def _instance_facts(folder: Path, keys) -> dict[str, tuple[str, str, float | None]]:
+    """Each instance key's (shape, layout, delta_theta), from the kept instance file.
+
+    The shape and layout come from the instance's ``meta`` (the generator's record),
+    else from its name (``hook-m23-s1``, a ``-side`` suffix or ``layout=side`` in the
+    brackets of a generated name); delta_theta from its params, None when the file
+    cannot be read.
+    """
+    facts = {}
+    for key in keys:
+        name = key.rpartition("@")[0] or key
+        shape = layout = None
+        delta = None
+        try:
+            inst = load_instance(instance_file(folder, key))
+        except Exception:  # noqa: BLE001 - a lost file loses its delta_theta, no more
+            inst = None
+        if inst is not None:
+            delta = float(inst.params.delta_theta)
+            meta = inst.meta if isinstance(inst.meta, dict) else {}
+            if isinstance(meta.get("shape"), str):
+                shape = meta["shape"]
+            opts = meta.get("options")
+            if isinstance(opts, dict) and isinstance(opts.get("layout"), str):
+                layout = opts["layout"]
+        if shape is None:
+            found = _NAME_SHAPE.match(name)
+            shape = found.group(1) if found else "other"
+        if layout is None:
+            layout = "side" if name.endswith("-side") or re.search(
+                r"\[[^]]*\blayout=side\b", name) else "around"
+        facts[key] = (shape, layout, delta)
+    return facts
+
+
+def _shape_order(shape: str) -> tuple[int, str]:
+    from blabench.generator import SHAPES
+
+    names = list(SHAPES)
+    return (names.index(shape) if shape in names else len(names), shape)
+
+
+def _controller(method: str) -> str:
+    return method.rpartition("+")[2] if "+" in method else "moment"
+
+
+def _get(m: dict, key: str) -> Any:
+    """A metric of a row, None when the row predates it (or it was not measured)."""
+    value = m.get(key) if isinstance(m, dict) else None
+    return None if isinstance(value, float) and math.isnan(value) else value
+
+
+def _percentile(values, q: float) -> float | None:
+    return float(np.percentile(values, q)) if len(values) else None
+
+
+def _median(values) -> float | None:
+    return float(np.median(values)) if len(values) else None
+
+
+def _reached_detours(m: dict) -> list[float]:
+    """Per-robot travelled/planned of the robots that reached their point (all, in old rows)."""
+    detours = _get(m, "detours") or []
+    errors = _get(m, "arrival_heading_errors")
+    if errors is not None and len(errors) == len(detours):
+        detours = [d for d, e in zip(detours, errors, strict=True) if e is not None]
+    return [float(d) for d in detours if d is not None]
+
+
+def _steps_over_bound(m: dict) -> float | None:
+    """Steps to formation over the free-motion bound (formed runs with a bound > 0 only)."""
+    bound = _get(m, "free_motion_bound")
+    if m.get("status") != "formed" or not bound:
+        return None
+    return m["steps"] / bound
+
+
+def _total_ratio(m: dict) -> float | None:
+    if m.get("status") != "formed" or not m.get("planned_sum"):
+        return None
+    return m["travelled_sum"] / m["planned_sum"]
+
+
 def _scenario_figures(folder: Path, df, report: Report, plt) -> None:
     from blabench.plotting import draw_simulation
 
     sims = _rows(df, "simulate")
-    for key in sorted(sims["key"].unique()):
+    for key in _scenario_keys(sims, report):
         grp = sims[sims["key"] == key]
         shown = grp["instance"].iloc[0]
         rows = {r["method"].split("+")[0]: r for _, r in grp.iterrows()
@@ -142,6 +230,49 @@ def _scenario_figures(folder: Path, df, report: Report, plt) -> None:
             "tasks": [[str(i), str(int(g)), str(int(b))] for i, (g, b) in
                       enumerate(zip(gl_task, bt_task, strict=True))],
         })
+
+
+_MOST_SCENARIOS = 24  # a scenario section per instance up to here; past it, a choice
+
+
+def _scenario_keys(sims, report: Report) -> list[str]:
+    """The instances that get a scenario section (GL and BT trajectories side by side).
+
+    All of them up to :data:`_MOST_SCENARIOS`; past it (the motion suite has 288), the
+    instances where a moment run did not form first, then the rest, taking the shapes
+    and layouts in turn, so that the figures do not all show one shape.
+    """
+    moment = sims[sims["method"].str.endswith("+moment")]
+    both = [key for key, grp in moment.groupby("key")
+            if {GL, BT} <= {m.split("+")[0] for m in grp["method"]}]
+    keys = sorted(both)
+    if len(keys) <= _MOST_SCENARIOS:
+        return keys
+    failed = set(moment[[m.get("status") != "formed" for m in moment["metrics"]]]["key"])
+    group_of = dict(zip(sims["key"], zip(sims["shape"], sims["layout"], strict=True),
+                        strict=True))
+
+    def round_robin(pool: list[str]) -> list[str]:
+        queues: dict[tuple, list[str]] = {}
+        for key in pool:
+            queues.setdefault(group_of[key], []).append(key)
+        order = sorted(queues, key=lambda g: (_shape_order(g[0]), g[1]))
+        out = []
+        while any(queues.values()):
+            for g in order:
+                if queues[g]:
+                    out.append(queues[g].pop(0))
+        return out
+
+    chosen = (round_robin([k for k in keys if k in failed])
+              + round_robin([k for k in keys if k not in failed]))[:_MOST_SCENARIOS]
+    report.scenarios_left_out = (
+        f"{_MOST_SCENARIOS} of {len(keys)} instances are shown as scenarios: those where a "
+        f"moment run did not form first ({min(len(failed & set(keys)), _MOST_SCENARIOS)} shown "
+        f"of {len(failed & set(keys))}), then one shape and layout after another; every run is "
+        "in the tables below.")
+    return sorted(chosen, key=lambda k: (k not in failed, _shape_order(group_of[k][0]),
+                                         group_of[k][1], k))
 
 
 def _shown_names(keys) -> dict[str, str]:
@@ -189,53 +320,12 @@ def _claims(df, report: Report) -> None:
     sims = _rows(df, "simulate")
     moment = sims[sims["method"].str.endswith("+moment")]
     if len(moment):
-        ms = list(moment["metrics"])
-        formed = sum(m["status"] == "formed" for m in ms)
-        viol = sum(m["violations"] for m in ms)
-        min_clear = min(m["min_clearance"] for m in ms)
-        reasons = sorted({r for m in ms for r in m["stall_reasons"]})
-        holds = sum(m["holds"] for m in ms)
-        ok = formed == len(ms) and viol == 0
-        report.claims.append(Claim(
-            "Every formation is achieved safely (no collision, no deadlock or livelock).",
-            "holds" if ok else "does not hold",
-            f"{formed} of {len(ms)} runs formed; {viol} safety violations found by the swept "
-            f"check; smallest clearance {min_clear:.3g}"
-            + (f"; stalls: {', '.join(reasons)}" if reasons else "")
-            + f"; robots held back for a deeper task-point (pocket order): {holds} robot-steps"))
-        errs = [m["max_heading_error"] for m in ms if m["max_heading_error"] is not None]
-        delta = 0.0349066
-        report.claims.append(Claim(
-            "Each robot arrives with its task-point's heading.",
-            "holds" if errs and max(errs) <= delta + 1e-12 else "does not hold",
-            f"largest heading error on arrival {max(errs):.3g} rad (bound delta_theta = "
-            f"{delta:.4g})" if errs else "no robot arrived"))
-        ratios = [m["travelled_sum"] / m["planned_sum"] for m in ms
-                  if m["status"] == "formed" and m["planned_sum"] > 0]
-        if ratios:
-            med, worst = float(np.median(ratios)), float(np.max(ratios))
-            report.claims.append(Claim(
-                "The travelled paths differ only slightly from the planned optimal ones.",
-                "holds" if med <= 1.10 else "does not hold",
-                f"total travelled / total planned length per formed run: median {med:.3f}, "
-                f"worst {worst:.3f} (threshold for 'slightly': median ≤ 1.10)"))
-        pairs = []
-        for inst_key, grp in moment.groupby("instance"):
-            by = {r["method"].split("+")[0]: r["metrics"] for _, r in grp.iterrows()}
-            if GL in by and BT in by:
-                pairs.append((inst_key, by[GL], by[BT]))
-        if pairs:
-            both = [(k, g, b) for k, g, b in pairs if g["status"] == b["status"] == "formed"]
-            fewer = sum(b["steps"] < g["steps"] for _, g, b in both)
-            equal = sum(b["steps"] == g["steps"] for _, g, b in both)
-            shorter_max = sum(b["planned_max"] <= g["planned_max"] + 1e-9 for _, g, b in pairs)
-            report.claims.append(Claim(
-                "BT (bottleneck-linear) forms the formation in fewer steps than GL (linear).",
-                "holds" if both and fewer == len(both) else
-                ("partly holds" if fewer else "does not hold"),
-                f"BT took fewer steps in {fewer}, as many in {equal}, more in "
-                f"{len(both) - fewer - equal} of {len(both)} scenarios where both formed; its "
-                f"longest planned path is no longer than GL's in {shorter_max} of {len(pairs)}"))
+        others = sims[~sims["method"].str.endswith("+moment")]
+        _claim_safety(moment, others, report)
+        _claim_heading(moment, report)
+        _claim_travel(moment, report)
+        _claim_bt_steps(moment, report)
+        _note_exchanges(moment, report)
     paths = _rows(df, "paths")
     if len(paths):
         med = paths.groupby(["instance", "method"])["median_s"].first().unstack()
@@ -265,6 +355,204 @@ def _claims(df, report: Report) -> None:
                 f"exact reconstruction: largest difference from the reference PCM {worst:.3g} "
                 f"over {len(exact)} instances"
                 + "".join(f"; {v}: {n} entries too long" for v, n in wrong.items())))
+
+
+_THRESHOLD_DETOUR = 1.10  # "slightly": the median run's total travelled / total planned
+
+
+def _pct(k: int, n: int) -> str:
+    return f"{100 * k / n:.1f} %" if n else "–"
+
+
+def _claim_safety(moment, others, report: Report) -> None:
+    """(a) Every formation is achieved safely: all formed and no violation of the swept check."""
+    ms = list(moment["metrics"])
+    n = len(ms)
+    formed = sum(m.get("status") == "formed" for m in ms)
+    viol = sum(int(_get(m, "violations") or 0) for m in ms)
+    clear = [c for c in (_get(m, "min_clearance") for m in ms) if c is not None]
+    robots = sum(int(_get(m, "stalled") or 0) for m in ms if m.get("status") != "formed")
+    reasons: dict[str, int] = {}
+    for m in ms:
+        for reason in sorted(set(_get(m, "stall_reasons") or [])):
+            reasons[reason] = reasons.get(reason, 0) + 1
+    example = ""
+    for (_, r), m in zip(moment.iterrows(), ms, strict=True):
+        detail = _get(m, "stall_detail")
+        if m.get("status") != "formed" and isinstance(detail, dict) and detail:
+            robot, what = sorted(detail.items(), key=lambda kv: int(kv[0])
+                                 if str(kv[0]).isdigit() else 0)[0]
+            example = f"; e.g. {r['instance']}, {r['method'].split('+')[0]}: robot {robot} {what}"
+            break
+    evidence = (f"{formed} of {n} runs formed ({_pct(formed, n)}); {n - formed} stalled"
+                + (f", {robots} robots in all (runs with "
+                   + ", ".join(f"{k}: {v}" for k, v in reasons.items()) + ")" if reasons else "")
+                + example
+                + f"; {viol} safety violations found by the independent swept check"
+                + (f"; smallest clearance {min(clear):.3g}" if clear else ""))
+    counted = [m for m in ms if _get(m, "exchanges") is not None]
+    if counted:
+        total = {k: sum(int(_get(m, k) or 0) for m in counted)
+                 for k in ("exchanges", "overrides", "sealed", "no_route")}
+        evidence += (f"; the world's rules: {total['exchanges']} exchanges of task-points "
+                     f"(mutual waiters), {total['overrides']} overrides (cycles of waits broken), "
+                     f"{total['sealed']} routes sealed by standing robots, {total['no_route']} "
+                     "robots with no disc route")
+        if len(counted) < n:
+            evidence += (f" (in {len(counted)} runs; {n - len(counted)} older rows do not "
+                         "count them)")
+    holds = sum(int(_get(m, "holds") or 0) for m in ms)
+    evidence += f"; robot-steps held back by the arrival order: {holds}"
+    for ctrl in sorted({_controller(x) for x in others["method"]}):
+        os_ = [m for x, m in zip(others["method"], others["metrics"], strict=True)
+               if _controller(x) == ctrl]
+        evidence += (f"; {ctrl} beside it: {sum(m.get('status') == 'formed' for m in os_)} of "
+                     f"{len(os_)} formed, "
+                     f"{sum(int(_get(m, 'violations') or 0) for m in os_)} violations")
+    report.claims.append(Claim(
+        "Every formation is achieved safely (no collision, no deadlock or livelock).",
+        "holds" if formed == n and viol == 0 else "does not hold", evidence))
+
+
+def _claim_heading(moment, report: Report) -> None:
+    """(b) Each robot arrives with its heading: the error when it reached its point, <= delta_theta.
+
+    Judged on ``arrival_heading_errors`` (before any turn in place), against the
+    delta_theta of each run's own instance.
+    """
+    errs: list[float] = []
+    within = runs = older = unknown = 0
+    deltas: set[float] = set()
+    for delta, m in zip(moment["delta_theta"], moment["metrics"], strict=True):
+        arrival = _get(m, "arrival_heading_errors")
+        if arrival is None:
+            older += 1
+            continue
+        if delta is None or math.isnan(delta):
+            unknown += 1
+            continue
+        got = [float(e) for e in arrival if e is not None]
+        runs += 1
+        errs += got
+        within += sum(e <= delta + 1e-12 for e in got)
+        deltas.add(delta)
+    left = "".join([f"; {older} runs recorded before the arrival heading was kept are left out"
+                    if older else "",
+                    f"; {unknown} runs whose instance file cannot be read (no delta_theta) are "
+                    "left out" if unknown else ""])
+    claim = "Each robot arrives with its task-point's heading."
+    if not errs:
+        report.claims.append(Claim(claim, "not measured",
+                                   ("no robot reached its task-point" if runs else
+                                    "no run recorded the heading on arrival") + left))
+        return
+    bound = (f"delta_theta = {min(deltas):.4g} rad" if len(deltas) == 1 else
+             f"its instance's delta_theta ({min(deltas):.4g} to {max(deltas):.4g} rad)")
+    finals = [f for f in (_get(m, "max_heading_error") for m in moment["metrics"])
+              if f is not None]
+    turns = sum(int(_get(m, "turn_steps") or 0) for m in moment["metrics"])
+    evidence = (f"heading error at the moment each robot reached its task-point, before any "
+                f"turn in place ({len(errs)} robots of {runs} runs): median {_median(errs):.3g} "
+                f"rad, 90th percentile {_percentile(errs, 90):.3g} rad, largest {max(errs):.3g} "
+                f"rad; {within} of {len(errs)} ({_pct(within, len(errs))}) within {bound}"
+                + (f"; the final heading, set by turning in place ({turns} robot-steps), is off by "
+                   f"at most {max(finals):.3g} rad (not what is judged)" if finals else "")
+                + left)
+    report.claims.append(Claim(claim, "holds" if within == len(errs) else "does not hold",
+                               evidence))
+
+
+def _claim_travel(moment, report: Report) -> None:
+    """(c) Travelled paths differ only slightly from the planned: median run total <= 1.10."""
+    ratios, where, robots = [], [], []
+    for (_, r), m in zip(moment.iterrows(), moment["metrics"], strict=True):
+        ratio = _total_ratio(m)
+        if ratio is None:
+            continue
+        ratios.append(ratio)
+        where.append(f"{r['instance']}, {r['method'].split('+')[0]}")
+        robots += _reached_detours(m)
+    if not ratios:
+        report.claims.append(Claim(
+            "The travelled paths differ only slightly from the planned optimal ones.",
+            "not measured", "no run formed"))
+        return
+    med, worst = float(np.median(ratios)), int(np.argmax(ratios))
+    evidence = (f"total travelled / total planned length per formed run ({len(ratios)} runs): "
+                f"median {med:.3f}, worst {ratios[worst]:.3f} ({where[worst]})")
+    if robots:
+        evidence += (f"; per robot (travelled / planned length to its final task-point, "
+                     f"{len(robots)} robots): 95th percentile {_percentile(robots, 95):.3f}, "
+                     f"largest {max(robots):.3f}")
+    evidence += f" (threshold for 'slightly': median ≤ {_THRESHOLD_DETOUR:.2f})"
+    report.claims.append(Claim(
+        "The travelled paths differ only slightly from the planned optimal ones.",
+        "holds" if med <= _THRESHOLD_DETOUR else "does not hold", evidence))
+
+
+def _claim_bt_steps(moment, report: Report) -> None:
+    """(d) BT forms the formation in fewer steps than GL, on every instance where both formed."""
+    pairs = []
+    for inst_key, grp in moment.groupby("instance"):
+        by = {r["method"].split("+")[0]: r["metrics"] for _, r in grp.iterrows()}
+        if GL in by and BT in by:
+            pairs.append((inst_key, by[GL], by[BT]))
+    if not pairs:
+        return
+    both = [(k, g, b) for k, g, b in pairs if g["status"] == b["status"] == "formed"]
+    fewer = sum(b["steps"] < g["steps"] for _, g, b in both)
+    equal = sum(b["steps"] == g["steps"] for _, g, b in both)
+    shorter_max = sum(b["planned_max"] <= g["planned_max"] + 1e-9 for _, g, b in pairs)
+    evidence = (f"BT took fewer steps in {fewer}, as many in {equal}, more in "
+                f"{len(both) - fewer - equal} of {len(both)} scenarios where both formed")
+    if both:
+        ratio = _median([b["steps"] / g["steps"] for _, g, b in both if g["steps"]])
+        evidence += (f" (median steps GL {_median([g['steps'] for _, g, _ in both]):.4g}, BT "
+                     f"{_median([b['steps'] for _, _, b in both]):.4g}"
+                     + (f"; median BT / GL {ratio:.3f}" if ratio is not None else "") + ")")
+    if len(both) < len(pairs):
+        evidence += f"; {len(pairs) - len(both)} scenarios where one or both stalled are left out"
+    evidence += (f"; its longest planned path is no longer than GL's in {shorter_max} of "
+                 f"{len(pairs)}")
+    report.claims.append(Claim(
+        "BT (bottleneck-linear) forms the formation in fewer steps than GL (linear).",
+        "holds" if both and fewer == len(both) else ("partly holds" if fewer else "does not hold"),
+        evidence))
+
+
+def _note_exchanges(moment, report: Report) -> None:
+    """A line per assignment: its max and sum after exchanges beside the planned ones."""
+    for method, label in ((GL, "GL (linear)"), (BT, "BT (bottleneck-linear)")):
+        grp = moment[[x.split("+")[0] == method for x in moment["method"]]]
+        ms = [m for m in grp["metrics"] if _get(m, "planned_max_before") is not None]
+        swapped = [(r["instance"], m) for (_, r), m in zip(grp.iterrows(), grp["metrics"],
+                                                          strict=True)
+                   if _get(m, "planned_max_before") is not None and (_get(m, "exchanges") or 0)]
+        if not ms:
+            continue
+        if not swapped:
+            report.notes.append(f"{label}: no exchange of task-points in its {len(ms)} runs: "
+                                "the assignment driven is the one planned.")
+            continue
+        dmax = [m["planned_max_after"] / m["planned_max_before"] - 1 for _, m in swapped
+                if m["planned_max_before"]]
+        dsum = [m["planned_sum_after"] / m["planned_sum_before"] - 1 for _, m in swapped
+                if m["planned_sum_before"]]
+        line = (f"{label}: task-points exchanged in {len(swapped)} of {len(ms)} runs "
+                f"({sum(int(m['exchanges']) for _, m in swapped)} exchanges); there the "
+                "assignment's longest path, planned → after exchanges: ")
+        if dmax:
+            line += (f"median change {100 * _median(dmax):+.1f} %, largest "
+                     f"{100 * max(dmax):+.1f} %, longer in {sum(d > 1e-12 for d in dmax)}")
+        if dsum:
+            line += (f"; its sum: median change {100 * _median(dsum):+.1f} %, largest "
+                     f"{100 * max(dsum):+.1f} %")
+        shown = swapped[:5]
+        line += "; " + "; ".join(
+            f"{name}: max {_fmt(m['planned_max_before'])} → {_fmt(m['planned_max_after'])}, "
+            f"sum {_fmt(m['planned_sum_before'])} → {_fmt(m['planned_sum_after'])}"
+            for name, m in shown) + ("; ..." if len(swapped) > len(shown) else "")
+        report.notes.append(line)
 
 
 def _optimality(df, report: Report) -> None:
@@ -333,23 +621,103 @@ def _optimality(df, report: Report) -> None:
                                     "BT sum", "sum change"], gains))
 
 
-def _motion(df, report: Report) -> None:
+_COUNTED = ("exchanges", "overrides", "sealed")
+
+
+def _motion(df, report: Report, plt) -> None:
     sims = _rows(df, "simulate")
     if not len(sims):
         return
+    _motion_by_shape(sims, report, plt)
     rows = []
     for _, r in sims.iterrows():
         m = r["metrics"]
         ratio = m["travelled_sum"] / m["planned_sum"] if m["planned_sum"] else float("nan")
         rows.append([r["instance"], r["method"], m["status"], _fmt(m["steps"]),
-                     str(m["violations"]), _fmt(m["min_clearance"], 3), _fmt(ratio, 4),
-                     str(m["holds"]), _fmt(r["median_s"], 3)])
+                     _fmt(_get(m, "free_motion_bound")), str(m["violations"]),
+                     _fmt(m["min_clearance"], 3), _fmt(ratio, 4),
+                     _fmt(_get(m, "exchanges")), str(m["holds"]), _fmt(r["median_s"], 3)])
     report.tables.append(Table(
         "Motion: every run, scored by blabench's own checks",
-        ["instance", "assignment+controller", "status", "steps", "swept violations",
-         "min clearance", "travelled/planned", "holds", "seconds"], rows,
+        ["instance", "assignment+controller", "status", "steps", "free-motion bound",
+         "swept violations", "min clearance", "travelled/planned", "exchanges", "holds",
+         "seconds"], rows,
         "Violations come from the independent swept check of every step (blabench.validate."
-        "motion_problems), never from a controller's own word."))
+        "motion_problems), never from a controller's own word. The free-motion bound is "
+        "ceil(longest planned path / SR): the steps the longest path needs with nobody in "
+        "the way."))
+
+
+def _motion_by_shape(sims, report: Report, plt) -> None:
+    """Per controller: formation rate, detours, steps over the bound and rule counts by shape."""
+    by: dict[str, dict[tuple[str, str], list[dict]]] = {}
+    for method, shape, layout, m in zip(sims["method"], sims["shape"], sims["layout"],
+                                        sims["metrics"], strict=True):
+        by.setdefault(_controller(method), {}).setdefault((shape, layout), []).append(m)
+    plotted: dict[str, dict[tuple[str, str], tuple[float, float | None]]] = {}
+    for ctrl in sorted(by, key=lambda c: (c != "moment", c)):
+        rows = []
+        plotted[ctrl] = {}
+        for (shape, layout), ms in sorted(by[ctrl].items(),
+                                          key=lambda kv: (_shape_order(kv[0][0]), kv[0][1])):
+            formed = sum(m.get("status") == "formed" for m in ms)
+            totals = [x for x in map(_total_ratio, ms) if x is not None]
+            robots = [d for m in ms if m.get("status") == "formed" for d in _reached_detours(m)]
+            bound = [x for x in map(_steps_over_bound, ms) if x is not None]
+            counted = [m for m in ms if _get(m, "exchanges") is not None]
+            rows.append([shape, layout, str(len(ms)),
+                         f"{formed} ({_pct(formed, len(ms))})",
+                         _fmt(_median(totals), 4), _fmt(_percentile(robots, 95), 4),
+                         _fmt(_median(bound), 3),
+                         *[str(sum(int(_get(m, k) or 0) for m in counted)) if counted else "–"
+                           for k in _COUNTED]])
+            plotted[ctrl][(shape, layout)] = (100 * formed / len(ms), _median(bound))
+        report.tables.append(Table(
+            f"Motion by shape and layout ({ctrl})",
+            ["shape", "layout", "runs", "formed", "travelled/planned (median run total)",
+             "detour p95 (per robot)", "steps / free-motion bound (median)", *_COUNTED], rows,
+            "Over the formed runs: travelled/planned is each run's total travelled over its "
+            "total planned length; the detour is a robot's travelled over planned length to its "
+            "final task-point (95th percentile over the robots that reached it); the bound is "
+            "ceil(longest planned path / SR). exchanges: task-points swapped by mutual waiters; "
+            "overrides: cycles of waits broken (nearest its goal first); sealed: routes blocked "
+            "by standing robots with no way round. A dash: not recorded by older rows."))
+    _motion_figure(plotted, report, plt)
+
+
+def _motion_figure(plotted, report: Report, plt) -> None:
+    """Formation rate and median steps over the free-motion bound per shape, bars per run kind."""
+    shapes = sorted({s for cells in plotted.values() for s, _ in cells}, key=_shape_order)
+    series = [(ctrl, layout) for ctrl in plotted
+              for layout in sorted({lay for _, lay in plotted[ctrl]})]
+    if not shapes or not series:
+        return
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(max(7.0, 0.9 * len(shapes) + 2), 6.5),
+                                      sharex=True)
+    fig.subplots_adjust(left=0.09, right=0.98, bottom=0.08, top=0.86, hspace=0.12)
+    width = 0.8 / len(series)
+    x = np.arange(len(shapes))
+    for k, (ctrl, layout) in enumerate(series):
+        rate = [plotted[ctrl].get((s, layout), (np.nan, None))[0] for s in shapes]
+        over = [plotted[ctrl].get((s, layout), (np.nan, None))[1] for s in shapes]
+        over = [np.nan if v is None else v for v in over]
+        at = x - 0.4 + width * (k + 0.5)
+        top.bar(at, rate, width, label=f"{ctrl}, {layout}")
+        bottom.bar(at, over, width, label=f"{ctrl}, {layout}")
+    top.set_ylabel("formed (% of runs)")
+    top.set_ylim(0, 105)
+    fig.suptitle("Motion by shape: formation rate and steps over the free-motion bound",
+                 y=0.985)
+    handles, labels = top.get_legend_handles_labels()  # above the axes: bars reach 100 %
+    fig.legend(handles, labels, fontsize="small", ncol=min(len(series), 4),
+               loc="upper center", bbox_to_anchor=(0.5, 0.94))
+    bottom.axhline(1.0, color="grey", lw=0.8)
+    bottom.set_ylabel("steps / bound (median, formed)")
+    bottom.set_xticks(x, shapes)
+    report.figures.append(Figure("motion-by-shape", "Motion by shape: the share of runs that "
+                                 "formed, and the median steps over the free-motion bound of the "
+                                 "formed runs, per controller and layout", _png(fig, tight=False)))
+    plt.close(fig)
 
 
 _SPAN = 4.0  # the least ratio of largest to smallest size an exponent is fitted over
@@ -440,6 +808,9 @@ def build_report(folder: str | Path) -> tuple[Path, Path]:
         runs = store.runs()
     df["key"] = df["instance"]
     df["instance"] = df["key"].map(_shown_names(df["key"].unique()))
+    facts = _instance_facts(folder, df["key"].unique() if len(df) else [])
+    for k, column in enumerate(("shape", "layout", "delta_theta")):
+        df[column] = [facts[key][k] for key in df["key"]]
     suites = sorted(df["suite"].unique()) if len(df) else ["(empty)"]
     used = sorted(set(df["run"]) & set(runs))  # the runs whose rows the report shows
     report = Report(suite=", ".join(suites), cells=len(df),
@@ -450,7 +821,7 @@ def build_report(folder: str | Path) -> tuple[Path, Path]:
         _scenario_figures(folder, df, report, plt)
         _claims(df, report)
         _optimality(df, report)
-        _motion(df, report)
+        _motion(df, report, plt)
         _runtimes(df, report, plt)
         bad = df[df["status"] != "ok"]
         report.failures += [[r["instance"], r["kind"], r["method"], r["status"], r["message"]]
