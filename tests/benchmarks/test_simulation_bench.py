@@ -1,4 +1,8 @@
-"""Simulator benchmarks: a paper-like formation end to end, and the cost per step as m grows."""
+"""Simulator benchmarks: a paper-like formation end to end, and the cost per step as m grows.
+
+Targets (measured, not asserted): a whole run at m = 43 within 3 s; one step of the
+world at m = 500 within 50 ms.
+"""
 
 import pytest
 
@@ -6,9 +10,9 @@ import blabench
 import solvers
 
 
-def _planned(shape, m, seed=1, layout="around"):
+def _planned(shape, m, seed=1, layout="around", paths="two-direction"):
     inst = blabench.generate(shape, robots=m, seed=seed, layout=layout)
-    pc = solvers.path_costs(inst, "two-direction")
+    pc = solvers.path_costs(inst, paths)
     return inst, pc, solvers.assign(pc.lengths, "bottleneck-linear")
 
 
@@ -19,6 +23,51 @@ def test_paper_like_43_robots_to_formation(benchmark, shape):
     sim = benchmark.pedantic(blabench.simulate, args=(inst, a, pc), rounds=3, iterations=1)
     benchmark.extra_info.update(shape=shape, m=43, steps=sim.steps, status=sim.status)
     assert sim.status == "formed"
+
+
+@pytest.mark.parametrize("shape", ["comb", "hook"])
+def test_motion_suite_run_43_robots(benchmark, shape):
+    """A whole run of the motion suite at m = 43: clustered robots, csgraph paths, moment."""
+    inst, pc, a = _planned(shape, 43, layout="side", paths="csgraph-dijkstra")
+    benchmark.group = "simulate 43 robots, side layout (motion suite; target <= 3 s)"
+    sim = benchmark.pedantic(blabench.simulate, args=(inst, a, pc),
+                             kwargs={"controller": "moment"}, rounds=3, iterations=1)
+    benchmark.extra_info.update(shape=shape, m=43, layout="side", steps=sim.steps,
+                                status=sim.status, free_motion_bound=sim.free_motion_bound,
+                                **sim.counts)
+    assert sim.steps >= 1
+
+
+WARM_STEPS, STEP_ROUNDS = 5, 20
+
+
+@pytest.mark.parametrize("shape", ["random", "convex"])
+def test_one_world_step_m500(benchmark, shape):
+    """One step of the world at m = 500 (routes, arrival order, controller, step), warmed up.
+
+    Each round is the next step of the same run (steps 6 to 25), so the median is that of
+    a run's early steps, while most robots are still on their way.
+    """
+    from blabench.simulation import check_options
+    from blabench.world import World
+
+    inst, pc, a = _planned(shape, 500, paths="csgraph-dijkstra")
+    controller = solvers.get("motion", "moment")
+    world = World(inst, a.task_of, pc.lengths, 10_000)
+    controller.start(world, **check_options({}, controller.options))
+
+    def one_step():
+        world._update_routes()
+        world._update_order()
+        world.step(controller.command(world))
+
+    for _ in range(WARM_STEPS):
+        one_step()
+    benchmark.group = "one world step at m = 500 (target <= 50 ms)"
+    benchmark.pedantic(one_step, rounds=STEP_ROUNDS, iterations=1)
+    benchmark.extra_info.update(shape=shape, m=500, steps=world.step_no,
+                                arrived=int(world.aligned.sum()), **world.counts)
+    assert world.step_no == WARM_STEPS + STEP_ROUNDS
 
 
 STEPS = 30
