@@ -36,12 +36,17 @@ def test_invariants_on_200_random_instances(chunk):
         problems = motion_problems(inst, sim)
         assert not problems, (inst.name, problems[:3])
         assert sim.status in ("formed", "stalled")
-        assert sim.status == "formed" or set(sim.stalled.values()) <= {"deadlock", "livelock",
-                                                                       "step cap"}
-        assert (sim.travelled >= sim.planned - 1e-9)[sim.arrival_step >= 0].all()
+        assert sim.status == "formed" or set(sim.stalled.values()) <= {
+            "deadlock", "livelock", "waits", "step cap"}
+        assert set(sim.stall_detail) <= set(sim.stalled)
+        arrived = sim.arrival_step >= 0
+        assert (sim.travelled >= sim.planned - 1e-9)[arrived].all()
         assert sim.collisions == 0
+        # the task-points after any exchange are still a permutation, on the same costs
+        assert sorted(sim.task_of.tolist()) == list(range(m))
+        np.testing.assert_array_equal(sim.planned, pc.lengths[np.arange(m), sim.task_of])
         formed += sim.status == "formed"
-    assert formed >= 0.6 * len(cases)
+    assert formed >= 0.9 * len(cases)
 
 
 # The paper's kind: robots all round an object, m = 23, 32 and 43 (its Figs. 3-5); every shape.
@@ -53,7 +58,7 @@ def test_paper_kind_instances_form(shape, m):
     inst = blabench.generate(shape, robots=m, seed=1)
     pc, a = plan(inst)
     sim = blabench.simulate(inst, a, pc)
-    assert sim.status == "formed", sim.stalled
+    assert sim.status == "formed", sim.stall_detail
     assert not motion_problems(inst, sim)
     assert np.nanmax(sim.heading_error) <= inst.params.delta_theta
     np.testing.assert_array_equal(sim.poses[-1, :, :2], inst.tasks[sim.task_of, :2])
@@ -135,7 +140,9 @@ def test_cli_simulate(tmp_path, capsys):
                  "bottleneck-linear", "--json", "--plot", str(png), "--trajectory", str(npz),
                  "--gif", str(gif)]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert set(out) == {"status", "steps", "collisions", "min_clearance", "travelled", "planned"}
+    # the contract's keys (DESIGN.md), and fields added beside them
+    assert {"status", "steps", "collisions", "min_clearance", "travelled", "planned"} <= set(out)
+    assert {"free_motion_bound", "arrival_heading_error", "task_of", "counts"} <= set(out)
     assert out["status"] == "formed" and out["collisions"] == 0
     data = np.load(npz)
     assert data["poses"].shape == (out["steps"] + 1, 8, 3) and data["task_of"].shape == (8,)
@@ -152,3 +159,176 @@ def test_cli_simulate_bad_options(tmp_path, capsys, argv):
     err = capsys.readouterr().err
     assert err.startswith("error: ") and err.count("\n") == 1
     assert sorted(p.name for p in tmp_path.iterdir()) == ["h.json"]
+
+
+# ----------------------------------------------------------------------------- heading
+
+
+def _wrap(a):
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def test_heading_is_earned_not_set():
+    inst = blabench.generate("comb", robots=23, seed=2)
+    pc, a = plan(inst)
+    max_turn = 0.3
+    sim = blabench.simulate(inst, a, pc, max_turn=max_turn)
+    assert sim.status == "formed"
+    poses = sim.poses
+    step = np.diff(poses[:, :, :2], axis=0)
+    moved = np.linalg.norm(step, axis=2) > 1e-9 * inst.params.SR  # (not rounding-sized)
+    # a moving robot faces the way it moves (the saved trajectory shows it)
+    facing = np.arctan2(step[..., 1], step[..., 0])
+    np.testing.assert_allclose(_wrap(poses[1:, :, 2] - facing)[moved], 0, atol=1e-12)
+    # standing, it turns by at most max_turn a step, and those steps count
+    still = np.linalg.norm(step, axis=2) == 0
+    turned = np.abs(_wrap(np.diff(poses[:, :, 2], axis=0)))[still]
+    assert turned.max() <= max_turn + 1e-12
+    assert sim.counts["turn_steps"] > 0
+    reach, arrive = sim.reach_step, sim.arrival_step
+    assert (arrive >= reach).all() and sim.steps == arrive.max()
+    err_needed = sim.arrival_heading_error
+    assert (np.ceil(err_needed / max_turn - 1e-9) == arrive - reach).all()
+    # the error on arrival is that of the pose at the step it reached its point
+    goal_h = inst.tasks[sim.task_of, 2]
+    at_reach = poses[reach, np.arange(inst.m), 2]
+    np.testing.assert_allclose(np.abs(_wrap(at_reach - goal_h)), err_needed, atol=1e-12)
+
+
+def test_heading_claim_can_fail():
+    # transport headings all point one way; robots reach their points from every side
+    inst = blabench.generate("convex", robots=12, seed=4, heading="transport")
+    pc, a = plan(inst)
+    sim = blabench.simulate(inst, a, pc)
+    assert sim.status == "formed"
+    assert (sim.arrival_heading_error > inst.params.delta_theta).any()
+    assert (sim.heading_error <= inst.params.delta_theta).all()  # after turning in place
+
+
+# ----------------------------------------------------------------------------- the world's rules
+
+
+def _wall_pair():
+    """Two robots beside a long wall, each assigned the task-point beyond the other's."""
+    obj = [[-4, -1], [4, -1], [4, 0], [-4, 0]]
+    tasks = [[-1.0, 0.25, 0.0], [1.0, 0.25, 0.0]]
+    robots = [[-3.0, 0.8, 0.0], [3.0, 0.8, 0.0]]
+    return blabench.Instance(object=obj, robots=robots, tasks=tasks, name="wall")
+
+
+def test_mutual_blocks_are_resolved_by_an_exchange_that_is_reported():
+    inst = _wall_pair()
+    pc = solvers.path_costs(inst, "csgraph-dijkstra")
+    crossed = Assignment.from_task_of(pc.lengths, [1, 0], method="hand")
+    sim = blabench.simulate(inst, crossed, pc)
+    assert sim.status == "formed" and not motion_problems(inst, sim)
+    assert sim.counts["exchanges"] == 1
+    assert sim.task_of.tolist() == [0, 1] and sim.task_of_planned.tolist() == [1, 0]
+    assert sim.info["planned_max_after"] < sim.info["planned_max_before"]
+    np.testing.assert_array_equal(sim.planned, pc.lengths[[0, 1], [0, 1]])
+
+
+def test_arrival_order_holds_the_robot_whose_point_would_seal_a_pocket():
+    # a notch one disc deep beyond another: the robot for the mouth waits
+    obj = [[-3, -1], [3, -1], [3, 1], [0.35, 1], [0.35, -0.2], [-0.35, -0.2], [-0.35, 1],
+           [-3, 1]]
+    tasks = [[0.0, 0.05, 0.0], [0.0, 0.6, 0.0]]  # deep, then at the mouth
+    robots = [[0.0, 2.6, 0.0], [0.6, 1.6, 0.0]]  # the mouth's robot is the nearer
+    inst = blabench.Instance(object=obj, robots=robots, tasks=tasks, name="notch")
+    pc = solvers.path_costs(inst, "csgraph-dijkstra")
+    a = Assignment.from_task_of(pc.lengths, [0, 1], method="hand")
+    sim = blabench.simulate(inst, a, pc)
+    assert sim.status == "formed" and not motion_problems(inst, sim)
+    assert sim.holds > 0 and sim.reach_step[0] <= sim.reach_step[1]
+
+
+def test_a_blocked_route_is_replanned_round_standing_robots():
+    inst = blabench.generate("hook", robots=23, seed=1, layout="side")
+    pc, a = plan(inst, assign="linear")
+    sim = blabench.simulate(inst, a, pc)
+    assert sim.status == "formed" and not motion_problems(inst, sim)
+    assert sim.counts["replans"] > 0
+
+
+class _Stubborn(solvers.motion.MotionSolver):
+    """A third-party controller that never lets a robot move."""
+
+    name = "stubborn"
+
+    def command(self, world):
+        from blabench.world import Command
+
+        return Command(heading=np.zeros(world.m), length=np.zeros(world.m))
+
+
+class _Shuttle(solvers.motion.MotionSolver):
+    """A third-party controller that shuttles every robot back and forth."""
+
+    name = "shuttle"
+
+    def command(self, world):
+        from blabench.world import Command
+
+        sign = 1 if world.step_no % 10 < 5 else -1
+        return Command(heading=np.full(world.m, 0.0 if sign > 0 else np.pi))
+
+
+def test_stalls_are_flagged_per_robot_with_the_reason(own_registry):
+    inst = blabench.generate("convex", robots=4, seed=1)
+    pc, a = plan(inst)
+    solvers.register(_Stubborn)
+    sim = solvers.drive(inst, a, pc, "stubborn", patience=20)
+    assert sim.status == "stalled" and sim.steps < 40
+    assert set(sim.stalled) == set(range(4)) and set(sim.stalled.values()) == {"deadlock"}
+    assert all("no progress for" in d for d in sim.stall_detail.values())
+    shuttle = blabench.simulate(inst, a, pc, controller=_Shuttle(), patience=30)
+    assert set(shuttle.stalled.values()) == {"livelock"}
+    assert not motion_problems(inst, sim) and not motion_problems(inst, shuttle)
+
+
+def test_a_third_party_controller_object_runs_in_the_same_world():
+    class Straight(solvers.motion.MotionSolver):
+        name = "straight"
+
+        def command(self, world):
+            from blabench.world import Command
+
+            to = world.waypoint - world.pos
+            return Command(heading=np.arctan2(to[:, 1], to[:, 0]))
+
+    inst = blabench.generate("convex", robots=6, seed=2)
+    pc, a = plan(inst)
+    sim = blabench.simulate(inst, a, pc, controller=Straight())
+    assert sim.status == "formed" and sim.controller == "straight"
+    assert not motion_problems(inst, sim)
+
+
+def test_runs_do_not_depend_on_units():
+    inst = blabench.generate("hook", robots=16, seed=3, layout="side")
+    runs = []
+    for s in (1e-2, 1.0, 1e4):
+        p = inst.params
+        scaled = blabench.Instance(
+            object=inst.object * s, robots=inst.robots * [s, s, 1], tasks=inst.tasks * [s, s, 1],
+            params=blabench.Params(DR=p.DR * s, SR=p.SR * s, DS=p.DS * s, lambda_a=p.lambda_a,
+                                   delta_theta=p.delta_theta), name=f"x{s:g}")
+        pc, a = plan(scaled)
+        sim = blabench.simulate(scaled, a, pc)
+        assert sim.status == "formed", (s, sim.stall_detail)
+        assert not motion_problems(scaled, sim)
+        runs.append(sim)
+    steps = [r.steps for r in runs]
+    ratio = [r.travelled.sum() / r.planned.sum() for r in runs]
+    assert max(steps) <= 1.1 * min(steps), steps
+    np.testing.assert_allclose(ratio, ratio[1], rtol=0.02)
+
+
+def test_bad_world_options_name_the_option():
+    inst = blabench.generate("comb", robots=3, seed=1)
+    pc, a = plan(inst)
+    with pytest.raises(InvalidInstanceError, match="max_turn: must be a number in"):
+        blabench.simulate(inst, a, pc, max_turn=4.0)
+    with pytest.raises(InvalidInstanceError, match="patience"):
+        blabench.simulate(inst, a, pc, patience=0)
+    with pytest.raises(InvalidInstanceError, match="unknown simulator option 'escape_distance'"):
+        blabench.simulate(inst, a, pc, escape_distance=1.2)
