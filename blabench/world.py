@@ -134,6 +134,7 @@ class World:
                                      "exchanges", "overrides", "no_route", "sealed"), 0)
         self._avoid_tried = np.zeros(m, np.int64)
         self._exchanged: set[tuple[int, int]] = set()
+        self._waiting = (np.zeros(0, np.intp), np.zeros(0, np.intp))
         self.waits_for: list[list[int]] = [[] for _ in range(m)]
         self.held = np.zeros(m, bool)
         self.stalled: dict[int, str] = {}
@@ -260,7 +261,19 @@ class World:
         li, gi = shapely.STRtree(goals).query(lines[movers], predicate="dwithin", distance=reach)
         j, k = movers[gi], movers[li]
         keep = j != k
-        return j[keep], k[keep]
+        j, k = j[keep], k[keep]
+        # Hysteresis: a wait lasts until k's route has moved a step's length clear of
+        # j's point, so that a route nudged back and forth does not flip it each step.
+        pj, pk = self._waiting
+        still = ~self.reached[pj] & ~self.reached[pk]
+        pj, pk = pj[still], pk[still]
+        if len(pj):
+            d = shapely.distance(shapely.points(self.goal[pj]), lines[pk])
+            last = d < reach + 2 * self.params.SR
+            j, k = np.concatenate([j, pj[last]]), np.concatenate([k, pk[last]])
+            both = np.unique(np.c_[j, k], axis=0)
+            j, k = both[:, 0], both[:, 1]
+        return j, k
 
     def _update_order(self) -> None:
         """Who waits for whom this step; exchange the task-points of mutual waiters."""
@@ -300,6 +313,8 @@ class World:
         self.waits_for = waits
         self.held = np.array([bool(w) for w in waits]) & ~self.reached
         self._lines = lines
+        self._waiting = (np.array([a for a in range(m) for _ in waits[a]], dtype=np.intp),
+                         np.array([b for a in range(m) for b in waits[a]], dtype=np.intp))
 
     def _hold_moves(self, heading: FloatArray, length: FloatArray) -> np.ndarray:
         """Held robots wait off the others' routes, or step away from them; mask of waiters."""
