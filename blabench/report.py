@@ -168,9 +168,16 @@ def _reached_detours(m: dict) -> list[float]:
     """Per-robot travelled/planned of the robots that reached their point (all, in old rows)."""
     detours = _get(m, "detours") or []
     errors = _get(m, "arrival_heading_errors")
-    if errors is not None and len(errors) == len(detours):
-        detours = [d for d, e in zip(detours, errors, strict=True) if e is not None]
+    if errors is not None and len(errors) >= len(detours):  # a row may keep the first robots'
+        detours = [d for d, e in zip(detours, errors[:len(detours)], strict=True)
+                   if e is not None]
     return [float(d) for d in detours if d is not None]
+
+
+def _detours_cut(m: dict) -> bool:
+    """Whether a row kept the detours of only its first robots (long lists are cut)."""
+    detours = _get(m, "detours")
+    return detours is not None and isinstance(m.get("m"), int) and len(detours) < m["m"]
 
 
 def _steps_over_bound(m: dict) -> float | None:
@@ -481,9 +488,12 @@ def _claim_travel(moment, report: Report) -> None:
     evidence = (f"total travelled / total planned length per formed run ({len(ratios)} runs): "
                 f"median {med:.3f}, worst {ratios[worst]:.3f} ({where[worst]})")
     if robots:
+        cut = sum(_detours_cut(m) for m in moment["metrics"] if _total_ratio(m) is not None)
         evidence += (f"; per robot (travelled / planned length to its final task-point, "
                      f"{len(robots)} robots): 95th percentile {_percentile(robots, 95):.3f}, "
-                     f"largest {max(robots):.3f}")
+                     f"largest {max(robots):.3f}"
+                     + (f" ({cut} runs kept the detours of their first robots only)"
+                        if cut else ""))
     evidence += f" (threshold for 'slightly': median ≤ {_THRESHOLD_DETOUR:.2f})"
     report.claims.append(Claim(
         "The travelled paths differ only slightly from the planned optimal ones.",
@@ -665,9 +675,11 @@ def _motion_by_shape(sims, report: Report, plt) -> None:
             robots = [d for m in ms if m.get("status") == "formed" for d in _reached_detours(m)]
             bound = [x for x in map(_steps_over_bound, ms) if x is not None]
             counted = [m for m in ms if _get(m, "exchanges") is not None]
+            cut = any(_detours_cut(m) for m in ms if m.get("status") == "formed")
             rows.append([shape, layout, str(len(ms)),
                          f"{formed} ({_pct(formed, len(ms))})",
-                         _fmt(_median(totals), 4), _fmt(_percentile(robots, 95), 4),
+                         _fmt(_median(totals), 4),
+                         _fmt(_percentile(robots, 95), 4) + (" (first robots)" if cut else ""),
                          _fmt(_median(bound), 3),
                          *[str(sum(int(_get(m, k) or 0) for m in counted)) if counted else "–"
                            for k in _COUNTED]])
@@ -681,7 +693,8 @@ def _motion_by_shape(sims, report: Report, plt) -> None:
             "final task-point (95th percentile over the robots that reached it); the bound is "
             "ceil(longest planned path / SR). exchanges: task-points swapped by mutual waiters; "
             "overrides: cycles of waits broken (nearest its goal first); sealed: routes blocked "
-            "by standing robots with no way round. A dash: not recorded by older rows."))
+            "by standing robots with no way round. A dash: not recorded by older rows; (first "
+            "robots): some rows kept the detours of their first robots only."))
     _motion_figure(plotted, report, plt)
 
 

@@ -158,3 +158,13 @@ def test_past_the_cap_the_scenarios_put_failures_first_and_take_shapes_in_turn()
     assert len(keys) == 24 and keys[0] == f"ring-m9-s1@{7:016x}"
     assert sum(k.startswith("comb") for k in keys) == 8
     assert "24 of 30 instances are shown" in report.scenarios_left_out
+
+
+def test_detours_cut_to_the_first_robots_are_said_to_be(tmp_path):
+    # the runner keeps at most 60 entries of a list: m = 3 with two detours stands for it
+    cut = _metrics(errors=(0.0, None, 0.0), detours=(1.0, 3.0)) | {"m": 3}
+    _store(tmp_path, [("ring-m3-s1@00000000000000ff", "linear+moment", cut)])
+    md = build_report(tmp_path)[0].read_text()
+    assert _table(md, "Motion by shape and layout (moment)")[0][5] == "1 (first robots)"
+    assert "1 robots): 95th percentile 1.000" in _claims(md)[TRAVEL][1]
+    assert "(1 runs kept the detours of their first robots only)" in _claims(md)[TRAVEL][1]
