@@ -305,15 +305,16 @@ def _simulate_cell(cell: Cell, inst) -> tuple[dict, list[float]]:
             "detour_max": float(sim.detour[arrived].max()) if arrived.any() else None,
             "shortened": sim.shortened, "waits": sim.waits, "holds": sim.holds,
             "free_motion_bound": sim.free_motion_bound,
-            "detours": _listed(sim.detour),
+            "detours": sim.detour.tolist(),
             "arrival_heading_errors": [None if np.isnan(e) else float(e)
                                        for e in sim.arrival_heading_error],
             "stall_detail": {str(k): v for k, v in sorted(sim.stall_detail.items())},
             **{k: int(v) for k, v in sim.counts.items()},
             **{k: sim.info[k] for k in ("planned_max_before", "planned_sum_before",
                                         "planned_max_after", "planned_sum_after")},
-            "task_of_planned": _listed(sim.task_of_planned),
-            "task_of": _listed(sim.task_of), "poses": sim.poses.tolist()
+            # per robot, whole: the trajectory file is checked against task_of
+            "task_of_planned": sim.task_of_planned.tolist(),
+            "task_of": sim.task_of.tolist(), "poses": sim.poses.tolist()
             if sim.poses.size <= 400_000 else None}, times
 
 

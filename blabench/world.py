@@ -275,6 +275,13 @@ class World:
             j, k = both[:, 0], both[:, 1]
         return j, k
 
+    def _in_way(self, j: np.ndarray, k: np.ndarray, lines: np.ndarray) -> np.ndarray:
+        """Which robots j stand on robot k's remaining route, ahead of k."""
+        p = self.params
+        d = shapely.distance(shapely.points(self.pos[j]), lines[k])
+        ahead = np.einsum("ij,ij->i", self.pos[j] - self.pos[k], self.waypoint[k] - self.pos[k])
+        return (d < 2 * p.DR * (1 + 1e-3)) & (ahead > 0)
+
     def _update_order(self) -> None:
         """Who waits for whom this step; exchange the task-points of mutual waiters."""
         m = self.m
@@ -284,9 +291,15 @@ class World:
             w = coo_array((np.ones(len(j)), (j, k)), shape=(m, m)).tocsr()
             mutual = w.multiply(w.T).tocoo()
             swapped = False
-            for a, b in zip(mutual.row.tolist(), mutual.col.tolist()):
+            # Exchange (once a pair) when two robots wait for each other, or when the
+            # robot that waits stands in the other's way ahead of it: it cannot get
+            # off that route, so it drives on to the farther point instead.
+            in_way = self._in_way(j, k, lines)
+            candidates = [(a, b) for a, b in zip(mutual.row.tolist(), mutual.col.tolist())
+                          if a < b] + list(zip(j[in_way].tolist(), k[in_way].tolist()))
+            for a, b in candidates:
                 pair = (min(a, b), max(a, b))
-                if a < b and pair not in self._exchanged:
+                if pair not in self._exchanged:
                     self._exchanged.add(pair)
                     self.task_of[[a, b]] = self.task_of[[b, a]]
                     self._plan(a)
@@ -326,14 +339,18 @@ class World:
         clear = (2 + self.options["block_margin"]) * p.DR
         # A held robot keeps off the routes of the robots it waits for, and off the
         # route of every robot on its way (not held), so that it blocks nobody.
-        going = np.flatnonzero(~self.reached & ~self.held)
+        # Only routes within clear + SR matter: a spatial query finds them.
+        movers = np.flatnonzero(~self.reached)
         li, hi = shapely.STRtree(shapely.points(self.pos[held])).query(
-            self._lines[going], predicate="dwithin", distance=clear + p.SR)
-        pairs = {(j, k) for j in held.tolist() for k in self.waits_for[j]}
-        pairs |= set(zip(held[hi].tolist(), going[li].tolist()))
-        if not pairs:
+            self._lines[movers], predicate="dwithin", distance=clear + p.SR)
+        j, k = held[hi], movers[li]
+        waited = np.zeros(len(j), bool)
+        for e, (a, b) in enumerate(zip(j.tolist(), k.tolist())):
+            waited[e] = b in self.waits_for[a]
+        keep = (j != k) & (~self.held[k] | waited)
+        j, k = j[keep], k[keep]
+        if not len(j):
             return parked
-        j, k = np.array(sorted(pairs)).T
         d = shapely.distance(shapely.points(self.pos[j]), self._lines[k])
         nearest = np.full(self.m, np.inf)
         np.minimum.at(nearest, j, d)

@@ -25,10 +25,15 @@ its PMDline turns along the total moment and it steps SR along it.
   when the two close on each other, and both keep apart (``k_separate``)
   inside ``2 DR + SR`` otherwise.  The PMDline turns to the direction of the
   sum, and the world's safety filter takes the step.
-* **Heading.**  *Choice:* the final approach is not bent towards the task
-  heading (along a dense fence of task-points that heading often runs through
-  the neighbours' places); a robot faces the way it moves, and turns in place
-  on its task-point (the world, at most ``max_turn`` a step).
+* **Heading.**  A robot faces the way it moves.  *Choice (ALGORITHMS.md asks for
+  the approach along the PMDline "where the space allows"):* within DS of its
+  task-point T and behind it along the task heading u by b, a robot aims at
+  ``T - (b/2) u``, so it closes on T's PMDline and comes in along it, when its
+  disc can slide there and on to T and that last leg passes 2 DR clear of every
+  other task-point (option ``align``; 0 turns it off).  Where it cannot (the
+  heading runs along a dense fence, or points out of the object), it comes in
+  as its route does and turns in place on T (the world, at most ``max_turn`` a
+  step, counted).
 """
 
 from __future__ import annotations
@@ -103,6 +108,7 @@ class Moment(MotionSolver):
         "k_object": (0.6, 0.0, 1e6),  # gain of the repulsive moment from the object
         "k_sidestep": (0.8, 0.0, 1e6),  # gain of the keep-right sidestep of closing robots
         "k_separate": (0.5, 0.0, 1e6),  # gain of the separation of robots inside 2 DR + SR
+        "align": (1, 0, 1),  # 1: come in along the task-point's PMDline where there is room
     }
 
     def command(self, world) -> Command:
@@ -118,6 +124,8 @@ class Moment(MotionSolver):
                                np.ascontiguousarray(world.next_waypoint()),
                                world.cur == world.last, p.lambda_a * p.DS, p.delta_theta,
                                world.polygon, p.DR * (1 + 1e-6))
+        if o["align"]:
+            at = self._approach(world, at)
         to = at - pos
         attract = o["k_attract"] * to / np.maximum(np.linalg.norm(to, axis=1), 1e-300)[:, None]
         d_obj, near = nearest_boundary(pos, world.polygon)
@@ -128,6 +136,38 @@ class Moment(MotionSolver):
         vec = attract + weight[:, None] * away
         self._coordinate(world, vec, attract, active)
         return Command(heading=np.arctan2(vec[:, 1], vec[:, 0]))
+
+    def _approach(self, world, at):
+        """In the final approach, aim at the task-point's PMDline where there is room.
+
+        A robot within DS of its task-point, behind it along the task heading u by
+        ``b``, aims at ``T - (b / 2) u`` (so it closes on that line and comes in
+        along it) when its disc can slide there and on to T, and the last leg
+        passes clear of every other task-point; else at T itself.
+        """
+        p = world.params
+        pos, goal = world.pos, world.goal
+        u = np.c_[np.cos(world.goal_heading), np.sin(world.goal_heading)]
+        behind = np.einsum("ij,ij->i", goal - pos, u)
+        near = ((world.cur == world.last) & ~world.reached
+                & (np.linalg.norm(goal - pos, axis=1) < p.DS) & (behind > 0))
+        out = at.copy()
+        idx = np.flatnonzero(near)
+        if not len(idx):
+            return out
+        q = goal[idx] - 0.5 * behind[idx, None] * u[idx]
+        ok = world.routes.clear(pos[idx], q) & world.routes.clear(q, goal[idx])
+        others = np.delete(world.instance.tasks[:, :2], world.task_of[idx], axis=0) \
+            if len(idx) == 1 else None
+        for n, i in enumerate(idx.tolist()):
+            if not ok[n]:
+                continue
+            rest = others if others is not None else np.delete(
+                world.instance.tasks[:, :2], world.task_of[i], axis=0)
+            if len(rest) and _segment_point_distance(q[n], goal[i], rest) < 2 * p.DR:
+                continue
+            out[i] = q[n]
+        return out
 
     def _coordinate(self, world, vec, attract, active) -> None:
         """Add the coordinated moments of pairs of moving robots within DS."""
@@ -153,3 +193,11 @@ class Moment(MotionSolver):
         right = np.c_[u[:, 1], -u[:, 0]]
         np.add.at(vec, i, side[:, None] * right - sep[:, None] * u)
         np.add.at(vec, j, sep[:, None] * u)
+
+
+def _segment_point_distance(a, b, points) -> float:
+    """Smallest distance from the segment a-b to any of the points."""
+    v = b - a
+    vv = float(v @ v)
+    t = np.clip(((points - a) @ v) / vv, 0, 1) if vv > 0 else np.zeros(len(points))
+    return float(np.linalg.norm(a + t[:, None] * v - points, axis=1).min())
