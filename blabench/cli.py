@@ -310,10 +310,20 @@ def simulate_cmd(
         Path | None, typer.Option("--trajectory", help="NPZ with poses and task_of.")
     ] = None,
     gif: Annotated[Path | None, typer.Option("--gif", help="GIF animation of the run.")] = None,
+    option: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--option",
+            help="A world or controller option as KEY=VALUE, e.g. max_turn=0.5, patience=300, "
+            "block_margin=0.2, align=0, k_attract=2 (moment), time_horizon=3 (orca). "
+            "Repeatable.",
+        ),
+    ] = None,
 ) -> None:
-    """Plan, assign and drive the robots to their task-points with the motion controller.
+    """Plan, assign and drive the robots to their task-points with a motion controller.
 
-    --json prints {"status", "steps", "collisions", "min_clearance", "travelled", "planned"};
+    --json prints {"status", "steps", "collisions", "min_clearance", "travelled", "planned",
+    "controller", "free_motion_bound", "task_of", "arrival_heading_error", "stalled", "counts"};
     --trajectory saves poses (steps+1, m, 3) and task_of (m,) with numpy.
     """
     import numpy as np
@@ -332,7 +342,12 @@ def simulate_cmd(
     inst = load_instance(file)
     pc = solvers.path_costs(inst, method=paths)
     a = solvers.assign(pc.lengths, method=assign)
-    options = {} if max_steps is None else {"max_steps": max_steps}
+    options = dict(_parse_option(o) for o in option or [])
+    if "max_steps" in options or "controller" in options:
+        raise UsageFailure("--option max_steps / controller: give it as --max-steps / "
+                           "--controller")
+    if max_steps is not None:
+        options["max_steps"] = max_steps
     sim = solvers.drive(inst, a, pc, controller, **options)
     if trajectory is not None:
         write_atomic(trajectory, lambda f: np.savez(f, poses=sim.poses, task_of=sim.task_of))

@@ -275,13 +275,6 @@ class World:
             j, k = both[:, 0], both[:, 1]
         return j, k
 
-    def _in_way(self, j: np.ndarray, k: np.ndarray, lines: np.ndarray) -> np.ndarray:
-        """Which robots j stand on robot k's remaining route, ahead of k."""
-        p = self.params
-        d = shapely.distance(shapely.points(self.pos[j]), lines[k])
-        ahead = np.einsum("ij,ij->i", self.pos[j] - self.pos[k], self.waypoint[k] - self.pos[k])
-        return (d < 2 * p.DR * (1 + 1e-3)) & (ahead > 0)
-
     def _update_order(self) -> None:
         """Who waits for whom this step; exchange the task-points of mutual waiters."""
         m = self.m
@@ -291,15 +284,9 @@ class World:
             w = coo_array((np.ones(len(j)), (j, k)), shape=(m, m)).tocsr()
             mutual = w.multiply(w.T).tocoo()
             swapped = False
-            # Exchange (once a pair) when two robots wait for each other, or when the
-            # robot that waits stands in the other's way ahead of it: it cannot get
-            # off that route, so it drives on to the farther point instead.
-            in_way = self._in_way(j, k, lines)
-            candidates = [(a, b) for a, b in zip(mutual.row.tolist(), mutual.col.tolist())
-                          if a < b] + list(zip(j[in_way].tolist(), k[in_way].tolist()))
-            for a, b in candidates:
-                pair = (min(a, b), max(a, b))
-                if pair not in self._exchanged:
+            for a, b in zip(mutual.row.tolist(), mutual.col.tolist()):
+                pair = (a, b)
+                if a < b and pair not in self._exchanged:
                     self._exchanged.add(pair)
                     self.task_of[[a, b]] = self.task_of[[b, a]]
                     self._plan(a)
