@@ -3,11 +3,13 @@
 The point paths of the path cost matrix touch the object; a disc cannot follow
 them.  Its free space is the plane outside the object grown by DR.  Here the
 grown object is ``shapely.buffer(object, d)`` with round joins of
-:data:`QUAD_SEGS` chords a quarter turn, and ``d = DR (1 + MARGIN) /
-cos(pi / (4 QUAD_SEGS))`` so that every chord of the arcs lies at least
-``DR (1 + MARGIN)`` from the object: a segment outside the grown polygon keeps
-the disc clear.  Shortest routes bend only at the grown polygon's convex
-vertices, so those are the graph's nodes, joined where they see each other
+:data:`QUAD_SEGS` chords a quarter turn and ``d = DR (1 + MARGIN) / GROWN_FILL``:
+GEOS simplifies the input and cuts the arcs by chords, so its boundary comes
+closer than ``d`` (measured: 4.3 % closer at worst on every generator shape);
+and every edge of the graph is checked for a clearance of DR from the object
+itself, so a route keeps a disc clear whatever the buffer did.  Shortest routes
+bend only at the grown polygon's convex vertices, so those are the graph's
+nodes, joined where they see each other
 (:func:`blabench.geometry.vertex_visibility`, the project's visibility code),
 and a route from any point is one Dijkstra away (scipy's csgraph, once per
 task-point, from the task-point outwards).
@@ -20,8 +22,6 @@ line.  All lengths are relative to DR, so routes do not depend on units.
 
 from __future__ import annotations
 
-import math
-
 import numba
 import numpy as np
 import numpy.typing as npt
@@ -30,7 +30,7 @@ from scipy.sparse import coo_array
 from scipy.sparse.csgraph import dijkstra
 
 from blabench.geometry import normalize_polygon, point_vertex_visibility, vertex_visibility
-from blabench.motion import nearest_boundary
+from blabench.motion import nearest_boundary, segment_object_distance
 
 __all__ = ["DiscRoutes", "MARGIN", "QUAD_SEGS"]
 
@@ -38,7 +38,10 @@ QUAD_SEGS = 4
 """Chords per quarter turn of the grown object's arcs (4: routes ~0.5 % of DR longer)."""
 
 MARGIN = 1e-3
-"""Relative clearance of routes beyond DR (absorbs rounding of the buffer)."""
+"""Relative clearance of routes beyond DR."""
+
+GROWN_FILL = 0.95
+"""The least fraction of its distance at which GEOS's buffer boundary may lie (0.957 seen)."""
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -66,7 +69,7 @@ class DiscRoutes:
     def __init__(self, polygon: FloatArray, goals: FloatArray, radius: float) -> None:
         self.polygon = np.ascontiguousarray(polygon, dtype=float)
         self.radius = float(radius)
-        self.offset = radius * (1 + MARGIN) / math.cos(math.pi / (4 * QUAD_SEGS))
+        self.offset = radius * (1 + MARGIN) / GROWN_FILL
         grown = shapely.buffer(shapely.Polygon(self.polygon), self.offset, quad_segs=QUAD_SEGS)
         if grown.geom_type != "Polygon":  # pragma: no cover - a buffer of one polygon is one
             grown = max(grown.geoms, key=lambda g: g.area)
@@ -144,7 +147,8 @@ class DiscRoutes:
                                        avoid, touch).any():
             return None  # a standing disc sits on the first or the last straight leg
         chain: list[FloatArray] = []
-        if not self._sees(entry, exit_)[0] or (avoid is not None and _near(
+        if not (self._sees(entry, exit_)[0] and self.clear(entry, exit_)[0]) or (
+                avoid is not None and _near(
                 entry, exit_, avoid, touch)[0]):
             found = self._chain(entry, goal, avoid)
             if found is None:
@@ -158,6 +162,7 @@ class DiscRoutes:
         """The grown-object vertices of the shortest route from ``entry`` to the goal."""
         pts = self.grown[self.nodes]
         sees = point_vertex_visibility(entry, self.grown)[0, self.nodes]
+        sees[sees] = self.clear(np.repeat(entry, int(sees.sum()), axis=0), pts[sees])
         if avoid is None:
             dist, pred = self.dist[goal], self._pred[goal]
         else:  # a Dijkstra of its own, on the edges that pass clear of the standing discs
@@ -194,15 +199,9 @@ class DiscRoutes:
 
     def clear(self, a: FloatArray, b: FloatArray) -> npt.NDArray[np.bool_]:
         """Whether each segment a→b keeps a disc of radius DR clear of the object."""
-        from blabench.motion import segment_object_distance
-
-        a = np.asarray(a, dtype=float).reshape(-1, 2)
-        b = np.asarray(b, dtype=float).reshape(-1, 2)
-        need = self.radius * (1 + 1e-9)
-        return np.array([segment_object_distance(a[i, 0], a[i, 1], b[i, 0], b[i, 1],
-                                                 self.polygon, need) >= need
-                         for i in range(len(a))], dtype=bool)
-
+        return _clear_kernel(np.ascontiguousarray(a, dtype=float).reshape(-1, 2),
+                             np.ascontiguousarray(b, dtype=float).reshape(-1, 2),
+                             self.polygon, self.radius * (1 + 1e-9))
 
 @numba.njit(cache=True)
 def _near_kernel(a, b, s, r):  # pragma: no cover - compiled
@@ -231,3 +230,11 @@ def _near(a: FloatArray, b: FloatArray, points: FloatArray, r: float) -> npt.NDA
     return _near_kernel(np.ascontiguousarray(a, dtype=float).reshape(-1, 2),
                         np.ascontiguousarray(b, dtype=float).reshape(-1, 2),
                         np.ascontiguousarray(points, dtype=float).reshape(-1, 2), float(r))
+
+
+@numba.njit(cache=True)
+def _clear_kernel(a, b, poly, need):  # pragma: no cover - compiled
+    out = np.empty(a.shape[0], dtype=np.bool_)
+    for e in range(a.shape[0]):
+        out[e] = segment_object_distance(a[e, 0], a[e, 1], b[e, 0], b[e, 1], poly, need) >= need
+    return out

@@ -1,0 +1,116 @@
+"""Disc routes and the attractive segment, checked against shapely and the point paths."""
+
+import math
+
+import numpy as np
+import pytest
+import shapely
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import blabench
+import solvers
+from blabench.generator import SHAPES
+from blabench.routes import DiscRoutes
+from solvers.motion.moment import attractive_points
+
+TOL = 1e-9
+
+
+def _length(route):
+    return float(np.linalg.norm(np.diff(route, axis=0), axis=1).sum())
+
+
+def _clearance(route, polygon):
+    return float(shapely.distance(shapely.LineString(route), shapely.Polygon(polygon)))
+
+
+@settings(max_examples=40)
+@given(shape=st.sampled_from(sorted(SHAPES)), m=st.integers(2, 12), seed=st.integers(0, 50),
+       side=st.booleans())
+def test_routes_keep_a_disc_clear_and_are_no_shorter_than_point_paths(shape, m, seed, side):
+    inst = blabench.generate(shape, robots=m, seed=seed, layout="side" if side else "around")
+    dr = inst.params.DR
+    routes = DiscRoutes(inst.object, inst.tasks, dr)
+    pc = solvers.path_costs(inst, "csgraph-dijkstra")
+    for i in range(m):
+        j = (i * 7 + seed) % m
+        route = routes.route(inst.robots[i], j)
+        assert route is not None
+        np.testing.assert_array_equal(route[0], inst.robots[i, :2])
+        np.testing.assert_array_equal(route[-1], inst.tasks[j, :2])
+        # shapely's own distance, not the project's kernels
+        assert _clearance(route, inst.object) >= dr * (1 - TOL)
+        # a disc route is a point path too, so it is no shorter than the shortest one
+        assert _length(route) >= pc.lengths[i, j] * (1 - 1e-9)
+
+
+@settings(max_examples=25)
+@given(shape=st.sampled_from(["comb", "hook", "castle", "slot", "star"]), seed=st.integers(0, 30))
+def test_routes_round_standing_discs_pass_two_radii_clear(shape, seed):
+    inst = blabench.generate(shape, robots=10, seed=seed)
+    dr = inst.params.DR
+    routes = DiscRoutes(inst.object, inst.tasks, dr)
+    standing = inst.tasks[1:6, :2]  # five robots already on their points
+    route = routes.route(inst.robots[0], 0, avoid=standing)
+    if route is None:
+        return  # sealed: no way round; test_sealed_is_none checks the other side
+    line = shapely.LineString(route)
+    assert shapely.distance(line, shapely.points(standing)).min() >= 2 * dr * (1 - 1e-6)
+    assert _clearance(route, inst.object) >= dr * (1 - TOL)
+    assert _length(route) >= _length(routes.route(inst.robots[0], 0)) * (1 - 1e-9)
+
+
+def test_sealed_mouth_has_no_route_and_an_open_one_has():
+    # a notch whose mouth a standing disc closes
+    obj = [[-3, -1], [3, -1], [3, 1], [0.4, 1], [0.4, -0.5], [-0.4, -0.5], [-0.4, 1], [-3, 1]]
+    inst = blabench.Instance(object=obj, robots=[[0, 3, 0]], tasks=[[0, -0.3, 0]], name="n")
+    routes = DiscRoutes(inst.object, inst.tasks, inst.params.DR)
+    assert routes.route([0, 3], 0) is not None
+    assert routes.route([0, 3], 0, avoid=np.array([[0.0, 0.9]])) is None
+    assert routes.route([0, 3], 0, avoid=np.array([[2.0, 1.4]])) is not None
+
+
+def test_route_lengths_scale_with_units():
+    inst = blabench.generate("castle", robots=8, seed=2)
+    base = DiscRoutes(inst.object, inst.tasks, inst.params.DR)
+    for s in (1e-3, 1e5):
+        scaled = DiscRoutes(inst.object * s, inst.tasks * [s, s, 1], inst.params.DR * s)
+        for i in range(8):
+            a = _length(base.route(inst.robots[i], i))
+            b = _length(scaled.route(inst.robots[i] * [s, s, 1], i))
+            assert b == pytest.approx(a * s, rel=1e-6)
+
+
+@settings(max_examples=30)
+@given(shape=st.sampled_from(sorted(SHAPES)), seed=st.integers(0, 40), steps=st.integers(0, 30))
+def test_attractive_points_are_in_view_and_on_the_route_side(shape, seed, steps):
+    """The choice made where the paper is silent: the attractive point is one the disc can
+    slide to from the robot and from A_st, and from which it can go on along its route."""
+    inst = blabench.generate(shape, robots=8, seed=seed)
+    pc = solvers.path_costs(inst, "csgraph-dijkstra")
+    a = solvers.assign(pc.lengths, "bottleneck-linear")
+    sim = blabench.simulate(inst, a, pc, max_steps=steps + 1)
+    p = inst.params
+    from blabench.world import World
+
+    world = World(inst, a.task_of, pc.lengths, 10)
+    world.pos = sim.poses[-1, :, :2].copy()
+    for i in range(inst.m):
+        world._plan(i)
+    before = world.pos.copy()
+    at = attractive_points(world.pos, before, np.ascontiguousarray(world.waypoint),
+                           np.ascontiguousarray(world.next_waypoint()),
+                           world.cur == world.last, p.lambda_a * p.DS, p.delta_theta,
+                           world.polygon, p.DR * (1 + 1e-6))
+    poly = shapely.Polygon(inst.object)
+    for i in range(inst.m):
+        for a_, b_ in ((world.pos[i], at[i]), (world.waypoint[i], at[i]),
+                       (at[i], world.next_waypoint()[i])):
+            if np.array_equal(a_, b_):
+                continue
+            seg = shapely.LineString([a_, b_])
+            assert shapely.distance(seg, poly) >= p.DR * (1 - 1e-6) or np.array_equal(
+                at[i], world.waypoint[i])
+        assert np.linalg.norm(at[i] - world.waypoint[i]) <= p.lambda_a * p.DS * (1 + 1e-12)
+    assert math.isfinite(float(at.sum()))
