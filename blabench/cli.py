@@ -23,7 +23,8 @@ from blabench.errors import BlabenchError
 
 # Spelled out here rather than imported: the generator loads numba and scipy, and every
 # --help would wait for them (a test checks these against blabench.generator).
-SHAPES = ("convex", "star", "comb", "spiral", "hook", "cross", "random")
+SHAPES = ("convex", "star", "comb", "spiral", "hook", "cross", "random", "slot", "fork", "teeth",
+          "ring", "castle")
 LAYOUTS = ("around", "side")
 HEADINGS = ("transport", "normal")
 

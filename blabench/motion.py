@@ -111,9 +111,10 @@ def safety_filter(pos, desired, length, goal, may_arrive, moving, order, nbr_ptr
     Robots are taken in ``order``; each tries, in turn, a step onto its
     task-point (when within SR and ``may_arrive``), then headings ``desired``,
     ``desired +- dtheta``, ... (up to ``max_turns`` increments) at step lengths
-    ``length``, ``length``/2, ``length``/4 (``length`` at most SR), and takes the first whose disc keeps DR from the object and
-    2 DR from every neighbour (moving as already decided, or standing) over the
-    whole step; else it waits.  Returns the moves (m, 2) and a code per robot.
+    ``length``, ``length``/2, ``length``/4 (``length`` at most SR), and takes the
+    first whose disc keeps DR from the object and 2 DR from every neighbour
+    (moving as already decided, or standing) over the whole step; else it waits.
+    Returns the moves (m, 2) and a code per robot.
     """
     m = pos.shape[0]
     move = np.zeros((m, 2))
@@ -168,7 +169,7 @@ def safety_filter(pos, desired, length, goal, may_arrive, moving, order, nbr_ptr
 
 @numba.njit(cache=True)
 def in_view(pos, target, active, poly, clearance):  # pragma: no cover - compiled
-    """Whether each active robot could slide straight to its target, ``clearance`` off the object."""
+    """Whether each active robot could slide straight to its target ``clearance`` off the object."""
     out = np.ones(pos.shape[0], dtype=np.bool_)
     for i in range(pos.shape[0]):
         if active[i]:

@@ -155,8 +155,8 @@ class DiscRoutes:
                 return None
             chain = found
         points = [ends[0], ends[1], *chain, ends[2], ends[3]]
-        keep = [True] + [not np.array_equal(a, b) for a, b in zip(points, points[1:])]
-        return np.array([q for q, k in zip(points, keep) if k])
+        keep = [True] + [not np.array_equal(a, b) for a, b in zip(points, points[1:], strict=False)]
+        return np.array([q for q, k in zip(points, keep, strict=True) if k])
 
     def _chain(self, entry: FloatArray, goal: int, avoid: FloatArray | None):
         """The grown-object vertices of the shortest route from ``entry`` to the goal."""

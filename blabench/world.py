@@ -284,7 +284,7 @@ class World:
             w = coo_array((np.ones(len(j)), (j, k)), shape=(m, m)).tocsr()
             mutual = w.multiply(w.T).tocoo()
             swapped = False
-            for a, b in zip(mutual.row.tolist(), mutual.col.tolist()):
+            for a, b in zip(mutual.row.tolist(), mutual.col.tolist(), strict=True):
                 pair = (a, b)
                 if a < b and pair not in self._exchanged:
                     self._exchanged.add(pair)
@@ -297,7 +297,7 @@ class World:
                 lines = self._remaining_routes()
                 j, k = self._blocks(lines)
         waits: list[list[int]] = [[] for _ in range(m)]
-        for a, b in zip(j.tolist(), k.tolist()):
+        for a, b in zip(j.tolist(), k.tolist(), strict=True):
             waits[a].append(b)
         if len(j):
             # Any remaining cycle of waits: in each, the robot nearest its goal goes first.
@@ -332,7 +332,7 @@ class World:
             self._lines[movers], predicate="dwithin", distance=clear + p.SR)
         j, k = held[hi], movers[li]
         waited = np.zeros(len(j), bool)
-        for e, (a, b) in enumerate(zip(j.tolist(), k.tolist())):
+        for e, (a, b) in enumerate(zip(j.tolist(), k.tolist(), strict=True)):
             waited[e] = b in self.waits_for[a]
         keep = (j != k) & (~self.held[k] | waited)
         j, k = j[keep], k[keep]
@@ -434,8 +434,7 @@ class World:
     # --------------------------------------------------------------------- the run
 
     def run(self, controller: Controller) -> dict[str, Any]:
-        """Step a started controller until every robot has arrived, every one left is
-        flagged, or the step cap."""
+        """Step a started controller until all have arrived, all left are flagged, or the cap."""
         start = time.perf_counter()
         while self.step_no < self.max_steps and not self.aligned.all():
             self._update_routes()
