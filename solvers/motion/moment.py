@@ -18,9 +18,11 @@ its PMDline turns along the total moment and it steps SR along it.
   straight line; so the robot starts to round a corner before it reaches it,
   and never aims at a point it cannot see.
 * **Moments as vectors.**  Attractive: ``k_attract`` times the unit vector to the
-  attractive point.  Repulsive: ``k_object (DS - d) / DS`` along the outward
-  normal, for a robot within DS of the object and heading into it (not in the
-  final approach to its task-point).  Coordinated, between moving robots within
+  attractive point.  Repulsive, for a robot within DS of the object (d from it)
+  and not in the final approach to its task-point: along the outward normal n,
+  ``k_object (DS - d) / (DS - DR)`` times the attraction's component into the
+  object, ``max(0, -a.n)`` — it takes back part of a push into the object, and
+  leaves motion along the object alone.  Coordinated, between moving robots within
   DS: the one farther from its goal steps aside to its right (``k_sidestep``)
   when the two close on each other, and both keep apart (``k_separate``)
   inside ``2 DR + SR`` otherwise.  The PMDline turns to the direction of the
@@ -131,8 +133,12 @@ class Moment(MotionSolver):
         d_obj, near = nearest_boundary(pos, world.polygon)
         away = (pos - near) / np.maximum(d_obj, 1e-300)[:, None]
         final = np.linalg.norm(goal - pos, axis=1) < p.DS
-        pushing = np.einsum("ij,ij->i", attract, away) < 0
-        weight = o["k_object"] * np.clip((p.DS - d_obj) / p.DS, 0, 1) * (pushing & ~final)
+        # The repulsive moment takes back part of the attraction's push into the
+        # object (its normal component), more the nearer the object: it does not
+        # shove a robot off a route that runs along the object.
+        into = np.minimum(np.einsum("ij,ij->i", attract, away), 0)
+        near_obj = np.clip((p.DS - d_obj) / (p.DS - p.DR), 0, 1) if p.DS > p.DR else 0.0
+        weight = -o["k_object"] * near_obj * into * ~final
         vec = attract + weight[:, None] * away
         self._coordinate(world, vec, attract, active)
         return Command(heading=np.arctan2(vec[:, 1], vec[:, 0]))
