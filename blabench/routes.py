@@ -118,7 +118,7 @@ class DiscRoutes:
         return out
 
     def route(self, start: npt.ArrayLike, goal: int, avoid: FloatArray | None = None,
-              ) -> FloatArray | None:
+              avoid_radius: float | None = None) -> FloatArray | None:
         """The shortest disc route from ``start`` to goal ``goal``, or None if there is none.
 
         Parameters
@@ -126,13 +126,17 @@ class DiscRoutes:
         start : array_like, shape (2,)
         goal : int
         avoid : ndarray, shape (s, 2), optional
-            Centres of standing discs of radius DR the route must pass clear of
-            (2 DR between centres).
+            Centres of discs (standing robots) the route must keep
+            ``avoid_radius`` from; it may go round them by the corners of an
+            octagon about each.
+        avoid_radius : float, optional
+            Default 2 DR (1 + MARGIN): two discs clear of each other.
 
         Returns
         -------
         ndarray, shape (q, 2) or None
-            From ``start`` to the goal, through portals and grown-object vertices.
+            From ``start`` to the goal, through portals, grown-object vertices
+            and the corners round avoided discs.
         """
         p = np.asarray(start, dtype=float)[:2].reshape(1, 2)
         entry = self._portals(p)
@@ -147,49 +151,106 @@ class DiscRoutes:
                                        avoid, touch).any():
             return None  # a standing disc sits on the first or the last straight leg
         chain: list[FloatArray] = []
-        if not (self._sees(entry, exit_)[0] and self.clear(entry, exit_)[0]) or (
-                avoid is not None and _near(
-                entry, exit_, avoid, touch)[0]):
-            found = self._chain(entry, goal, avoid)
-            if found is None:
-                return None
-            chain = found
+        direct = self._sees(entry, exit_)[0] and self.clear(entry, exit_)[0]
+        if avoid is None:
+            if not direct:
+                chain = self._chain(entry, goal)
+                if chain is None:
+                    return None
+        else:
+            radius = 2 * self.radius * (1 + MARGIN) if avoid_radius is None else avoid_radius
+            if not direct or _near(entry, exit_, avoid, radius)[0]:
+                chain = self._chain_avoiding(entry, goal, np.asarray(avoid, dtype=float),
+                                             radius)
+                if chain is None:
+                    return None
         points = [ends[0], ends[1], *chain, ends[2], ends[3]]
         keep = [True] + [not np.array_equal(a, b) for a, b in zip(points, points[1:], strict=False)]
         return np.array([q for q, k in zip(points, keep, strict=True) if k])
 
-    def _chain(self, entry: FloatArray, goal: int, avoid: FloatArray | None):
+    def _entry_edges(self, entry: FloatArray, nodes: FloatArray) -> npt.NDArray[np.bool_]:
+        """Which grown-object nodes the entry point sees with a disc's clearance."""
+        sees = point_vertex_visibility(entry, self.grown)[0, self.nodes]
+        sees[sees] = self.clear(np.repeat(entry, int(sees.sum()), axis=0), nodes[sees])
+        return sees
+
+    def _chain(self, entry: FloatArray, goal: int) -> list[FloatArray] | None:
         """The grown-object vertices of the shortest route from ``entry`` to the goal."""
         pts = self.grown[self.nodes]
-        sees = point_vertex_visibility(entry, self.grown)[0, self.nodes]
-        sees[sees] = self.clear(np.repeat(entry, int(sees.sum()), axis=0), pts[sees])
-        if avoid is None:
-            dist, pred = self.dist[goal], self._pred[goal]
-        else:  # a Dijkstra of its own, on the edges that pass clear of the standing discs
-            reach = 2 * self.radius * (1 + MARGIN)
-            i, j, w = self._edges
-            ok = ~_near(pts[i], pts[j], avoid, reach)
-            gi, gj, gw = self._goal_edges
-            mine = np.flatnonzero(gi == goal)
-            mine = mine[~_near(self._goal_portal[[goal] * len(mine)], pts[gj[mine]], avoid,
-                               2 * self.radius * (1 - 1e-6))]
-            k = self._k
-            rows = np.concatenate([i[ok], np.full(len(mine), k)])
-            cols = np.concatenate([j[ok], gj[mine]])
-            graph = coo_array((np.concatenate([w[ok], gw[mine]]), (rows, cols)),
-                              shape=(k + 1, k + 1)).tocsr()
-            d, pr = dijkstra(graph, directed=True, indices=k, return_predecessors=True)
-            dist, pred = d[:k], np.where(pr[:k] == k, -9999, pr[:k])
-            sees &= ~_near(np.repeat(entry, len(pts), axis=0), pts, avoid,
-                           2 * self.radius * (1 - 1e-6))
-        total = np.where(sees, np.linalg.norm(pts - entry, axis=1) + dist, np.inf)
-        v = int(np.argmin(total))
-        if not np.isfinite(total[v]):
+        total = np.where(self._entry_edges(entry, pts),
+                         np.linalg.norm(pts - entry, axis=1) + self.dist[goal], np.inf)
+        v = int(np.argmin(total)) if len(total) else 0
+        if not len(total) or not np.isfinite(total[v]):
             return None
         chain = []
         while 0 <= v < self._k:
             chain.append(pts[v])
-            v = int(pred[v])
+            v = int(self._pred[goal, v])
+        return chain
+
+    def _chain_avoiding(self, entry: FloatArray, goal: int, avoid: FloatArray,
+                        radius: float) -> list[FloatArray] | None:
+        """As :meth:`_chain`, keeping ``radius`` from each avoided centre.
+
+        The graph gains the corners of an octagon circumscribing each avoided
+        circle that matters (inside the ellipse of routes up to 1.5 times the
+        free route's length, plus 8 DR), and loses every edge that passes
+        nearer an avoided centre than ``radius``.
+        """
+        k = self._k
+        pts = self.grown[self.nodes]
+        exit_ = self._goal_portal[goal]
+        free = self._chain(entry, goal)
+        span = (np.linalg.norm(exit_ - entry[0]) if free is None or not free else
+                _polyline([entry[0], *free, exit_]))
+        limit = 1.5 * span + 8 * self.radius
+        reach = np.linalg.norm(avoid - entry[0], axis=1) + np.linalg.norm(avoid - exit_, axis=1)
+        avoid_near = avoid[reach <= limit]
+        if not len(avoid_near):
+            return free
+        t = np.arange(8) * np.pi / 4 + np.pi / 8
+        ring = radius * (1 + 1e-6) / np.cos(np.pi / 8) * np.c_[np.cos(t), np.sin(t)]
+        corners = (avoid_near[:, None, :] + ring[None]).reshape(-1, 2)
+        dist_obj, _ = nearest_boundary(np.ascontiguousarray(corners), self.polygon)
+        inside = shapely.contains_xy(shapely.Polygon(self.polygon), corners[:, 0], corners[:, 1])
+        fine = (dist_obj >= self.radius * (1 + 1e-9)) & ~inside
+        fine &= ~_near(corners, corners, avoid_near, radius * (1 - 1e-9))
+        corners = corners[fine]
+        nodes = np.vstack([pts, corners])
+        n = len(nodes)
+        # Edges: the grown object's own (minus those passing an avoided disc) and every
+        # pair with a corner in it, where a disc can slide and passes clear.
+        i, j, w = self._edges
+        ok = ~_near(pts[i], pts[j], avoid_near, radius)
+        a, b = np.nonzero(np.tri(n, n, -1, dtype=bool)[k:])  # a corner (row) with any node
+        a = a + k
+        good = self.clear(nodes[a], nodes[b]) & ~_near(nodes[a], nodes[b], avoid_near, radius)
+        a, b = a[good], b[good]
+        gi, gj, _ = self._goal_edges
+        ends_ok = np.zeros(n, bool)
+        ends_ok[gj[gi == goal]] = True  # the grown object's nodes as in the free graph
+        ends_ok[k:] = self.clear(np.repeat(exit_[None], n - k, axis=0), corners)
+        ends_ok &= ~_near(np.repeat(exit_[None], n, axis=0), nodes, avoid_near, radius)
+        goal_nodes = np.flatnonzero(ends_ok)
+        rows = np.concatenate([i[ok], a, b, np.full(len(goal_nodes), n)])
+        cols = np.concatenate([j[ok], b, a, goal_nodes])
+        wts = np.concatenate([w[ok], np.linalg.norm(nodes[a] - nodes[b], axis=1),
+                              np.linalg.norm(nodes[a] - nodes[b], axis=1),
+                              np.linalg.norm(nodes[goal_nodes] - exit_, axis=1)])
+        graph = coo_array((wts, (rows, cols)), shape=(n + 1, n + 1)).tocsr()
+        d, pr = dijkstra(graph, directed=True, indices=n, return_predecessors=True)
+        sees = np.zeros(n, bool)
+        sees[:k] = self._entry_edges(entry, pts)
+        sees[k:] = self.clear(np.repeat(entry, n - k, axis=0), corners)
+        sees &= ~_near(np.repeat(entry, n, axis=0), nodes, avoid_near, radius)
+        total = np.where(sees, np.linalg.norm(nodes - entry, axis=1) + d[:n], np.inf)
+        v = int(np.argmin(total))
+        if not np.isfinite(total[v]):
+            return None
+        chain = []
+        while 0 <= v < n:
+            chain.append(nodes[v])
+            v = int(pr[v])
         return chain
 
     def _sees(self, a: FloatArray, b: FloatArray) -> npt.NDArray[np.bool_]:
@@ -202,6 +263,11 @@ class DiscRoutes:
         return _clear_kernel(np.ascontiguousarray(a, dtype=float).reshape(-1, 2),
                              np.ascontiguousarray(b, dtype=float).reshape(-1, 2),
                              self.polygon, self.radius * (1 + 1e-9))
+
+def _polyline(points) -> float:
+    p = np.asarray(points, dtype=float)
+    return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
+
 
 @numba.njit(cache=True)
 def _near_kernel(a, b, s, r):  # pragma: no cover - compiled

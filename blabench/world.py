@@ -54,6 +54,7 @@ WORLD_OPTIONS: dict[str, tuple[float, float, float]] = {
     "max_deviation": (math.pi / 2, 0.0, math.pi),  # largest deviation the filter may take
     "block_margin": (0.1, 0.0, 10.0),  # in DR: j blocks k within (2 + margin) DR of k's route
     "patience": (150, 1, 1e6),  # steps without progress before a robot is flagged
+    "detour": (2.0, 0.0, 1e6),  # in DR: longest detour taken round blocking points (a disc)
 }
 """World options: default and closed range (angles in radians, lengths in DR)."""
 
@@ -131,7 +132,9 @@ class World:
         self.routes = DiscRoutes(self.polygon, instance.tasks[:, :2], p.DR)
         self.step_no = 0
         self.counts = dict.fromkeys(("shortened", "waits", "holds", "turn_steps", "replans",
-                                     "exchanges", "overrides", "no_route", "sealed"), 0)
+                                     "exchanges", "overrides", "no_route", "sealed",
+                                     "detours"), 0)
+        self._round_tried: dict[int, tuple[int, ...]] = {}
         self._avoid_tried = np.zeros(m, np.int64)
         self._exchanged: set[tuple[int, int]] = set()
         self._waiting = (np.zeros(0, np.intp), np.zeros(0, np.intp))
@@ -185,14 +188,16 @@ class World:
         """Length of each robot's remaining route, (m,)."""
         return np.linalg.norm(self.waypoint - self.pos, axis=1) + self._after[self.cur]
 
-    def _plan(self, i: int, avoid: FloatArray | None = None) -> bool:
+    def _plan(self, i: int, avoid: FloatArray | None = None, radius: float | None = None,
+              longest: float = np.inf) -> bool:
         """(Re-)plan robot i's disc route from where it stands; False if there is none.
 
-        With ``avoid`` (standing robots' centres) the route passes clear of those
-        discs; when there is no such route the old one is kept.
+        With ``avoid`` (centres of discs) the route keeps ``radius`` from them
+        (default 2 DR); when there is no such route, or it is longer than
+        ``longest``, the old one is kept.
         """
-        route = self.routes.route(self.pos[i], int(self.task_of[i]), avoid)
-        if route is None and avoid is not None:
+        route = self.routes.route(self.pos[i], int(self.task_of[i]), avoid, radius)
+        if avoid is not None and (route is None or _length(route) > longest):
             return False
         if route is None:  # boxed in by the grown object: head straight for the goal
             self.counts["no_route"] += 1
@@ -275,11 +280,41 @@ class World:
             j, k = both[:, 0], both[:, 1]
         return j, k
 
+    def _go_round(self, j: np.ndarray, k: np.ndarray) -> bool:
+        """Re-plan robots round the points of the robots that would block them, if cheap.
+
+        Robot k takes a route that keeps the block distance from the points of
+        all the robots that would block it (and from the standing robots) when
+        it is at most ``detour`` DR longer than its remaining route; they then
+        need not wait for it.  Tried again for k only when its blockers change.
+        """
+        p = self.params
+        reach = (2 + self.options["block_margin"]) * p.DR * (1 + 1e-6)
+        standing = self.pos[self.reached]
+        rem = self.remaining
+        changed = False
+        for r in np.unique(k).tolist():
+            blockers = j[k == r]
+            key = tuple(sorted(self.task_of[blockers].tolist()))
+            if self._round_tried.get(r) == key:
+                continue
+            self._round_tried[r] = key
+            avoid = np.vstack([self.goal[blockers], standing])
+            if self._plan(r, avoid, reach, rem[r] + self.options["detour"] * p.DR):
+                self.counts["detours"] += 1
+                changed = True
+                pj, pk = self._waiting
+                self._waiting = (pj[pk != r], pk[pk != r])
+        return changed
+
     def _update_order(self) -> None:
         """Who waits for whom this step; exchange the task-points of mutual waiters."""
         m = self.m
         lines = self._remaining_routes()
         j, k = self._blocks(lines)
+        if len(j) and self.options["detour"] > 0 and self._go_round(j, k):
+            lines = self._remaining_routes()
+            j, k = self._blocks(lines)
         if len(j):
             w = coo_array((np.ones(len(j)), (j, k)), shape=(m, m)).tocsr()
             mutual = w.multiply(w.T).tocoo()
@@ -448,6 +483,10 @@ class World:
                     self.stalled[i] = "step cap"
                     self.stall_detail[i] = f"step cap {self.max_steps} reached"
         return {"seconds": time.perf_counter() - start}
+
+
+def _length(route: FloatArray) -> float:
+    return float(np.linalg.norm(np.diff(route, axis=0), axis=1).sum())
 
 
 def _neighbour_csr(tree: cKDTree, m: int, radius: float):
