@@ -1,6 +1,7 @@
 """The motion simulator: safety over every whole step, arrival, diagnosis, bad input."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -332,3 +333,21 @@ def test_bad_world_options_name_the_option():
         blabench.simulate(inst, a, pc, patience=0)
     with pytest.raises(InvalidInstanceError, match="unknown simulator option 'escape_distance'"):
         blabench.simulate(inst, a, pc, escape_distance=1.2)
+
+
+# ----------------------------------------------------------------------------- objects drawn by hand
+
+HAND_DRAWN = sorted((Path(__file__).parent / "data" / "motion").glob("*.json"))
+
+
+@pytest.mark.parametrize("path", HAND_DRAWN, ids=[p.stem for p in HAND_DRAWN])
+def test_hand_drawn_objects_form(path):
+    """Objects the generator cannot make (tests/data/motion), at 0.01, 1 and 1e4 units."""
+    inst = blabench.load_instance(path)
+    pc = solvers.path_costs(inst, "csgraph-dijkstra")
+    for method in ("linear", "bottleneck-linear"):
+        a = solvers.assign(pc.lengths, method)
+        sim = blabench.simulate(inst, a, pc)
+        assert sim.status == "formed", (method, sim.stall_detail)
+        assert not motion_problems(inst, sim)
+        assert sim.travelled.sum() <= 1.35 * sim.planned.sum()
