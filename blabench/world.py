@@ -13,7 +13,9 @@ plugin, see :class:`Controller`) looks at the world and proposes a
    ``(2 + block_margin) DR`` of k's remaining route.  Two robots that wait for
    each other exchange their task-points (robots are identical; once per
    pair); in any other cycle of waits the robot nearest its goal goes first.
-   A waiting robot stays off the routes of the robots it waits for and of every
+   A robot whose way round the points of all the robots that would block it
+   costs at most ``detour`` DR more takes it, and they need not wait.  A
+   waiting robot stays off the routes of the robots it waits for and of every
    robot on its way, stepping away from them if it is too close;
 3. moves the robots through the **safety filter**
    (:func:`blabench.motion.safety_filter`): the first candidate step, at most
@@ -42,7 +44,15 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from blabench.instance import Instance
-from blabench.motion import ARRIVE, SHORT, WAIT, advance_waypoints, in_view, safety_filter
+from blabench.motion import (
+    ARRIVE,
+    SHORT,
+    WAIT,
+    advance_waypoints,
+    in_view,
+    nearest_boundary,
+    safety_filter,
+)
 from blabench.routes import DiscRoutes
 
 __all__ = ["World", "Command", "Controller", "WORLD_OPTIONS"]
@@ -385,7 +395,12 @@ class World:
             foot = np.asarray(shapely.shortest_line(shapely.points(self.pos[r]),
                                                     self._lines[k[e]]).coords)[1]
             away = self.pos[r] - foot
-            if np.hypot(*away) > 0:
+            # Not into the object: near it, keep only the part along its boundary.
+            d_obj, near = nearest_boundary(self.pos[r:r + 1], self.polygon)
+            if d_obj[0] < p.DR + p.SR:
+                n = (self.pos[r] - near[0]) / max(d_obj[0], 1e-300)
+                away = away - min(0.0, float(away @ n)) * n
+            if np.hypot(*away) > 1e-12 * p.DR:
                 heading[r] = math.atan2(away[1], away[0])
                 length[r] = min(p.SR, clear - nearest[r])
             else:
