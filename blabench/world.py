@@ -68,6 +68,9 @@ WORLD_OPTIONS: dict[str, tuple[float, float, float]] = {
 }
 """World options: default and closed range (angles in radians, lengths in DR)."""
 
+ROUND_TRIES = 16
+"""Most robots whose way round their blockers' points is tried in one step."""
+
 
 @dataclass
 class Command:
@@ -145,6 +148,8 @@ class World:
                                      "exchanges", "overrides", "no_route", "sealed",
                                      "detours"), 0)
         self._round_tried: dict[int, tuple[int, ...]] = {}
+        self._version = 0  # of positions and routes, for the cached route segments
+        self._segments = None
         self._avoid_tried = np.zeros(m, np.int64)
         self._exchanged: set[tuple[int, int]] = set()
         self._waiting = (np.zeros(0, np.intp), np.zeros(0, np.intp))
@@ -220,6 +225,7 @@ class World:
         self._wp = np.vstack([self._wp, route])
         self._after = np.concatenate([self._after, after])
         self.last[i] = len(self._wp) - 1
+        self._version += 1
         return True
 
     def _update_routes(self) -> None:
@@ -227,6 +233,7 @@ class World:
         moving = ~self.reached
         advance_waypoints(self.pos, moving, self.cur, self.last, self._wp, self.polygon,
                           p.DR * (1 + 1e-6), p.SR / 2)
+        self._version += 1
         lost = moving & ~in_view(self.pos, self.waypoint, moving, self.polygon, p.DR * (1 - 1e-9))
         for i in np.flatnonzero(lost):
             self._plan(int(i))
@@ -243,10 +250,8 @@ class World:
         movers = np.flatnonzero(~self.reached)
         if not len(standing) or not len(movers):
             return
-        lines = self._remaining_routes()[movers]
-        tree = shapely.STRtree(shapely.points(self.pos[standing]))
-        li, _ = tree.query(lines, predicate="dwithin", distance=2 * p.DR * (1 + 1e-3))
-        for k in np.unique(movers[li]).tolist():
+        _, blocked = self._near_routes(self.pos[standing], 2 * p.DR * (1 + 1e-3))
+        for k in np.unique(blocked).tolist():
             if self._avoid_tried[k] >= len(standing):
                 continue
             self._avoid_tried[k] = len(standing)
@@ -266,15 +271,40 @@ class World:
         coords = np.where((src < 0)[:, None], self.pos[index], self._wp[np.maximum(src, 0)])
         return shapely.linestrings(coords, indices=index)
 
+    def _near_routes(self, points: FloatArray, radius: float,
+                     robots: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Pairs (point index, robot k): the point lies within ``radius`` of k's remaining route.
+
+        Only robots not on their points (or ``robots``) count.  The routes are cut
+        into their segments for the spatial index: a long route's box would hold
+        most of the scene.
+        """
+        if self._segments is None or self._segments[0] != self._version:
+            n = self.last - self.cur + 2
+            index = np.repeat(np.arange(self.m), n)
+            at = np.arange(len(index)) - np.repeat(np.cumsum(n) - n, n)
+            src = np.where(at == 0, -1, np.repeat(self.cur - 1, n) + at)
+            coords = np.where((src < 0)[:, None], self.pos[index], self._wp[np.maximum(src, 0)])
+            same = index[:-1] == index[1:]
+            segs = shapely.linestrings(np.stack([coords[:-1][same], coords[1:][same]], axis=1))
+            self._segments = (self._version, shapely.STRtree(segs), index[:-1][same])
+        _, tree, owner = self._segments
+        if not len(points):
+            return np.zeros(0, np.intp), np.zeros(0, np.intp)
+        pi, si = tree.query(shapely.points(points), predicate="dwithin", distance=radius)
+        k = owner[si]
+        keep = ~self.reached[k] if robots is None else np.isin(k, robots)
+        code = np.unique(pi[keep].astype(np.int64) * self.m + k[keep])
+        return code // self.m, code % self.m
+
     def _blocks(self, lines: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Pairs (j, k): j, standing on its task-point, would block k's remaining route."""
         movers = np.flatnonzero(~self.reached)
         if len(movers) < 2:
             return np.zeros(0, np.intp), np.zeros(0, np.intp)
-        goals = shapely.points(self.goal[movers])
         reach = (2 + self.options["block_margin"]) * self.params.DR
-        li, gi = shapely.STRtree(goals).query(lines[movers], predicate="dwithin", distance=reach)
-        j, k = movers[gi], movers[li]
+        gi, k = self._near_routes(self.goal[movers], reach)
+        j = movers[gi]
         keep = j != k
         j, k = j[keep], k[keep]
         # Hysteresis: a wait lasts until k's route has moved a step's length clear of
@@ -283,11 +313,11 @@ class World:
         still = ~self.reached[pj] & ~self.reached[pk]
         pj, pk = pj[still], pk[still]
         if len(pj):
+            known = np.isin(pj * self.m + pk, j * self.m + k)
+            pj, pk = pj[~known], pk[~known]
             d = shapely.distance(shapely.points(self.goal[pj]), lines[pk])
             last = d < reach + 2 * self.params.SR
             j, k = np.concatenate([j, pj[last]]), np.concatenate([k, pk[last]])
-            both = np.unique(np.c_[j, k], axis=0)
-            j, k = both[:, 0], both[:, 1]
         return j, k
 
     def _go_round(self, j: np.ndarray, k: np.ndarray) -> bool:
@@ -303,11 +333,18 @@ class World:
         standing = self.pos[self.reached]
         rem = self.remaining
         changed = False
-        for r in np.unique(k).tolist():
-            blockers = j[k == r]
+        order = np.argsort(k, kind="stable")
+        j, k = j[order], k[order]
+        starts = np.flatnonzero(np.r_[True, k[1:] != k[:-1]])
+        tries = 0
+        for s, e in zip(starts.tolist(), [*starts[1:].tolist(), len(k)], strict=True):
+            r, blockers = int(k[s]), j[s:e]
             key = tuple(sorted(self.task_of[blockers].tolist()))
             if self._round_tried.get(r) == key:
                 continue
+            if tries == ROUND_TRIES:
+                break  # the others next step: it bounds a step's time at large m
+            tries += 1
             self._round_tried[r] = key
             avoid = np.vstack([self.goal[blockers], standing])
             if self._plan(r, avoid, reach, rem[r] + self.options["detour"] * p.DR):
@@ -341,9 +378,9 @@ class World:
             if swapped:
                 lines = self._remaining_routes()
                 j, k = self._blocks(lines)
-        waits: list[list[int]] = [[] for _ in range(m)]
-        for a, b in zip(j.tolist(), k.tolist(), strict=True):
-            waits[a].append(b)
+        by = np.lexsort((k, j))
+        cut = np.searchsorted(j[by], np.arange(1, m))
+        waits = [w.tolist() for w in np.split(k[by], cut)]
         if len(j):
             # Any remaining cycle of waits: in each, the robot nearest its goal goes first.
             w = coo_array((np.ones(len(j)), (j, k)), shape=(m, m)).tocsr()
@@ -372,10 +409,8 @@ class World:
         # A held robot keeps off the routes of the robots it waits for, and off the
         # route of every robot on its way (not held), so that it blocks nobody.
         # Only routes within clear + SR matter: a spatial query finds them.
-        movers = np.flatnonzero(~self.reached)
-        li, hi = shapely.STRtree(shapely.points(self.pos[held])).query(
-            self._lines[movers], predicate="dwithin", distance=clear + p.SR)
-        j, k = held[hi], movers[li]
+        hi, k = self._near_routes(self.pos[held], clear + p.SR)
+        j = held[hi]
         waited = np.zeros(len(j), bool)
         for e, (a, b) in enumerate(zip(j.tolist(), k.tolist(), strict=True)):
             waited[e] = b in self.waits_for[a]
@@ -388,23 +423,25 @@ class World:
         np.minimum.at(nearest, j, d)
         parked = self.held & (nearest >= clear) & (nearest < clear + p.SR)
         close = np.flatnonzero(self.held & (nearest < clear))
-        for r in close.tolist():
-            # Too close: step straight away from the nearest blocking route.
-            mine = np.flatnonzero(j == r)
-            e = mine[np.argmin(d[mine])]
-            foot = np.asarray(shapely.shortest_line(shapely.points(self.pos[r]),
-                                                    self._lines[k[e]]).coords)[1]
-            away = self.pos[r] - foot
-            # Not into the object: near it, keep only the part along its boundary.
-            d_obj, near = nearest_boundary(self.pos[r:r + 1], self.polygon)
-            if d_obj[0] < p.DR + p.SR:
-                n = (self.pos[r] - near[0]) / max(d_obj[0], 1e-300)
-                away = away - min(0.0, float(away @ n)) * n
-            if np.hypot(*away) > 1e-12 * p.DR:
-                heading[r] = math.atan2(away[1], away[0])
-                length[r] = min(p.SR, clear - nearest[r])
-            else:
-                parked[r] = True
+        if not len(close):
+            return parked
+        # Too close: step straight away from the nearest route it must keep off.
+        by = np.lexsort((d, j))
+        first = by[np.r_[True, j[by][1:] != j[by][:-1]]]  # each robot's nearest pair
+        first = first[np.isin(j[first], close)]
+        r = j[first]
+        lines = shapely.shortest_line(shapely.points(self.pos[r]), self._lines[k[first]])
+        foot = shapely.get_coordinates(lines).reshape(-1, 2, 2)[:, 1]
+        away = self.pos[r] - foot
+        # Not into the object: near it, keep only the part along its boundary.
+        d_obj, near = nearest_boundary(np.ascontiguousarray(self.pos[r]), self.polygon)
+        n = (self.pos[r] - near) / np.maximum(d_obj, 1e-300)[:, None]
+        into = np.minimum(np.einsum("ij,ij->i", away, n), 0) * (d_obj < p.DR + p.SR)
+        away = away - into[:, None] * n
+        ok = np.linalg.norm(away, axis=1) > 1e-12 * p.DR
+        heading[r[ok]] = np.arctan2(away[ok, 1], away[ok, 0])
+        length[r[ok]] = np.minimum(p.SR, clear - nearest[r[ok]])
+        parked[r[~ok]] = True
         return parked
 
     # --------------------------------------------------------------------- the step
@@ -431,6 +468,7 @@ class World:
                                    ptr, nbr, self.polygon, p.DR, p.SR, p.delta_theta, max_turns)
         moved = np.any(move != 0, axis=1)
         self.pos = self.pos + move
+        self._version += 1
         self.heading = np.where(moved, np.arctan2(move[:, 1], move[:, 0]), self.heading)
         now = code == ARRIVE
         self.pos[now] = goal[now]
