@@ -118,7 +118,8 @@ class DiscRoutes:
         return out
 
     def route(self, start: npt.ArrayLike, goal: int, avoid: FloatArray | None = None,
-              avoid_radius: float | None = None) -> FloatArray | None:
+              avoid_radius: float | None = None, longest: float | None = None,
+              ) -> FloatArray | None:
         """The shortest disc route from ``start`` to goal ``goal``, or None if there is none.
 
         Parameters
@@ -131,6 +132,9 @@ class DiscRoutes:
             octagon about each.
         avoid_radius : float, optional
             Default 2 DR (1 + MARGIN): two discs clear of each other.
+        longest : float, optional
+            Only a route round avoided discs up to this long is wanted (it
+            bounds the search; default 1.5 times the free route plus 8 DR).
 
         Returns
         -------
@@ -161,7 +165,7 @@ class DiscRoutes:
             radius = 2 * self.radius * (1 + MARGIN) if avoid_radius is None else avoid_radius
             if not direct or _near(entry, exit_, avoid, radius)[0]:
                 chain = self._chain_avoiding(entry, goal, np.asarray(avoid, dtype=float),
-                                             radius)
+                                             radius, longest)
                 if chain is None:
                     return None
         points = [ends[0], ends[1], *chain, ends[2], ends[3]]
@@ -189,25 +193,32 @@ class DiscRoutes:
         return chain
 
     def _chain_avoiding(self, entry: FloatArray, goal: int, avoid: FloatArray,
-                        radius: float) -> list[FloatArray] | None:
+                        radius: float, longest: float | None) -> list[FloatArray] | None:
         """As :meth:`_chain`, keeping ``radius`` from each avoided centre.
 
         The graph gains the corners of an octagon circumscribing each avoided
-        circle that matters (inside the ellipse of routes up to 1.5 times the
-        free route's length, plus 8 DR), and loses every edge that passes
-        nearer an avoided centre than ``radius``.
+        circle that matters, and loses every edge that passes nearer an
+        avoided centre than ``radius``.  Only what lies inside the ellipse of
+        routes up to ``longest`` (foci: the entry and the goal's portal) can
+        be on such a route, so discs and nodes outside it are left out.
         """
-        k = self._k
-        pts = self.grown[self.nodes]
         exit_ = self._goal_portal[goal]
         free = self._chain(entry, goal)
         span = (np.linalg.norm(exit_ - entry[0]) if free is None or not free else
                 _polyline([entry[0], *free, exit_]))
-        limit = 1.5 * span + 8 * self.radius
-        reach = np.linalg.norm(avoid - entry[0], axis=1) + np.linalg.norm(avoid - exit_, axis=1)
-        avoid_near = avoid[reach <= limit]
+        limit = 1.5 * span + 8 * self.radius if longest is None else longest
+
+        def in_ellipse(q):
+            return np.linalg.norm(q - entry[0], axis=1) + np.linalg.norm(q - exit_, axis=1) <= limit
+
+        avoid_near = avoid[in_ellipse(avoid)]
         if not len(avoid_near):
             return free
+        keep_nodes = np.flatnonzero(in_ellipse(self.grown[self.nodes]))
+        k = len(keep_nodes)
+        pts = self.grown[self.nodes[keep_nodes]]
+        renumber = np.full(self._k, -1)
+        renumber[keep_nodes] = np.arange(k)
         t = np.arange(8) * np.pi / 4 + np.pi / 8
         ring = radius * (1 + 1e-6) / np.cos(np.pi / 8) * np.c_[np.cos(t), np.sin(t)]
         corners = (avoid_near[:, None, :] + ring[None]).reshape(-1, 2)
@@ -215,20 +226,30 @@ class DiscRoutes:
         inside = shapely.contains_xy(shapely.Polygon(self.polygon), corners[:, 0], corners[:, 1])
         fine = (dist_obj >= self.radius * (1 + 1e-9)) & ~inside
         fine &= ~_near(corners, corners, avoid_near, radius * (1 - 1e-9))
-        corners = corners[fine]
+        corners = corners[fine & in_ellipse(corners)]
         nodes = np.vstack([pts, corners])
         n = len(nodes)
         # Edges: the grown object's own (minus those passing an avoided disc) and every
         # pair with a corner in it, where a disc can slide and passes clear.
         i, j, w = self._edges
-        ok = ~_near(pts[i], pts[j], avoid_near, radius)
+        i, j = renumber[i], renumber[j]
+        ok = (i >= 0) & (j >= 0)
+        ok[ok] = ~_near(pts[i[ok]], pts[j[ok]], avoid_near, radius)
         a, b = np.nonzero(np.tri(n, n, -1, dtype=bool)[k:])  # a corner (row) with any node
         a = a + k
-        good = self.clear(nodes[a], nodes[b]) & ~_near(nodes[a], nodes[b], avoid_near, radius)
+        # an edge on a route up to `limit` long leaves it room to reach both foci
+        to_entry = np.linalg.norm(nodes - entry[0], axis=1)
+        to_exit = np.linalg.norm(nodes - exit_, axis=1)
+        hop = np.linalg.norm(nodes[a] - nodes[b], axis=1)
+        fits = hop + np.minimum(to_entry[a] + to_exit[b], to_entry[b] + to_exit[a]) <= limit
+        a, b = a[fits], b[fits]
+        good = ~_near(nodes[a], nodes[b], avoid_near, radius)
+        good[good] = self.clear(nodes[a[good]], nodes[b[good]])
         a, b = a[good], b[good]
         gi, gj, _ = self._goal_edges
         ends_ok = np.zeros(n, bool)
-        ends_ok[gj[gi == goal]] = True  # the grown object's nodes as in the free graph
+        mine = renumber[gj[gi == goal]]
+        ends_ok[mine[mine >= 0]] = True  # the grown object's nodes as in the free graph
         ends_ok[k:] = self.clear(np.repeat(exit_[None], n - k, axis=0), corners)
         ends_ok &= ~_near(np.repeat(exit_[None], n, axis=0), nodes, avoid_near, radius)
         goal_nodes = np.flatnonzero(ends_ok)
@@ -240,7 +261,7 @@ class DiscRoutes:
         graph = coo_array((wts, (rows, cols)), shape=(n + 1, n + 1)).tocsr()
         d, pr = dijkstra(graph, directed=True, indices=n, return_predecessors=True)
         sees = np.zeros(n, bool)
-        sees[:k] = self._entry_edges(entry, pts)
+        sees[:k] = self._entry_edges(entry, self.grown[self.nodes])[keep_nodes]
         sees[k:] = self.clear(np.repeat(entry, n - k, axis=0), corners)
         sees &= ~_near(np.repeat(entry, n, axis=0), nodes, avoid_near, radius)
         total = np.where(sees, np.linalg.norm(nodes - entry, axis=1) + d[:n], np.inf)

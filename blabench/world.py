@@ -68,7 +68,7 @@ WORLD_OPTIONS: dict[str, tuple[float, float, float]] = {
 }
 """World options: default and closed range (angles in radians, lengths in DR)."""
 
-ROUND_TRIES = 16
+ROUND_TRIES = 8
 """Most robots whose way round their blockers' points is tried in one step."""
 
 
@@ -211,7 +211,8 @@ class World:
         (default 2 DR); when there is no such route, or it is longer than
         ``longest``, the old one is kept.
         """
-        route = self.routes.route(self.pos[i], int(self.task_of[i]), avoid, radius)
+        route = self.routes.route(self.pos[i], int(self.task_of[i]), avoid, radius,
+                                  None if np.isinf(longest) else longest)
         if avoid is not None and (route is None or _length(route) > longest):
             return False
         if route is None:  # boxed in by the grown object: head straight for the goal
@@ -411,9 +412,8 @@ class World:
         # Only routes within clear + SR matter: a spatial query finds them.
         hi, k = self._near_routes(self.pos[held], clear + p.SR)
         j = held[hi]
-        waited = np.zeros(len(j), bool)
-        for e, (a, b) in enumerate(zip(j.tolist(), k.tolist(), strict=True)):
-            waited[e] = b in self.waits_for[a]
+        wj, wk = self._waiting  # this step's waits
+        waited = np.isin(j * self.m + k, wj * self.m + wk)
         keep = (j != k) & (~self.held[k] | waited)
         j, k = j[keep], k[keep]
         if not len(j):
