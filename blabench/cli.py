@@ -369,6 +369,13 @@ def simulate_cmd(
                   f"({sim.controller}); "
                   f"min clearance {sim.min_clearance:.4g}, collisions {sim.collisions}, "
                   f"travelled/planned max {sim.detour.max():.3f}{stuck}", highlight=False)
+    # The robots stuck by themselves first (the others wait for them or hit the cap).
+    causes = sorted(sim.stall_detail, key=lambda r: (sim.stalled.get(r) not in (
+        "deadlock", "livelock"), r))
+    for r in causes[:3]:
+        console.print(f"  robot {r}: {sim.stall_detail[r]}", highlight=False)
+    if len(causes) > 3:
+        console.print(f"  ... and {len(causes) - 3} more (sim.stall_detail)", highlight=False)
 
 
 def _cpus() -> int:

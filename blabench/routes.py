@@ -43,6 +43,10 @@ MARGIN = 1e-3
 GROWN_FILL = 0.95
 """The least fraction of its distance at which GEOS's buffer boundary may lie (0.957 seen)."""
 
+FINE_QUAD_SEGS, FINE_FILL = 32, 0.998
+"""The fine router's chords a quarter turn, and its fill (0.99937 seen): routes 1.003 DR off
+the object, through gaps down to 2.006 DR (the coarse router's close below 2.11 DR)."""
+
 FloatArray = npt.NDArray[np.float64]
 
 
@@ -57,6 +61,9 @@ class DiscRoutes:
         Where routes end (task-points).
     radius : float
         The robots' radius DR.
+    fine : bool
+        Grow the object by 1.003 DR with 32 chords a quarter turn instead of
+        1.054 DR with 4: slower (more nodes), for gaps under 2.11 DR.
 
     Attributes
     ----------
@@ -66,11 +73,13 @@ class DiscRoutes:
         Route length from each node to each goal (inf: none).
     """
 
-    def __init__(self, polygon: FloatArray, goals: FloatArray, radius: float) -> None:
+    def __init__(self, polygon: FloatArray, goals: FloatArray, radius: float,
+                 fine: bool = False) -> None:
         self.polygon = np.ascontiguousarray(polygon, dtype=float)
         self.radius = float(radius)
-        self.offset = radius * (1 + MARGIN) / GROWN_FILL
-        grown = shapely.buffer(shapely.Polygon(self.polygon), self.offset, quad_segs=QUAD_SEGS)
+        segs, fill = (FINE_QUAD_SEGS, FINE_FILL) if fine else (QUAD_SEGS, GROWN_FILL)
+        self.offset = radius * (1 + MARGIN) / fill
+        grown = shapely.buffer(shapely.Polygon(self.polygon), self.offset, quad_segs=segs)
         if grown.geom_type != "Polygon":  # pragma: no cover - a buffer of one polygon is one
             grown = max(grown.geoms, key=lambda g: g.area)
         # Holes of the grown object are regions a disc cannot enter from outside
@@ -229,6 +238,8 @@ class DiscRoutes:
         corners = corners[fine & in_ellipse(corners)]
         nodes = np.vstack([pts, corners])
         n = len(nodes)
+        if n == 0:
+            return None
         # Edges: the grown object's own (minus those passing an avoided disc) and every
         # pair with a corner in it, where a disc can slide and passes clear.
         i, j, w = self._edges

@@ -70,7 +70,10 @@ class Simulation:
         What the world's rules did: ``exchanges`` (task-points swapped by two
         mutually blocking robots), ``overrides`` (cycles of waits broken),
         ``replans`` (routes re-planned after a robot lost sight of its
-        waypoint), ``turn_steps`` (robot-steps turning in place), ``no_route``.
+        waypoint, or round standing robots), ``sealed`` (no way round them),
+        ``go_rounds`` (routes taken round the points of robots that would
+        block them), ``turn_steps`` (robot-steps turning in place), ``no_route``
+        (no disc route at all: the robot heads straight for its point).
     stall_detail : dict
         Robot index → what its stall looked like.
     seconds : float
@@ -255,13 +258,21 @@ def simulate(instance: Instance, assignment: Assignment, path_costs: PathCosts, 
     InvalidInstanceError
         If the assignment has the wrong length, is not a permutation or was not
         computed on ``path_costs``, or the path costs belong to another
-        instance; on an unknown option, an option outside its range, or a
-        ``max_steps`` that is not an integer >= 1.
+        instance; on an unknown option, an option outside its range, a
+        ``max_steps`` that is not an integer >= 1, or a controller that is not one.
+    SolverError
+        If the controller proposes a command that is not one (wrong length,
+        NaN, negative lengths, an order that is not a permutation).
     """
     if isinstance(controller, str):
         import solvers  # the plugins live above the model; only a name needs them
 
         controller = solvers.get("motion", controller)
+    if not all(callable(getattr(controller, f, None)) for f in ("start", "command")):
+        raise InvalidInstanceError(
+            f"must be a motion method name or a controller with start(world, **options) and "
+            f"command(world) (e.g. a solvers.motion.MotionSolver), got "
+            f"{type(controller).__name__}", field="controller", value=type(controller).__name__)
     own = dict(getattr(controller, "options", {}))
     allowed = {**WORLD_OPTIONS, **own}
     check_options(options, allowed)

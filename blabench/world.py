@@ -43,6 +43,7 @@ from scipy.sparse import coo_array
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from blabench.errors import SolverError
 from blabench.instance import Instance
 from blabench.motion import (
     ARRIVE,
@@ -60,7 +61,7 @@ __all__ = ["World", "Command", "Controller", "WORLD_OPTIONS"]
 FloatArray = npt.NDArray[np.float64]
 
 WORLD_OPTIONS: dict[str, tuple[float, float, float]] = {
-    "max_turn": (math.pi / 6, 0.0, math.pi),  # largest turn in place per step (rad)
+    "max_turn": (math.pi / 6, 1e-9, math.pi),  # largest turn in place per step (rad)
     "max_deviation": (math.pi / 2, 0.0, math.pi),  # largest deviation the filter may take
     "block_margin": (0.1, 0.0, 10.0),  # in DR: j blocks k within (2 + margin) DR of k's route
     "patience": (150, 1, 1e6),  # steps without progress before a robot is flagged
@@ -68,7 +69,7 @@ WORLD_OPTIONS: dict[str, tuple[float, float, float]] = {
 }
 """World options: default and closed range (angles in radians, lengths in DR)."""
 
-ROUND_TRIES = 8
+ROUND_TRIES = 16
 """Most robots whose way round their blockers' points is tried in one step."""
 
 
@@ -146,8 +147,10 @@ class World:
         self.step_no = 0
         self.counts = dict.fromkeys(("shortened", "waits", "holds", "turn_steps", "replans",
                                      "exchanges", "overrides", "no_route", "sealed",
-                                     "detours"), 0)
+                                     "go_rounds"), 0)
         self._round_tried: dict[int, tuple[int, ...]] = {}
+        self.no_route = np.zeros(m, bool)  # no disc route from where it was last planned
+        self._fine_routes: DiscRoutes | None = None
         self._version = 0  # of positions and routes, for the cached route segments
         self._segments = None
         self._avoid_tried = np.zeros(m, np.int64)
@@ -215,6 +218,12 @@ class World:
                                   None if np.isinf(longest) else longest)
         if avoid is not None and (route is None or _length(route) > longest):
             return False
+        if route is None:  # a gap the coarse router closes: try the fine one
+            if self._fine_routes is None:
+                self._fine_routes = DiscRoutes(self.polygon, self.instance.tasks[:, :2],
+                                               self.params.DR, fine=True)
+            route = self._fine_routes.route(self.pos[i], int(self.task_of[i]))
+        self.no_route[i] = route is None
         if route is None:  # boxed in by the grown object: head straight for the goal
             self.counts["no_route"] += 1
             route = np.array([self.pos[i], self.goal[i]])
@@ -349,7 +358,7 @@ class World:
             self._round_tried[r] = key
             avoid = np.vstack([self.goal[blockers], standing])
             if self._plan(r, avoid, reach, rem[r] + self.options["detour"] * p.DR):
-                self.counts["detours"] += 1
+                self.counts["go_rounds"] += 1
                 changed = True
                 pj, pk = self._waiting
                 self._waiting = (pj[pk != r], pk[pk != r])
@@ -446,19 +455,47 @@ class World:
 
     # --------------------------------------------------------------------- the step
 
+    def _checked(self, command: Any) -> tuple[FloatArray, FloatArray, np.ndarray | None]:
+        """The command's arrays, checked (a controller's slip must not reach compiled code)."""
+        name = f"controller command (step {self.step_no + 1})"
+        if not isinstance(command, Command):
+            raise SolverError(f"{name}: expected a blabench.world.Command, got "
+                              f"{type(command).__name__}")
+        m, out = self.m, []
+        for what, value in (("heading", command.heading), ("length", command.length)):
+            if value is None and what == "length":
+                out.append(np.full(m, self.params.SR))
+                continue
+            try:
+                a = np.array(value, dtype=float)
+            except (TypeError, ValueError) as exc:
+                raise SolverError(f"{name}: {what} is not numbers ({exc})") from None
+            if a.shape != (m,) or not np.isfinite(a).all():
+                raise SolverError(f"{name}: {what} must be {m} finite numbers, got shape "
+                                  f"{a.shape}" + ("" if a.shape != (m,) else " with NaN or inf"))
+            if what == "length" and (a < 0).any():
+                raise SolverError(f"{name}: length must be >= 0, got {a.min():g}")
+            out.append(np.minimum(a, self.params.SR) if what == "length" else a)
+        order = None
+        if command.order is not None:
+            order = np.asarray(command.order)
+            if (order.shape != (m,) or not np.issubdtype(order.dtype, np.integer)
+                    or not np.array_equal(np.sort(order), np.arange(m))):
+                raise SolverError(f"{name}: order must be a permutation of the {m} robots")
+            order = order.astype(np.int64)
+        return out[0], out[1], order
+
     def step(self, command: Command) -> None:
         """Apply one command: filter, move, arrive, turn, and judge progress."""
         p, m = self.params, self.m
+        heading, length, order = self._checked(command)
         self.step_no += 1
-        heading = np.array(command.heading, dtype=float)
-        length = (np.full(m, p.SR) if command.length is None
-                  else np.clip(np.asarray(command.length, dtype=float), 0, p.SR))
         parked = self._hold_moves(heading, length)
         turning = self.reached & ~self.aligned
         moving = ~self.reached & ~parked
         rem = self.remaining
-        order = (np.argsort(rem, kind="stable") if command.order is None
-                 else np.asarray(command.order)).astype(np.int64)
+        if order is None:
+            order = np.argsort(rem, kind="stable").astype(np.int64)
         reach = 2 * p.DR + 2 * p.SR + 1e-9 * p.DR
         tree = cKDTree(self.pos)
         ptr, nbr = _neighbour_csr(tree, m, reach)
@@ -512,7 +549,10 @@ class World:
             detail[i] = (f"{kind}: no progress for {self.step_no - self._best_at[i]} steps at "
                          f"{np.round(self.pos[i], 4).tolist()}, {rem[i]:.4g} from its task-point"
                          + ("" if kind == "deadlock" else
-                            f", moving {self._moved_since[i]:.4g} meanwhile"))
+                            f", moving {self._moved_since[i]:.4g} meanwhile")
+                         + ("; no disc route from there (routes keep 1.003 DR off the "
+                            "object: a gap under 2.006 DR is closed to them)"
+                            if self.no_route[i] else ""))
         for i in np.flatnonzero(self.held & ~self.reached).tolist():
             if self.waits_for[i] and all(k in stalled for k in self.waits_for[i]):
                 stalled[i] = "waits"

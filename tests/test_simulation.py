@@ -5,6 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import shapely
 
 import blabench
 import solvers
@@ -335,7 +336,8 @@ def test_bad_world_options_name_the_option():
         blabench.simulate(inst, a, pc, escape_distance=1.2)
 
 
-# ----------------------------------------------------------------------------- objects drawn by hand
+    inst = blabench.Instance(object=obj, robots=[[0, 2.5, 0]], tasks=[[0, -0.3, 0]],
+                             name="gap")
 
 HAND_DRAWN = sorted((Path(__file__).parent / "data" / "motion").glob("*.json"))
 
@@ -351,3 +353,65 @@ def test_hand_drawn_objects_form(path):
         assert sim.status == "formed", (method, sim.stall_detail)
         assert not motion_problems(inst, sim)
         assert sim.travelled.sum() <= 1.35 * sim.planned.sum()
+
+
+# ----------------------------------------------------------------------------- bad controllers
+
+
+class _Garbage(solvers.motion.MotionSolver):
+    name = "garbage"
+
+    def __init__(self, make):
+        super().__init__()
+        self.make = make
+
+    def command(self, world):
+        return self.make(world)
+
+
+def _cmd(**kw):
+    from blabench.world import Command
+
+    return Command(**kw)
+
+
+@pytest.mark.parametrize(("make", "message"), [
+    (lambda w: _cmd(heading=np.full(w.m, np.nan)), "heading must be 3 finite numbers"),
+    (lambda w: _cmd(heading=np.zeros(w.m + 1)), r"heading must be 3 finite numbers, got shape"),
+    (lambda w: _cmd(heading=np.zeros(w.m), length=-np.ones(w.m)), "length must be >= 0"),
+    (lambda w: _cmd(heading=np.zeros(w.m), order=np.arange(w.m) + 10**9), "permutation"),
+    (lambda w: _cmd(heading=np.zeros(w.m), order=np.zeros(w.m, int)), "permutation"),
+    (lambda w: np.zeros(w.m), "expected a blabench.world.Command, got ndarray"),
+    (lambda w: _cmd(heading="north"), "heading is not numbers"),
+])
+def test_a_controllers_bad_command_is_a_clear_error(make, message):
+    from blabench.errors import SolverError
+
+    inst = blabench.generate("convex", robots=3, seed=1)
+    pc, a = plan(inst)
+    with pytest.raises(SolverError, match=message):
+        blabench.simulate(inst, a, pc, controller=_Garbage(make))
+
+
+def test_something_that_is_not_a_controller_is_refused():
+    inst = blabench.generate("convex", robots=3, seed=1)
+    pc, a = plan(inst)
+    with pytest.raises(InvalidInstanceError, match="controller: must be a motion method name"):
+        blabench.simulate(inst, a, pc, controller=object())
+
+
+def test_a_gap_just_wider_than_a_disc_is_routed_and_driven():
+    from blabench.routes import DiscRoutes
+
+    dr = 0.15
+    half = 1.025 * dr  # a notch 2.05 DR wide: the coarse router closes it, the fine one not
+    obj = [[-2, -1], [2, -1], [2, 1], [half, 1], [half, -0.5], [-half, -0.5], [-half, 1],
+           [-2, 1]]
+    inst = blabench.Instance(object=obj, robots=[[0, 2.5, 0]], tasks=[[0, -0.3, 0]], name="gap")
+    assert DiscRoutes(inst.object, inst.tasks, dr).route([0, 2.5], 0) is None
+    route = DiscRoutes(inst.object, inst.tasks, dr, fine=True).route([0, 2.5], 0)
+    assert route is not None
+    assert shapely.distance(shapely.LineString(route), shapely.Polygon(obj)) >= dr * (1 - 1e-9)
+    pc = solvers.path_costs(inst, "csgraph-dijkstra")
+    sim = blabench.simulate(inst, solvers.assign(pc.lengths, "linear"), pc)
+    assert sim.status == "formed" and not motion_problems(inst, sim)

@@ -141,7 +141,10 @@ class Moment(MotionSolver):
         weight = -o["k_object"] * near_obj * into * ~final
         vec = attract + weight[:, None] * away
         self._coordinate(world, vec, attract, active)
-        return Command(heading=np.arctan2(vec[:, 1], vec[:, 0]))
+        # Not past the attractive point in one step (a robot swept past a narrow mouth
+        # and back), but no shorter than SR/4.
+        length = np.clip(np.linalg.norm(to, axis=1), p.SR / 4, p.SR)
+        return Command(heading=np.arctan2(vec[:, 1], vec[:, 0]), length=length)
 
     def _approach(self, world, at):
         """In the final approach, aim at the task-point's PMDline where there is room.
