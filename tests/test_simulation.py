@@ -336,8 +336,7 @@ def test_bad_world_options_name_the_option():
         blabench.simulate(inst, a, pc, escape_distance=1.2)
 
 
-    inst = blabench.Instance(object=obj, robots=[[0, 2.5, 0]], tasks=[[0, -0.3, 0]],
-                             name="gap")
+# ----------------------------------------------------------------------------- objects drawn by hand
 
 HAND_DRAWN = sorted((Path(__file__).parent / "data" / "motion").glob("*.json"))
 
@@ -407,7 +406,8 @@ def test_a_gap_just_wider_than_a_disc_is_routed_and_driven():
     half = 1.025 * dr  # a notch 2.05 DR wide: the coarse router closes it, the fine one not
     obj = [[-2, -1], [2, -1], [2, 1], [half, 1], [half, -0.5], [-half, -0.5], [-half, 1],
            [-2, 1]]
-    inst = blabench.Instance(object=obj, robots=[[0, 2.5, 0]], tasks=[[0, -0.3, 0]], name="gap")
+    inst = blabench.Instance(object=obj, robots=[[0, 2.5, 0]], tasks=[[0, -0.3, 0]],
+                             name="gap")
     assert DiscRoutes(inst.object, inst.tasks, dr).route([0, 2.5], 0) is None
     route = DiscRoutes(inst.object, inst.tasks, dr, fine=True).route([0, 2.5], 0)
     assert route is not None
