@@ -336,7 +336,7 @@ def test_bad_world_options_name_the_option():
         blabench.simulate(inst, a, pc, escape_distance=1.2)
 
 
-# ----------------------------------------------------------------------------- objects drawn by hand
+# ------------------------------------------------------------------------- objects drawn by hand
 
 HAND_DRAWN = sorted((Path(__file__).parent / "data" / "motion").glob("*.json"))
 
