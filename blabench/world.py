@@ -51,7 +51,6 @@ from blabench.motion import (
     WAIT,
     advance_waypoints,
     in_view,
-    nearest_boundary,
     safety_filter,
 )
 from blabench.routes import DiscRoutes
@@ -442,11 +441,6 @@ class World:
         lines = shapely.shortest_line(shapely.points(self.pos[r]), self._lines[k[first]])
         foot = shapely.get_coordinates(lines).reshape(-1, 2, 2)[:, 1]
         away = self.pos[r] - foot
-        # Not into the object: near it, keep only the part along its boundary.
-        d_obj, near = nearest_boundary(np.ascontiguousarray(self.pos[r]), self.polygon)
-        n = (self.pos[r] - near) / np.maximum(d_obj, 1e-300)[:, None]
-        into = np.minimum(np.einsum("ij,ij->i", away, n), 0) * (d_obj < p.DR + p.SR)
-        away = away - into[:, None] * n
         ok = np.linalg.norm(away, axis=1) > 1e-12 * p.DR
         heading[r[ok]] = np.arctan2(away[ok, 1], away[ok, 0])
         length[r[ok]] = np.minimum(p.SR, clear - nearest[r[ok]])
