@@ -388,8 +388,8 @@ def _cpus() -> int:
 
 @app.command("run")
 def run_cmd(
-    suite: Annotated[str, typer.Option("--suite", help="Suite name (paper, scale, stress, "
-                                       "peers) or a suite .toml file.")],
+    suite: Annotated[str, typer.Option("--suite", help="Suite name (paper, motion, scale, "
+                                       "stress, peers) or a suite .toml file.")],
     out: Annotated[  # a str: a Path would turn '' into the current folder
         str | None, typer.Option("--out", help="Output folder (default: reports/<suite>).")
     ] = None,
