@@ -172,7 +172,7 @@ class DiscRoutes:
                     return None
         else:
             radius = 2 * self.radius * (1 + MARGIN) if avoid_radius is None else avoid_radius
-            if not direct or _near(entry, exit_, avoid, radius)[0]:
+            if not direct or _near(entry, exit_, avoid, _from(entry[0], avoid, radius))[0]:
                 chain = self._chain_avoiding(entry, goal, np.asarray(avoid, dtype=float),
                                              radius, longest)
                 if chain is None:
@@ -274,7 +274,8 @@ class DiscRoutes:
         sees = np.zeros(n, bool)
         sees[:k] = self._entry_edges(entry, self.grown[self.nodes])[keep_nodes]
         sees[k:] = self.clear(np.repeat(entry, n - k, axis=0), corners)
-        sees &= ~_near(np.repeat(entry, n, axis=0), nodes, avoid_near, radius)
+        sees &= ~_near(np.repeat(entry, n, axis=0), nodes, avoid_near,
+                       _from(entry[0], avoid_near, radius))
         total = np.where(sees, np.linalg.norm(nodes - entry, axis=1) + d[:n], np.inf)
         v = int(np.argmin(total))
         if not np.isfinite(total[v]):
@@ -295,6 +296,12 @@ class DiscRoutes:
         return _clear_kernel(np.ascontiguousarray(a, dtype=float).reshape(-1, 2),
                              np.ascontiguousarray(b, dtype=float).reshape(-1, 2),
                              self.polygon, self.radius * (1 + 1e-9))
+
+def _from(start: FloatArray, avoid: FloatArray, radius: float) -> float:
+    """The clearance asked of legs from ``start``: a robot nearer a disc may leave it."""
+    nearest = float(np.linalg.norm(avoid - start, axis=1).min()) if len(avoid) else np.inf
+    return min(radius, nearest * (1 - 1e-9))
+
 
 def _polyline(points) -> float:
     p = np.asarray(points, dtype=float)

@@ -514,7 +514,9 @@ class World:
         self.heading = np.where(turning, self.heading + np.clip(err, -limit, limit), self.heading)
         self.heading[done] = self.goal_heading[done]
         self.counts["turn_steps"] += int(turning.sum())
-        newly = done | (now & (err == 0))
+        facing = now & (np.abs(err) <= 1e-9)  # facing it already, to rounding
+        self.heading[facing] = self.goal_heading[facing]
+        newly = done | facing
         self.aligned |= newly
         self.arrival_step[newly] = self.step_no
         self.counts["shortened"] += int((code == SHORT).sum())

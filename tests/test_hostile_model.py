@@ -282,7 +282,7 @@ def test_an_assignment_of_other_costs_is_refused(pair):
 @pytest.mark.parametrize(("options", "message"), [
     ({"max_steps": 0}, "max_steps: must be an integer >= 1"),
     ({"max_steps": 2.5}, "max_steps: must be an integer >= 1"),
-    ({"max_turn": 1e308}, r"max_turn: must be a number in \[0, 3.14"),
+    ({"max_turn": 1e308}, r"max_turn: must be a number in \[1e-09, 3.14"),
     ({"patience": math.nan}, r"patience: must be a number in \[1, 1e\+06\]"),
     ({"k_attract": "1"}, "k_attract: must be a number"),
 ])

@@ -67,7 +67,7 @@ def test_one_world_step_m500(benchmark, shape):
     benchmark.pedantic(one_step, rounds=STEP_ROUNDS, iterations=1)
     benchmark.extra_info.update(shape=shape, m=500, steps=world.step_no,
                                 arrived=int(world.aligned.sum()), **world.counts)
-    assert world.step_no == WARM_STEPS + STEP_ROUNDS
+    assert world.step_no > WARM_STEPS  # one round when benchmarks are disabled
 
 
 STEPS = 30
