@@ -147,7 +147,7 @@ class World:
         self.counts = dict.fromkeys(("shortened", "waits", "holds", "turn_steps", "replans",
                                      "exchanges", "overrides", "no_route", "sealed",
                                      "go_rounds"), 0)
-        self._round_tried: dict[int, tuple[int, ...]] = {}
+        self._round_tried: dict[int, set[int]] = {}  # task-points tried round, per robot
         self.no_route = np.zeros(m, bool)  # no disc route from where it was last planned
         self._fine_routes: DiscRoutes | None = None
         self._version = 0  # of positions and routes, for the cached route segments
@@ -335,7 +335,8 @@ class World:
         Robot k takes a route that keeps the block distance from the points of
         all the robots that would block it (and from the standing robots) when
         it is at most ``detour`` DR longer than its remaining route; they then
-        need not wait for it.  Tried again for k only when its blockers change.
+        need not wait for it.  Tried again for k only when a task-point it has not
+        tried round yet blocks it (a set that came and went made robots shuttle).
         """
         p = self.params
         reach = (2 + self.options["block_margin"]) * p.DR * (1 + 1e-6)
@@ -348,13 +349,14 @@ class World:
         tries = 0
         for s, e in zip(starts.tolist(), [*starts[1:].tolist(), len(k)], strict=True):
             r, blockers = int(k[s]), j[s:e]
-            key = tuple(sorted(self.task_of[blockers].tolist()))
-            if self._round_tried.get(r) == key:
-                continue
+            points = set(self.task_of[blockers].tolist())
+            tried = self._round_tried.setdefault(r, set())
+            if points <= tried:
+                continue  # tried round these before: a set that comes and goes is no news
             if tries == ROUND_TRIES:
                 break  # the others next step: it bounds a step's time at large m
             tries += 1
-            self._round_tried[r] = key
+            tried |= points
             avoid = np.vstack([self.goal[blockers], standing])
             if self._plan(r, avoid, reach, rem[r] + self.options["detour"] * p.DR):
                 self.counts["go_rounds"] += 1
