@@ -187,11 +187,16 @@ class DiscRoutes:
         sees[sees] = self.clear(np.repeat(entry, int(sees.sum()), axis=0), nodes[sees])
         return sees
 
-    def _chain(self, entry: FloatArray, goal: int) -> list[FloatArray] | None:
-        """The grown-object vertices of the shortest route from ``entry`` to the goal."""
+    def _chain(self, entry: FloatArray, goal: int, sees: npt.NDArray[np.bool_] | None = None,
+               ) -> list[FloatArray] | None:
+        """The grown-object vertices of the shortest route from ``entry`` to the goal.
+
+        ``sees``: :meth:`_entry_edges` of ``entry``, if known.
+        """
         pts = self.grown[self.nodes]
-        total = np.where(self._entry_edges(entry, pts),
-                         np.linalg.norm(pts - entry, axis=1) + self.dist[goal], np.inf)
+        if sees is None:
+            sees = self._entry_edges(entry, pts)
+        total = np.where(sees, np.linalg.norm(pts - entry, axis=1) + self.dist[goal], np.inf)
         v = int(np.argmin(total)) if len(total) else 0
         if not len(total) or not np.isfinite(total[v]):
             return None
@@ -212,7 +217,8 @@ class DiscRoutes:
         be on such a route, so discs and nodes outside it are left out.
         """
         exit_ = self._goal_portal[goal]
-        free = self._chain(entry, goal)
+        entry_sees = self._entry_edges(entry, self.grown[self.nodes])  # once for both graphs
+        free = self._chain(entry, goal, entry_sees)
         span = (np.linalg.norm(exit_ - entry[0]) if free is None or not free else
                 _polyline([entry[0], *free, exit_]))
         limit = 1.5 * span + 8 * self.radius if longest is None else longest
@@ -272,7 +278,7 @@ class DiscRoutes:
         graph = coo_array((wts, (rows, cols)), shape=(n + 1, n + 1)).tocsr()
         d, pr = dijkstra(graph, directed=True, indices=n, return_predecessors=True)
         sees = np.zeros(n, bool)
-        sees[:k] = self._entry_edges(entry, self.grown[self.nodes])[keep_nodes]
+        sees[:k] = entry_sees[keep_nodes]
         sees[k:] = self.clear(np.repeat(entry, n - k, axis=0), corners)
         sees &= ~_near(np.repeat(entry, n, axis=0), nodes, avoid_near,
                        _from(entry[0], avoid_near, radius))
