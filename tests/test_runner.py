@@ -306,7 +306,7 @@ class _Slow(AssignmentSolver):
     name = "test-slow"
 
     def solve(self):
-        time.sleep(0.3)
+        time.sleep(6)  # well past the suite's timeout, which real tiny cells stay far below
         return np.arange(len(self.cost)), "optimal", {}
 
 
@@ -383,8 +383,10 @@ def test_a_path_method_without_a_visibility_graph_runs_as_a_cell(tmp_path, extra
 
 
 def test_failing_and_slow_cells_are_recorded_and_the_suite_completes(tmp_path, extra_solvers):
+    # 2 s: the tiny suite's real cells take well under that with both cores busy (0.1 s
+    # timed out simulate cells too under load).
     text = TINY.format(assignment='"test-raises", "test-slow", "linear"').replace(
-        "timeout = 60", "timeout = 0.1")
+        "timeout = 60", "timeout = 2")
     suite = load_suite(write_suite(tmp_path, text=text))
     counts = run_suite(suite, tmp_path / "out")
     df = pd.read_sql_query("SELECT * FROM cells", sqlite3.connect(tmp_path / "out" /
