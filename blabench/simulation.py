@@ -274,11 +274,9 @@ def simulate(instance: Instance, assignment: Assignment, path_costs: PathCosts, 
             f"command(world) (e.g. a solvers.motion.MotionSolver), got "
             f"{type(controller).__name__}", field="controller", value=type(controller).__name__)
     own = dict(getattr(controller, "options", {}))
-    allowed = {**WORLD_OPTIONS, **own}
-    check_options(options, allowed)
-    world_opts = check_options({k: v for k, v in options.items() if k in WORLD_OPTIONS},
-                               WORLD_OPTIONS)
-    ctrl_opts = check_options({k: v for k, v in options.items() if k in own}, own)
+    checked = check_options(options, {**WORLD_OPTIONS, **own})
+    world_opts = {k: checked[k] for k in WORLD_OPTIONS}
+    ctrl_opts = {k: checked[k] for k in own}
     if max_steps is not None and (isinstance(max_steps, bool) or not isinstance(
             max_steps, int | np.integer) or max_steps < 1):
         raise InvalidInstanceError(f"must be an integer >= 1, got {brief(max_steps)}",

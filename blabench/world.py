@@ -271,29 +271,29 @@ class World:
 
     # --------------------------------------------------------------------- order
 
-    def _remaining_routes(self) -> np.ndarray:
-        """Shapely linestrings of every robot's remaining route, position first, (m,)."""
+    def _route_coords(self) -> tuple[FloatArray, np.ndarray]:
+        """Every robot's remaining route as one array of points, and each point's robot."""
         n = self.last - self.cur + 2  # the position, then the route from the current point
         index = np.repeat(np.arange(self.m), n)
         at = np.arange(len(index)) - np.repeat(np.cumsum(n) - n, n)  # 0 .. n-1 in each
         src = np.where(at == 0, -1, np.repeat(self.cur - 1, n) + at)
         coords = np.where((src < 0)[:, None], self.pos[index], self._wp[np.maximum(src, 0)])
+        return coords, index
+
+    def _remaining_routes(self) -> np.ndarray:
+        """Shapely linestrings of every robot's remaining route, position first, (m,)."""
+        coords, index = self._route_coords()
         return shapely.linestrings(coords, indices=index)
 
-    def _near_routes(self, points: FloatArray, radius: float,
-                     robots: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def _near_routes(self, points: FloatArray, radius: float) -> tuple[np.ndarray, np.ndarray]:
         """Pairs (point index, robot k): the point lies within ``radius`` of k's remaining route.
 
-        Only robots not on their points (or ``robots``) count.  The routes are cut
-        into their segments for the spatial index: a long route's box would hold
-        most of the scene.
+        Only robots not on their points count.  The routes are cut into their
+        segments for the spatial index: a long route's box would hold most of
+        the scene.
         """
         if self._segments is None or self._segments[0] != self._version:
-            n = self.last - self.cur + 2
-            index = np.repeat(np.arange(self.m), n)
-            at = np.arange(len(index)) - np.repeat(np.cumsum(n) - n, n)
-            src = np.where(at == 0, -1, np.repeat(self.cur - 1, n) + at)
-            coords = np.where((src < 0)[:, None], self.pos[index], self._wp[np.maximum(src, 0)])
+            coords, index = self._route_coords()
             same = index[:-1] == index[1:]
             segs = shapely.linestrings(np.stack([coords[:-1][same], coords[1:][same]], axis=1))
             self._segments = (self._version, shapely.STRtree(segs), index[:-1][same])
@@ -302,7 +302,7 @@ class World:
             return np.zeros(0, np.intp), np.zeros(0, np.intp)
         pi, si = tree.query(shapely.points(points), predicate="dwithin", distance=radius)
         k = owner[si]
-        keep = ~self.reached[k] if robots is None else np.isin(k, robots)
+        keep = ~self.reached[k]
         code = np.unique(pi[keep].astype(np.int64) * self.m + k[keep])
         return code // self.m, code % self.m
 
