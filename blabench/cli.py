@@ -513,33 +513,48 @@ def report_cmd(
 @app.command("bench-check")
 def bench_check_cmd(
     update: Annotated[bool, typer.Option("--update", help="Rewrite the baseline with this "
-                                         "run's ratios.")] = False,
-    tolerance: Annotated[float, typer.Option("--tolerance", min=0.0, help="Allowed growth of "
-                                             "a ratio over its baseline (1.0 = twice).")] = 1.0,
-    repeats: Annotated[int, typer.Option("--repeats", min=1, help="Timed repeats per "
-                                         "method.")] = 5,
+                                         "run's ratios and this machine.")] = False,
+    tolerance: Annotated[float, typer.Option("--tolerance", min=0.0, help="Allowed change of "
+                                             "a ratio either way (0.5 = 1.5x).")] = 0.5,
+    rounds: Annotated[int, typer.Option("--rounds", min=1, help="Alternating rounds per "
+                                        "pair; the ratio is their median.")] = 15,
     baseline: Annotated[
         Path | None, typer.Option("--baseline", help="Baseline JSON file.")
     ] = None,
+    slow_down: Annotated[list[str] | None, typer.Option(
+        "--slow-down", metavar="PAIR:SIDE:FACTOR",
+        help="Make one side of a pair (method or yardstick) do its work FACTOR times, to "
+             "see the check catch it; repeatable.")] = None,
 ) -> None:
     """Same-run speed ratios of the key method pairs against a committed baseline.
 
-    Exit 0 when no ratio grew beyond the tolerance, 1 on a regression.
+    Both sides of a ratio run on one thread and alternate; a parallel speed-up pair
+    is judged only when the other processes left the cores free.  Exit 0 when every
+    judged ratio is within the tolerance of its baseline, 1 when one is not.
     """
     from blabench import benchcheck
 
     path = baseline or benchcheck.BASELINE
     if not update and not path.is_file():
         raise UsageFailure(f"no baseline file {str(path)!r} (record one with --update)")
-    base = benchcheck.load_baseline(path)  # a bad one fails before the minutes of timing
-    measured = benchcheck.measure(repeats=repeats)
-    for name, m in measured.items():
-        ref = base.get(name)
-        console.print(f"{name:32s} ratio {m['ratio']:8.3g}   baseline "
-                      f"{ref if ref is not None else '–':>8}   ({m['slow_s']:.4g} s / "
-                      f"{m['fast_s']:.4g} s)", highlight=False)
+    try:  # a bad one fails before the minutes of timing, unless it is to be replaced
+        base, recorded = benchcheck.load_baseline(path)
+    except BlabenchError:
+        if not update:
+            raise
+        base, recorded = {}, {}
+    injected = _slow_downs(slow_down or [], {p.name for p in benchcheck.PAIRS})
+    here = benchcheck.machine()
+    if recorded and recorded != here:
+        differ = ", ".join(f"{k} {recorded.get(k, '?')} -> {here.get(k, '?')}"
+                           for k in sorted(set(recorded) | set(here))
+                           if recorded.get(k) != here.get(k))
+        console.print(f"note: the baseline was recorded on another set-up ({differ})",
+                      highlight=False)
+    measured = benchcheck.measure(rounds=rounds, slow_down=injected)
+    _print_ratios(measured, base)
     if update:
-        benchcheck.save_baseline(measured, path)
+        benchcheck.save_baseline(measured, path, old=base)
         console.print(f"baseline written: {path}", highlight=False)
         return
     problems = benchcheck.check(measured, base, tolerance)
@@ -548,6 +563,32 @@ def bench_check_cmd(
             sys.stderr.write(f"regression: {p}\n")
         raise typer.Exit(1)
     console.print("no regression", highlight=False)
+
+
+def _print_ratios(measured, base: dict[str, float]) -> None:
+    """Two lines a pair: its name, then the figures (readable at 80 columns and piped)."""
+    for name, m in measured.items():
+        q1, q3 = m.iqr
+        ref = base.get(name)
+        load = "" if m.others_cores is None else f"; others busy {m.others_cores:.2f} cores"
+        console.print(f"{name}\n    ratio {m.ratio:.3g} (IQR {q1:.3g}–{q3:.3g}, "
+                      f"{len(m.rounds)} rounds), baseline {'–' if ref is None else f'{ref:.3g}'}"
+                      f"; {m.method_s:.3g} s / {m.yardstick_s:.3g} s{load}"
+                      + ("" if m.judged else ": not judged"), highlight=False, soft_wrap=True)
+
+
+def _slow_downs(specs: list[str], names: set[str]) -> dict[str, tuple[str, int]]:
+    """``PAIR:SIDE:FACTOR`` strings as ``{pair: (side, factor)}``; a bad one is a usage error."""
+    out = {}
+    for spec in specs:
+        parts = spec.rsplit(":", 2)
+        if len(parts) != 3 or parts[0] not in names or parts[1] not in ("method", "yardstick") \
+                or not parts[2].isdigit() or int(parts[2]) < 1:
+            raise UsageFailure(f"--slow-down {spec!r}: expected PAIR:SIDE:FACTOR with PAIR one "
+                               f"of {', '.join(sorted(names))}, SIDE method or yardstick and "
+                               "a whole FACTOR >= 1")
+        out[parts[0]] = (parts[1], int(parts[2]))
+    return out
 
 
 @app.command("solvers")
