@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from blabench.errors import BlabenchError
+from blabench.threads import limited_threads
 
 __all__ = ["PAIRS", "Pair", "measure", "check", "load_baseline", "save_baseline", "machine",
            "others_busy", "BASELINE"]
@@ -190,21 +191,6 @@ PAIRS = [
 ]
 
 
-@contextlib.contextmanager
-def one_thread() -> Iterator[None]:
-    """Run numba's and BLAS's kernels on the calling thread only."""
-    import numba
-    from threadpoolctl import threadpool_limits
-
-    before = numba.get_num_threads()
-    numba.set_num_threads(1)
-    try:
-        with threadpool_limits(1):
-            yield
-    finally:
-        numba.set_num_threads(before)
-
-
 def _cpu_busy() -> float | None:
     """Seconds of CPU every process has used so far (``/proc/stat``), None off Linux."""
     try:
@@ -304,7 +290,7 @@ def measure(rounds: int = 15, pairs=None, slow_down: dict[str, tuple[str, int]] 
                 method = _slowed(method, factor)
             else:
                 yardstick = _slowed(yardstick, factor)
-        with (contextlib.nullcontext() if pair.parallel else one_thread()), \
+        with limited_threads("all" if pair.parallel else 1), \
                 others_busy() as others:
             result = measure_pair(method, yardstick, rounds, clock)
         result.others_cores = others[0]

@@ -326,42 +326,162 @@ class _SimView:
 def _claims(df, report: Report) -> None:
     sims = _rows(df, "simulate")
     moment = sims[sims["method"].str.endswith("+moment")]
-    if len(moment):
+    lost = df[(df["kind"] == "simulate") & (df["status"] != "ok")
+              & df["method"].str.endswith("+moment")]
+    if len(moment) or len(lost):
         others = sims[~sims["method"].str.endswith("+moment")]
-        _claim_safety(moment, others, report)
+        _claim_safety(moment, others, report, lost["status"].value_counts().to_dict())
         _claim_heading(moment, report)
         _claim_travel(moment, report)
         _claim_bt_steps(moment, report)
         _note_exchanges(moment, report)
     paths = _rows(df, "paths")
     if len(paths):
-        med = paths.groupby(["instance", "method"])["median_s"].first().unstack()
-        search = paths.assign(search=[m["search_s"] for m in paths["metrics"]]).groupby(
-            ["instance", "method"])["search"].first().unstack()
-        if "two-direction" in search and "visibility-dijkstra" in search:
-            r = search["visibility-dijkstra"] / search["two-direction"]
-            ev = f"search time of networkx Dijkstra / two-direction: median {r.median():.3g}x " \
-                 f"(range {r.min():.3g}x to {r.max():.3g}x, {len(r)} instances)"
-            if "csgraph-dijkstra" in search:
-                c = search["csgraph-dijkstra"] / search["two-direction"]
-                ev += f"; scipy csgraph Dijkstra / two-direction: median {c.median():.3g}x"
-            report.claims.append(Claim(
-                "The two-direction path algorithm is more efficient than Dijkstra's algorithm.",
-                "holds" if (r > 1).all() else "does not hold", ev
-                + " (against the compiled scipy Dijkstra it is a ratio to read, not a win)"))
-        del med
+        _claim_efficiency(paths, report)
+    if len(paths):
         if "two-direction" in set(paths["method"]):
-            exact = paths[paths["method"] == "two-direction"]
-            worst = max(m["max_abs_error"] for m in exact["metrics"])
-            variants = ("two-direction[variant=literal]", "two-direction[variant=paper-order]")
-            wrong = {v: sum(m["wrong_entries"] for m in paths[paths["method"] == v]["metrics"])
-                     for v in variants if v in set(paths["method"])}
-            report.claims.append(Claim(
-                "The two-direction algorithm always yields the optimal paths.",
-                "holds" if worst <= 1e-9 else "does not hold",
-                f"exact reconstruction: largest difference from the reference PCM {worst:.3g} "
-                f"over {len(exact)} instances"
-                + "".join(f"; {v}: {n} entries too long" for v, n in wrong.items())))
+            _claim_optimal_paths(paths, report)
+
+
+def _claim_optimal_paths(paths, report: Report) -> None:
+    """Two-direction's PCM against the reference's, where the reference is another method.
+
+    Against itself (a suite whose ``reference_paths`` is two-direction) it is equal
+    by construction: said so, and not counted as a result.
+    """
+    exact = paths[paths["method"] == "two-direction"]
+    refs = [m.get("reference", "") for m in exact["metrics"]]  # "": a row of before
+    judged = [m for m, ref in zip(exact["metrics"], refs, strict=True)
+              if not ref.startswith("two-direction")]
+    variants = ("two-direction[variant=literal]", "two-direction[variant=paper-order]")
+    wrong = {v: sum(m["wrong_entries"] for m in paths[paths["method"] == v]["metrics"])
+             for v in variants if v in set(paths["method"])}
+    named = sorted({r for r in refs if r}) or ["the suite's reference"]
+    if not judged:
+        report.claims.append(Claim(
+            OPTIMAL_PATHS, "not measured",
+            f"the reference PCM is two-direction's own ({', '.join(named)}): equal to it by "
+            "construction, not a result; compare with csgraph-dijkstra (reference_paths)"))
+        return
+    worst = max(m["max_abs_error"] for m in judged)
+    report.claims.append(Claim(
+        OPTIMAL_PATHS, "holds" if worst <= 1e-9 else "does not hold",
+        f"exact reconstruction: largest difference from the reference PCM ({', '.join(named)}) "
+        f"{worst:.3g} over {len(judged)} instances"
+        + "".join(f"; {v}: {n} entries too long" for v, n in wrong.items())))
+
+
+_RIVALS = {"csgraph-dijkstra": "scipy csgraph Dijkstra", "visibility-dijkstra": "networkx Dijkstra"}
+_THREADS = {"all": "all cores", 1: "one thread"}
+OPTIMAL_PATHS = "The two-direction algorithm always yields the optimal paths."
+EFFICIENCY = "The two-direction path algorithm is more efficient than Dijkstra's algorithm."
+
+
+def _samples(row, phase: str = "total") -> list[float]:
+    """The seconds of every timed repeat of a row's ``phase`` (``total``: its whole time).
+
+    A row of before repeats were kept has only its median (``median_s``, ``<phase>_s``).
+    """
+    times = row["times"] if isinstance(row.get("times"), dict) else {}
+    if phase in times:
+        return list(times[phase])
+    one = row["median_s"] if phase == "total" else row["metrics"].get(f"{phase}_s")
+    return [] if one is None or (isinstance(one, float) and math.isnan(one)) else [one]
+
+
+def _ms(samples: list[float], scale: float = 1e3) -> str:
+    """Median and interquartile range of samples in milliseconds; one sample, no range.
+
+    ``scale`` 1 prints seconds.
+    """
+    if not samples:
+        return "–"
+    ms = scale * np.asarray(samples, dtype=float)
+    if len(ms) == 1:
+        return _fmt(float(ms[0]), 3)
+    q1, med, q3 = np.percentile(ms, [25, 50, 75])
+    return f"{_fmt(float(med), 3)} ({_fmt(float(q1), 3)}–{_fmt(float(q3), 3)})"
+
+
+def _ratio(rival: list[float], ours: list[float]) -> float:
+    """Median of ``rival`` over median of ``ours``; NaN without samples or time."""
+    if not rival or not ours or not np.median(ours) > 0:
+        return math.nan
+    return float(np.median(rival) / np.median(ours))
+
+
+def _natural(text: str) -> list:
+    """Sort key of names with numbers in them: m100 after m23, not before."""
+    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", str(text))]
+
+
+def _claim_efficiency(paths, report: Report) -> None:
+    """Two-direction against Dijkstra over the whole PCM (visibility graph + search).
+
+    Per instance and thread setting, a rival's median time over two-direction's
+    (above 1: two-direction is faster), for scipy's compiled Dijkstra and networkx;
+    the verdict is judged on the whole PCM, the work a user waits for.
+    """
+    from solvers.registry import parse_method
+
+    by: dict[tuple[str, Any], dict[str, Any]] = {}
+    for _, r in paths.iterrows():
+        name, params = parse_method(r["method"])
+        # the exact methods, on all cores or one thread; rows of before the repeats were
+        # kept timed the search alone, not the whole PCM
+        if not set(params) - {"threads"} and (r.get("times") or {}).get("total"):
+            by.setdefault((r["instance"], params.get("threads", "all")), {})[name] = r
+    found: dict[tuple[str, Any], list[tuple[str, int, int, float, float]]] = {}
+    table = []
+    for (inst, threads), methods in sorted(by.items(), key=lambda kv: (
+            _natural(kv[0][0]), kv[0][1] != "all")):
+        td = methods.get("two-direction")
+        if td is None or not any(r in methods for r in _RIVALS):
+            continue
+        cells = []
+        for rival in _RIVALS:
+            if rival not in methods:
+                cells += ["–", "–"]
+                continue
+            whole, search = (_ratio(_samples(methods[rival], ph), _samples(td, ph))
+                             for ph in ("total", "search"))
+            if not math.isfinite(whole):
+                cells += ["–", "–"]
+                continue
+            found.setdefault((rival, threads), []).append(
+                (inst, td["metrics"]["m"], td["metrics"]["n"], whole, search))
+            cells += [_fmt(whole, 3), _fmt(search, 3)]
+        table.append([inst, str(td["metrics"]["m"]), str(td["metrics"]["n"]), _THREADS[threads],
+                      *cells])
+    if not found:
+        return
+    parts, wins, total = [], 0, 0
+    for (rival, threads), rows in sorted(found.items(), key=lambda kv: (kv[0][0],
+                                                                        kv[0][1] != "all")):
+        whole = np.array([r[3] for r in rows])
+        search = np.array([r[4] for r in rows if math.isfinite(r[4])])
+        lost = [f"m {m}, n {n}" for _, m, n, w, _ in rows if w <= 1]
+        wins += int((whole > 1).sum())
+        total += len(rows)
+        parts.append(
+            f"against {_RIVALS[rival]} on {_THREADS[threads]}: whole PCM {rival} / two-direction "
+            f"median {np.median(whole):.3g}x (range {whole.min():.3g}x to {whole.max():.3g}x), "
+            + (f"search only {np.median(search):.3g}x; " if len(search) else "")
+            + f"two-direction faster on {(whole > 1).sum()} "
+            f"of {len(rows)} instances"
+            + (f", slower at {'; '.join(lost[:6])}{' ...' if len(lost) > 6 else ''}"
+               if lost else ""))
+    verdict = "holds" if wins == total else "does not hold" if wins == 0 else "partly holds"
+    report.claims.append(Claim(EFFICIENCY, verdict, "; ".join(parts) + ". Above 1x two-direction "
+                               "is faster; judged on the whole PCM (the visibility graph each "
+                               "method builds plus its search), medians of the timed repeats."))
+    report.tables.append(Table(
+        "Two-direction against Dijkstra: a rival's time over two-direction's", [
+            "instance", "m", "n", "threads", "csgraph: whole PCM", "csgraph: search",
+            "networkx: whole PCM", "networkx: search"], table,
+        "Ratios of median times (no unit; above 1: two-direction is faster). The whole PCM is "
+        "the visibility graph plus the search; each side builds its own graph, on the same "
+        "threads. one thread: numba and BLAS limited to one thread (method[threads=1])."))
 
 
 _THRESHOLD_DETOUR = 1.10  # "slightly": the median run's total travelled / total planned
@@ -371,8 +491,12 @@ def _pct(k: int, n: int) -> str:
     return f"{100 * k / n:.1f} %" if n else "–"
 
 
-def _claim_safety(moment, others, report: Report) -> None:
-    """(a) Every formation is achieved safely: all formed and no violation of the swept check."""
+def _claim_safety(moment, others, report: Report, lost: dict[str, int]) -> None:
+    """(a) Every formation is achieved safely: all formed and no violation of the swept check.
+
+    ``lost`` counts the moment runs with no result by status (timed out, failed): a run
+    that did not finish formed nothing, so the claim cannot hold beside one.
+    """
     ms = list(moment["metrics"])
     n = len(ms)
     formed = sum(m.get("status") == "formed" for m in ms)
@@ -397,6 +521,11 @@ def _claim_safety(moment, others, report: Report) -> None:
                 + example
                 + f"; {viol} safety violations found by the independent swept check"
                 + (f"; smallest clearance {min(clear):.3g}" if clear else ""))
+    if lost:
+        evidence = (", ".join(f"{k} {'timed out' if s == 'timeout' else s}"
+                              for s, k in sorted(lost.items()))
+                    + f" of {n + sum(lost.values())} runs, with no result; of the others, "
+                    + evidence)
     counted = [m for m in ms if _get(m, "exchanges") is not None]
     if counted:
         total = {k: sum(int(_get(m, k) or 0) for m in counted)
@@ -418,7 +547,7 @@ def _claim_safety(moment, others, report: Report) -> None:
                      f"{sum(int(_get(m, 'violations') or 0) for m in os_)} violations")
     report.claims.append(Claim(
         "Every formation is achieved safely (no collision, no deadlock or livelock).",
-        "holds" if formed == n and viol == 0 else "does not hold", evidence))
+        "holds" if formed == n and viol == 0 and not lost else "does not hold", evidence))
 
 
 def _claim_heading(moment, report: Report) -> None:
@@ -512,6 +641,10 @@ def _claim_bt_steps(moment, report: Report) -> None:
     both = [(k, g, b) for k, g, b in pairs if g["status"] == b["status"] == "formed"]
     fewer = sum(b["steps"] < g["steps"] for _, g, b in both)
     equal = sum(b["steps"] == g["steps"] for _, g, b in both)
+    # one formed, the other did not: the one that formed took fewer steps
+    bt_only = sum(b["status"] == "formed" != g["status"] for _, g, b in pairs)
+    gl_only = sum(g["status"] == "formed" != b["status"] for _, g, b in pairs)
+    judged = len(both) + bt_only + gl_only
     shorter_max = sum(b["planned_max"] <= g["planned_max"] + 1e-9 for _, g, b in pairs)
     evidence = (f"BT took fewer steps in {fewer}, as many in {equal}, more in "
                 f"{len(both) - fewer - equal} of {len(both)} scenarios where both formed")
@@ -520,14 +653,19 @@ def _claim_bt_steps(moment, report: Report) -> None:
         evidence += (f" (median steps GL {_median([g['steps'] for _, g, _ in both]):.4g}, BT "
                      f"{_median([b['steps'] for _, _, b in both]):.4g}"
                      + (f"; median BT / GL {ratio:.3f}" if ratio is not None else "") + ")")
-    if len(both) < len(pairs):
-        evidence += f"; {len(pairs) - len(both)} scenarios where one or both stalled are left out"
+    if bt_only or gl_only:
+        evidence += (f"; only BT formed in {bt_only} scenarios (counted as fewer), only GL in "
+                     f"{gl_only} (counted as more)")
+    if judged < len(pairs):
+        evidence += f"; {len(pairs) - judged} scenarios where both stalled are left out"
     evidence += (f"; its longest planned path is no longer than GL's in {shorter_max} of "
                  f"{len(pairs)}")
+    wins = fewer + bt_only
+    verdict = ("not measured" if not judged else "holds" if wins == judged
+               else "partly holds" if wins else "does not hold")
     report.claims.append(Claim(
         "BT (bottleneck-linear) forms the formation in fewer steps than GL (linear).",
-        "holds" if both and fewer == len(both) else ("partly holds" if fewer else "does not hold"),
-        evidence))
+        verdict, evidence))
 
 
 def _note_exchanges(moment, report: Report) -> None:
@@ -592,7 +730,9 @@ def _optimality(df, report: Report) -> None:
                 what = "sum vs certified bottleneck-linear"
                 if bl and m["max_cost"] != bl["max_cost"]:
                     target, got, what = bl["max_cost"], m["max_cost"], "max vs certified z*"
-            if target is None:
+            if method in ("linear", BT):  # the reference itself: against the other rows
+                target, got, what, verdict = _reference_verdict(method, m, by)
+            elif target is None:
                 verdict = "no certified optimum"
             else:
                 gap = got - target
@@ -606,7 +746,9 @@ def _optimality(df, report: Report) -> None:
     report.tables.append(Table("Optimality: every assignment method against the certified "
                                "optimum of its objective",
                                ["instance", "method", "max", "sum", "compared", "verdict",
-                                "own certificate"], rows))
+                                "own certificate"], rows,
+                               "max: the longest assigned path; sum: the total; lengths in the "
+                               "instance's units"))
     paths = _rows(df, "paths")
     if len(paths):
         prow = [[r["instance"], r["method"], _fmt(r["metrics"]["max_abs_error"], 3),
@@ -614,7 +756,8 @@ def _optimality(df, report: Report) -> None:
                 for _, r in paths.iterrows()]
         report.tables.append(Table("Path cost matrices against the reference",
                                    ["instance", "method", "max |error|", "entries too long"],
-                                   prow))
+                                   prow, "max |error|: the largest difference from the "
+                                   "reference PCM's entry, a length in the instance's units"))
     # what BT buys over GL on each instance
     gains = []
     for inst_key, grp in assign.groupby("instance"):
@@ -628,7 +771,32 @@ def _optimality(df, report: Report) -> None:
     if gains:
         report.tables.append(Table("BT against GL on the planned paths",
                                    ["instance", "GL max", "BT max", "max change", "GL sum",
-                                    "BT sum", "sum change"], gains))
+                                    "BT sum", "sum change"], gains,
+                                   "Lengths in the instance's units; change: BT's relative to "
+                                   "GL's, in %"))
+
+
+def _reference_verdict(method: str, m: dict, by: dict[str, dict]) -> tuple:
+    """The row a column is compared with, against the best other certified row of its objective.
+
+    It cannot be compared with itself: either another certified method does better
+    (its certificate is wrong: "off by"), or it is the reference, optimal by the
+    certificate checked for it, which is not a measurement.
+    """
+    same = ("linear",) if method == "linear" else (BT, "bottleneck-linear-mip",
+                                                   "bottleneck-linear-lp")
+    key = (lambda r: (r["sum_cost"],)) if method == "linear" else (
+        lambda r: (r["max_cost"], r["sum_cost"]))
+    others = [r for other, r in by.items()
+              if other != method and other.split("[")[0] in same and r.get("certified")]
+    what = "the reference, against the other certified methods of its objective"
+    if others:
+        best = min(others, key=key)
+        for got, target in zip(key(m), key(best), strict=True):
+            if got > target + 1e-9 * max(1.0, abs(target)):
+                return target, got, what, f"off by {got - target:.3g}"
+    return None, None, what, ("the reference: its certificate checked" if m.get("certified")
+                              else "no certified optimum")
 
 
 _COUNTED = ("exchanges", "overrides", "sealed")
@@ -646,16 +814,19 @@ def _motion(df, report: Report, plt) -> None:
         rows.append([r["instance"], r["method"], m["status"], _fmt(m["steps"]),
                      _fmt(_get(m, "free_motion_bound")), str(m["violations"]),
                      _fmt(m["min_clearance"], 3), _fmt(ratio, 4),
-                     _fmt(_get(m, "exchanges")), str(m["holds"]), _fmt(r["median_s"], 3)])
+                     _fmt(_get(m, "exchanges")), str(m["holds"]),
+                     _ms(_samples(r), scale=1.0)])
     report.tables.append(Table(
         "Motion: every run, scored by blabench's own checks",
         ["instance", "assignment+controller", "status", "steps", "free-motion bound",
-         "swept violations", "min clearance", "travelled/planned", "exchanges", "holds",
-         "seconds"], rows,
+         "swept violations", "min clearance", "travelled/planned", "exchanges",
+         "held robot-steps", "time (s)"], rows,
         "Violations come from the independent swept check of every step (blabench.validate."
         "motion_problems), never from a controller's own word. The free-motion bound is "
         "ceil(longest planned path / SR): the steps the longest path needs with nobody in "
-        "the way."))
+        "the way. Steps are simulator steps; the clearance is a length in the instance's "
+        "units; travelled/planned is a ratio; time: seconds, the median (interquartile "
+        "range) of the timed runs."))
 
 
 def _motion_by_shape(sims, report: Report, plt) -> None:
@@ -739,24 +910,33 @@ _SPAN = 4.0  # the least ratio of largest to smallest size an exponent is fitted
 def _runtimes(df, report: Report, plt) -> None:
     # the latest run's way of running: side by side, cells time slower than one at a time
     ran = f"; cells ran {' or '.join(report.executions)}" if report.executions else ""
-    for kind, title in (("paths", "Path methods: search time (s, median of repeats)"),
-                        ("assign", "Assignment methods: time (s, median of repeats)")):
+    spread = ("Milliseconds: the median (interquartile range) of the timed repeats; a single "
+              "repeat has no range")
+    phases = {"paths": (("total", "whole PCM"), ("visibility", "visibility graph"),
+                        ("search", "search")),
+              "assign": (("total", "whole"), ("solve", "solve"), ("certificate", "certificate"))}
+    titles = {"paths": "Path methods: time of the whole PCM and its parts (ms)",
+              "assign": "Assignment methods: time (ms)"}
+    notes = {"paths": "; the whole PCM is the visibility graph a method builds plus its "
+                      "search (a peer builds its own structures, under set-up)",
+             "assign": "; whole: checks, solve and certificate"}
+    for kind in ("paths", "assign"):
         rows = _rows(df, kind)
         if not len(rows):
             continue
-        value = [m["search_s"] if kind == "paths" else med
-                 for m, med in zip(rows["metrics"], rows["median_s"], strict=True)]
-        pivot = rows.assign(t=value).pivot_table(index="instance", columns="method", values="t")
-        spread = rows.pivot_table(index="instance", columns="method", values="spread_s")
-        methods = list(pivot.columns)
-        table_rows = [[inst] + [f"{_fmt(pivot.loc[inst, mth], 3)} ± "
-                                f"{_fmt(spread.loc[inst, mth], 2)}" for mth in methods]
-                      for inst in pivot.index]
-        report.tables.append(Table(title, ["instance", *methods], table_rows,
-                                   "± is the interquartile range of the timed repeats; "
-                                   "exponents are fitted where at least 3 sizes span "
-                                   f"{_SPAN:g}x with the other size held (the scale suite)"
-                                   + ran))
+        order = sorted(rows.index, key=lambda i: (_natural(rows.at[i, "instance"]),
+                                                   rows.at[i, "method"]))
+        table = [[r["instance"], r["method"], str(len(_samples(r)))]
+                 + [_ms(_samples(r, ph)) for ph, _ in phases[kind]]
+                 for r in (rows.loc[i] for i in order)]
+        report.tables.append(Table(
+            titles[kind], ["instance", "method", "repeats", *(c for _, c in phases[kind])],
+            table, spread + notes[kind] + "; exponents are fitted where at least 3 sizes span "
+            f"{_SPAN:g}x with the other size held (the scale suite)" + ran))
+        # scaling: the search of a path method (its graph is the same for all), an
+        # assignment's whole time
+        value = [float(np.median(_samples(r, "search" if kind == "paths" else "total") or
+                                 [np.nan])) for _, r in rows.iterrows()]
         sizes = rows.assign(m=[mm["m"] for mm in rows["metrics"]],
                             n=[mm["n"] for mm in rows["metrics"]], t=value)
         _scaling(sizes, kind, "m", "n", "m (robots)", report, plt)
@@ -795,7 +975,7 @@ def _scaling(sizes, kind: str, vary: str, hold: str, axis: str, report: Report, 
     plt.close(fig)
     report.tables.append(Table(f"Fitted exponents ({kind}): time ~ {vary}^k",
                                ["method", "held", "k", "sizes"], fits,
-                               "least-squares slope of log time on log size"))
+                               "k: the least-squares slope of log time on log size (no unit)"))
 
 
 def build_report(folder: str | Path) -> tuple[Path, Path]:

@@ -97,33 +97,59 @@ def cells_of(suite: Suite, folder: str | Path = "") -> list[Cell]:
     return cells
 
 
-def _timed(fn: Callable[[], Any], repeats: int, warmup: int) -> tuple[Any, list[float]]:
+Times = dict[str, list[float]]
+"""Seconds of every timed repeat: ``{"total": [...], "<phase>": [...]}``, one entry a repeat."""
+
+
+def _timed(fn: Callable[[], Any], repeats: int, warmup: int,
+           phases: Callable[[Any], dict[str, float]] | None = None) -> tuple[Any, Times]:
+    """Run ``fn`` ``warmup`` times untimed, then ``repeats`` times, keeping every repeat.
+
+    ``phases`` reads the stage times a result carries (e.g. a PCM's ``search_s``);
+    a repeat's ``total`` is then their sum, the method's work without the harness's
+    checks around it, else the wall time of ``fn``.
+    """
     for _ in range(warmup):
         fn()
-    times, result = [], None
+    times: Times = {"total": []}
+    result = None
     for _ in range(repeats):
         t = time.perf_counter()
         result = fn()
-        times.append(time.perf_counter() - t)
+        wall = time.perf_counter() - t
+        stages = phases(result) if phases else {}
+        for phase, seconds in stages.items():
+            times.setdefault(phase, []).append(float(seconds))
+        times["total"].append(float(sum(stages.values())) if stages else wall)
     return result, times
+
+
+def _medians(times: Times, suffix: str = "_s") -> dict[str, float]:
+    """The median of each phase, as the metrics ``<phase>_s`` (the samples are in ``times``)."""
+    return {f"{k}{suffix}": float(np.median(v)) for k, v in times.items() if k != "total"}
 
 
 def _listed(a) -> list:
     return np.asarray(a).ravel()[:_MAX_LISTED].tolist()
 
 
-def _paths_cell(cell: Cell, inst) -> tuple[dict, list[float]]:
+def _paths_cell(cell: Cell, inst) -> tuple[dict, Times]:
+    """A path method's whole work on one instance, timed repeat by repeat.
+
+    A graph method builds the visibility graph it searches (phase ``visibility``)
+    in every repeat, a peer its own structures: ``total`` is the whole PCM's work.
+    """
     import solvers
 
     solver = solvers.get("paths", cell.method)
-    graph = _graph_for(cell, inst, solver)
-    pc, times = _timed(lambda: solver.run(inst, graph), cell.repeats, cell.warmup)
+    pc, times = _timed(lambda: solver.run(inst), cell.repeats, cell.warmup, lambda pc: {
+        "visibility": pc.visibility_s, "prepare": pc.prepare_s, "search": pc.search_s})
     err = np.abs(pc.lengths - _reference_pcm(cell.folder, cell.instance, inst,
-                                             cell.reference_paths, graph))
-    return {"m": inst.m, "n": inst.n_vertices, "visibility_s": pc.visibility_s,
-            "prepare_s": pc.prepare_s, "search_s": pc.search_s,
+                                             cell.reference_paths, _graph_for(cell, inst, solver)))
+    return {"m": inst.m, "n": inst.n_vertices, **_medians(times),
             "max_abs_error": float(err.max()), "wrong_entries": int((err > 1e-9).sum()),
-            "entries": int(err.size), "pcm_max": float(pc.lengths.max())}, times
+            "entries": int(err.size), "pcm_max": float(pc.lengths.max()),
+            "reference": cell.reference_paths}, times
 
 
 # The set-up's files in the output folder: each named by its instance's content tag, and
@@ -270,20 +296,22 @@ def _write_atomically(target: Path, write: Callable[[Any], None]) -> None:
     write_atomic(target, write)
 
 
-def _assign_cell(cell: Cell, inst) -> tuple[dict, list[float]]:
+def _assign_cell(cell: Cell, inst) -> tuple[dict, Times]:
     import solvers
     from blabench.validate import check_certificate
 
     pcm = _reference_pcm(cell.folder, cell.instance, inst, cell.reference_paths)
-    a, times = _timed(lambda: solvers.assign(pcm, cell.method), cell.repeats, cell.warmup)
+    a, times = _timed(lambda: solvers.assign(pcm, cell.method), cell.repeats, cell.warmup,
+                      lambda a: {"prepare": a.prepare_s, "solve": a.seconds,
+                                 "certificate": a.certificate_s})
     return {"m": inst.m, "n": inst.n_vertices, "max_cost": a.max_cost, "sum_cost": a.sum_cost,
             "sorted_costs": _listed(a.sorted_costs), "status": a.status,
             "certified": bool(a.certificate is not None and check_certificate(pcm, a)),
-            "solve_s": a.seconds, "task_of": _listed(a.task_of), "info": {
+            **_medians(times), "task_of": _listed(a.task_of), "info": {
                 k: v for k, v in a.info.items() if isinstance(v, int | float | str)}}, times
 
 
-def _simulate_cell(cell: Cell, inst) -> tuple[dict, list[float]]:
+def _simulate_cell(cell: Cell, inst) -> tuple[dict, Times]:
     import solvers
     from blabench.validate import motion_problems
 
@@ -325,7 +353,7 @@ def _failed_row(cell: Cell, message: str, status: str = "failed") -> dict[str, A
     """The row of a cell that produced no result (yet): ``failed``, or ``timeout``."""
     return {"suite": cell.suite, "instance": cell.instance.key, "kind": cell.kind,
             "method": cell.label, "repeats": cell.repeats, "median_s": None, "spread_s": None,
-            "metrics": {}, "status": status, "message": message,
+            "times": {}, "metrics": {}, "status": status, "message": message,
             "finished_at": datetime.now(UTC).isoformat(timespec="seconds")}
 
 
@@ -335,8 +363,8 @@ def run_cell(cell: Cell) -> dict[str, Any]:
     try:
         inst = _instance_of(cell.instance, cell.folder)
         metrics, times = _KINDS[cell.kind](cell, inst)
-        q1, med, q3 = np.percentile(times, [25, 50, 75])
-        row.update(metrics=metrics, median_s=float(med), spread_s=float(q3 - q1),
+        q1, med, q3 = np.percentile(times["total"], [25, 50, 75])
+        row.update(metrics=metrics, times=times, median_s=float(med), spread_s=float(q3 - q1),
                    status="ok")
         if med > cell.timeout:
             row.update(status="timeout",

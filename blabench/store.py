@@ -167,15 +167,18 @@ CREATE TABLE IF NOT EXISTS cells (
     suite TEXT NOT NULL, instance TEXT NOT NULL, kind TEXT NOT NULL, method TEXT NOT NULL,
     status TEXT NOT NULL, message TEXT NOT NULL DEFAULT '', repeats INTEGER NOT NULL,
     median_s REAL, spread_s REAL, metrics TEXT NOT NULL DEFAULT '{}', finished_at TEXT NOT NULL,
-    run INTEGER NOT NULL DEFAULT 0,
+    run INTEGER NOT NULL DEFAULT 0, times TEXT NOT NULL DEFAULT '{}',
     PRIMARY KEY (suite, instance, kind, method)
 );
 CREATE TABLE IF NOT EXISTS runs (id INTEGER PRIMARY KEY, environment TEXT NOT NULL);
 DROP TABLE IF EXISTS started;  -- where older serial runs marked the cells they began
 """
 _COLUMNS = ("suite", "instance", "kind", "method", "status", "message", "repeats", "median_s",
-            "spread_s", "metrics", "finished_at", "run")
-_OLD_COLUMNS = _COLUMNS[:-1]  # a store of before runs were recorded: its rows are run 0
+            "spread_s", "metrics", "finished_at", "run", "times")
+_JSON = ("metrics", "times")  # columns of JSON text
+# Older stores: before repeats were kept (their rows have no samples), and before runs
+# were recorded (their rows are run 0's).
+_OLDER = (_COLUMNS[:-1], _COLUMNS[:-2])
 
 
 class Store:
@@ -212,18 +215,20 @@ class Store:
                              "or use another folder") from None
         if not tables <= {"cells", "runs", "environment", "started"}:  # older: see _upgrade
             raise StoreError(f"{self.path}: holds tables {sorted(tables)}, not a results store")
-        if "cells" in tables and columns not in (_COLUMNS, _OLD_COLUMNS):
+        if "cells" in tables and columns not in (_COLUMNS, *_OLDER):
             raise StoreError(f"{self.path}: its table 'cells' has columns {columns}, not a "
                              f"results store's {_COLUMNS}")
 
     def _upgrade(self) -> None:
-        """Bring an older store up to date: its one environment becomes run 0's."""
+        """Bring an older store up to date: new columns, and its one environment is run 0's."""
         columns = tuple(r[1] for r in self._db.execute("PRAGMA table_info(cells)"))
         tables = {r[0] for r in self._db.execute(
             "SELECT name FROM sqlite_master WHERE type = 'table'")}
         with self._db:
-            if columns == _OLD_COLUMNS:
+            if columns == _OLDER[1]:
                 self._db.execute("ALTER TABLE cells ADD COLUMN run INTEGER NOT NULL DEFAULT 0")
+            if columns in _OLDER:
+                self._db.execute("ALTER TABLE cells ADD COLUMN times TEXT NOT NULL DEFAULT '{}'")
             if "environment" in tables:  # (_SCHEMA has made the runs table)
                 env = dict(self._db.execute("SELECT key, value FROM environment"))
                 if env:
@@ -255,9 +260,8 @@ class Store:
 
     def write(self, row: dict[str, Any], run: int = 0) -> None:
         """Write one finished cell of ``run`` in one transaction (replacing an older row of it)."""
-        row = {**row, "run": run}
-        values = [row[c] if c != "metrics" else json.dumps(row[c], default=float)
-                  for c in _COLUMNS]
+        row = {"times": {}, **row, "run": run}
+        values = [json.dumps(row[c], default=float) if c in _JSON else row[c] for c in _COLUMNS]
         with self._db:
             self._db.execute(f"INSERT OR REPLACE INTO cells ({', '.join(_COLUMNS)}) "
                              f"VALUES ({', '.join('?' * len(_COLUMNS))})", values)
@@ -289,20 +293,26 @@ class Store:
         return runs[max(runs)] if runs else {}
 
     def frame(self):
-        """Every cell as a pandas DataFrame, ``metrics`` parsed into dicts."""
+        """Every cell as a pandas DataFrame, ``metrics`` and ``times`` parsed into dicts.
+
+        ``times`` holds every timed repeat, ``{"total": [...], "<phase>": [...]}``;
+        ``median_s`` is the median of its ``total`` and ``spread_s`` the interquartile range.
+        """
         import pandas as pd
 
         df = pd.read_sql_query("SELECT * FROM cells ORDER BY suite, instance, kind, method",
                                self._db)
-        df["metrics"] = df["metrics"].map(json.loads)
+        for column in _JSON:
+            df[column] = df[column].map(json.loads)
         return df
 
     def export(self) -> tuple[Path, Path]:
-        """Write ``results.parquet`` and ``results.csv`` (metrics as JSON) beside the store."""
+        """Write ``results.parquet`` and ``results.csv`` beside the store (JSON columns as text)."""
         from blabench.instance import write_atomic
 
         df = self.frame()
-        df["metrics"] = df["metrics"].map(lambda d: json.dumps(d, default=float))
+        for column in _JSON:
+            df[column] = df[column].map(lambda d: json.dumps(d, default=float))
         parquet = write_atomic(self.folder / "results.parquet",
                                lambda f: df.to_parquet(f, index=False))
         csv = write_atomic(self.folder / "results.csv", df.to_csv(index=False))

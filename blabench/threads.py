@@ -1,8 +1,9 @@
-"""Thread count of the compiled (numba) kernels for small work."""
+"""Thread counts of the compiled kernels: one for small work, or as a run asks."""
 
 from __future__ import annotations
 
 import contextlib
+import functools
 from collections.abc import Iterator
 
 import numba
@@ -28,3 +29,31 @@ def threads_for(work: float) -> Iterator[None]:
         yield
     finally:
         numba.set_num_threads(before)
+
+
+@contextlib.contextmanager
+def limited_threads(threads: int | str = "all") -> Iterator[None]:
+    """Run numba's and BLAS's kernels inside on ``threads`` threads (``"all"``: as they are).
+
+    A method timed on one thread against a single-threaded rival (scipy's
+    Dijkstra, networkx) compares the methods, not how many cores each can use.
+    """
+    if threads == "all":
+        yield
+        return
+    before = numba.get_num_threads()
+    numba.set_num_threads(int(threads))
+    try:
+        with _blas().limit(limits=int(threads)):
+            yield
+    finally:
+        numba.set_num_threads(before)
+
+
+@functools.cache
+def _blas():
+    """The BLAS libraries loaded (found once: a fresh search takes ~2 ms, a limit 30 us)."""
+    import scipy.linalg  # noqa: F401 - loads scipy's BLAS, if it has its own
+    from threadpoolctl import ThreadpoolController
+
+    return ThreadpoolController()

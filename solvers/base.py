@@ -14,7 +14,11 @@ from typing import Any, ClassVar
 
 from blabench.errors import SolverUnavailableError, UnknownMethodError
 
-__all__ = ["Solver", "method_name"]
+__all__ = ["Solver", "method_name", "RUN_PARAMETERS"]
+
+RUN_PARAMETERS: dict[str, tuple[Any, ...]] = {"threads": ("all", 1)}
+"""Parameters every solver takes: ``threads=1`` runs its compiled kernels (numba,
+BLAS) on one thread, the way a single-threaded rival runs."""
 
 
 def method_name(name: str, params: dict[str, Any]) -> str:
@@ -61,14 +65,15 @@ class Solver:
         UnknownMethodError
             On an unknown parameter or a value outside the grid.
         """
+        grids = cls.grids()
         for key, value in params.items():
-            if key not in cls.parameters:
+            if key not in grids:
                 raise UnknownMethodError(
                     f"{cls.name!r} has no parameter {key!r} "
-                    f"(parameters: {', '.join(cls.parameters) or 'none'})",
+                    f"(parameters: {', '.join(grids)})",
                     field="method", value=key,
                 )
-            grid = cls.parameters[key]
+            grid = grids[key]
             if all(isinstance(g, int | float) and not isinstance(g, bool) for g in grid):
                 # A numeric parameter (e.g. a time limit) takes any finite positive number.
                 if (isinstance(value, bool) or not isinstance(value, int | float)
@@ -83,7 +88,12 @@ class Solver:
                     f"{', '.join(map(str, grid))}, got {value!r}",
                     field="method", value=value,
                 )
-        return {k: params.get(k, grid[0]) for k, grid in cls.parameters.items()}
+        return {k: params.get(k, grid[0]) for k, grid in grids.items()}
+
+    @classmethod
+    def grids(cls) -> dict[str, tuple[Any, ...]]:
+        """The solver's own parameters and those of every solver (:data:`RUN_PARAMETERS`)."""
+        return {**cls.parameters, **RUN_PARAMETERS}
 
     @property
     def method(self) -> str:
@@ -105,8 +115,8 @@ class Solver:
 
     @classmethod
     def _method(cls, params: dict[str, Any]) -> str:
-        return method_name(cls.name, {k: v for k, v in params.items()
-                                      if v != cls.parameters[k][0]})
+        grids = cls.grids()
+        return method_name(cls.name, {k: v for k, v in params.items() if v != grids[k][0]})
 
     @classmethod
     def unavailable_reason(cls) -> str | None:

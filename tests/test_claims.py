@@ -4,10 +4,9 @@ Each claim of "## The paper's claims, measured" (and each verdict of the optimal
 table) is fed rows written by hand, in the shape the runner writes them (see a
 tiny suite's ``results.sqlite``): rows that satisfy it, rows that violate it (the
 evidence must carry the violating number) and, where the code has one, rows that
-make it "partly holds".  A verdict found unable to come out against the data, or
-true by construction, is a test of how it should behave, marked ``xfail(strict=True)``
-until ``blabench/report.py`` changes (the reason says what the change is).
-The efficiency claim of two-direction against Dijkstra is left out: it is being rewritten.
+make it "partly holds".  A verdict that is true by construction (a reference
+compared with itself) must say so instead of "holds", and a verdict with no evidence
+is "not measured".
 """
 
 import json
@@ -68,7 +67,7 @@ def _pcm(max_abs_error=0.0, wrong_entries=0, search_s=0.01, **extra):
     """A paths row's metrics, as ``blabench.runner._paths_cell`` writes them."""
     return {"m": 2, "n": 8, "visibility_s": 0.002, "prepare_s": 0.0001, "search_s": search_s,
             "max_abs_error": max_abs_error, "wrong_entries": wrong_entries, "entries": 4,
-            "pcm_max": 11.7} | extra
+            "pcm_max": 11.7, "reference": "csgraph-dijkstra"} | extra
 
 
 def _assignment(max_cost, sum_cost, certified=True, sorted_costs=None):
@@ -164,12 +163,6 @@ def test_safety_fails_on_a_run_that_stalled(tmp_path, reason):
     assert f"bottleneck-linear: robot 1 {reason}: no progress for 150 steps" in evidence
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "report._claims judges safety on _rows(df, 'simulate'), the rows with status 'ok' only: a "
-    "moment cell that timed out (or failed) drops out, and 'every formation is achieved' holds "
-    "over the runs that finished. Change: in _claim_safety, count the moment simulate rows "
-    "whose status is not 'ok' (pass them from _claims); the verdict is 'holds' only when there "
-    "are none, and the evidence says how many timed out or failed."))
 def test_safety_cannot_hold_while_a_moment_run_timed_out(tmp_path):
     md = _report(tmp_path, [(A, "simulate", GL, _sim()),
                             (A, "simulate", BT, {}, "timeout")])
@@ -265,12 +258,6 @@ def test_bt_steps_partly_holds_when_bt_wins_some_and_loses_some(tmp_path):
     assert "BT took fewer steps in 1, as many in 1, more in 1 of 3 scenarios" in evidence
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "_claim_bt_steps leaves out every scenario where one of GL and BT stalled: BT stalling where "
-    "GL formed is BT not forming in fewer steps, yet with one scenario where both formed and BT "
-    "was faster the claim 'holds'. Change: count a scenario where GL formed and BT stalled as "
-    "BT taking more steps (and BT formed, GL stalled, as fewer); leave out only the scenarios "
-    "where both stalled, and say how many of each there are."))
 def test_bt_steps_cannot_hold_where_bt_stalled_and_gl_formed(tmp_path):
     md = _report(tmp_path, _pair(A, 60, 50) + _pair(B, 40, 400, bt_status="stalled")
                  + _pair(C, 30, 300, bt_status="stalled"))
@@ -278,10 +265,6 @@ def test_bt_steps_cannot_hold_where_bt_stalled_and_gl_formed(tmp_path):
     assert verdict != "holds", evidence
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "_claim_bt_steps says 'does not hold' when no scenario has both GL and BT formed ('fewer "
-    "steps in 0 ... of 0'): a verdict on no evidence. Change: when `both` is empty (and no "
-    "scenario has exactly one of them formed), report 'not measured'."))
 def test_bt_steps_is_not_measured_when_both_stalled_everywhere(tmp_path):
     md = _report(tmp_path, _pair(A, 60, 50, "stalled", "stalled"))
     verdict, evidence = _claims(md)[BT_STEPS]
@@ -300,7 +283,7 @@ def test_two_direction_optimal_paths_holds_when_it_matches_the_reference(tmp_pat
     ])
     verdict, evidence = _claims(md)[OPTIMAL_PATHS]
     assert verdict == "holds", evidence
-    assert "largest difference from the reference PCM 4e-10 over 2 instances" in evidence
+    assert "reference PCM (csgraph-dijkstra) 4e-10 over 2 instances" in evidence
     assert "two-direction\\[variant=literal\\]: 3 entries too long" in evidence
 
 
@@ -312,17 +295,9 @@ def test_two_direction_optimal_paths_fails_on_one_wrong_entry(tmp_path):
     ])
     verdict, evidence = _claims(md)[OPTIMAL_PATHS]
     assert verdict == "does not hold"
-    assert "largest difference from the reference PCM 0.375 over 2 instances" in evidence
+    assert "reference PCM (csgraph-dijkstra) 0.375 over 2 instances" in evidence
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "The optimal-paths claim compares two-direction with the suite's reference PCM "
-    "(solvers.reference_paths), which a suite may set to two-direction itself: then "
-    "max_abs_error is 0 by construction and the claim 'holds'. A paths row does not record "
-    "its reference. Change: runner._paths_cell writes metrics['reference'] = "
-    "cell.reference_paths, and the claim judges only rows whose reference is not a "
-    "two-direction method (none left: 'not measured', said to be true by construction), "
-    "naming the reference in the evidence."))
 def test_two_direction_against_itself_is_no_result(tmp_path):
     md = _report(tmp_path, [
         (A, "paths", "two-direction", _pcm(max_abs_error=0.0, reference="two-direction")),
@@ -382,13 +357,6 @@ def test_optimality_has_no_verdict_without_a_certified_optimum(tmp_path):
     assert v["bottleneck"][1] == "no certified optimum"  # no bottleneck-linear row at all
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "report._optimality compares the row of 'linear' (and of 'bottleneck-linear') with its own "
-    "figure, the target of the column: gap 0, 'optimal' whatever it holds, even where another "
-    "certified method has a better objective. Change: do not compare the reference row with "
-    "itself: compare it with the best other certified row of its objective ('off by' when one "
-    "beats it) and otherwise mark it as the reference, optimal by its own checked certificate "
-    "(e.g. compared 'the reference: its certificate checked'), not as a measured 'optimal'."))
 @pytest.mark.parametrize("reference, better", [
     ("linear", ("linear[backend=lap]", _assignment(5.0, 13.0))),
     ("bottleneck-linear", ("bottleneck-linear[backend=scipy]", _assignment(4.0, 16.0))),
@@ -398,3 +366,74 @@ def test_optimality_of_a_reference_is_not_a_comparison_with_itself(tmp_path, ref
     v = _verdicts(md)
     assert v[better[0]][1] == "off by -1"  # the other backend beats the "certified optimum"
     assert v[reference][1] != "optimal", v[reference]
+
+
+# ----------------------------------------------------------------------------- efficiency
+
+EFFICIENCY = "The two-direction path algorithm is more efficient than Dijkstra's algorithm."
+
+
+def _timed_pcm(visibility, search, repeats=3):
+    """A paths row whose every repeat took ``visibility`` + ``search`` seconds."""
+    times = {"visibility": [visibility] * repeats, "prepare": [0.0] * repeats,
+             "search": [search] * repeats}
+    times["total"] = [visibility + search] * repeats
+    return _pcm(search_s=search, visibility_s=visibility, reference="csgraph-dijkstra"), times
+
+
+def _efficiency_report(folder, rows):
+    """Paths rows (instance, method, (metrics, times)) through the store into report.md."""
+    with Store(folder) as store:
+        for instance, method, (metrics, times) in rows:
+            store.write(BASE | {"instance": instance, "kind": "paths", "method": method,
+                                "metrics": metrics, "times": times,
+                                "median_s": sorted(times["total"])[len(times["total"]) // 2]})
+    return build_report(folder)[0].read_text()
+
+
+def test_efficiency_holds_only_when_two_direction_is_faster_end_to_end(tmp_path):
+    md = _efficiency_report(tmp_path, [
+        (A, "two-direction", _timed_pcm(0.010, 0.001)),
+        (A, "csgraph-dijkstra", _timed_pcm(0.010, 0.004)),
+        (A, "visibility-dijkstra", _timed_pcm(0.010, 0.050)),
+    ])
+    verdict, evidence = _claims(md)[EFFICIENCY]
+    assert verdict == "holds", evidence
+    assert "median 1.27x" in evidence and "search only 4x" in evidence  # 0.014 / 0.011
+
+
+def test_efficiency_does_not_hold_when_the_search_wins_but_the_whole_pcm_loses(tmp_path):
+    # faster search, but two-direction's own graph takes longer: the whole PCM is judged
+    md = _efficiency_report(tmp_path, [
+        (A, "two-direction", _timed_pcm(0.020, 0.001)),
+        (A, "csgraph-dijkstra", _timed_pcm(0.010, 0.004)),
+    ])
+    verdict, evidence = _claims(md)[EFFICIENCY]
+    assert verdict == "does not hold", evidence
+    assert "median 0.667x" in evidence and "search only 4x" in evidence
+    assert "faster on 0 of 1 instances, slower at m 2, n 8" in evidence
+
+
+def test_efficiency_partly_holds_and_says_where_it_loses(tmp_path):
+    md = _efficiency_report(tmp_path, [
+        (A, "two-direction", _timed_pcm(0.010, 0.001)),
+        (A, "csgraph-dijkstra", _timed_pcm(0.010, 0.004)),
+        (A, "two-direction[threads=1]", _timed_pcm(0.010, 0.008)),
+        (A, "csgraph-dijkstra[threads=1]", _timed_pcm(0.010, 0.004)),
+    ])
+    verdict, evidence = _claims(md)[EFFICIENCY]
+    assert verdict == "partly holds", evidence
+    assert "on one thread: whole PCM csgraph-dijkstra / two-direction median 0.778x" in evidence
+    table = _table(md, "Two-direction against Dijkstra: a rival's time over two-direction's")
+    assert [r[3] for r in table] == ["all cores", "one thread"]
+    assert [r[4] for r in table] == ["1.27", "0.778"]
+
+
+def test_efficiency_is_not_judged_on_rows_without_their_repeats(tmp_path):
+    # rows of before the repeats were kept timed the search only: no whole-PCM verdict
+    with Store(tmp_path) as store:
+        for method, search in (("two-direction", 0.001), ("csgraph-dijkstra", 0.004)):
+            store.write(BASE | {"instance": A, "kind": "paths", "method": method,
+                                "metrics": _pcm(search_s=search)})
+    md = build_report(tmp_path)[0].read_text()
+    assert EFFICIENCY not in _claims(md)

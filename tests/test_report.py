@@ -94,7 +94,7 @@ def test_claims_are_judged_on_the_new_fields_with_the_instances_delta_theta(tmp_
     assert "threshold for 'slightly': median ≤ 1.10" in evidence
     verdict, evidence = claims[BT_STEPS]
     assert verdict == "holds" and "fewer steps in 1, as many in 0, more in 0 of 1" in evidence
-    assert "1 scenarios where one or both stalled are left out" in evidence
+    assert "only BT formed in 1 scenarios (counted as fewer)" in evidence
     assert "- BT (bottleneck-linear): task-points exchanged in 1 of 2 runs (1 exchanges)" in md
     assert "max 20 → 21, sum 30 → 31" in md
     moment = {(r[0], r[1]): r for r in _table(md, "Motion by shape and layout (moment)")}

@@ -9,6 +9,7 @@ import numpy as np
 
 from blabench.assignment import Assignment, Certificate, as_cost_matrix
 from blabench.errors import InfeasibleError, SolverError
+from blabench.threads import limited_threads
 from blabench.validate import is_valid_assignment
 from solvers.assignment._matching import max_matching
 from solvers.base import Solver
@@ -35,7 +36,7 @@ class AssignmentSolver(Solver):
         return None
 
     def run(self, cost: Any) -> Assignment:
-        """Assign one task-point to each robot.
+        """Assign one task-point to each robot (on the ``threads`` the method asks for).
 
         Raises
         ------
@@ -44,6 +45,10 @@ class AssignmentSolver(Solver):
         InfeasibleError
             If no assignment avoids every ``inf`` entry.
         """
+        with limited_threads(self.params["threads"]):
+            return self._run(cost)
+
+    def _run(self, cost: Any) -> Assignment:
         t0 = time.perf_counter()
         cost = as_cost_matrix(cost)
         m = len(cost)

@@ -41,5 +41,7 @@ class MotionSolver(Solver):
     def run(self, instance, assignment, path_costs, **options):
         """Drive every robot to its task-point (:func:`blabench.simulate` with this controller)."""
         from blabench.simulation import simulate
+        from blabench.threads import limited_threads
 
-        return simulate(instance, assignment, path_costs, controller=self, **options)
+        with limited_threads(self.params["threads"]):
+            return simulate(instance, assignment, path_costs, controller=self, **options)

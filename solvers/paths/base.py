@@ -10,6 +10,7 @@ import numpy as np
 from blabench.errors import SolverError, SolverUnavailableError
 from blabench.instance import Instance
 from blabench.paths import PathCosts, PathTree
+from blabench.threads import limited_threads
 from blabench.visgraph import VisibilityGraph, check_graph, visibility_graph
 from solvers.base import Solver
 
@@ -41,12 +42,17 @@ class PathSolver(Solver):
         graph : VisibilityGraph, optional
             A visibility graph of this instance to reuse (its build time is still
             reported as ``visibility_s``); one of another instance is refused
-            with an :class:`~blabench.errors.InvalidInstanceError`.
+            with an :class:`~blabench.errors.InvalidInstanceError`.  Without
+            one, a graph method builds it, on the ``threads`` the method asks for.
         """
         reason = self.skip(instance)
         if reason:
             raise SolverUnavailableError(f"{self.method} skips {instance.name or 'this instance'}: "
                                          f"{reason}")
+        with limited_threads(self.params["threads"]):
+            return self._run(instance, graph)
+
+    def _run(self, instance: Instance, graph: VisibilityGraph | None) -> PathCosts:
         if self.uses_visibility_graph and graph is None:
             graph = visibility_graph(instance)
         elif graph is not None:
