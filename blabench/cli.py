@@ -615,6 +615,8 @@ def solvers_cmd(
                       "[green]yes[/]" if r.available else "[red]no[/]",
                       r.summary if r.available else r.reason)
     console.print(table)
+    console.print("Every method also takes threads=1 (e.g. two-direction[threads=1]): its numba "
+                  "and BLAS kernels on one thread.", highlight=False, markup=False)
 
 
 def _printable(text: Any) -> str:

@@ -416,11 +416,14 @@ def _natural(text: str) -> list:
 
 
 def _claim_efficiency(paths, report: Report) -> None:
-    """Two-direction against Dijkstra over the whole PCM (visibility graph + search).
+    """Two-direction against Dijkstra over the whole PCM (visibility graph + set-up + search).
 
     Per instance and thread setting, a rival's median time over two-direction's
     (above 1: two-direction is faster), for scipy's compiled Dijkstra and networkx;
-    the verdict is judged on the whole PCM, the work a user waits for.
+    the verdict is judged on the whole PCM, the work a user waits for.  Every graph
+    method builds the same visibility graph with the same code, so its time is the
+    median over all their repeats at that thread setting: timed in separate cells, a
+    busy spell in one would otherwise decide a ratio the search differs in by little.
     """
     from solvers.registry import parse_method
 
@@ -429,8 +432,14 @@ def _claim_efficiency(paths, report: Report) -> None:
         name, params = parse_method(r["method"])
         # the exact methods, on all cores or one thread; rows of before the repeats were
         # kept timed the search alone, not the whole PCM
-        if not set(params) - {"threads"} and (r.get("times") or {}).get("total"):
+        if not set(params) - {"threads"} and (r.get("times") or {}).get("visibility"):
             by.setdefault((r["instance"], params.get("threads", "all")), {})[name] = r
+
+    def whole(row, graph_s: float) -> list[float]:
+        search = _samples(row, "search")
+        prepare = _samples(row, "prepare") or [0.0] * len(search)
+        return [graph_s + p + q for p, q in zip(prepare, search, strict=True)]
+
     found: dict[tuple[str, Any], list[tuple[str, int, int, float, float]]] = {}
     table = []
     for (inst, threads), methods in sorted(by.items(), key=lambda kv: (
@@ -438,19 +447,20 @@ def _claim_efficiency(paths, report: Report) -> None:
         td = methods.get("two-direction")
         if td is None or not any(r in methods for r in _RIVALS):
             continue
+        graph_s = float(np.median([x for r in methods.values() for x in _samples(r, "visibility")]))
         cells = []
         for rival in _RIVALS:
             if rival not in methods:
                 cells += ["–", "–"]
                 continue
-            whole, search = (_ratio(_samples(methods[rival], ph), _samples(td, ph))
-                             for ph in ("total", "search"))
-            if not math.isfinite(whole):
+            full = _ratio(whole(methods[rival], graph_s), whole(td, graph_s))
+            search = _ratio(_samples(methods[rival], "search"), _samples(td, "search"))
+            if not math.isfinite(full):
                 cells += ["–", "–"]
                 continue
             found.setdefault((rival, threads), []).append(
-                (inst, td["metrics"]["m"], td["metrics"]["n"], whole, search))
-            cells += [_fmt(whole, 3), _fmt(search, 3)]
+                (inst, td["metrics"]["m"], td["metrics"]["n"], full, search))
+            cells += [_fmt(full, 3), _fmt(search, 3)]
         table.append([inst, str(td["metrics"]["m"]), str(td["metrics"]["n"]), _THREADS[threads],
                       *cells])
     if not found:
@@ -473,15 +483,18 @@ def _claim_efficiency(paths, report: Report) -> None:
                if lost else ""))
     verdict = "holds" if wins == total else "does not hold" if wins == 0 else "partly holds"
     report.claims.append(Claim(EFFICIENCY, verdict, "; ".join(parts) + ". Above 1x two-direction "
-                               "is faster; judged on the whole PCM (the visibility graph each "
-                               "method builds plus its search), medians of the timed repeats."))
+                               "is faster; judged on the whole PCM (the visibility graph, the "
+                               "same build for every graph method, plus each method's set-up "
+                               "and search), medians of the timed repeats."))
     report.tables.append(Table(
         "Two-direction against Dijkstra: a rival's time over two-direction's", [
             "instance", "m", "n", "threads", "csgraph: whole PCM", "csgraph: search",
             "networkx: whole PCM", "networkx: search"], table,
         "Ratios of median times (no unit; above 1: two-direction is faster). The whole PCM is "
-        "the visibility graph plus the search; each side builds its own graph, on the same "
-        "threads. one thread: numba and BLAS limited to one thread (method[threads=1])."))
+        "the visibility graph plus a method's set-up and search; every graph method builds the "
+        "same graph with the same code, so its time is the median over all their repeats at "
+        "that thread setting. one thread: numba and BLAS limited to one thread "
+        "(method[threads=1])."))
 
 
 _THRESHOLD_DETOUR = 1.10  # "slightly": the median run's total travelled / total planned

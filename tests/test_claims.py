@@ -402,16 +402,26 @@ def test_efficiency_holds_only_when_two_direction_is_faster_end_to_end(tmp_path)
     assert "median 1.27x" in evidence and "search only 4x" in evidence  # 0.014 / 0.011
 
 
-def test_efficiency_does_not_hold_when_the_search_wins_but_the_whole_pcm_loses(tmp_path):
-    # faster search, but two-direction's own graph takes longer: the whole PCM is judged
+def test_efficiency_does_not_hold_when_the_whole_pcm_is_slower(tmp_path):
     md = _efficiency_report(tmp_path, [
-        (A, "two-direction", _timed_pcm(0.020, 0.001)),
+        (A, "two-direction", _timed_pcm(0.010, 0.006)),
         (A, "csgraph-dijkstra", _timed_pcm(0.010, 0.004)),
     ])
     verdict, evidence = _claims(md)[EFFICIENCY]
     assert verdict == "does not hold", evidence
-    assert "median 0.667x" in evidence and "search only 4x" in evidence
+    assert "median 0.875x" in evidence and "search only 0.667x" in evidence  # 0.014 / 0.016
     assert "faster on 0 of 1 instances, slower at m 2, n 8" in evidence
+
+
+def test_a_busy_spell_in_one_cells_graph_build_does_not_decide_the_ratio(tmp_path):
+    # the same graph build timed 3x slower in two-direction's cell: the graph's time is
+    # the median over both cells' repeats, and the faster search decides
+    md = _efficiency_report(tmp_path, [
+        (A, "two-direction", _timed_pcm(0.030, 0.001)),
+        (A, "csgraph-dijkstra", _timed_pcm(0.010, 0.004)),
+    ])
+    verdict, evidence = _claims(md)[EFFICIENCY]
+    assert verdict == "holds" and "median 1.14x" in evidence, evidence  # 0.024 / 0.021
 
 
 def test_efficiency_partly_holds_and_says_where_it_loses(tmp_path):
