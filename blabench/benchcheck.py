@@ -38,7 +38,8 @@ import numpy as np
 from blabench.errors import BlabenchError
 from blabench.threads import limited_threads
 
-__all__ = ["PAIRS", "Pair", "measure", "check", "load_baseline", "save_baseline", "machine",
+__all__ = ["PAIRS", "Pair", "Measured", "measure", "measure_pair", "check", "load_baseline",
+           "save_baseline", "machine",
            "others_busy", "BASELINE"]
 
 BASELINE = Path(__file__).resolve().parents[1] / "tests" / "benchmarks" / "ratios-baseline.json"

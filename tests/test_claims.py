@@ -14,6 +14,8 @@ import re
 from pathlib import Path
 
 import pytest
+from report_markdown import claims as _claims
+from report_markdown import table as _table
 
 import blabench.report
 from blabench.report import build_report
@@ -104,17 +106,6 @@ def _report(folder, rows, files=()):
                         "median_s": None, "spread_s": None}
             store.write(row)
     return build_report(folder)[0].read_text()
-
-
-def _claims(md: str) -> dict[str, tuple[str, str]]:
-    block = md.split("## The paper's claims, measured\n\n", 1)[1].split("\n\n")[0]
-    rows = [line.strip("|").split(" | ") for line in block.splitlines()[2:]]
-    return {r[0].strip(): (r[1].strip(" *"), r[2].strip()) for r in rows}
-
-
-def _table(md: str, title: str) -> list[list[str]]:
-    block = md.split(f"## {title}\n", 1)[1].strip().split("\n\n")[0]
-    return [[c.strip() for c in line.strip("|").split(" | ")] for line in block.splitlines()[2:]]
 
 
 def _verdicts(md: str) -> dict[str, tuple[str, str]]:

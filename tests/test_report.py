@@ -1,6 +1,8 @@
 """The report's motion section and the paper's motion claims, from rows written by hand."""
 
 import pandas as pd
+from report_markdown import claims as _claims
+from report_markdown import table as _table
 
 import blabench
 from blabench.instance import save_instance
@@ -27,17 +29,6 @@ def _metrics(status="formed", steps=50, bound=40, errors=(0.01, 0.02), detours=(
          "planned_sum_before": sum(planned), "planned_sum_after": sum(planned),
          "task_of_planned": [0, 1], "task_of": [0, 1]}
     return m | extra
-
-
-def _claims(md: str) -> dict[str, tuple[str, str]]:
-    block = md.split("## The paper's claims, measured\n\n", 1)[1].split("\n\n")[0]
-    rows = [line.strip("|").split(" | ") for line in block.splitlines()[2:]]
-    return {r[0].strip(): (r[1].strip(" *"), r[2].strip()) for r in rows}
-
-
-def _table(md: str, title: str) -> list[list[str]]:
-    block = md.split(f"## {title}\n", 1)[1].strip().split("\n\n")[0]
-    return [[c.strip() for c in line.strip("|").split(" | ")] for line in block.splitlines()[2:]]
 
 
 HEADING = "Each robot arrives with its task-point's heading."
