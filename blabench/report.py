@@ -762,15 +762,6 @@ def _optimality(df, report: Report) -> None:
                                 "own certificate"], rows,
                                "max: the longest assigned path; sum: the total; lengths in the "
                                "instance's units"))
-    paths = _rows(df, "paths")
-    if len(paths):
-        prow = [[r["instance"], r["method"], _fmt(r["metrics"]["max_abs_error"], 3),
-                 f"{r['metrics']['wrong_entries']} / {r['metrics']['entries']}"]
-                for _, r in paths.iterrows()]
-        report.tables.append(Table("Path cost matrices against the reference",
-                                   ["instance", "method", "max |error|", "entries too long"],
-                                   prow, "max |error|: the largest difference from the "
-                                   "reference PCM's entry, a length in the instance's units"))
     # what BT buys over GL on each instance
     gains = []
     for inst_key, grp in assign.groupby("instance"):
@@ -810,6 +801,22 @@ def _reference_verdict(method: str, m: dict, by: dict[str, dict]) -> tuple:
                 return target, got, what, f"off by {got - target:.3g}"
     return None, None, what, ("the reference: its certificate checked" if m.get("certified")
                               else "no certified optimum")
+
+
+def _pcm_errors(df, report: Report) -> None:
+    """Every path method's PCM against the reference's, entry by entry."""
+    paths = _rows(df, "paths")
+    if not len(paths):
+        return
+    prow = [[r["instance"], r["method"], _fmt(r["metrics"]["max_abs_error"], 3),
+             f"{r['metrics']['wrong_entries']} / {r['metrics']['entries']}"
+             + (" (the reference: equal by construction)"
+                if r["method"] == r["metrics"].get("reference") else "")]
+            for _, r in paths.iterrows()]
+    report.tables.append(Table("Path cost matrices against the reference",
+                               ["instance", "method", "max |error|", "entries too long"],
+                               prow, "max |error|: the largest difference from the "
+                               "reference PCM's entry, a length in the instance's units"))
 
 
 _COUNTED = ("exchanges", "overrides", "sealed")
@@ -1027,6 +1034,7 @@ def build_report(folder: str | Path) -> tuple[Path, Path]:
         _scenario_figures(folder, df, report, plt)
         _claims(df, report)
         _optimality(df, report)
+        _pcm_errors(df, report)
         _motion(df, report, plt)
         _runtimes(df, report, plt)
         bad = df[df["status"] != "ok"]

@@ -438,3 +438,11 @@ def test_efficiency_is_not_judged_on_rows_without_their_repeats(tmp_path):
                                 "metrics": _pcm(search_s=search)})
     md = build_report(tmp_path)[0].read_text()
     assert EFFICIENCY not in _claims(md)
+
+
+def test_the_reference_pcm_row_says_it_is_compared_with_itself(tmp_path):
+    md = _report(tmp_path, [(A, "paths", "two-direction", _pcm()),
+                            (A, "paths", "csgraph-dijkstra", _pcm())])
+    rows = {r[1]: r[3] for r in _table(md, "Path cost matrices against the reference")}
+    assert rows["csgraph-dijkstra"] == "0 / 4 (the reference: equal by construction)"
+    assert rows["two-direction"] == "0 / 4"
