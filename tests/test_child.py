@@ -1,5 +1,6 @@
 """The serial runner's child process: answers, errors, deadlines, deaths, set-up."""
 
+import contextlib
 import os
 import signal
 import time
@@ -29,6 +30,12 @@ def _greeting():
     return os.environ.get("BLABENCH_TEST_GREETING")
 
 
+# s: what a call that hangs on purpose sleeps: far beyond any deadline here, so a call
+# that was waited for, not stopped, takes at least this long (time.sleep never returns
+# early), however busy the machine.
+_HANG_S = 300
+
+
 def test_calls_run_in_one_other_process_until_it_must_be_replaced():
     with Child() as child:
         first = child.call(_pid_plus, 0, deadline=30)
@@ -38,8 +45,8 @@ def test_calls_run_in_one_other_process_until_it_must_be_replaced():
         assert child.call(_pid_plus, 0, deadline=30) == first  # an error keeps the process
         t = time.monotonic()
         with pytest.raises(ChildOverran, match="still running after 0.5 s"):
-            child.call(time.sleep, 60, deadline=0.5)
-        assert time.monotonic() - t < 10
+            child.call(time.sleep, _HANG_S, deadline=0.5)
+        assert time.monotonic() - t < _HANG_S  # stopped: not waited for
         second = child.call(_pid_plus, 0, deadline=30)
         assert second != first  # a fresh process
         with pytest.raises(ChildDied, match=r"killed by SIGSEGV: a crash") as died:
@@ -86,7 +93,7 @@ def test_a_child_killed_while_idle_is_replaced():
     with Child() as child:
         pid = child.call(_pid_plus, 0, deadline=30)
         os.kill(pid, signal.SIGKILL)
-        time.sleep(0.5)  # SIGKILL is at once; this leaves the process a zombie to reap
+        assert _gone(pid)  # a zombie to reap (SIGKILL is delivered, not at once)
         assert child.call(_pid_plus, 0, deadline=30) not in (pid, os.getpid())
 
 
@@ -102,40 +109,49 @@ def test_a_call_may_start_processes_of_its_own():
         assert child.call(_pool_abs, deadline=60) == [1, 2, 3]
 
 
-def _start_sleeper_and_hang():
+_started = []  # (in the child) the processes _start_sleeper started: not reaped meanwhile
+
+
+def _start_sleeper():
     import subprocess
 
-    sleeper = subprocess.Popen(["sleep", "60"])
-    with open(os.environ["BLABENCH_TEST_PIDFILE"], "w") as f:
-        f.write(str(sleeper.pid))
-    time.sleep(60)
+    _started.append(subprocess.Popen(["sleep", str(_HANG_S)]))
+    return _started[-1].pid
 
 
-def _gone(pid: int, within: float = 10) -> bool:
-    """Whether a process ends (or is left a zombie for its new parent to reap) in time."""
+def _gone(pid: int, within: float = 120) -> bool:
+    """Whether a process ends (or is left a zombie for its new parent to reap) in time.
+
+    ``within`` only bounds a failing test: the wait ends as soon as the process does.
+    """
     import psutil
 
     deadline = time.monotonic() + within
-    while time.monotonic() < deadline:
+    while True:
         try:
             if psutil.Process(pid).status() == psutil.STATUS_ZOMBIE:
                 return True
         except psutil.NoSuchProcess:
             return True
+        if time.monotonic() >= deadline:
+            return False
         time.sleep(0.05)
-    return False
 
 
-def test_a_stopped_call_takes_the_processes_it_started_along(tmp_path, monkeypatch):
-    monkeypatch.setenv("BLABENCH_TEST_PIDFILE", str(tmp_path / "pid"))
-    with Child() as child, pytest.raises(ChildOverran):
-        child.call(_start_sleeper_and_hang, deadline=3)
-    pid = int((tmp_path / "pid").read_text())
+def test_a_stopped_call_takes_the_processes_the_child_started_along():
+    # One call starts the sleeper and returns at once (under a generous deadline); the
+    # next hangs on purpose, far beyond a deadline it cannot meet.  (A single call that
+    # started the sleeper and then hung would race its deadline on a busy machine.)
+    with Child() as child:
+        pid = child.call(_start_sleeper, deadline=30)
+        with pytest.raises(ChildOverran):
+            child.call(time.sleep, _HANG_S, deadline=0.5)
     try:
         assert _gone(pid), "the call's own process outlived it"
     finally:
         if not _gone(pid, within=0):
-            os.kill(pid, signal.SIGKILL)
+            with contextlib.suppress(ProcessLookupError):  # (it ended meanwhile)
+                os.kill(pid, signal.SIGKILL)
 
 
 def _a_lock():

@@ -266,10 +266,11 @@ def test_a_second_run_on_a_folder_exits_2_naming_the_first(tmp_path, capsys):
     instance_file(tmp_path / "inst.json")
     suite = suite_file(tmp_path, ["inst.json"])
     out = tmp_path / "out"
+    # the holder keeps the folder until it is killed (a timed hold would race a busy machine)
     holder = subprocess.Popen(
-        [sys.executable, "-c", "import sys, time; from blabench.store import FolderLock\n"
-         f"with FolderLock({str(out)!r}):\n    print('held', flush=True); time.sleep(60)"],
-        stdout=subprocess.PIPE, text=True)
+        [sys.executable, "-c", "import sys; from blabench.store import FolderLock\n"
+         f"with FolderLock({str(out)!r}):\n    print('held', flush=True); sys.stdin.read()"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     try:
         assert holder.stdout.readline() == "held\n"
         assert main(["run", "--suite", str(suite), "--out", str(out)]) == 2

@@ -94,9 +94,57 @@ def test_report_opens_in_headless_chromium(tmp_path):
     assert pixels.std() > 0.05  # not a blank page
 
 
-def _slow_tiny_suite(tmp_path):
-    return write_suite(tmp_path, text=TINY.format(assignment='"linear", "bottleneck-linear"')
-                       .replace("repeats = 1", "repeats = 5"))
+GATED_RUN = """
+import pathlib
+import sys
+import time
+
+import numpy as np
+
+from solvers import registry
+from solvers.assignment.base import AssignmentSolver
+
+REACHED, OPEN = pathlib.Path({reached!r}), pathlib.Path({open!r})
+
+
+@registry.register
+class Gate(AssignmentSolver):  # on m = 4: says it is there, waits for the gate to open
+    name = "test-gate"
+
+    def solve(self):
+        if len(self.cost) == 4:
+            REACHED.touch()
+            for _ in range(12_000):  # (10 min at most: a test that failed to open it)
+                if OPEN.exists():
+                    break
+                time.sleep(0.05)
+        return np.arange(len(self.cost)), "optimal", {{}}
+
+
+if __name__ == "__main__":
+    from blabench.cli import main
+
+    sys.exit(main(sys.argv[1:]))
+"""
+
+
+class _Gated:
+    """A tiny run that cannot end before the test opens its gate: its command and files.
+
+    One cell (the assignment of the second instance, m = 4) waits at the gate, so the run
+    is caught mid-suite with the cells before it stored, however fast or busy the machine
+    is (slow cells instead would race the test's polling).
+    """
+
+    def __init__(self, tmp_path, out, *flags):
+        suite = write_suite(tmp_path, assignment='"linear", "test-gate"')
+        self.reached, self.open = tmp_path / "gate-reached", tmp_path / "gate-open"
+        script = tmp_path / "gated_run.py"
+        script.write_text(GATED_RUN.format(reached=str(self.reached), open=str(self.open)))
+        self.cmd = [sys.executable, str(script), "run", "--suite", str(suite), "--out",
+                    str(out), "--no-report", *flags]
+        # its cells' count, from the same suite with a solver registered here
+        self.total = len(cells_of(load_suite(write_suite(tmp_path, name="ungated.toml"))))
 
 
 def _stored(db) -> list[tuple]:
@@ -107,33 +155,36 @@ def _stored(db) -> list[tuple]:
         return []
 
 
-def _start_and_wait_for_rows(cmd, db, rows: int) -> tuple[subprocess.Popen, list[tuple]]:
-    """Start a run and return it once its store holds ``rows`` finished cells."""
+def _start_and_wait_at_the_gate(run: _Gated, db, rows: int
+                                ) -> tuple[subprocess.Popen, list[tuple]]:
+    """Start a gated run; return it once a cell waits at the gate and ``rows`` are stored."""
     # Python only turns SIGINT into KeyboardInterrupt if it is not ignored (as it is for
     # the background jobs of a non-interactive shell, and so maybe for this test run).
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+    proc = subprocess.Popen(run.cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    deadline = time.time() + 120
+    give_up = time.monotonic() + 600  # (bounds a failing test only: the run waits at the gate)
     before = []
-    while time.time() < deadline and len(before) < rows and proc.poll() is None:
+    while time.monotonic() < give_up and proc.poll() is None and not (
+            run.reached.exists() and len(before) >= rows):
         time.sleep(0.05)
         before = _stored(db) if db.exists() else []
     return proc, before
 
 
 def test_sigkill_then_resume_loses_and_duplicates_nothing(tmp_path):
-    suite = _slow_tiny_suite(tmp_path)
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "blabench.cli", "run", "--suite", str(suite), "--out", str(out),
-           "--no-report"]
-    proc, before = _start_and_wait_for_rows(cmd, out / "results.sqlite", 3)
+    run = _Gated(tmp_path, out)
+    proc, before = _start_and_wait_at_the_gate(run, out / "results.sqlite", 3)
     children = psutil.Process(proc.pid).children()  # the cells' process among them
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    total = len(cells_of(load_suite(suite)))
+    total = run.total
     assert 3 <= len(before) < total, "the run was not killed mid-suite"
-    assert children and not psutil.wait_procs(children, timeout=10)[1], "left running"
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    # (the bound only ends a failing test: a killed run's processes end at once)
+    assert children and not psutil.wait_procs(children, timeout=60)[1], "left running"
+    run.open.touch()
+    subprocess.run(run.cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     after = _stored(out / "results.sqlite")
     keys = [r[:3] for r in after]
     assert len(keys) == len(set(keys)) == total
@@ -142,16 +193,15 @@ def test_sigkill_then_resume_loses_and_duplicates_nothing(tmp_path):
 
 @pytest.mark.parametrize("jobs", [[], ["--jobs", "2"]], ids=["serial", "dask"])
 def test_ctrl_c_says_what_is_kept_and_the_rerun_resumes(tmp_path, jobs):
-    suite = _slow_tiny_suite(tmp_path)
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "blabench.cli", "run", "--suite", str(suite), "--out", str(out),
-           "--no-report", *jobs]
-    proc, _ = _start_and_wait_for_rows(cmd, out / "results.sqlite", 3)
+    run = _Gated(tmp_path, out, *jobs)
+    proc, _ = _start_and_wait_at_the_gate(run, out / "results.sqlite", 3)
     children = psutil.Process(proc.pid).children(recursive=True)
     proc.send_signal(signal.SIGINT)
-    err = proc.communicate(timeout=60)[1]
-    assert children and not psutil.wait_procs(children, timeout=10)[1], "left running"
-    total = len(cells_of(load_suite(suite)))
+    # (the bounds only end a failing test: Ctrl-C stops the run and its processes at once)
+    err = proc.communicate(timeout=300)[1]
+    assert children and not psutil.wait_procs(children, timeout=60)[1], "left running"
+    total = run.total
     kept = _stored(out / "results.sqlite")
     assert proc.returncode == 130, err
     assert 3 <= len(kept) < total, "the run was not interrupted mid-suite"
@@ -160,7 +210,8 @@ def test_ctrl_c_says_what_is_kept_and_the_rerun_resumes(tmp_path, jobs):
     assert not re.search(r'File "[^"]*/blabench/', err)  # no traceback through blabench
     if not jobs:  # (a Dask worker may still log its own at shutdown, rarely)
         assert "Traceback" not in err
-    rerun = subprocess.run(cmd, check=True, capture_output=True, text=True)
+    run.open.touch()
+    rerun = subprocess.run(run.cmd, check=True, capture_output=True, text=True)
     assert f"{len(kept)} already done" in rerun.stdout.replace("\n", " ")
     assert len({r[:3] for r in _stored(out / "results.sqlite")}) == total
 
@@ -176,13 +227,33 @@ class _Crash(AssignmentSolver):
         return np.arange(len(self.cost)), "optimal", {}
 
 
+# s: what a solver that hangs on purpose sleeps: far beyond its deadline, so a run that
+# waited for it, not stopped it, takes at least this long (time.sleep never returns early)
+_HANG_S = 300
+
+
 class _Hang(AssignmentSolver):
     name = "test-hang"
 
     def solve(self):
         if len(self.cost) == 5:
-            time.sleep(60)  # as a solver caught in an endless loop
+            time.sleep(_HANG_S)  # as a solver caught in an endless loop
         return np.arange(len(self.cost)), "optimal", {}
+
+
+def _only_this_deadline(monkeypatch, job_key):
+    """Give every set-up and cell but one a deadline far beyond what it needs.
+
+    The job under test keeps the deadline the runner's rule gives it (which it cannot
+    meet: it hangs on purpose); the others, real set-ups and cells of tiny instances,
+    could not overrun theirs on a busy machine either (10 s by the rule, for a cold
+    worker's first cell too).
+    """
+    from blabench import runner
+
+    rule = runner._deadline
+    monkeypatch.setattr(runner, "_deadline", lambda job, suite: (
+        rule(job, suite) if getattr(job, "key", None) == job_key else 3 * _HANG_S))
 
 
 def _not_ok(out) -> list[tuple]:
@@ -210,14 +281,18 @@ def test_a_cell_that_kills_its_process_fails_alone(tmp_path, own_registry, jobs)
 
 @pytest.mark.parametrize("jobs", [None, 2], ids=["serial", "dask"])
 def test_a_cell_past_its_deadline_is_stopped_and_the_suite_completes(tmp_path, own_registry,
-                                                                     jobs):
+                                                                     monkeypatch, jobs):
     registry.register(_Hang)
-    # deadlines: 10 s for that cell, as for each set-up (the least deadline, for cold imports)
+    # the hanging cell's deadline: 10 s (the least deadline, for cold imports); the real
+    # cells' medians stay far below the timeout of 5 s
     text = TINY.format(assignment='"linear", "test-hang"').replace("timeout = 60", "timeout = 5")
     suite = load_suite(write_suite(tmp_path, text=text))
+    (hanging,) = [c for c in cells_of(suite) if c.method == "test-hang" and c.instance.key
+                  .startswith("hook-m5")]
+    _only_this_deadline(monkeypatch, hanging.key)
     t = time.monotonic()
     counts = run_suite(suite, tmp_path / "out", jobs=jobs)
-    assert time.monotonic() - t < 50, "the hanging cell was waited for, not stopped"
+    assert time.monotonic() - t < _HANG_S, "the hanging cell was waited for, not stopped"
     assert counts["timeout"] == 1 and counts["ok"] == counts["total"] - 1
     ((instance, status, message),) = _not_ok(tmp_path / "out")
     assert instance.startswith("hook-m5") and status == "timeout"
@@ -249,7 +324,7 @@ class _PathsDie(PathSolver):
 
     def prepare(self, instance, graph):
         if instance.m == 5 and self.params["hang"]:
-            time.sleep(60)
+            time.sleep(_HANG_S)
         elif instance.m == 5:
             os.kill(os.getpid(), signal.SIGKILL)
         self.costs = solvers.path_costs(instance, "csgraph-dijkstra", graph)
@@ -264,11 +339,13 @@ class _PathsDie(PathSolver):
                                "suite's timeout, for a set-up, at least 10 s): stopped"),
 ])
 def test_a_serial_set_up_that_dies_or_hangs_fails_its_instance_only(tmp_path, own_registry,
-                                                                     method, why):
+                                                                     monkeypatch, method, why):
     registry.register(_PathsDie)
     text = TINY.format(assignment='"linear"').replace("timeout = 60", "timeout = 5").replace(
         "[solvers]", f'[solvers]\nreference_paths = "{method}"')
     suite = load_suite(write_suite(tmp_path, text=text))
+    (hanging,) = [s for s in suite.instances if s.key.startswith("hook-m5")]
+    _only_this_deadline(monkeypatch, hanging.key)  # (10 s by the rule, 2 x the timeout)
     counts = run_suite(suite, tmp_path / "out")
     rows = _not_ok(tmp_path / "out")
     assert len(rows) == counts["failed"] == counts["total"] // 2 == counts["total"] - counts["ok"]
@@ -302,11 +379,31 @@ class _Raises(AssignmentSolver):
         raise RuntimeError("boom")
 
 
+def _clock_on(seconds: float) -> None:
+    """Move this process's ``time.perf_counter`` on by ``seconds`` (a synthetic clock).
+
+    What is timed across the call seems to take ``seconds`` longer; intervals before
+    and after it are as measured (the clock only gains a constant).
+    """
+    real = getattr(time.perf_counter, "real", time.perf_counter)
+    gained = getattr(time.perf_counter, "gained", 0.0) + seconds
+
+    def perf_counter():
+        return real() + gained
+
+    perf_counter.real, perf_counter.gained = real, gained
+    time.perf_counter = perf_counter
+
+
 class _Slow(AssignmentSolver):
+    """Takes an hour by the clock of the process it runs in, and no time at all."""
+
     name = "test-slow"
 
     def solve(self):
-        time.sleep(6)  # well past the suite's timeout, which real tiny cells stay far below
+        if os.getpid() == int(os.environ.get("BLABENCH_TEST_PID", "0")):
+            raise RuntimeError("test-slow runs only where cells run, not in the test")
+        _clock_on(3600)
         return np.arange(len(self.cost)), "optimal", {}
 
 
@@ -382,11 +479,13 @@ def test_a_path_method_without_a_visibility_graph_runs_as_a_cell(tmp_path, extra
     assert all(m["visibility_s"] == 0 and m["wrong_entries"] == 0 for m in metrics)
 
 
-def test_failing_and_slow_cells_are_recorded_and_the_suite_completes(tmp_path, extra_solvers):
-    # 2 s: the tiny suite's real cells take well under that with both cores busy (0.1 s
-    # timed out simulate cells too under load).
-    text = TINY.format(assignment='"test-raises", "test-slow", "linear"').replace(
-        "timeout = 60", "timeout = 2")
+def test_failing_and_slow_cells_are_recorded_and_the_suite_completes(tmp_path, extra_solvers,
+                                                                     monkeypatch):
+    # The suite's timeout stays 60 s, which no real tiny cell approaches on a busy machine;
+    # test-slow's median is an hour by construction (a synthetic clock), and its deadline
+    # (120 s) is never in play: it returns at once.
+    monkeypatch.setenv("BLABENCH_TEST_PID", str(os.getpid()))
+    text = TINY.format(assignment='"test-raises", "test-slow", "linear"')
     suite = load_suite(write_suite(tmp_path, text=text))
     counts = run_suite(suite, tmp_path / "out")
     df = pd.read_sql_query("SELECT * FROM cells", sqlite3.connect(tmp_path / "out" /
@@ -394,7 +493,9 @@ def test_failing_and_slow_cells_are_recorded_and_the_suite_completes(tmp_path, e
     assert len(df) == counts["total"] == len(cells_of(suite))
     raised = df[df["method"] == "test-raises"]
     assert set(raised["status"]) == {"failed"} and raised["message"].str.contains("boom").all()
-    assert set(df[df["method"] == "test-slow"]["status"]) == {"timeout"}
+    slow = df[df["method"] == "test-slow"]
+    assert set(slow["status"]) == {"timeout"}
+    assert slow["message"].str.startswith("median 3.6e+03 s exceeds the suite's timeout").all()
     assert counts["failed"] == 2 and counts["timeout"] == 2
 
 
