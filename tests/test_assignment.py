@@ -87,12 +87,19 @@ def assert_optimal(method, cost, a, truth):
         np.testing.assert_array_equal(vec, truth["lex"])
 
 
+@pytest.fixture(scope="module")
+def brute_force_truths():
+    """The random matrices' brute-force optima, found once for every method."""
+    return [brute_force(cost) for cost in random_matrices()]
+
+
 @pytest.mark.parametrize("method", METHODS)
-def test_brute_force(method):
+def test_brute_force(method, brute_force_truths):
     runnable(method)
     feasible = infeasible = 0
-    for cost in random_matrices():
-        truth = brute_force(cost)
+    # (the matrices are made afresh for each method: one that wrote on its input would
+    # not pass it on to the next)
+    for cost, truth in zip(random_matrices(), brute_force_truths, strict=True):
         if truth is None:
             infeasible += 1
             with pytest.raises(InfeasibleError, match="forbidden"):
@@ -158,7 +165,7 @@ def geometric_pcms(count=300):
 
 
 def test_methods_agree_on_geometric_pcms():
-    for cost in geometric_pcms():
+    for k, cost in enumerate(geometric_pcms()):
         m = len(cost)
         lin = solvers.assign(cost, "linear")
         for backend in ("lap", "ortools"):
@@ -167,7 +174,11 @@ def test_methods_agree_on_geometric_pcms():
         bl = solvers.assign(cost, "bottleneck-linear")
         assert check_certificate(cost, bl)
         assert solvers.assign(cost, "bottleneck").max_cost == bl.max_cost
-        family = ["bottleneck-linear[backend=scipy]", "bottleneck-linear-lp"]
+        family = ["bottleneck-linear[backend=scipy]"]
+        # The LP takes half this test's time: here on every 5th PCM (60, every shape, m from
+        # 2 to 200); test_brute_force, test_fixtures and test_orlib_assign100 check it too.
+        if k % 5 == 0:
+            family.append("bottleneck-linear-lp")
         if m <= 30:
             family += ["bottleneck-linear-mip", "bottleneck-linear-mip[backend=scip]"]
         for method in family:

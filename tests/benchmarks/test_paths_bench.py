@@ -60,13 +60,17 @@ def test_end_to_end_m50(benchmark, method):
     info = {r.name: r for r in solvers.available("paths")}[method]
     if not info.available:
         pytest.skip(f"{method} is not installed: {info.reason}")
-    inst = _instance("random", 50, 200)
+    slow = method in ("extremitypathfinder", "pyvisgraph")
+    # Untimed (--benchmark-disable, the ordinary test run) a slow peer's one run only shows
+    # that it works end to end: at m = 10 (6 s, against 2 min at m = 50 for the two).
+    # test_paths.py::test_peers_agree checks their answers; timed, m = 50 as ever.
+    m = 10 if slow and benchmark.disabled else 50
+    inst = _instance("random", m, 200)
     benchmark.group = f"end-to-end random m=50 n={inst.n_vertices}"
     benchmark.extra_info.update(m=inst.m, n=inst.n_vertices, method=method)
-    slow = method in ("extremitypathfinder", "pyvisgraph")
     run = lambda: solvers.path_costs(inst, method)  # noqa: E731
     pc = benchmark.pedantic(run, rounds=1 if slow else 5, iterations=1, warmup_rounds=0)
-    assert pc.lengths.shape == (50, 50)
+    assert pc.lengths.shape == (m, m)
 
 
 def test_end_to_end_m1000(benchmark):
