@@ -23,6 +23,7 @@ OBJECTIVE = {"linear": "sum", "bottleneck": "max", "bottleneck-linear": "max-sum
              "bottleneck-linear-mip": "max-sum", "bottleneck-linear-lp": "max-sum",
              "elimination": "lex"}
 CERTIFIED = {"linear", "bottleneck", "bottleneck-linear"}
+MODEL_BASED = {"bottleneck-linear-mip", "bottleneck-linear-lp"}  # a solver's model per call
 
 
 def objective(method):
@@ -97,9 +98,13 @@ def brute_force_truths():
 def test_brute_force(method, brute_force_truths):
     runnable(method)
     feasible = infeasible = 0
-    # (the matrices are made afresh for each method: one that wrote on its input would
-    # not pass it on to the next)
-    for cost, truth in zip(random_matrices(), brute_force_truths, strict=True):
+    # The LP and the MIPs take ~10 ms a matrix, the others ~1 ms: they get every other
+    # matrix (1000, of every kind); test_fixtures and test_methods_agree_on_geometric_pcms
+    # check them too.  (The matrices are made afresh for each method: one that wrote on
+    # its input would not pass it on to the next.)
+    step = 2 if solvers.parse_method(method)[0] in MODEL_BASED else 1
+    cases = list(zip(random_matrices(), brute_force_truths, strict=True))[::step]
+    for cost, truth in cases:
         if truth is None:
             infeasible += 1
             with pytest.raises(InfeasibleError, match="forbidden"):
@@ -110,7 +115,7 @@ def test_brute_force(method, brute_force_truths):
         assert_optimal(method, cost, a, truth)
         if solvers.parse_method(method)[0] in CERTIFIED and method != "linear[backend=ortools]":
             assert not certificate_problems(cost, a), (cost, certificate_problems(cost, a))
-    assert feasible > 1500 and infeasible > 20
+    assert feasible > 0.75 * len(cases) and infeasible > 0.01 * len(cases)
 
 
 FIXTURES = [  # matrix, LSAP sum, z*, bottleneck-linear sum, LexBAP sorted costs
