@@ -10,6 +10,7 @@ import sqlite3
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -49,10 +50,24 @@ def write_suite(tmp_path, assignment='"linear", "bottleneck-linear"', name="tiny
     return path
 
 
-def test_end_to_end_through_the_cli(tmp_path, capsys):
-    suite = write_suite(tmp_path)
-    out = tmp_path / "out"
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    """The tiny suite run serially through the CLI, with its report: (suite file, folder).
+
+    Made once for the tests that read such a run; one that writes copies it (``copied``).
+    """
+    suite = write_suite(tmp_path_factory.mktemp("tiny-run"))
+    out = suite.parent / "out"
     assert main(["run", "--suite", str(suite), "--out", str(out)]) == 0
+    return suite, out
+
+
+def copied(folder, tmp_path):
+    return Path(shutil.copytree(folder, tmp_path / folder.name))
+
+
+def test_end_to_end_through_the_cli(tmp_path, capsys, tiny_run):
+    suite, out = tiny_run
     for name in ("results.sqlite", "results.parquet", "results.csv", "report.md", "report.html"):
         assert (out / name).is_file(), name
     cells = len(cells_of(load_suite(suite)))
@@ -68,6 +83,7 @@ def test_end_to_end_through_the_cli(tmp_path, capsys):
     for img in images:
         assert base64.b64decode(img)[:8] == b"\x89PNG\r\n\x1a\n"
     assert "src=\"http" not in html  # self-contained
+    out = copied(out, tmp_path)
     assert main(["run", "--suite", str(suite), "--out", str(out)]) == 0  # resumes
     assert f"{cells} already done" in capsys.readouterr().out
     assert main(["report", str(out)]) == 0
@@ -75,10 +91,8 @@ def test_end_to_end_through_the_cli(tmp_path, capsys):
 
 @pytest.mark.skipif(shutil.which("chromium") is None,
                     reason="Debian's chromium is not installed (.ci/run installs it)")
-def test_report_opens_in_headless_chromium(tmp_path):
-    suite = write_suite(tmp_path)
-    out = tmp_path / "out"
-    assert main(["run", "--suite", str(suite), "--out", str(out)]) == 0
+def test_report_opens_in_headless_chromium(tmp_path, tiny_run):
+    _, out = tiny_run
     shot = tmp_path / "shot.png"
     flags = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
              "--disable-component-update", "--disable-sync", "--no-first-run",
@@ -523,10 +537,9 @@ def _comparable(folder):
         ["instance", "kind", "method", "status", "metrics"]].reset_index(drop=True)
 
 
-def test_dask_jobs_give_the_same_results_as_serial(tmp_path):
-    suite = write_suite(tmp_path)
-    a, b = tmp_path / "serial", tmp_path / "dask"
-    assert main(["run", "--suite", str(suite), "--out", str(a), "--no-report"]) == 0
+def test_dask_jobs_give_the_same_results_as_serial(tmp_path, tiny_run):
+    suite, a = tiny_run
+    a, b = copied(a, tmp_path), tmp_path / "dask"
     assert main(["run", "--suite", str(suite), "--out", str(b), "--no-report", "--jobs", "2"]
                 ) == 0
     pd.testing.assert_frame_equal(_comparable(a), _comparable(b))
@@ -536,12 +549,11 @@ def test_dask_jobs_give_the_same_results_as_serial(tmp_path):
             assert store.environment()["execution"] == execution
 
 
-def test_more_jobs_than_cpus_are_warned_of(tmp_path, capsys, monkeypatch):
+def test_more_jobs_than_cpus_are_warned_of(tmp_path, capsys, monkeypatch, tiny_run):
     from blabench import cli
 
-    suite = write_suite(tmp_path)
-    out = tmp_path / "out"
-    assert main(["run", "--suite", str(suite), "--out", str(out), "--no-report"]) == 0
+    suite, out = tiny_run
+    out = copied(out, tmp_path)
     monkeypatch.setattr(cli, "_cpus", lambda: 2)
     capsys.readouterr()
     # every cell is stored, so these runs start no cluster
