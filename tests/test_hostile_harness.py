@@ -122,17 +122,28 @@ def test_an_instance_edited_during_the_run_fails_its_cells_not_mixes_them(tmp_pa
     assert counts["failed"] == 2 and df["message"].str.contains("changed after the suite").all()
 
 
-@pytest.mark.parametrize("damage", ["truncate", "garbage", "other instance"])
-def test_damaged_or_foreign_caches_are_made_again(tmp_path, damage):
-    instance_file(tmp_path / "inst.json", robots=4)
-    suite = load_suite(suite_file(tmp_path, ["inst.json"], simulate='"linear", '
+@pytest.fixture(scope="module")
+def two_runs(tmp_path_factory):
+    """A run whose caches the next test damages ("out"), and another instance's ("other").
+
+    Made once: each damage works on a copy.
+    """
+    base = tmp_path_factory.mktemp("two-runs")
+    instance_file(base / "inst.json", robots=4)
+    suite = load_suite(suite_file(base, ["inst.json"], simulate='"linear", '
                                   '"bottleneck-linear"', assignment='"linear", '
                                   '"bottleneck-linear"'))
-    out = tmp_path / "out"
-    assert run_suite(suite, out)["ok"] == 5
-    other = tmp_path / "other"
-    instance_file(tmp_path / "o" / "inst.json", robots=4, seed=3, shape="comb")
-    run_suite(load_suite(suite_file(tmp_path / "o", ["inst.json"])), other)
+    assert run_suite(suite, base / "out")["ok"] == 5
+    instance_file(base / "o" / "inst.json", robots=4, seed=3, shape="comb")
+    run_suite(load_suite(suite_file(base / "o", ["inst.json"])), base / "other")
+    return base
+
+
+@pytest.mark.parametrize("damage", ["truncate", "garbage", "other instance"])
+def test_damaged_or_foreign_caches_are_made_again(tmp_path, damage, two_runs):
+    shutil.copytree(two_runs, tmp_path, dirs_exist_ok=True)
+    suite = load_suite(tmp_path / "suite.toml")
+    out, other = tmp_path / "out", tmp_path / "other"
     cached = [p for sub in ("instances", "visgraph", "pcm") for p in (out / sub).iterdir()]
     assert len(cached) == 3
     for p in cached:
