@@ -278,16 +278,21 @@ def _not_ok(out) -> list[tuple]:
 
 _DIED = {None: "its process died (killed by SIGKILL: a crash, or the out-of-memory killer); "
               "not tried again (--force tries every cell again)",
-         2: "the worker died 4 times while running this (a crash, or out of memory); "
+         2: "the worker died 2 times while running this (a crash, or out of memory); "
             "not tried again (--force tries every cell again)"}
 _STOPPED = {None: "", 2: "; its worker was restarted"}
 
 
 @pytest.mark.parametrize("jobs", [None, 2], ids=["serial", "dask"])
 def test_a_cell_that_kills_its_process_fails_alone(tmp_path, own_registry, jobs):
+    import dask
+
     registry.register(_Crash)  # here only: the run gives its child or workers this registry
     suite = load_suite(write_suite(tmp_path, assignment='"linear", "test-crash"'))
-    counts = run_suite(suite, tmp_path / "out", jobs=jobs)
+    # Dask tries a task on allowed-failures + 1 workers (3 + 1 by default, each death a
+    # worker's restart, ~5 s); here 1 + 1, which the message counts all the same
+    with dask.config.set({"distributed.scheduler.allowed-failures": 1}):
+        counts = run_suite(suite, tmp_path / "out", jobs=jobs)
     assert counts["failed"] == 1 and counts["ok"] == counts["total"] - 1
     ((instance, _, message),) = _not_ok(tmp_path / "out")
     assert instance.startswith("hook-m5") and message == _DIED[jobs]
