@@ -21,14 +21,16 @@ def plan(inst, paths="two-direction", assign="bottleneck-linear"):
     return pc, solvers.assign(pc.lengths, assign)
 
 
-def random_cases(count=200):
+def random_cases(count=120):
+    # 120 (every shape 5 times in each layout, m from 1 to 60 twice over; 200 took 80 s):
+    # the same invariants are checked on the paper-kind instances and the motion fixtures.
     shapes = list(SHAPES)
     for k in range(count):
         yield shapes[k % len(shapes)], LAYOUTS[(k // len(shapes)) % 2], 1 + (k * 17) % 60, k
 
 
 @pytest.mark.parametrize("chunk", range(4))
-def test_invariants_on_200_random_instances(chunk):
+def test_invariants_on_120_random_instances(chunk):
     cases = list(random_cases())[chunk::4]
     formed = 0
     for shape, layout, m, seed in cases:
