@@ -286,7 +286,8 @@ _STOPPED = {None: "", 2: "; its worker was restarted"}
 @pytest.mark.parametrize("jobs", [None, 2], ids=["serial", "dask"])
 def test_a_cell_that_kills_its_process_fails_alone(tmp_path, own_registry, jobs):
     import dask
-
+    import dask.distributed  # its defaults into dask.config first: else leaving the
+    # config.set below would drop the whole "distributed" section it did not see
     registry.register(_Crash)  # here only: the run gives its child or workers this registry
     suite = load_suite(write_suite(tmp_path, assignment='"linear", "test-crash"'))
     # Dask tries a task on allowed-failures + 1 workers (3 + 1 by default, each death a
