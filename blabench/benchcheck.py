@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import platform
 import time
@@ -47,6 +48,7 @@ SAMPLE_S = 0.05
 """Least time of one sample of one side: calls are batched up to it (many time slices)."""
 CLOCK = time.perf_counter
 """The timer of :func:`measure` (a test swaps in a synthetic one)."""
+_MOST_BYTES = 1_000_000  # a baseline is a few hundred bytes
 IDLE_CORES = 0.25
 """A parallel pair is judged only if other processes used less CPU than this (in cores)."""
 
@@ -300,7 +302,7 @@ def measure(rounds: int = 15, pairs=None, slow_down: dict[str, tuple[str, int]] 
     return out
 
 
-def check(measured: dict[str, Measured], baseline: dict[str, float],
+def check(measured: dict[str, Measured], baseline: dict[str, float | None],
           tolerance: float = 0.5) -> list[str]:
     """Regressions: judged pairs whose ratio left ``[base / (1 + tol), base * (1 + tol)]``.
 
@@ -310,12 +312,13 @@ def check(measured: dict[str, Measured], baseline: dict[str, float],
     """
     problems = []
     for name, m in measured.items():
-        base = baseline.get(name)
-        if base is None:
+        if name not in baseline:
             problems.append(f"{name}: no baseline (rerun with --update to record one)")
-        elif not m.judged:
             continue
-        elif m.ratio > base * (1 + tolerance):
+        base = baseline[name]
+        if base is None or not m.judged:  # not recorded, or measured on busy cores
+            continue
+        if m.ratio > base * (1 + tolerance):
             problems.append(f"{name}: ratio {m.ratio:.3g} exceeds the baseline {base:.3g} "
                             f"by more than {100 * tolerance:.0f} % (the method got slower)")
         elif m.ratio < base / (1 + tolerance):
@@ -340,21 +343,28 @@ def machine() -> dict[str, str]:
     return facts
 
 
-def load_baseline(path: Path = BASELINE) -> tuple[dict[str, float], dict[str, str]]:
+def load_baseline(path: Path = BASELINE) -> tuple[dict[str, float | None], dict[str, str]]:
     """The committed baseline: its ratios and the machine they were recorded on.
 
-    Empty if there is no file.
+    Empty if there is no file.  A ratio of ``null`` was not recorded (the machine
+    was busy when a parallel pair was measured): that pair is measured, not judged.
 
     Raises
     ------
     BlabenchError
-        If the file is not a baseline (``{"machine": {...}, "ratios": {...}}``).
+        If the file is not a regular file, or not a baseline
+        (``{"machine": {...}, "ratios": {pair: positive finite number or null}}``).
     """
-    if not path.is_file():
+    if not path.exists():
         return {}, {}
+    if not path.is_file():
+        raise BlabenchError(f"--baseline {str(path)!r}: not a regular file")
+    if path.stat().st_size > _MOST_BYTES:
+        raise BlabenchError(f"--baseline {str(path)!r}: {path.stat().st_size} bytes, not a "
+                            f"baseline of ratios (at most {_MOST_BYTES})")
     try:
         base = json.loads(path.read_text())
-    except ValueError as exc:
+    except (ValueError, RecursionError) as exc:
         raise BlabenchError(f"{path}: not a baseline of ratios ({exc})") from None
     if not isinstance(base, dict):
         raise BlabenchError(f"{path}: a baseline is a JSON object, got {type(base).__name__}")
@@ -362,22 +372,28 @@ def load_baseline(path: Path = BASELINE) -> tuple[dict[str, float], dict[str, st
         raise BlabenchError(f"{path}: no 'ratios' object (a baseline of an older blabench? "
                             "record one with --update)")
     for pair, ratio in base["ratios"].items():
-        if isinstance(ratio, bool) or not isinstance(ratio, int | float) or not ratio > 0:
-            raise BlabenchError(f"{path}: ratios: {pair}: a ratio must be a positive number, "
-                                f"got {ratio!r}")
+        if ratio is not None and (isinstance(ratio, bool) or not isinstance(ratio, int | float)
+                                  or not math.isfinite(ratio) or not ratio > 0):
+            raise BlabenchError(f"{path}: ratios: {pair}: a ratio must be a positive finite "
+                                f"number (or null: not recorded), got {ratio!r}")
     recorded = base.get("machine", {})
-    return base["ratios"], recorded if isinstance(recorded, dict) else {}
+    if not isinstance(recorded, dict):
+        raise BlabenchError(f"{path}: 'machine' must be an object of facts, got {recorded!r}")
+    return base["ratios"], recorded
 
 
 def save_baseline(measured: dict[str, Measured], path: Path = BASELINE,
-                  old: dict[str, float] | None = None) -> None:
-    """Rewrite the baseline with the measured ratios and this machine.
+                  old: dict[str, float | None] | None = None) -> list[str]:
+    """Rewrite the baseline with the measured ratios and this machine, atomically.
 
     A pair measured while other processes kept the cores busy (not ``judged``)
-    keeps its ``old`` ratio, if it has one: a busy machine's speed-up is no baseline.
+    keeps its ``old`` ratio, or none (``null``) if it had none: a busy machine's
+    speed-up is no baseline.  Returns the pairs not recorded from this run.
     """
+    from blabench.instance import write_atomic
+
     old = old or {}
-    ratios = {k: round(v.ratio, 4) if v.judged or k not in old else old[k]
-              for k, v in measured.items()}
-    doc = {"machine": machine(), "ratios": ratios}
-    path.write_text(json.dumps(doc, indent=2) + "\n")
+    kept = [k for k, v in measured.items() if not v.judged]
+    ratios = {k: round(v.ratio, 4) if v.judged else old.get(k) for k, v in measured.items()}
+    write_atomic(path, json.dumps({"machine": machine(), "ratios": ratios}, indent=2) + "\n")
+    return kept

@@ -514,48 +514,69 @@ def report_cmd(
 def bench_check_cmd(
     update: Annotated[bool, typer.Option("--update", help="Rewrite the baseline with this "
                                          "run's ratios and this machine.")] = False,
-    tolerance: Annotated[float, typer.Option("--tolerance", min=0.0, help="Allowed change of "
-                                             "a ratio either way (0.5 = 1.5x).")] = 0.5,
-    rounds: Annotated[int, typer.Option("--rounds", min=1, help="Alternating rounds per "
-                                        "pair; the ratio is their median.")] = 15,
+    tolerance: Annotated[float, typer.Option("--tolerance", min=0.0, max=100.0, help="Allowed "
+                                             "change of a ratio either way (0.5 = 1.5x).")] = 0.5,
+    rounds: Annotated[int, typer.Option("--rounds", min=1, max=1000, help="Alternating rounds "
+                                        "per pair; the ratio is their median.")] = 15,
     baseline: Annotated[
         Path | None, typer.Option("--baseline", help="Baseline JSON file.")
     ] = None,
     slow_down: Annotated[list[str] | None, typer.Option(
         "--slow-down", metavar="PAIR:SIDE:FACTOR",
-        help="Make one side of a pair (method or yardstick) do its work FACTOR times, to "
-             "see the check catch it; repeatable.")] = None,
+        help="Make one side of a pair (method or yardstick) do its work FACTOR times (2 to "
+             "100), to see the check catch it; repeatable, once a pair.")] = None,
 ) -> None:
     """Same-run speed ratios of the key method pairs against a committed baseline.
 
     Both sides of a ratio run on one thread and alternate; a parallel speed-up pair
     is judged only when the other processes left the cores free.  Exit 0 when every
-    judged ratio is within the tolerance of its baseline, 1 when one is not.
+    judged ratio is within the tolerance of its baseline, 1 when one is not, 2 on a
+    bad option or baseline (before any timing).
     """
     from blabench import benchcheck
 
     path = baseline or benchcheck.BASELINE
-    if not update and not path.is_file():
-        raise UsageFailure(f"no baseline file {str(path)!r} (record one with --update)")
-    try:  # a bad one fails before the minutes of timing, unless it is to be replaced
-        base, recorded = benchcheck.load_baseline(path)
-    except BlabenchError:
-        if not update:
-            raise
-        base, recorded = {}, {}
-    injected = _slow_downs(slow_down or [], {p.name for p in benchcheck.PAIRS})
+    names = [p.name for p in benchcheck.PAIRS]
+    injected = _slow_downs(slow_down or [], set(names))
+    if update:
+        if injected:
+            raise UsageFailure("--update with --slow-down would record the slowed ratios as "
+                               "the baseline; run --update without it")
+        _output_path(path)  # before the minutes of timing
+        try:
+            base, recorded = benchcheck.load_baseline(path)
+        except BlabenchError:
+            base, recorded = {}, {}  # to be replaced
+    else:
+        if not path.exists():
+            raise UsageFailure(f"no baseline file {str(path)!r} (record one with --update)")
+        base, recorded = benchcheck.load_baseline(path)  # a bad one fails before timing
+        missing = [n for n in names if n not in base]
+        if missing:
+            raise UsageFailure(f"--baseline {str(path)!r} has no ratio for "
+                               f"{', '.join(missing)} (record one with --update)")
+        extra = sorted(set(base) - set(names))
+        if extra:
+            console.print(f"note: the baseline's {', '.join(extra)} is no pair of this "
+                          "blabench: not measured", highlight=False, markup=False)
+    if rounds < 9:
+        console.print(f"note: {rounds} round{'s' * (rounds != 1)} a pair: on a busy machine a "
+                      "ratio of few rounds can leave the band by chance (default 15)",
+                      highlight=False)
     here = benchcheck.machine()
     if recorded and recorded != here:
         differ = ", ".join(f"{k} {recorded.get(k, '?')} -> {here.get(k, '?')}"
                            for k in sorted(set(recorded) | set(here))
                            if recorded.get(k) != here.get(k))
         console.print(f"note: the baseline was recorded on another set-up ({differ})",
-                      highlight=False)
+                      highlight=False, markup=False)
     measured = benchcheck.measure(rounds=rounds, slow_down=injected)
     _print_ratios(measured, base)
     if update:
-        benchcheck.save_baseline(measured, path, old=base)
-        console.print(f"baseline written: {path}", highlight=False)
+        kept = benchcheck.save_baseline(measured, path, old=base)
+        console.print(f"baseline written: {path}" + (
+            f" ({', '.join(kept)} kept from before: measured on busy cores)" if kept else ""),
+            highlight=False, markup=False)
         return
     problems = benchcheck.check(measured, base, tolerance)
     if problems:
@@ -565,28 +586,37 @@ def bench_check_cmd(
     console.print("no regression", highlight=False)
 
 
-def _print_ratios(measured, base: dict[str, float]) -> None:
+def _print_ratios(measured, base: dict[str, float | None]) -> None:
     """Two lines a pair: its name, then the figures (readable at 80 columns and piped)."""
+    from blabench.benchcheck import IDLE_CORES
+
     for name, m in measured.items():
         q1, q3 = m.iqr
         ref = base.get(name)
         load = "" if m.others_cores is None else f"; others busy {m.others_cores:.2f} cores"
-        console.print(f"{name}\n    ratio {m.ratio:.3g} (IQR {q1:.3g}–{q3:.3g}, "
-                      f"{len(m.rounds)} rounds), baseline {'–' if ref is None else f'{ref:.3g}'}"
-                      f"; {m.method_s:.3g} s / {m.yardstick_s:.3g} s{load}"
-                      + ("" if m.judged else ": not judged"), highlight=False, soft_wrap=True)
+        why = ("" if m.judged else f": not judged (a parallel pair is judged when other "
+               f"processes keep under {IDLE_CORES:g} cores busy)")
+        if m.judged and name in base and ref is None:
+            why = ": not judged (no ratio recorded: record one on a quiet machine)"
+        n = len(m.rounds)
+        console.print(f"{name}\n    ratio {m.ratio:.3g} (IQR {q1:.3g}–{q3:.3g}, {n} "
+                      f"round{'s' * (n != 1)}), baseline {'–' if ref is None else f'{ref:.3g}'}"
+                      f"; a call {m.method_s:.3g} s / {m.yardstick_s:.3g} s{load}{why}",
+                      highlight=False, markup=False, soft_wrap=True)
 
 
 def _slow_downs(specs: list[str], names: set[str]) -> dict[str, tuple[str, int]]:
     """``PAIR:SIDE:FACTOR`` strings as ``{pair: (side, factor)}``; a bad one is a usage error."""
-    out = {}
+    out: dict[str, tuple[str, int]] = {}
     for spec in specs:
         parts = spec.rsplit(":", 2)
         if len(parts) != 3 or parts[0] not in names or parts[1] not in ("method", "yardstick") \
-                or not parts[2].isdigit() or int(parts[2]) < 1:
+                or not parts[2].isdigit() or not 2 <= int(parts[2]) <= 100:
             raise UsageFailure(f"--slow-down {spec!r}: expected PAIR:SIDE:FACTOR with PAIR one "
                                f"of {', '.join(sorted(names))}, SIDE method or yardstick and "
-                               "a whole FACTOR >= 1")
+                               "a whole FACTOR from 2 to 100")
+        if parts[0] in out:
+            raise UsageFailure(f"--slow-down {spec!r}: pair {parts[0]} is slowed down twice")
         out[parts[0]] = (parts[1], int(parts[2]))
     return out
 

@@ -338,9 +338,11 @@ def _claims(df, report: Report) -> None:
     paths = _rows(df, "paths")
     if len(paths):
         _claim_efficiency(paths, report)
-    if len(paths):
         if "two-direction" in set(paths["method"]):
             _claim_optimal_paths(paths, report)
+        else:
+            report.claims.append(Claim(OPTIMAL_PATHS, "not measured",
+                                       "no two-direction row (the exact method, all cores)"))
 
 
 def _claim_optimal_paths(paths, report: Report) -> None:
@@ -367,7 +369,7 @@ def _claim_optimal_paths(paths, report: Report) -> None:
     report.claims.append(Claim(
         OPTIMAL_PATHS, "holds" if worst <= 1e-9 else "does not hold",
         f"exact reconstruction: largest difference from the reference PCM ({', '.join(named)}) "
-        f"{worst:.3g} over {len(judged)} instances"
+        f"{worst:.3g} over {len(judged)} instances (holds up to 1e-9, rounding)"
         + "".join(f"; {v}: {n} entries too long" for v, n in wrong.items())))
 
 
@@ -464,6 +466,10 @@ def _claim_efficiency(paths, report: Report) -> None:
         table.append([inst, str(td["metrics"]["m"]), str(td["metrics"]["n"]), _THREADS[threads],
                       *cells])
     if not found:
+        report.claims.append(Claim(
+            EFFICIENCY, "not measured", "no instance has two-direction and csgraph-dijkstra or "
+            "visibility-dijkstra on the same thread setting (threads=1 or all cores) with their "
+            "timed repeats"))
         return
     parts, wins, total = [], 0, 0
     for (rival, threads), rows in sorted(found.items(), key=lambda kv: (kv[0][0],
@@ -485,7 +491,9 @@ def _claim_efficiency(paths, report: Report) -> None:
     report.claims.append(Claim(EFFICIENCY, verdict, "; ".join(parts) + ". Above 1x two-direction "
                                "is faster; judged on the whole PCM (the visibility graph, the "
                                "same build for every graph method, plus each method's set-up "
-                               "and search), medians of the timed repeats."))
+                               "and search), medians of the timed repeats: holds if two-direction "
+                               "is faster on every instance against every rival on every thread "
+                               "setting, partly holds if on some, does not hold if on none."))
     report.tables.append(Table(
         "Two-direction against Dijkstra: a rival's time over two-direction's", [
             "instance", "m", "n", "threads", "csgraph: whole PCM", "csgraph: search",
@@ -533,7 +541,8 @@ def _claim_safety(moment, others, report: Report, lost: dict[str, int]) -> None:
                    + ", ".join(f"{k}: {v}" for k, v in reasons.items()) + ")" if reasons else "")
                 + example
                 + f"; {viol} safety violations found by the independent swept check"
-                + (f"; smallest clearance {min(clear):.3g}" if clear else ""))
+                + (f"; smallest clearance {min(clear):.3g} (a length in the instance's units)"
+                   if clear else ""))
     if lost:
         evidence = (", ".join(f"{k} {'timed out' if s == 'timeout' else s}"
                               for s, k in sorted(lost.items()))
@@ -845,8 +854,8 @@ def _motion(df, report: Report, plt) -> None:
         "motion_problems), never from a controller's own word. The free-motion bound is "
         "ceil(longest planned path / SR): the steps the longest path needs with nobody in "
         "the way. Steps are simulator steps; the clearance is a length in the instance's "
-        "units; travelled/planned is a ratio; time: seconds, the median (interquartile "
-        "range) of the timed runs."))
+        "units; travelled/planned is a ratio; time: seconds, of the one timed run (the median "
+        "and interquartile range where a suite times several)."))
 
 
 def _motion_by_shape(sims, report: Report, plt) -> None:
@@ -933,13 +942,15 @@ def _runtimes(df, report: Report, plt) -> None:
     spread = ("Milliseconds: the median (interquartile range) of the timed repeats; a single "
               "repeat has no range")
     phases = {"paths": (("total", "whole PCM"), ("visibility", "visibility graph"),
-                        ("search", "search")),
-              "assign": (("total", "whole"), ("solve", "solve"), ("certificate", "certificate"))}
+                        ("prepare", "set-up"), ("search", "search")),
+              "assign": (("total", "whole"), ("prepare", "checks"), ("solve", "solve"),
+                         ("certificate", "certificate"))}
     titles = {"paths": "Path methods: time of the whole PCM and its parts (ms)",
               "assign": "Assignment methods: time (ms)"}
-    notes = {"paths": "; the whole PCM is the visibility graph a method builds plus its "
-                      "search (a peer builds its own structures, under set-up)",
-             "assign": "; whole: checks, solve and certificate"}
+    notes = {"paths": "; the whole PCM is the visibility graph a method builds, its set-up and "
+                      "its search (a peer builds its own structures, under set-up); the median "
+                      "of a sum is not the sum of the medians",
+             "assign": "; whole: the checks of the matrix, the solve and the certificate"}
     for kind in ("paths", "assign"):
         rows = _rows(df, kind)
         if not len(rows):

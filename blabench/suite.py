@@ -145,6 +145,13 @@ def _count(path: Path, where: str, value: Any, least: int) -> int:
     return value
 
 
+def _settings(ms: MethodSpec) -> str:
+    """A method's repeats and warm-up as a suite lists them ("the suite's": not given)."""
+    default = "(the suite's)"
+    return ", ".join(f"{name} {default if v is None else v}"
+                     for name, v in (("repeats", ms.repeats), ("warmup", ms.warmup)))
+
+
 def _methods(path: Path, key: str, value: Any) -> tuple[MethodSpec, ...]:
     import solvers
 
@@ -171,8 +178,14 @@ def _methods(path: Path, key: str, value: Any) -> tuple[MethodSpec, ...]:
             raise _fail(path, f"solvers.{key}[{k}]: {exc}") from None
         # one name for one solver: defaults dropped, so "linear[backend=scipy]" is "linear"
         canonical = cls.method_of(solvers.registry.parse_method(spec.method)[1])
-        if canonical not in {s.method for s in out}:  # listed twice: run once
-            out.append(replace(spec, method=canonical))
+        spec = replace(spec, method=canonical)
+        same = [s for s in out if s.method == canonical]
+        if same and same[0] != spec:  # the same method twice, with other repeats or warm-up
+            raise _fail(path, f"solvers.{key}[{k}]: {item!r} is {canonical!r} again, with "
+                              f"{_settings(spec)} against {_settings(same[0])} before: list "
+                              "it once")
+        if not same:  # listed twice alike: run once
+            out.append(spec)
     return tuple(out)
 
 

@@ -130,7 +130,8 @@ def test_cli_exits_1_on_an_injected_slow_down_and_0_without(monkeypatch, capsys,
 
 
 @pytest.mark.parametrize("spec", ["nope:method:2", "fake/pair:both:2", "fake/pair:method:0",
-                                  "fake/pair:method:1.5", "fake/pair"])
+                                  "fake/pair:method:1", "fake/pair:method:1.5",
+                                  "fake/pair:method:101", "fake/pair"])
 def test_a_bad_slow_down_exits_2(monkeypatch, capsys, tmp_path, spec):
     clock = Clock()
     monkeypatch.setattr(benchcheck, "PAIRS", [_pair(clock)])
@@ -145,8 +146,59 @@ def test_update_keeps_the_old_ratio_of_a_pair_measured_on_busy_cores(tmp_path):
     busy = benchcheck.Measured(1.0, 0.1, 0.1, [1.0], others_cores=1.5, judged=False)
     quiet = benchcheck.Measured(2.0, 0.2, 0.1, [2.0], others_cores=0.0)
     path = tmp_path / "base.json"
-    benchcheck.save_baseline({"p/par": busy, "p/one": quiet}, path, old={"p/par": 0.5})
+    assert benchcheck.save_baseline({"p/par": busy, "p/one": quiet}, path,
+                                    old={"p/par": 0.5}) == ["p/par"]
     assert benchcheck.load_baseline(path)[0] == {"p/par": 0.5, "p/one": 2.0}
+    # a new baseline records no ratio for it (null): measured, never judged, until one is
+    benchcheck.save_baseline({"p/par": busy, "p/one": quiet}, path)
+    base = benchcheck.load_baseline(path)[0]
+    assert base == {"p/par": None, "p/one": 2.0}
+    quick = benchcheck.Measured(9.0, 0.9, 0.1, [9.0], others_cores=0.0)
+    assert benchcheck.check({"p/par": quick, "p/one": quiet}, base) == []
+
+
+def test_update_and_slow_down_do_not_mix(monkeypatch, capsys, tmp_path):
+    monkeypatch.setattr(benchcheck, "PAIRS", [_pair(Clock())])
+    monkeypatch.setattr(benchcheck, "measure", _no_timing)
+    assert main(["bench-check", "--update", "--baseline", str(tmp_path / "b.json"),
+                 "--slow-down", "fake/pair:method:2"]) == 2
+    assert "--update with --slow-down" in capsys.readouterr().err
+
+
+def _no_timing(**kwargs):
+    raise AssertionError("measured before the options were checked")
+
+
+@pytest.mark.parametrize("target", ["link", "fifo", "folder", "missing/base.json"])
+def test_update_refuses_a_target_it_must_not_write_before_timing(monkeypatch, capsys, tmp_path,
+                                                                 target):
+    import os
+
+    (tmp_path / "real.json").write_text("{}")
+    os.symlink(tmp_path / "real.json", tmp_path / "link")
+    os.mkfifo(tmp_path / "fifo")
+    (tmp_path / "folder").mkdir()
+    monkeypatch.setattr(benchcheck, "measure", _no_timing)
+    assert main(["bench-check", "--update", "--baseline", str(tmp_path / target)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1
+    assert (tmp_path / "real.json").read_text() == "{}"
+
+
+def test_a_baseline_without_a_pair_exits_2_before_timing_and_an_extra_one_is_named(
+        monkeypatch, capsys, tmp_path):
+    monkeypatch.setattr(benchcheck, "PAIRS", [_pair(Clock()), _pair(Clock(), "fake/two")])
+    monkeypatch.setattr(benchcheck, "measure", _no_timing)
+    path = tmp_path / "base.json"
+    path.write_text(json.dumps({"ratios": {"fake/pair": 3.0, "old/pair": 1.0}}))
+    assert main(["bench-check", "--baseline", str(path)]) == 2
+    assert "has no ratio for fake/two" in capsys.readouterr().err
+    clock = Clock()
+    monkeypatch.undo()
+    monkeypatch.setattr(benchcheck, "CLOCK", clock)
+    monkeypatch.setattr(benchcheck, "PAIRS", [_pair(clock)])
+    assert main(["bench-check", "--rounds", "3", "--baseline", str(path)]) == 0
+    assert "old/pair is no pair of this blabench" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize(("text", "phrase"), [
@@ -154,6 +206,9 @@ def test_update_keeps_the_old_ratio_of_a_pair_measured_on_busy_cores(tmp_path):
     ("[1.5]", "a JSON object, got list"), ('{"a/b": 1.0}', "no 'ratios' object"),
     ('{"ratios": {"a/b": "x"}}', "a/b: a ratio must be"),
     ('{"ratios": {"a/b": 0}}', "a/b: a ratio must be"),
+    ('{"ratios": {"a/b": Infinity}}', "a/b: a ratio must be a positive finite"),
+    ('{"ratios": {}, "machine": "x"}', "'machine' must be an object"),
+    ("[" * 100_000 + "]" * 100_000, "not a baseline of ratios"),
 ])
 def test_a_missing_or_bad_baseline_exits_2_before_timing(tmp_path, monkeypatch, capsys, text,
                                                          phrase):

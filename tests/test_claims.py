@@ -437,7 +437,8 @@ def test_efficiency_is_not_judged_on_rows_without_their_repeats(tmp_path):
             store.write(BASE | {"instance": A, "kind": "paths", "method": method,
                                 "metrics": _pcm(search_s=search)})
     md = build_report(tmp_path)[0].read_text()
-    assert EFFICIENCY not in _claims(md)
+    verdict, evidence = _claims(md)[EFFICIENCY]
+    assert verdict == "not measured" and "timed repeats" in evidence
 
 
 def test_the_reference_pcm_row_says_it_is_compared_with_itself(tmp_path):

@@ -115,7 +115,8 @@ def test_the_report_prints_the_median_and_iqr_of_the_samples_in_ms(tmp_path):
             store.write(r)
     table = _timing_table(build_report(tmp_path)[0].read_text())
     assert table["two-direction"][2:4] == ["5", "3 (2–4)"]  # median (25th–75th percentile)
-    assert table["csgraph-dijkstra"][2:6] == ["1", "7", "6", "1"]  # one repeat: no range
+    # one repeat: no range; no set-up recorded: a dash
+    assert table["csgraph-dijkstra"][2:7] == ["1", "7", "6", "–", "1"]
 
 
 class _Counts(PathSolver):
@@ -146,3 +147,17 @@ def test_threads_1_runs_a_solver_on_one_thread_and_restores_the_count(own_regist
     assert solvers.get("paths", "thread-counter[threads=all]").method == "thread-counter"
     with pytest.raises(UnknownMethodError, match=r"threads\] must be one of all, 1, got 2"):
         solvers.get("paths", "thread-counter[threads=2]")
+
+
+def test_a_method_listed_twice_with_other_repeats_is_refused(tmp_path):
+    from blabench.suite import InvalidSuiteError, load_suite
+
+    path = tmp_path / "twice.toml"
+    path.write_text('name = "twice"\n[[instances]]\n'
+                    'generate = { shape = "hook", robots = 5, seed = 1 }\n[solvers]\n'
+                    'paths = ["two-direction", { method = "two-direction", repeats = 7 }]\n')
+    with pytest.raises(InvalidSuiteError, match=r"is 'two-direction' again, with repeats 7"):
+        load_suite(path)
+    path.write_text(path.read_text().replace('{ method = "two-direction", repeats = 7 }',
+                                             '"two-direction[threads=all]"'))
+    assert [m.method for m in load_suite(path).paths] == ["two-direction"]  # alike: once
