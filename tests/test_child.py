@@ -93,8 +93,23 @@ def test_a_child_killed_while_idle_is_replaced():
     with Child() as child:
         pid = child.call(_pid_plus, 0, deadline=30)
         os.kill(pid, signal.SIGKILL)
-        assert _gone(pid)  # a zombie to reap (SIGKILL is delivered, not at once)
+        assert _reapable(pid)  # (SIGKILL is delivered, and its threads end, not at once)
         assert child.call(_pid_plus, 0, deadline=30) not in (pid, os.getpid())
+
+
+def _reapable(pid: int, within: float = 120) -> bool:
+    """Whether a child of this process has ended, all its threads too, so that it can be reaped.
+
+    It is not reaped here (``WNOWAIT``): that is left to its ``multiprocessing`` handle.
+    (A killed process's main thread shows as a zombie while its other threads still end;
+    it cannot be reaped before they have.)  ``within`` only bounds a failing test.
+    """
+    deadline = time.monotonic() + within
+    while os.waitid(os.P_PID, pid, os.WEXITED | os.WNOHANG | os.WNOWAIT) is None:
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.01)
+    return True
 
 
 def _pool_abs():

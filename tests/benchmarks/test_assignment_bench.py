@@ -67,7 +67,10 @@ def test_assign(benchmark, matrices, kind, m, method):
 def test_mip_m50_within_time_limit(benchmark, matrices):
     cost = matrices("geometric", 50)
     benchmark.group = "assign geometric m=50 (MIP)"
-    method = "bottleneck-linear-mip[time_limit=60]"
+    # Timed, it must prove optimality within its 60 s limit (the claim measured); untimed
+    # (the ordinary test run, maybe on a busy machine) the answer is checked under a limit
+    # far beyond its need (6 s on a quiet core, 21 s with both cores busy).
+    method = f"bottleneck-linear-mip[time_limit={3600 if benchmark.disabled else 60}]"
     benchmark.extra_info.update(method=method, m=50)
     a = benchmark.pedantic(solvers.assign, args=(cost, method), rounds=1, iterations=1)
     ref = solvers.assign(cost, "bottleneck-linear")
