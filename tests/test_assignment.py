@@ -170,6 +170,7 @@ def geometric_pcms(count=300):
 
 
 def test_methods_agree_on_geometric_pcms():
+    small = 0  # PCMs so far with m <= 30
     for k, cost in enumerate(geometric_pcms()):
         m = len(cost)
         lin = solvers.assign(cost, "linear")
@@ -184,8 +185,11 @@ def test_methods_agree_on_geometric_pcms():
         # 2 to 200); test_brute_force, test_fixtures and test_orlib_assign100 check it too.
         if k % 5 == 0:
             family.append("bottleneck-linear-lp")
-        if m <= 30:
-            family += ["bottleneck-linear-mip", "bottleneck-linear-mip[backend=scip]"]
+        if m <= 30:  # the MIPs on every other such PCM (22 of 44: both layouts, 11 of the
+            # 12 shapes, m 2..29), as they took 20 of this test's 47 s
+            small += 1
+            if small % 2:
+                family += ["bottleneck-linear-mip", "bottleneck-linear-mip[backend=scip]"]
         for method in family:
             a = solvers.assign(cost, method)
             assert a.max_cost == bl.max_cost, method
