@@ -90,15 +90,23 @@ class Child:
         """
         from multiprocessing.connection import wait
 
+        call = cloudpickle.dumps((fn, args))
         if self._process is None or not self._process.is_alive():  # (killed while idle)
             self.close()
             self._start()
-        self._conn.send_bytes(cloudpickle.dumps((fn, args)))
+        try:
+            self._conn.send_bytes(call)
+        except (BrokenPipeError, ConnectionResetError):
+            # killed while idle, though it still looked alive (its threads were ending):
+            # the call never reached it, so a fresh child takes it
+            self.close()
+            self._start()
+            self._conn.send_bytes(call)
         ready = wait([self._conn, self._process.sentinel], timeout=deadline)
         if self._conn in ready:
             try:
                 ok, value = cloudpickle.loads(self._conn.recv_bytes())
-            except EOFError:  # it died as it answered
+            except (EOFError, ConnectionResetError):  # it died as it answered
                 ready = [self._process.sentinel]
             else:
                 if ok:

@@ -97,6 +97,21 @@ def test_a_child_killed_while_idle_is_replaced():
         assert child.call(_pid_plus, 0, deadline=30) not in (pid, os.getpid())
 
 
+def test_a_call_straight_after_the_child_was_killed_is_answered_or_said_to_have_died():
+    # Killed and called at once, the child may still look alive (its threads are ending):
+    # the call reaches a fresh child, or says the child died; never a raw pipe error.
+    from blabench.child import ChildDied
+
+    with Child() as child:
+        for _ in range(5):
+            pid = child.call(_pid_plus, 0, deadline=60)
+            os.kill(pid, signal.SIGKILL)
+            try:
+                assert child.call(_pid_plus, 0, deadline=60) not in (pid, os.getpid())
+            except ChildDied:
+                pass
+
+
 def _reapable(pid: int, within: float = 120) -> bool:
     """Whether a child of this process has ended, all its threads too, so that it can be reaped.
 
