@@ -87,10 +87,14 @@ class Measured:
 
 def _instance(m, vertices, seed=1):
     import blabench
+
+    return blabench.generate("random", robots=m, seed=seed, vertices=vertices)
+
+
+def _graph(inst):
     from blabench.visgraph import visibility_graph
 
-    inst = blabench.generate("random", robots=m, seed=seed, vertices=vertices)
-    return inst, visibility_graph(inst)
+    return visibility_graph(inst)
 
 
 def _search(method: str, inst, graph) -> Callable[[], object]:
@@ -103,7 +107,8 @@ def _search(method: str, inst, graph) -> Callable[[], object]:
 
 def _paths_pair(yardstick: str) -> Callable:
     def build():
-        inst, graph = _instance(100, 200)
+        inst = _instance(100, 200)
+        graph = _graph(inst)
         return _search("two-direction", inst, graph), _search(yardstick, inst, graph)
     return build
 
@@ -111,29 +116,24 @@ def _paths_pair(yardstick: str) -> Callable:
 def _pcm_pair():
     """The whole work of a PCM: the visibility graph and the search, each side its own."""
     import solvers
-    from blabench.visgraph import visibility_graph
 
-    inst, _ = _instance(100, 200)
+    inst = _instance(100, 200)
 
     def pcm(method):
-        return lambda: solvers.get("paths", method).run(inst, visibility_graph(inst))
+        return lambda: solvers.get("paths", method).run(inst, _graph(inst))
     return pcm("two-direction"), pcm("csgraph-dijkstra")
 
 
 def _parallel_pair():
     import numba
 
-    inst, graph = _instance(500, 200)
-    solve = _search("two-direction", inst, graph)
+    inst = _instance(500, 200)
+    solve = _search("two-direction", inst, _graph(inst))
 
     def on(threads):
         def run():
-            before = numba.get_num_threads()
-            numba.set_num_threads(threads)
-            try:
+            with limited_threads(threads):
                 return solve()
-            finally:
-                numba.set_num_threads(before)
         return run
     return on(numba.config.NUMBA_NUM_THREADS), on(1)
 

@@ -391,7 +391,7 @@ def _samples(row, phase: str = "total") -> list[float]:
     return [] if one is None or (isinstance(one, float) and math.isnan(one)) else [one]
 
 
-def _ms(samples: list[float], scale: float = 1e3) -> str:
+def _median_iqr(samples: list[float], scale: float = 1e3) -> str:
     """Median and interquartile range of samples in milliseconds; one sample, no range.
 
     ``scale`` 1 prints seconds.
@@ -437,7 +437,7 @@ def _claim_efficiency(paths, report: Report) -> None:
         if not set(params) - {"threads"} and (r.get("times") or {}).get("visibility"):
             by.setdefault((r["instance"], params.get("threads", "all")), {})[name] = r
 
-    def whole(row, graph_s: float) -> list[float]:
+    def whole_pcm(row, graph_s: float) -> list[float]:
         search = _samples(row, "search")
         prepare = _samples(row, "prepare") or [0.0] * len(search)
         return [graph_s + p + q for p, q in zip(prepare, search, strict=True)]
@@ -455,7 +455,7 @@ def _claim_efficiency(paths, report: Report) -> None:
             if rival not in methods:
                 cells += ["–", "–"]
                 continue
-            full = _ratio(whole(methods[rival], graph_s), whole(td, graph_s))
+            full = _ratio(whole_pcm(methods[rival], graph_s), whole_pcm(td, graph_s))
             search = _ratio(_samples(methods[rival], "search"), _samples(td, "search"))
             if not math.isfinite(full):
                 cells += ["–", "–"]
@@ -844,7 +844,7 @@ def _motion(df, report: Report, plt) -> None:
                      _fmt(_get(m, "free_motion_bound")), str(m["violations"]),
                      _fmt(m["min_clearance"], 3), _fmt(ratio, 4),
                      _fmt(_get(m, "exchanges")), str(m["holds"]),
-                     _ms(_samples(r), scale=1.0)])
+                     _median_iqr(_samples(r), scale=1.0)])
     report.tables.append(Table(
         "Motion: every run, scored by blabench's own checks",
         ["instance", "assignment+controller", "status", "steps", "free-motion bound",
@@ -958,7 +958,7 @@ def _runtimes(df, report: Report, plt) -> None:
         order = sorted(rows.index, key=lambda i: (_natural(rows.at[i, "instance"]),
                                                    rows.at[i, "method"]))
         table = [[r["instance"], r["method"], str(len(_samples(r)))]
-                 + [_ms(_samples(r, ph)) for ph, _ in phases[kind]]
+                 + [_median_iqr(_samples(r, ph)) for ph, _ in phases[kind]]
                  for r in (rows.loc[i] for i in order)]
         report.tables.append(Table(
             titles[kind], ["instance", "method", "repeats", *(c for _, c in phases[kind])],

@@ -145,7 +145,7 @@ def _paths_cell(cell: Cell, inst) -> tuple[dict, Times]:
     pc, times = _timed(lambda: solver.run(inst), cell.repeats, cell.warmup, lambda pc: {
         "visibility": pc.visibility_s, "prepare": pc.prepare_s, "search": pc.search_s})
     err = np.abs(pc.lengths - _reference_pcm(cell.folder, cell.instance, inst,
-                                             cell.reference_paths, _graph_for(cell, inst, solver)))
+                                             cell.reference_paths))
     return {"m": inst.m, "n": inst.n_vertices, **_medians(times),
             "max_abs_error": float(err.max()), "wrong_entries": int((err > 1e-9).sum()),
             "entries": int(err.size), "pcm_max": float(pc.lengths.max()),

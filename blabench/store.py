@@ -176,9 +176,9 @@ DROP TABLE IF EXISTS started;  -- where older serial runs marked the cells they 
 _COLUMNS = ("suite", "instance", "kind", "method", "status", "message", "repeats", "median_s",
             "spread_s", "metrics", "finished_at", "run", "times")
 _JSON = ("metrics", "times")  # columns of JSON text
-# Older stores: before repeats were kept (their rows have no samples), and before runs
-# were recorded (their rows are run 0's).
-_OLDER = (_COLUMNS[:-1], _COLUMNS[:-2])
+_BEFORE_TIMES = _COLUMNS[:-1]  # a store of before repeats were kept: its rows have no samples
+_BEFORE_RUNS = _COLUMNS[:-2]  # before runs were recorded: its rows are run 0's
+_OLDER = (_BEFORE_TIMES, _BEFORE_RUNS)
 
 
 class Store:
@@ -225,7 +225,7 @@ class Store:
         tables = {r[0] for r in self._db.execute(
             "SELECT name FROM sqlite_master WHERE type = 'table'")}
         with self._db:
-            if columns == _OLDER[1]:
+            if columns == _BEFORE_RUNS:
                 self._db.execute("ALTER TABLE cells ADD COLUMN run INTEGER NOT NULL DEFAULT 0")
             if columns in _OLDER:
                 self._db.execute("ALTER TABLE cells ADD COLUMN times TEXT NOT NULL DEFAULT '{}'")

@@ -23,12 +23,8 @@ def threads_for(work: float) -> Iterator[None]:
     if work >= PARALLEL_WORK:
         yield
         return
-    before = numba.get_num_threads()
-    numba.set_num_threads(1)
-    try:
+    with _numba_threads(1):
         yield
-    finally:
-        numba.set_num_threads(before)
 
 
 @contextlib.contextmanager
@@ -41,11 +37,17 @@ def limited_threads(threads: int | str = "all") -> Iterator[None]:
     if threads == "all":
         yield
         return
+    with _numba_threads(int(threads)), _blas().limit(limits=int(threads)):
+        yield
+
+
+@contextlib.contextmanager
+def _numba_threads(threads: int) -> Iterator[None]:
+    """Run numba's kernels inside on ``threads`` threads, restoring the count after."""
     before = numba.get_num_threads()
-    numba.set_num_threads(int(threads))
+    numba.set_num_threads(threads)
     try:
-        with _blas().limit(limits=int(threads)):
-            yield
+        yield
     finally:
         numba.set_num_threads(before)
 
