@@ -1,20 +1,43 @@
 """``two-direction``: the paper's two-direction path algorithm (its Algorithm 1).
 
-[reconstruction] The paper's algorithm was lost; this is the exact gap
-algorithm of ``ALGORITHMS.md`` §1: label-setting inside each gap between
-consecutive settled boundary points, with a lower bound valid for that gap
-alone.  It runs over the polygon vertices (which lie on the boundary in true
-cyclic order); each task-point then takes its direct segment if unblocked, else
-its best last visible vertex.
+What is whose:
+
+* **The paper's**: V, the points met in order round the boundary; the points a
+  robot sees directly settled first; phases that each work only on the indices
+  strictly between two consecutive settled points (a *gap*), several points of a
+  gap possibly settled in one phase; the claim that this is exact and faster
+  than Dijkstra.
+* **[reconstruction] the project's** (the algorithm was lost): the exact gap
+  algorithm of ``ALGORITHMS.md`` §1 -- label setting inside each gap, with a
+  lower bound valid for that gap alone.  It runs over the polygon vertices only
+  (they lie on the boundary in true cyclic order); each task-point then takes
+  its direct segment if unblocked, else its best last visible vertex.  Both
+  rest on a shortest path to a gap point bending only at that gap's points or
+  on settled paths (the reasoning is in ``ALGORITHMS.md``).
+* **This implementation's choices** (``exact``): each gap is label-set to the
+  end on its own, with a small heap of its points (Dijkstra restricted to the
+  gap, seeded by the settled points' edges), instead of phase by phase over
+  every gap: the same lengths (a gap's labels never depend on another gap), in
+  O(E log n) a robot instead of O(n + E) a phase.  And a concave polygon vertex
+  (interior angle over 180 degrees) is a sink: it gets its length but never
+  relaxes its edges, and a task-point's last vertex is looked for among convex
+  vertices only -- a path bending at a concave vertex can be shortened right
+  next to it (the textbook fact behind reduced visibility graphs), so no
+  shortest path bends there.  A vertex within 1e-9 of straight counts as
+  convex (a bend point), the safe side.
 
 Variants (``two-direction[variant=...]``), kept so the report can say how often
 they err:
 
-* ``literal`` — the literal reading: every gap point that sees a settled point
+* ``literal`` -- the literal reading: every gap point that sees a settled point
   is settled in the same phase, its first hop being the visible settled point of
   largest unrolled index (fixtures C1 and C2 show it is not exact);
-* ``paper-order`` — task-points inside V, ordered by the boundary parameter of
+* ``paper-order`` -- task-points inside V, ordered by the boundary parameter of
   their nearest boundary point, as the paper describes V (not exact either).
+  It runs the gap algorithm phase by phase, as first written (``_phase_search``),
+  every newly settled point relaxing every unsettled one: over a V out of true
+  boundary order a gap's labels do depend on other gaps, and this keeps its
+  errors those of the reading it stands for.
 """
 
 from __future__ import annotations
@@ -58,8 +81,8 @@ def _gap_ids(settled):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
-def _exact_search(indptr, nbr, wgt, d_r, sees):  # pragma: no cover - compiled
-    """The exact gap algorithm from one robot, over a sparse visibility graph.
+def _phase_search(indptr, nbr, wgt, d_r, sees):  # pragma: no cover - compiled
+    """The gap algorithm phase by phase from one robot (the paper-order variant).
 
     ``t[l]`` is kept as the best length through settled points (each newly
     settled point relaxes its neighbours once), so a phase only decides which
@@ -118,6 +141,112 @@ def _exact_search(indptr, nbr, wgt, d_r, sees):  # pragma: no cover - compiled
     return dist, prev
 
 
+@numba.njit(cache=True, inline="always")
+def _push(key, node, size, k, v):  # pragma: no cover - compiled
+    """Add (k, v) to the 4-ary heap of ``size`` entries; returns the new size."""
+    q = size
+    while q > 0:
+        parent = (q - 1) >> 2
+        if key[parent] <= k:
+            break
+        key[q], node[q] = key[parent], node[parent]
+        q = parent
+    key[q], node[q] = k, v
+    return size + 1
+
+
+@numba.njit(cache=True, inline="always")
+def _pop(key, node, size):  # pragma: no cover - compiled
+    """Drop the root of the 4-ary heap of ``size`` entries; returns the new size."""
+    size -= 1
+    k, v = key[size], node[size]
+    q = 0
+    while True:
+        child = 4 * q + 1
+        if child >= size:
+            break
+        best, kb = child, key[child]
+        for r in range(child + 1, min(child + 4, size)):
+            if key[r] < kb:
+                best, kb = r, key[r]
+        if k <= kb:
+            break
+        key[q], node[q] = kb, node[best]
+        q = best
+    key[q], node[q] = k, v
+    return size
+
+
+@numba.njit(cache=True)
+def _exact_search(indptr, nbr, wgt, d_r, sees, bends, dist, prev):  # pragma: no cover
+    """The exact gap algorithm from one robot, gap by gap; fills ``dist`` and ``prev``.
+
+    The points the robot sees are settled first, and their edges give every
+    other point its best length through settled points (``T`` of the gap
+    algorithm).  Then each gap -- the run of unsettled points between two
+    consecutive settled ones in boundary order -- is label-set to the end with a
+    heap of its own (lazy: an entry is dropped when popped if it is out of date),
+    a point settled in a gap relaxing only the unsettled points of that gap.
+    Only ``bends`` points (convex vertices) relax their edges.
+    """
+    n = d_r.size
+    gap = np.empty(n, dtype=np.intp)  # the gap's first point; -1 once settled
+    first = -1
+    for k in range(n):
+        if sees[k]:
+            dist[k], prev[k], gap[k] = d_r[k], DIRECT, -1
+            if first < 0:
+                first = k
+        else:
+            dist[k], prev[k], gap[k] = np.inf, UNREACHED, 0
+    if first < 0:
+        return
+    g = first
+    for q in range(first + 1, first + n):
+        k = q - n if q >= n else q
+        if gap[k] < 0:
+            g = -1
+        else:
+            if g < 0:
+                g = k
+            gap[k] = g
+    for h in range(n):
+        if gap[h] < 0 and bends[h]:
+            for e in range(indptr[h], indptr[h + 1]):
+                u = nbr[e]
+                if gap[u] >= 0 and dist[h] + wgt[e] < dist[u]:
+                    dist[u], prev[u] = dist[h] + wgt[e], h
+    key = np.empty(n + indptr[n])  # every push is a point or an improving edge
+    node = np.empty(n + indptr[n], dtype=np.intp)
+    q = first + 1
+    while q < first + n:
+        g = gap[q - n if q >= n else q]
+        if g < 0:
+            q += 1
+            continue
+        size = 0
+        while q < first + n:  # the gap's points, in boundary order
+            k = q - n if q >= n else q
+            if gap[k] != g:
+                break
+            if bends[k] and dist[k] < np.inf:
+                size = _push(key, node, size, dist[k], k)
+            q += 1
+        while size > 0:
+            d, ell = key[0], node[0]
+            size = _pop(key, node, size)
+            if gap[ell] != g or d > dist[ell]:
+                continue
+            gap[ell] = -1
+            for e in range(indptr[ell], indptr[ell + 1]):
+                u = nbr[e]
+                c = d + wgt[e]
+                if gap[u] == g and c < dist[u]:
+                    dist[u], prev[u] = c, ell
+                    if bends[u]:
+                        size = _push(key, node, size, c, u)
+
+
 @numba.njit(cache=True)
 def _literal_search(o, d_r, sees):  # pragma: no cover - compiled
     """The literal reading: settle every gap point that sees a settled point, at once."""
@@ -151,16 +280,22 @@ def _literal_search(o, d_r, sees):  # pragma: no cover - compiled
     return dist, prev
 
 
+EXACT, LITERAL, PHASES = 0, 1, 2
+"""Which search ``_all_robots`` runs: gap by gap, the literal reading, phase by phase."""
+
+
 @numba.njit(cache=True, parallel=True)
-def _all_robots(o, indptr, nbr, wgt, d_r, sees, literal):  # pragma: no cover - compiled
+def _all_robots(o, indptr, nbr, wgt, d_r, sees, bends, search):  # pragma: no cover - compiled
     m, n = d_r.shape
     dist = np.empty((m, n))
     prev = np.empty((m, n), dtype=np.intp)
     for i in numba.prange(m):
-        if literal:
+        if search == EXACT:
+            _exact_search(indptr, nbr, wgt, d_r[i], sees[i], bends, dist[i], prev[i])
+        elif search == LITERAL:
             dist[i], prev[i] = _literal_search(o, d_r[i], sees[i])
         else:
-            dist[i], prev[i] = _exact_search(indptr, nbr, wgt, d_r[i], sees[i])
+            dist[i], prev[i] = _phase_search(indptr, nbr, wgt, d_r[i], sees[i])
     return dist, prev
 
 
@@ -168,7 +303,8 @@ def _all_robots(o, indptr, nbr, wgt, d_r, sees, literal):  # pragma: no cover - 
 def _via_last_vertex(dist, indptr, nbr, wgt, rt):  # pragma: no cover - compiled
     """Task lengths: the direct segment, else the best last visible vertex.
 
-    ``indptr, nbr, wgt`` list the vertices each task-point sees (CSR).
+    ``indptr, nbr, wgt`` list the vertices each task-point sees (CSR), or the
+    convex ones (:func:`_only`).
     """
     m = dist.shape[0]
     lengths = rt.copy()
@@ -184,6 +320,38 @@ def _via_last_vertex(dist, indptr, nbr, wgt, rt):  # pragma: no cover - compiled
                     best, arg = c, nbr[e]
             lengths[i, j], last[i, j] = best, arg
     return lengths, last
+
+
+@numba.njit(cache=True)
+def _only(indptr, nbr, wgt, keep):  # pragma: no cover - compiled
+    """The CSR ``indptr, nbr, wgt`` without the entries whose neighbour is not ``keep``."""
+    out_ptr = np.empty_like(indptr)
+    out_nbr = np.empty_like(nbr)
+    out_wgt = np.empty_like(wgt)
+    out_ptr[0] = size = 0
+    for j in range(indptr.size - 1):
+        for e in range(indptr[j], indptr[j + 1]):
+            if keep[nbr[e]]:
+                out_nbr[size], out_wgt[size] = nbr[e], wgt[e]
+                size += 1
+        out_ptr[j + 1] = size
+    return out_ptr, out_nbr[:size], out_wgt[:size]
+
+
+STRAIGHT_SIN = 1e-9
+"""A vertex turning by less than this (|sine|) counts as convex: a point a path may bend at."""
+
+
+def bend_vertices(vertices):
+    """Which vertices of a counter-clockwise polygon a shortest path may bend at.
+
+    The convex ones, and any within ``STRAIGHT_SIN`` of straight (kept on the
+    safe side: a bend point too many costs time, one too few a wrong length).
+    """
+    a = vertices - np.roll(vertices, 1, axis=0)
+    b = np.roll(vertices, -1, axis=0) - vertices
+    cross = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return cross > -STRAIGHT_SIN * np.hypot(*a.T) * np.hypot(*b.T)
 
 
 def _sparse(o, square=True):
@@ -238,16 +406,29 @@ class TwoDirection(PathSolver):
 
     def boundary_lengths(self):
         """Shortest lengths (m, N) from every robot to every point of V, and predecessors."""
+        return self._boundary_lengths(self._bends())
+
+    def _bends(self):
+        if self.exact:
+            return bend_vertices(self._nodes)
+        return np.ones(len(self._nodes), dtype=bool)  # the variants bend anywhere, as before
+
+    def _boundary_lengths(self, bends):
+        search = {"exact": EXACT, "literal": LITERAL, "paper-order": PHASES}
         with threads_for(self._d_r.size):
-            return _all_robots(self._o, *self._adjacency, self._d_r, self._sees,
-                               self.params["variant"] == "literal")
+            return _all_robots(self._o, *self._adjacency, self._d_r, self._sees, bends,
+                               search[self.params["variant"]])
 
     def solve(self):
         g = self._graph
-        dist, prev = self.boundary_lengths()
+        bends = self._bends()
+        dist, prev = self._boundary_lengths(bends)
         if self.params["variant"] != "paper-order":
+            tasks_see = self._task_adjacency
+            if self.exact:  # a shortest path's last bend is a convex vertex
+                tasks_see = _only(*tasks_see, bends)
             with threads_for(g.rt.size):
-                lengths, last = _via_last_vertex(dist, *self._task_adjacency, g.rt)
+                lengths, last = _via_last_vertex(dist, *tasks_see, g.rt)
             return lengths, PathTree(g.vertices, g.robots, g.tasks, prev, last)
         pos = self._task_pos
         return dist[:, pos], PathTree(self._nodes, g.robots, g.tasks, prev, prev[:, pos])
