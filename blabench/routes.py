@@ -29,7 +29,12 @@ import shapely
 from scipy.sparse import coo_array
 from scipy.sparse.csgraph import dijkstra
 
-from blabench.geometry import normalize_polygon, point_vertex_visibility, vertex_visibility
+from blabench.geometry import (
+    normalize_polygon,
+    point_point_visibility,
+    point_vertex_visibility,
+    vertex_visibility,
+)
 from blabench.motion import nearest_boundary, segment_object_distance
 
 __all__ = ["DiscRoutes", "MARGIN", "QUAD_SEGS"]
@@ -181,10 +186,17 @@ class DiscRoutes:
         keep = [True] + [not np.array_equal(a, b) for a, b in zip(points, points[1:], strict=False)]
         return np.array([q for q, k in zip(points, keep, strict=True) if k])
 
-    def _entry_edges(self, entry: FloatArray, nodes: FloatArray) -> npt.NDArray[np.bool_]:
-        """Which grown-object nodes the entry point sees with a disc's clearance."""
-        sees = point_vertex_visibility(entry, self.grown)[0, self.nodes]
-        sees[sees] = self.clear(np.repeat(entry, int(sees.sum()), axis=0), nodes[sees])
+    def _entry_edges(self, entry: FloatArray, which: npt.NDArray[np.intp] | None = None,
+                     ) -> npt.NDArray[np.bool_]:
+        """Which grown-object nodes (all, or ``which`` of them) the entry point sees.
+
+        Seen with a disc's clearance from the object.
+        """
+        nodes = self.nodes if which is None else self.nodes[which]
+        pts = self.grown[nodes]
+        # A segment to a polygon vertex is tested the same way whichever vertices are asked.
+        sees = point_point_visibility(entry, pts, self.grown)[0]
+        sees[sees] = self.clear(np.repeat(entry, int(sees.sum()), axis=0), pts[sees])
         return sees
 
     def _chain(self, entry: FloatArray, goal: int, sees: npt.NDArray[np.bool_] | None = None,
@@ -195,7 +207,7 @@ class DiscRoutes:
         """
         pts = self.grown[self.nodes]
         if sees is None:
-            sees = self._entry_edges(entry, pts)
+            sees = self._entry_edges(entry)
         total = np.where(sees, np.linalg.norm(pts - entry, axis=1) + self.dist[goal], np.inf)
         v = int(np.argmin(total)) if len(total) else 0
         if not len(total) or not np.isfinite(total[v]):
@@ -217,10 +229,10 @@ class DiscRoutes:
         be on such a route, so discs and nodes outside it are left out.
         """
         exit_ = self._goal_portal[goal]
-        entry_sees = self._entry_edges(entry, self.grown[self.nodes])  # once for both graphs
-        free = self._chain(entry, goal, entry_sees)
-        span = (np.linalg.norm(exit_ - entry[0]) if free is None or not free else
-                _polyline([entry[0], *free, exit_]))
+        if longest is None:
+            free = self._chain(entry, goal)
+            span = (np.linalg.norm(exit_ - entry[0]) if free is None or not free else
+                    _polyline([entry[0], *free, exit_]))
         limit = 1.5 * span + 8 * self.radius if longest is None else longest
 
         def in_ellipse(q):
@@ -228,8 +240,10 @@ class DiscRoutes:
 
         avoid_near = avoid[in_ellipse(avoid)]
         if not len(avoid_near):
-            return free
+            return free if longest is None else self._chain(entry, goal)
         keep_nodes = np.flatnonzero(in_ellipse(self.grown[self.nodes]))
+        # Only the nodes in the ellipse can be on the route: the entry's view of them alone.
+        entry_sees = self._entry_edges(entry, keep_nodes)
         k = len(keep_nodes)
         pts = self.grown[self.nodes[keep_nodes]]
         renumber = np.full(self._k, -1)
@@ -278,7 +292,7 @@ class DiscRoutes:
         graph = coo_array((wts, (rows, cols)), shape=(n + 1, n + 1)).tocsr()
         d, pr = dijkstra(graph, directed=True, indices=n, return_predecessors=True)
         sees = np.zeros(n, bool)
-        sees[:k] = entry_sees[keep_nodes]
+        sees[:k] = entry_sees
         sees[k:] = self.clear(np.repeat(entry, n - k, axis=0), corners)
         sees &= ~_near(np.repeat(entry, n, axis=0), nodes, avoid_near,
                        _from(entry[0], avoid_near, radius))
