@@ -1,5 +1,6 @@
 """Path cost matrices: every exact method equals csgraph Dijkstra; every path checks out."""
 
+import dataclasses
 import io
 
 import numpy as np
@@ -7,6 +8,7 @@ import pytest
 import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.sparse import csr_array
 from scipy.sparse.csgraph import dijkstra
 
 import blabench
@@ -96,6 +98,63 @@ def test_exact_methods_on_generator_instances(shape, layout, m):
     assert (ref.lengths >= euclid - 1e-12).all()
 
 
+def scaled(inst, s):
+    """The same instance with every length times ``s``."""
+    p = inst.params
+    return blabench.Instance(
+        object=inst.object * s, robots=np.c_[inst.robots[:, :2] * s, inst.robots[:, 2]],
+        tasks=np.c_[inst.tasks[:, :2] * s, inst.tasks[:, 2]],
+        params=dataclasses.replace(p, DR=p.DR * s, SR=p.SR * s, DS=p.DS * s))
+
+
+def all_vertex_lengths_reference(graph):
+    """Robot -> vertex shortest lengths (m, n), every vertex a bend point: scipy on vv and rv."""
+    n, m = graph.n, graph.m
+    w = np.zeros((n + m, n + m))
+    w[:n, :n] = np.where(np.isfinite(graph.vv), graph.vv, 0)
+    w[n:, :n] = np.where(np.isfinite(graph.rv), graph.rv, 0)
+    return dijkstra(csr_array(w), directed=True, indices=np.arange(n, n + m))[:, :n]
+
+
+def assert_gap_search_exact(inst, rtol=1e-12, check_paths=True):
+    """two-direction's lengths to every vertex and every task-point are csgraph's.
+
+    The gap-by-gap search trusts two claims (``solvers/paths/two_direction.py``): a gap's
+    shortest paths bend only at its own points or on settled paths, and none bends at a
+    concave vertex.  Vertex lengths check them where task lengths could hide a miss.
+    """
+    graph = visibility_graph(inst)
+    solver = solvers.get("paths", "two-direction")
+    solver.prepare(inst, graph)
+    dist, _ = solver.boundary_lengths()
+    np.testing.assert_allclose(dist, all_vertex_lengths_reference(graph), rtol=rtol, atol=0)
+    ref = solvers.path_costs(inst, REFERENCE, graph=graph)
+    pc = solvers.path_costs(inst, "two-direction", graph=graph)
+    np.testing.assert_allclose(pc.lengths, ref.lengths, rtol=rtol, atol=0)
+    if check_paths:
+        assert not path_problems(inst, pc)
+
+
+# Scaled, only the lengths are compared: shapely, which path_problems asks whether a segment
+# enters the object, finds grazing segments of a lattice instance scaled by 1e-3 entering
+# (the scaled coordinates are no longer exactly collinear), csgraph's as often as ours.
+@pytest.mark.parametrize("s", [1.0, 1e6, 1e-3], ids=["x1", "x1e6", "x1e-3"])
+@pytest.mark.parametrize("layout", LAYOUTS)
+@pytest.mark.parametrize("vertices", [200, 1000])
+def test_gap_search_on_large_random_objects(vertices, layout, s):
+    inst = blabench.generate("random", robots=30, seed=vertices, layout=layout,
+                             vertices=vertices)
+    assert_gap_search_exact(scaled(inst, s), check_paths=s == 1)
+
+
+@settings(max_examples=60)
+@given(shape=st.sampled_from(sorted(SHAPES)), layout=st.sampled_from(LAYOUTS),
+       m=st.integers(1, 30), seed=st.integers(0, 2**16), s=st.sampled_from([1.0, 1e6, 1e-3]))
+def test_gap_search_on_generated_instances(shape, layout, m, seed, s):
+    inst = blabench.generate(shape, robots=m, seed=seed, layout=layout)
+    assert_gap_search_exact(scaled(inst, s), check_paths=s == 1)
+
+
 # ------------------------------------------------------------------ hypothesis instances
 
 
@@ -171,6 +230,13 @@ def random_instances(draw):
 @given(inst=random_instances())
 def test_exact_methods_on_random_instances(inst):
     assert_matches_reference(inst)
+    assert_gap_search_exact(inst)
+
+
+@settings(max_examples=100)
+@given(inst=random_instances(), s=st.sampled_from([1e6, 1e-3]))
+def test_gap_search_on_scaled_random_instances(inst, s):
+    assert_gap_search_exact(scaled(inst, s), check_paths=False)
 
 
 @settings(max_examples=100)
