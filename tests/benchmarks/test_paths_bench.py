@@ -2,13 +2,16 @@
 
 Searches are timed on a prepared solver (the shared visibility graph and each
 method's own set-up are built outside the timed call); end-to-end groups time
-everything from the instance.  Compare methods within a group, as ratios.
+everything from the instance.  Compare methods within a group, as ratios; the
+one-thread groups compare the methods and not their cores (two-direction's
+target is at most csgraph's time there, issue #18).
 """
 
 import pytest
 
 import blabench
 import solvers
+from blabench.threads import limited_threads
 from blabench.visgraph import visibility_graph
 
 SEARCH_CASES = [  # (shape, m, vertices option)
@@ -49,6 +52,22 @@ def test_search(benchmark, prepared_graphs, case, method):
     benchmark.group = f"search {inst.meta['shape']} m={inst.m} n={inst.n_vertices}"
     benchmark.extra_info.update(m=inst.m, n=inst.n_vertices, method=method)
     lengths, _ = benchmark(solver.solve)
+    assert lengths.shape == (inst.m, inst.m)
+
+
+ONE_THREAD_CASES = [("random", 100, 200), ("random", 500, 200), ("random", 100, 1000)]
+
+
+@pytest.mark.parametrize("method", ["two-direction", "csgraph-dijkstra"])
+@pytest.mark.parametrize("case", ONE_THREAD_CASES, ids=lambda c: f"{c[0]}-m{c[1]}-n{c[2]}")
+def test_search_one_thread(benchmark, prepared_graphs, case, method):
+    inst, graph = prepared_graphs(case)
+    solver = solvers.get("paths", method)
+    solver.prepare(inst, graph)
+    benchmark.group = f"search one thread {inst.meta['shape']} m={inst.m} n={inst.n_vertices}"
+    benchmark.extra_info.update(m=inst.m, n=inst.n_vertices, method=method, threads=1)
+    with limited_threads(1):
+        lengths, _ = benchmark(solver.solve)
     assert lengths.shape == (inst.m, inst.m)
 
 
