@@ -354,18 +354,30 @@ def bend_vertices(vertices):
     return cross > -STRAIGHT_SIN * np.hypot(*a.T) * np.hypot(*b.T)
 
 
-def _sparse(o, square=True):
+@numba.njit(cache=True)
+def _sparse(o, square=True):  # pragma: no cover - compiled
     """CSR adjacency (indptr, neighbours, lengths) of the finite entries (off the diagonal)."""
-    finite = np.isfinite(o)
-    if square:
-        np.fill_diagonal(finite, False)
-    rows, cols = np.nonzero(finite)
-    indptr = np.searchsorted(rows, np.arange(len(o) + 1)).astype(np.intp)
-    return indptr, cols.astype(np.intp), o[rows, cols]
+    rows, cols = o.shape
+    indptr = np.zeros(rows + 1, dtype=np.intp)
+    for i in range(rows):
+        for j in range(cols):
+            if o[i, j] < np.inf and not (square and i == j):
+                indptr[i + 1] += 1
+    indptr = np.cumsum(indptr)
+    nbr = np.empty(indptr[rows], dtype=np.intp)
+    wgt = np.empty(indptr[rows])
+    e = 0
+    for i in range(rows):
+        for j in range(cols):
+            if o[i, j] < np.inf and not (square and i == j):
+                nbr[e], wgt[e] = j, o[i, j]
+                e += 1
+    return indptr, nbr, wgt
 
 
 def _euclidean(a, b):
-    return np.linalg.norm(a[:, None, :] - b[None, :, :], axis=-1)
+    d = a[:, None, :] - b[None, :, :]
+    return np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])  # np.linalg.norm's sum, faster
 
 
 @register
