@@ -105,15 +105,18 @@ def _pair_clear(px, py, dvx, dvy, qx, qy, dwx, dwy, min_d):  # pragma: no cover 
 
 @numba.njit(cache=True)
 def safety_filter(pos, desired, length, goal, may_arrive, moving, order, nbr_ptr, nbr, poly,
-                  dr, sr, dtheta, max_turns):  # pragma: no cover - compiled
+                  dr, sr, dtheta, max_turns, fallback):  # pragma: no cover - compiled
     """Choose each robot's move for one step, safe over the whole swept step.
 
     Robots are taken in ``order``; each tries, in turn, a step onto its
     task-point (when within SR and ``may_arrive``), then headings ``desired``,
     ``desired +- dtheta``, ... (up to ``max_turns`` increments) at step lengths
-    ``length``, ``length``/2, ``length``/4 (``length`` at most SR), and takes the
-    first whose disc keeps DR from the object and 2 DR from every neighbour
-    (moving as already decided, or standing) over the whole step; else it waits.
+    ``length``, ``length``/2, ``length``/4 (``length`` at most SR), then the
+    heading ``fallback`` (its route's) at those lengths, and takes the first
+    whose disc keeps DR from the object and 2 DR from every neighbour (moving
+    as already decided, or standing) over the whole step; else it waits.  The
+    fallback lets a robot slide into a gap a hair wider than its disc, which
+    the whole increments of dtheta off the proposal miss.
     Returns the moves (m, 2) and a code per robot.
     """
     m = pos.shape[0]
@@ -134,20 +137,26 @@ def safety_filter(pos, desired, length, goal, may_arrive, moving, order, nbr_ptr
                                 * (1 - 1e-12), dr * (1 - 1e-6)))
         gx, gy = goal[i, 0] - px, goal[i, 1] - py
         to_goal = np.hypot(gx, gy)
-        n_cand = 1 + 3 * (2 * max_turns + 1)
+        n_turned = 1 + 3 * (2 * max_turns + 1)
+        n_cand = n_turned + 3
         for c in range(n_cand):
             if c == 0:
                 if not (may_arrive[i] and to_goal <= sr):
                     continue
                 dvx, dvy = gx, gy
                 kind = ARRIVE
-            else:
+            elif c < n_turned:
                 q = c - 1
                 level, k = q // (2 * max_turns + 1), q % (2 * max_turns + 1)
                 turn = (k + 1) // 2 * (1 if k % 2 == 1 else -1)
                 step = length[i] / (2.0**level)
                 ang = desired[i] + turn * dtheta
                 dvx, dvy = step * np.cos(ang), step * np.sin(ang)
+                kind = MOVE if level == 0 else SHORT
+            else:
+                level = c - n_turned
+                step = length[i] / (2.0**level)
+                dvx, dvy = step * np.cos(fallback[i]), step * np.sin(fallback[i])
                 kind = MOVE if level == 0 else SHORT
             if segment_object_distance(px, py, px + dvx, py + dvy, poly, need) < need:
                 continue

@@ -553,7 +553,8 @@ def _claim_safety(moment, others, report: Report, lost: dict[str, int]) -> None:
         total = {k: sum(int(_get(m, k) or 0) for m in counted)
                  for k in ("exchanges", "overrides", "sealed", "no_route")}
         evidence += (f"; the world's rules: {total['exchanges']} exchanges of task-points "
-                     f"(mutual waiters), {total['overrides']} overrides (cycles of waits broken), "
+                     f"(mutual waiters or a waiter in the way), {total['overrides']} overrides "
+                     "(cycles of waits broken), "
                      f"{total['sealed']} routes sealed by standing robots, {total['no_route']} "
                      "robots with no disc route")
         if len(counted) < n:
@@ -891,10 +892,11 @@ def _motion_by_shape(sims, report: Report, plt) -> None:
             "Over the formed runs: travelled/planned is each run's total travelled over its "
             "total planned length; the detour is a robot's travelled over planned length to its "
             "final task-point (95th percentile over the robots that reached it); the bound is "
-            "ceil(longest planned path / SR). exchanges: task-points swapped by mutual waiters; "
-            "overrides: cycles of waits broken (nearest its goal first); sealed: routes blocked "
-            "by standing robots with no way round. A dash: not recorded by older rows; (first "
-            "robots): some rows kept the detours of their first robots only."))
+            "ceil(longest planned path / SR). exchanges: task-points swapped by mutual waiters "
+            "or a waiter in the way; overrides: cycles of waits broken (nearest its goal "
+            "first); sealed: routes blocked by standing robots with no way round. A dash: not "
+            "recorded by older rows; (first robots): some rows kept the detours of their first "
+            "robots only."))
     _motion_figure(plotted, report, plt)
 
 

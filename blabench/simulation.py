@@ -68,7 +68,8 @@ class Simulation:
         The assignment as given; ``task_of`` differs after exchanges.
     counts : dict
         What the world's rules did: ``exchanges`` (task-points swapped by two
-        mutually blocking robots), ``overrides`` (cycles of waits broken),
+        mutually blocking robots, or by a robot that cannot move and a robot
+        waiting for it in its way), ``overrides`` (cycles of waits broken),
         ``replans`` (routes re-planned after a robot lost sight of its
         waypoint, or round standing robots), ``sealed`` (no way round them),
         ``go_rounds`` (routes taken round the points of robots that would

@@ -16,11 +16,16 @@ plugin, see :class:`Controller`) looks at the world and proposes a
    A robot whose way round the points of all the robots that would block it
    costs at most ``detour`` DR more takes it, and they need not wait.  A
    waiting robot stays off the routes of the robots it waits for and of every
-   robot on its way, stepping away from them if it is too close;
+   robot on its way, stepping away from them if it is too close.  A waiter
+   that stands in the way of the robot it waits for (that robot could not
+   move at all, and the waiter is within a step of it and nearer its
+   task-point) exchanges task-points with it: in a slot, or against a wall
+   with robots behind it, it has nowhere to step away to;
 3. moves the robots through the **safety filter**
    (:func:`blabench.motion.safety_filter`): the first candidate step, at most
-   ``max_deviation`` from the proposed direction, whose swept disc keeps DR
-   from the object and 2 DR from every other disc over the whole step;
+   ``max_deviation`` from the proposed direction (else straight along its
+   route), whose swept disc keeps DR from the object and 2 DR from every
+   other disc over the whole step;
 4. lets a robot that reaches its task-point **turn in place** by at most
    ``max_turn`` a step to the task heading (a moving robot faces the way it
    moves, so the heading on arrival is earned, and the turning steps count);
@@ -153,10 +158,12 @@ class World:
         self._version = 0  # of positions and routes, for the cached route segments
         self._segments = None
         self._avoid_tried = np.zeros(m, np.int64)
-        self._exchanged: set[tuple[int, int]] = set()
+        # (a, b, their two task-points, rule): each exchange once, so none is undone
+        self._exchanged: set[tuple[int, int, int, int, str]] = set()
         self._waiting = (np.zeros(0, np.intp), np.zeros(0, np.intp))
         self.waits_for: list[list[int]] = [[] for _ in range(m)]
         self.held = np.zeros(m, bool)
+        self._stuck = np.zeros(m, bool)  # moving, but the filter let it take no step
         self.stalled: dict[int, str] = {}
         self.stall_detail: dict[int, str] = {}
         self._best = np.full(m, np.inf)
@@ -226,7 +233,11 @@ class World:
         if route is None:  # boxed in by the grown object: head straight for the goal
             self.counts["no_route"] += 1
             route = np.array([self.pos[i], self.goal[i]])
-        route = route[1:] if len(route) > 1 else route  # the first point is where it stands
+        # The first point is where it stands; a portal or arc point a hair from it would
+        # give the controller a direction of rounding noise.
+        near = np.linalg.norm(route - self.pos[i], axis=1) <= 1e-3 * self.params.DR
+        skip = int(np.argmin(near)) if not near.all() else len(route) - 1
+        route = route[max(skip, 1 if len(route) > 1 else 0):]
         seg = np.linalg.norm(np.diff(route, axis=0), axis=1)
         after = np.concatenate([np.cumsum(seg[::-1])[::-1], [0.0]])
         self.first[i] = len(self._wp)
@@ -365,30 +376,73 @@ class World:
                 self._waiting = (pj[pk != r], pk[pk != r])
         return changed
 
+    def _exchange(self, j: np.ndarray, k: np.ndarray) -> bool:
+        """Exchange the task-points of robots that block each other; True if any did.
+
+        Two rules exchange a pair (robots are identical).  Each rule exchanges
+        a pair holding the same two task-points once, so no exchange is undone
+        and the exchanges end:
+
+        * mutual waiters: j waits for k and k for j;
+        * a waiter in the way: k could not move at all last step, and j, which
+          waits for k, stands within a step of k's disc and nearer k's
+          task-point (straight) than k's remaining route is long.  j cannot
+          keep off k's route there (a wall or other robots behind it), so j
+          goes on to k's point and k takes j's.
+        """
+        m = self.m
+        w = coo_array((np.ones(len(j)), (j, k)), shape=(m, m)).tocsr()
+        mutual = w.multiply(w.T).tocoo()
+        pairs = [(a, b, "mutual") for a, b in zip(mutual.row.tolist(), mutual.col.tolist(),
+                                                  strict=True) if a < b]
+        stuck = self._stuck[k] & ~self.reached[j]
+        if stuck.any():
+            a, b = j[stuck], k[stuck]
+            p = self.params
+            near = np.linalg.norm(self.pos[a] - self.pos[b], axis=1) <= 2 * (p.DR + p.SR)
+            ahead = np.linalg.norm(self.pos[a] - self.goal[b], axis=1) < self.remaining[b]
+            fresh = np.array([self._key(x, y, "in the way") not in self._exchanged
+                              for x, y in zip(a.tolist(), b.tolist(), strict=True)], bool)
+            a, b = a[near & ahead & fresh], b[near & ahead & fresh]
+            # For each stuck robot, the waiter nearest it.
+            by = np.lexsort((np.linalg.norm(self.pos[a] - self.pos[b], axis=1), b))
+            first = by[np.r_[True, b[by][1:] != b[by][:-1]]] if len(by) else by
+            pairs += [(min(x, y), max(x, y), "in the way")
+                      for x, y in zip(a[first].tolist(), b[first].tolist(), strict=True)]
+        swapped = False
+        busy: set[int] = set()
+        for a, b, rule in pairs:
+            pair = (a, b)
+            if self._key(a, b, rule) in self._exchanged or busy & set(pair):
+                continue
+            self._exchanged.add(self._key(a, b, rule))
+            busy |= set(pair)
+            self.task_of[[a, b]] = self.task_of[[b, a]]
+            self._best[[a, b]] = np.inf  # progress is judged on the new routes
+            pj, pk = self._waiting  # their waits were about the old task-points
+            keep = ~np.isin(pj, pair) & ~np.isin(pk, pair)
+            self._waiting = (pj[keep], pk[keep])
+            self._plan(a)
+            self._plan(b)
+            self.counts["exchanges"] += 1
+            swapped = True
+        return swapped
+
+    def _key(self, a: int, b: int, rule: str) -> tuple[int, int, int, int, str]:
+        ta, tb = sorted((int(self.task_of[a]), int(self.task_of[b])))
+        return min(a, b), max(a, b), ta, tb, rule
+
     def _update_order(self) -> None:
-        """Who waits for whom this step; exchange the task-points of mutual waiters."""
+        """Who waits for whom this step; robots that block each other exchange task-points."""
         m = self.m
         lines = self._remaining_routes()
         j, k = self._blocks(lines)
         if len(j) and self.options["detour"] > 0 and self._go_round(j, k):
             lines = self._remaining_routes()
             j, k = self._blocks(lines)
-        if len(j):
-            w = coo_array((np.ones(len(j)), (j, k)), shape=(m, m)).tocsr()
-            mutual = w.multiply(w.T).tocoo()
-            swapped = False
-            for a, b in zip(mutual.row.tolist(), mutual.col.tolist(), strict=True):
-                pair = (a, b)
-                if a < b and pair not in self._exchanged:
-                    self._exchanged.add(pair)
-                    self.task_of[[a, b]] = self.task_of[[b, a]]
-                    self._plan(a)
-                    self._plan(b)
-                    self.counts["exchanges"] += 1
-                    swapped = True
-            if swapped:
-                lines = self._remaining_routes()
-                j, k = self._blocks(lines)
+        if len(j) and self._exchange(j, k):
+            lines = self._remaining_routes()
+            j, k = self._blocks(lines)
         by = np.lexsort((k, j))
         cut = np.searchsorted(j[by], np.arange(1, m))
         waits = [w.tolist() for w in np.split(k[by], cut)]
@@ -497,9 +551,14 @@ class World:
         ptr, nbr = _neighbour_csr(tree, m, reach)
         max_turns = int(round(self.options["max_deviation"] / p.delta_theta))
         goal = np.ascontiguousarray(self.goal)
+        # The last resort of a robot on its way: straight along its route (in view).
+        to_wp = self.waypoint - self.pos
+        fallback = np.where(self.held, heading, np.arctan2(to_wp[:, 1], to_wp[:, 0]))
         move, code = safety_filter(self.pos, heading, length, goal, ~self.held, moving, order,
-                                   ptr, nbr, self.polygon, p.DR, p.SR, p.delta_theta, max_turns)
+                                   ptr, nbr, self.polygon, p.DR, p.SR, p.delta_theta, max_turns,
+                                   fallback)
         moved = np.any(move != 0, axis=1)
+        self._stuck = moving & (code == WAIT)
         self.pos = self.pos + move
         self._version += 1
         self.heading = np.where(moved, np.arctan2(move[:, 1], move[:, 0]), self.heading)

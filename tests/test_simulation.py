@@ -232,6 +232,55 @@ def test_mutual_blocks_are_resolved_by_an_exchange_that_is_reported():
     np.testing.assert_array_equal(sim.planned, pc.lengths[[0, 1], [0, 1]])
 
 
+# Runs of the motion suite that stalled on a waiter in the way of the robot it waited for:
+# against the wall at a corner (convex, star); inside a slot two task-points wide, where a
+# stale wait of an exchanged pair also let the wrong robot in first; and in a queue along a
+# castle's post, where a pair must exchange again once their task-points have changed.
+IN_THE_WAY = [("convex", "side", 1, "linear"), ("star", "side", 1, "bottleneck-linear"),
+              ("slot", "around", 2, "bottleneck-linear"), ("castle", "side", 3, "linear")]
+
+
+@pytest.mark.parametrize(("shape", "layout", "seed", "method"), IN_THE_WAY)
+def test_a_waiter_in_the_way_exchanges_with_the_robot_it_waits_for(shape, layout, seed, method):
+    inst = blabench.generate(shape, robots=80, seed=seed, layout=layout)
+    pc, a = plan(inst, paths="csgraph-dijkstra", assign=method)
+    sim = blabench.simulate(inst, a, pc)
+    assert sim.status == "formed", sim.stall_detail
+    assert not motion_problems(inst, sim)
+    assert sim.counts["exchanges"] > 0
+    np.testing.assert_array_equal(sim.planned, pc.lengths[np.arange(80), sim.task_of])
+
+
+def _u_slot(width, scale):
+    """A block cut by one slot ``width`` DR wide, a task-point deep in it and one at its mouth."""
+    dr, w = 0.15, width * 0.15 / 2
+    obj = np.array([[-1.5, -1], [1.5, -1], [1.5, 1], [w, 1], [w, -0.5], [-w, -0.5], [-w, 1],
+                    [-1.5, 1]])
+    tasks = np.array([[0.0, -0.5 + dr + 0.01, np.pi / 2], [0.0, 0.3, np.pi / 2],
+                      [1.0, 1 + dr + 0.05, 0.0], [-1.0, 1 + dr + 0.05, 0.0]])
+    robots = np.array([[-1.0, 2.5, 0.0], [0.0, 2.5, 0.0], [1.0, 2.5, 0.0], [2.0, 2.0, 0.0]])
+    p = blabench.Params()
+    return blabench.Instance(
+        object=obj * scale, robots=robots * [scale, scale, 1], tasks=tasks * [scale, scale, 1],
+        params=blabench.Params(DR=dr * scale, SR=p.SR / p.DR * dr * scale,
+                               DS=p.DS / p.DR * dr * scale, lambda_a=p.lambda_a,
+                               delta_theta=p.delta_theta), name=f"u{width}")
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1.0, 1e4])
+@pytest.mark.parametrize("width", [2.0065, 2.008, 2.01, 2.02, 2.07])
+def test_robots_enter_a_slot_a_hair_wider_than_their_disc(width, scale):
+    # Two faults kept robots out: a re-planned route began at a portal 1e-5 from the robot
+    # (its direction was rounding noise), and no whole increment of delta_theta off the
+    # controller's heading fits a gap 0.004 DR wider than the disc (the route's heading does).
+    inst = _u_slot(width, scale)
+    pc = solvers.path_costs(inst, "two-direction")
+    for method in ("linear", "bottleneck-linear"):
+        sim = blabench.simulate(inst, solvers.assign(pc.lengths, method), pc)
+        assert sim.status == "formed", (method, sim.stall_detail)
+        assert not motion_problems(inst, sim)
+
+
 def test_arrival_order_holds_the_robot_whose_point_would_seal_a_pocket():
     # a notch one disc deep beyond another: the robot for the mouth waits
     obj = [[-3, -1], [3, -1], [3, 1], [0.35, 1], [0.35, -0.2], [-0.35, -0.2], [-0.35, 1],
