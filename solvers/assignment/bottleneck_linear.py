@@ -1,12 +1,22 @@
 """``bottleneck-linear``: the paper's BT — minimum maximum z*, then minimum sum.
 
 Threshold search with Hopcroft–Karp finds z*; the LSAP is then solved on the
-entries <= z* only.  That restricted graph is usually sparse, so with ``lap``
-installed the sparse Jonker–Volgenant ``lap.lapmod`` solves it (backend
-``auto`` or ``lap``); otherwise dense scipy LSAP with the rest forbidden.
-lapmod takes costs in [0, 1e6): the entries are shifted and scaled by a power
-of two into that range where that is exact, else scipy solves it (and
-``info["fallback"]`` says why).  The duals then prove the sum, any negative
+entries <= z* only.  That restricted graph is usually sparse (about 20 entries
+a row on a geometric m = 2000 matrix), so a sparse LSAP solves it:
+
+* backend ``lap`` (``auto`` when ``lap`` is installed): the sparse
+  Jonker–Volgenant ``lap.lapmod``.  It takes costs in [0, 1e6): the entries
+  are shifted and scaled by a power of two into that range where that is
+  exact, else scipy solves it (and ``info["fallback"]`` says why);
+* backend ``scipy`` (``auto`` without ``lap``: the scipy-only install): the
+  compiled sparse shortest-augmenting-path kernel of ``_sparse_lsap``, numba
+  being a core dependency already.  scipy itself has no usable sparse LSAP
+  (its dense one works over all m**2 entries, hardly faster with the rest
+  forbidden; ``min_weight_full_bipartite_matching`` is 20x slower than that:
+  see ``_sparse_lsap``), so its dense LSAP, the rest forbidden, is only the
+  fallback where the kernel fails.
+
+``info["restricted_lsap"]`` names what solved it.  The duals then prove the sum, any negative
 cycle they meet cancelled first, exactly (``_duals``; ``info["repaired"]``).
 The certificate is the König cover proving z* and the duals proving the sum.
 """
@@ -31,6 +41,7 @@ from solvers.assignment._exact import (
     scipy_lsap,
 )
 from solvers.assignment._matching import bottleneck_threshold
+from solvers.assignment._sparse_lsap import sparse_lsap
 from solvers.assignment.base import AssignmentSolver
 from solvers.assignment.bottleneck import bottleneck_certificate
 from solvers.registry import register
@@ -95,7 +106,8 @@ def restricted_lsap(cost: np.ndarray, z: float, graph, backend: str, info: dict,
     Parameters
     ----------
     backend : str
-        ``"lap"`` (``lap.lapmod``), ``"scipy"``, or the name of ``solve``.
+        ``"lap"`` (``lap.lapmod``), ``"scipy"`` (the sparse kernel of
+        ``_sparse_lsap``), or the name of ``solve``.
     solve : callable, optional
         ``scaled cost -> task_of``, another backend (a MIP, an LP); scipy takes
         over where it fails, and ``info`` says so (``_exact.checked``).
@@ -106,20 +118,30 @@ def restricted_lsap(cost: np.ndarray, z: float, graph, backend: str, info: dict,
         The duals are in units of ``2**scale``.
     """
     indptr, cols = graph
-    values = cost[np.repeat(np.arange(len(cost)), np.diff(indptr)), cols]
+    rows = np.repeat(np.arange(len(cost)), np.diff(indptr))
+    values = cost[rows, cols]
     scaled, scale = safe_scaled(cost, values)
     if scale:
         info["scaled_by"] = f"2**-{scale}"
-    if solve is None:
-        solve = (lambda c: lap_sparse(c, graph)) if backend == "lap" else None
-    limit = LAP_LIMIT if backend == "lap" else f"{backend} works to tolerances"
+    name, solver = backend, None
+    if solve is not None:
+        limit = f"{backend} works to tolerances"
+    elif backend == "lap":
+        solve, limit, solver = (lambda c: lap_sparse(c, graph)), LAP_LIMIT, "lap.lapmod"
+    else:
+        name, limit, solver = "the kernel", "the sparse LSAP kernel works in floats", \
+            "sparse shortest augmenting paths (numba)"
+
+        def solve(c):
+            return sparse_lsap(indptr, cols, c[rows, cols])
 
     def restricted():
         return np.where(cost <= z, scaled, np.inf)
 
     exact = (lambda: exact_lsap(restricted())) if may_cancel(values, len(cost)) else None
-    task_of, duals = checked(backend, limit,
-                             (lambda: solve(scaled)) if solve else lambda: scipy_lsap(restricted()),
+    task_of, duals = checked(name, limit, lambda: solve(scaled),
                              lambda t: lsap_duals(scaled, indptr, cols, t),
                              lambda: scipy_lsap(restricted()), info, exact)
+    if solver and "fallback" not in info:
+        info["restricted_lsap"] = solver
     return task_of, duals, scale

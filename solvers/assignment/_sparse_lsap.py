@@ -1,0 +1,212 @@
+"""A sparse LSAP kernel: shortest augmenting paths over a CSR graph, compiled with numba.
+
+scipy has no usable sparse LSAP: ``linear_sum_assignment`` is dense (O(m**3)
+over all m**2 entries, however few are allowed) and
+``scipy.sparse.csgraph.min_weight_full_bipartite_matching`` took 21.7 s on
+the ~41k entries <= z* of a geometric m = 2000 matrix, where one dense LSAP
+of the whole matrix takes about 1 s.  So the scipy-only install solves the
+restricted LSAP of ``bottleneck-linear`` here: the successive shortest
+augmenting paths of Jonker–Volgenant / Crouse (the algorithm of scipy's dense
+LSAP), with each Dijkstra search over the allowed entries of the rows it
+reaches (a binary heap of columns) instead of over all m columns.
+
+It starts from a column reduction (``v[j]`` the column minima, each column
+given to the row of its minimum while that row is free) and a row reduction
+(``u[i]`` the least reduced cost of row i, a free row given its column when
+that column is free), so every reduced cost starts >= 0 and every chosen
+entry tight; each free row is then joined by a shortest path in reduced
+costs (ties go to free columns, so a search stops as early as it can), and
+the potentials updated as in Crouse's algorithm.
+
+Floats round the reduced costs (they are clamped at 0), so the answer is
+only as good as float arithmetic: the caller proves it by its duals and
+cancels any cycle rounding left (``_duals.lsap_duals``, through
+``_exact.checked``).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from blabench.errors import SolverError
+
+
+@numba.njit(cache=True, inline="always")
+def _before(d1, f1, d2, f2):  # pragma: no cover - compiled
+    return d1 < d2 or (d1 == d2 and f1 < f2)
+
+
+@numba.njit(cache=True)
+def _push(hd, hf, hj, size, d, f, j):  # pragma: no cover - compiled
+    k = size
+    while k > 0:
+        p = (k - 1) // 2
+        if not _before(d, f, hd[p], hf[p]):
+            break
+        hd[k], hf[k], hj[k] = hd[p], hf[p], hj[p]
+        k = p
+    hd[k], hf[k], hj[k] = d, f, j
+    return size + 1
+
+
+@numba.njit(cache=True)
+def _pop(hd, hf, hj, size):  # pragma: no cover - compiled
+    """Remove the root of a heap of ``size`` entries (the caller read it); the new size."""
+    size -= 1
+    d, f, j = hd[size], hf[size], hj[size]
+    k = 0
+    while True:
+        c = 2 * k + 1
+        if c >= size:
+            break
+        if c + 1 < size and _before(hd[c + 1], hf[c + 1], hd[c], hf[c]):
+            c += 1
+        if not _before(hd[c], hf[c], d, f):
+            break
+        hd[k], hf[k], hj[k] = hd[c], hf[c], hj[c]
+        k = c
+    if size > 0:
+        hd[k], hf[k], hj[k] = d, f, j
+    return size
+
+
+@numba.njit(cache=True)
+def _sparse_sap(indptr, cols, vals):  # pragma: no cover - compiled
+    """(status, task_of, u, v): status 0 optimal (to float rounding), 1 no perfect matching."""
+    m = indptr.size - 1
+    inf = np.inf
+    u = np.zeros(m)
+    v = np.full(m, inf)
+    col4row = np.full(m, -1, dtype=np.int64)
+    row4col = np.full(m, -1, dtype=np.int64)
+    argrow = np.full(m, -1, dtype=np.int64)
+    for i in range(m):  # column reduction
+        for e in range(indptr[i], indptr[i + 1]):
+            j = cols[e]
+            if vals[e] < v[j]:
+                v[j] = vals[e]
+                argrow[j] = i
+    for j in range(m):
+        if argrow[j] < 0:
+            return 1, col4row, u, v  # a column without an allowed entry
+        i = argrow[j]
+        if col4row[i] < 0:
+            col4row[i] = j
+            row4col[j] = i
+    for i in range(m):  # row reduction: c - v >= 0 exactly, so u = its minimum keeps it so
+        if indptr[i] == indptr[i + 1]:
+            return 1, col4row, u, v
+        best, bj = inf, -1
+        for e in range(indptr[i], indptr[i + 1]):
+            j = cols[e]
+            r = vals[e] - v[j]
+            if r < best or (r == best and row4col[j] < 0):
+                best, bj = r, j
+        if col4row[i] >= 0:
+            continue  # its own column is tight at 0, the least reduced cost
+        u[i] = best
+        if row4col[bj] < 0:
+            col4row[i] = bj
+            row4col[bj] = i
+
+    nnz = cols.size
+    hd = np.empty(nnz + 1)
+    hf = np.empty(nnz + 1, dtype=np.int8)
+    hj = np.empty(nnz + 1, dtype=np.int64)
+    dist = np.full(m, inf)
+    path = np.full(m, -1, dtype=np.int64)
+    scanned = np.zeros(m, dtype=np.bool_)
+    touched = np.empty(m, dtype=np.int64)
+    done_cols = np.empty(m, dtype=np.int64)
+    done_rows = np.empty(m, dtype=np.int64)
+    for cur in range(m):
+        if col4row[cur] >= 0:
+            continue
+        n_touched, n_cols, n_rows, size = 0, 0, 0, 0
+        i, low, sink = cur, 0.0, -1
+        while sink < 0:
+            done_rows[n_rows] = i
+            n_rows += 1
+            ui = u[i]
+            for e in range(indptr[i], indptr[i + 1]):
+                j = cols[e]
+                if scanned[j]:
+                    continue
+                r = low + max(vals[e] - ui - v[j], 0.0)
+                if r < dist[j]:
+                    if dist[j] == inf:
+                        touched[n_touched] = j
+                        n_touched += 1
+                    dist[j] = r
+                    path[j] = i
+                    size = _push(hd, hf, hj, size, r, 0 if row4col[j] < 0 else 1, j)
+            j = -1
+            while size > 0:
+                d, jj = hd[0], hj[0]
+                size = _pop(hd, hf, hj, size)
+                if not scanned[jj] and d == dist[jj]:
+                    j = jj
+                    break
+            if j < 0:
+                return 1, col4row, u, v  # the free row reaches no free column
+            low = dist[j]
+            scanned[j] = True
+            done_cols[n_cols] = j
+            n_cols += 1
+            if row4col[j] < 0:
+                sink = j
+            else:
+                i = row4col[j]
+        u[cur] += low
+        for k in range(1, n_rows):
+            i = done_rows[k]
+            u[i] += low - dist[col4row[i]]
+        for k in range(n_cols):
+            j = done_cols[k]
+            v[j] -= low - dist[j]
+        j = sink
+        while True:  # flip the augmenting path
+            i = path[j]
+            row4col[j] = i
+            nxt = col4row[i]
+            col4row[i] = j
+            if i == cur:
+                break
+            j = nxt
+        for k in range(n_touched):
+            j = touched[k]
+            dist[j] = inf
+            scanned[j] = False
+    return 0, col4row, u, v
+
+
+def sparse_lsap(indptr: np.ndarray, cols: np.ndarray, vals: np.ndarray) -> np.ndarray:
+    """The minimum-sum perfect matching of a CSR graph's entries (to float rounding).
+
+    Parameters
+    ----------
+    indptr, cols : ndarray of int64
+        Rows 0..m-1 over columns 0..m-1; no column twice in a row.
+    vals : ndarray of float
+        The finite value of each entry.
+
+    Returns
+    -------
+    task_of : ndarray of int64
+        The column of each row.
+
+    Raises
+    ------
+    SolverError
+        If the entries hold no perfect matching.
+    """
+    indptr = np.ascontiguousarray(indptr, dtype=np.int64)
+    cols = np.ascontiguousarray(cols, dtype=np.int64)
+    vals = np.ascontiguousarray(vals, dtype=np.float64)
+    if not np.isfinite(vals).all():
+        raise SolverError("the sparse LSAP takes finite entries (leave a forbidden one out)")
+    status, task_of, _, _ = _sparse_sap(indptr, cols, vals)
+    if status:
+        raise SolverError("the allowed entries hold no perfect matching")
+    return task_of
