@@ -11,6 +11,7 @@ import json
 import math
 import os
 import sys
+import textwrap
 import warnings
 from pathlib import Path
 from typing import Annotated, Any
@@ -35,6 +36,8 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
     context_settings={"help_option_names": ["-h", "--help"]},
+    # Click's plain help: typer's rich panels label every flag "<bool>" and box the text.
+    rich_markup_mode=None,
 )
 console = Console()
 
@@ -303,7 +306,8 @@ def simulate_cmd(
         str, typer.Option("--controller", help="Motion controller: moment or orca.")
     ] = "moment",
     max_steps: Annotated[
-        int | None, typer.Option("--max-steps", min=1, help="Step cap (default from the paths).")
+        int | None, typer.Option("--max-steps", min=1, metavar="N",
+                                 help="Step cap (default from the paths).")
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
     plot: Annotated[Path | None, typer.Option("--plot", help="PNG of the run.")] = None,
@@ -394,7 +398,8 @@ def run_cmd(
         str | None, typer.Option("--out", help="Output folder (default: reports/<suite>).")
     ] = None,
     jobs: Annotated[
-        int | None, typer.Option("--jobs", min=1, help="Worker processes of a local Dask cluster "
+        int | None, typer.Option("--jobs", min=1, metavar="N",
+                                 help="Worker processes of a local Dask cluster "
                                  "(at most one per CPU, or cells share cores and time slower).")
     ] = None,
     scheduler: Annotated[
@@ -514,9 +519,11 @@ def report_cmd(
 def bench_check_cmd(
     update: Annotated[bool, typer.Option("--update", help="Rewrite the baseline with this "
                                          "run's ratios and this machine.")] = False,
-    tolerance: Annotated[float, typer.Option("--tolerance", min=0.0, max=100.0, help="Allowed "
+    tolerance: Annotated[float, typer.Option("--tolerance", min=0.0, max=100.0, metavar="X",
+                                             help="Allowed "
                                              "change of a ratio either way (0.5 = 1.5x).")] = 0.5,
-    rounds: Annotated[int, typer.Option("--rounds", min=1, max=1000, help="Alternating rounds "
+    rounds: Annotated[int, typer.Option("--rounds", min=1, max=1000, metavar="N",
+                                        help="Alternating rounds "
                                         "per pair; the ratio is their median.")] = 15,
     baseline: Annotated[
         Path | None, typer.Option("--baseline", help="Baseline JSON file.")
@@ -628,23 +635,30 @@ def solvers_cmd(
     """List the solver methods and whether each can run here (with install hints)."""
     from dataclasses import asdict
 
-    from rich.table import Table
-
     import solvers
 
     rows = solvers.available()
     if as_json:
         sys.stdout.write(json.dumps([asdict(r) for r in rows], default=list) + "\n")
         return
-    table = Table()
-    for column in ("family", "method", "parameters", "exact", "available", "what / why not"):
-        table.add_column(column, no_wrap=column in ("family", "method", "available"))
+    # One method a block, its summary wrapped to the terminal: readable at 80 columns and
+    # when piped (a table's six columns were not).
+    width = max(40, min(console.width, 100))
+    family = None
     for r in rows:
-        params = "; ".join(f"{k}: {', '.join(map(str, v))}" for k, v in r.parameters.items())
-        table.add_row(r.family, r.name, params, "yes" if r.exact else "no",
-                      "[green]yes[/]" if r.available else "[red]no[/]",
-                      r.summary if r.available else r.reason)
-    console.print(table)
+        if r.family != family:
+            family = r.family
+            console.print(("" if family == rows[0].family else "\n") + f"[bold]{family}[/]")
+        tags = [] if family == "motion" else ["exact" if r.exact else "not exact"]
+        tags += [f"{k}: {', '.join(map(str, v))}" for k, v in r.parameters.items()]
+        state = "" if r.available else "  [red]not available[/]"
+        console.print(f"  [bold]{_plain(r.name)}[/]"
+                      + (f" ({_plain('; '.join(tags))})" if tags else "") + state,
+                      highlight=False)
+        text = " ".join(_printable(r.summary if r.available else r.reason).split())
+        for line in textwrap.wrap(text, width, initial_indent=" " * 6, subsequent_indent=" " * 6):
+            console.print(_plain(line), highlight=False)
+    console.print()
     console.print("Every method also takes threads=1 (e.g. two-direction[threads=1]): its numba "
                   "and BLAS kernels on one thread.", highlight=False, markup=False)
 

@@ -145,3 +145,33 @@ def test_console_script_exit_status(tmp_path):
                           capture_output=True, text=True)
     assert proc.returncode == 2
     assert proc.stderr.startswith("error: ") and proc.stderr.count("\n") == 1
+
+
+CLI = [sys.executable, "-c", "import sys; from blabench.cli import main; sys.exit(main())"]
+COMMANDS = ["generate", "validate", "show", "solve", "assign", "simulate", "run", "report",
+            "bench-check", "solvers"]
+
+
+def test_help_names_no_bool_type():
+    # A flag takes no value: typer's rich help labelled each "<bool>".
+    for command in [None, *COMMANDS]:
+        argv = [*CLI, *([command] if command else []), "--help"]
+        proc = subprocess.run(argv, capture_output=True, text=True, env={
+            "COLUMNS": "80", "PATH": "/usr/bin:/bin"})
+        assert proc.returncode == 0, (command, proc.stderr)
+        assert "Usage:" in proc.stdout
+        assert "<bool>" not in proc.stdout, command
+
+
+def test_solvers_fits_80_columns_when_piped():
+    proc = subprocess.run([*CLI, "solvers"], capture_output=True,
+                          text=True, env={"COLUMNS": "80", "PATH": "/usr/bin:/bin"})
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert max(len(line) for line in lines) <= 80
+    assert not any(c in proc.stdout for c in "┃│┏━\x1b")  # no table rules, no escapes
+    import solvers
+
+    for row in solvers.available():
+        assert any(line.strip().startswith(row.name + " ") or line.strip() == row.name
+                   for line in lines), row.name
