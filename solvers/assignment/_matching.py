@@ -38,6 +38,52 @@ def csr_at_most(cost, t, strict):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
+def csr_values_at_most(cost, t):  # pragma: no cover - compiled
+    """CSR ``(indptr, cols, vals)`` of the entries ``<= t`` of a dense matrix."""
+    m = cost.shape[0]
+    indptr = np.zeros(m + 1, dtype=np.int64)
+    for i in range(m):
+        c = 0
+        for j in range(m):
+            c += cost[i, j] <= t
+        indptr[i + 1] = indptr[i] + c
+    cols = np.empty(indptr[m], dtype=np.int64)
+    vals = np.empty(indptr[m])
+    for i in range(m):
+        k = indptr[i]
+        for j in range(m):
+            x = cost[i, j]
+            if x <= t:
+                cols[k] = j
+                vals[k] = x
+                k += 1
+    return indptr, cols, vals
+
+
+@numba.njit(cache=True)
+def threshold_bounds(cost):  # pragma: no cover - compiled
+    """(largest finite entry or -inf, max(max row minimum, max column minimum)), in one pass."""
+    m = cost.shape[0]
+    top = -np.inf
+    col_min = np.full(m, np.inf)
+    lb = -np.inf
+    for i in range(m):
+        row_min = np.inf
+        for j in range(m):
+            x = cost[i, j]
+            if x < row_min:
+                row_min = x
+            if x < col_min[j]:
+                col_min[j] = x
+            if x > top and x < np.inf:
+                top = x
+        lb = max(lb, row_min)
+    for j in range(m):
+        lb = max(lb, col_min[j])
+    return top, lb
+
+
+@numba.njit(cache=True)
 def hopcroft_karp(indptr, cols, match_row, match_col):  # pragma: no cover - compiled
     """Grow a matching to maximum size in place; return its size.
 
@@ -182,13 +228,28 @@ def max_matching(cost: np.ndarray, t: float, strict: bool = False, warm=None):
     return size, rows, colm, (indptr, cols)
 
 
+def _largest(cost, match_row):
+    return cost[np.arange(len(cost)), match_row].max()
+
+
+GALLOP_BATCH = 7
+"""Gallop thresholds tested per pass over the dense matrix (lb, lb + step, ... lb + 32 step)."""
+
+
 def bottleneck_threshold(cost: np.ndarray):
     """z*, the smallest t such that the entries <= t hold a perfect matching.
 
     The threshold gallops up from the lower bound max(max row-minimum, max
-    column-minimum) until it is feasible, then bisects on the sorted entries in
-    between, over the sparse graph of entries below the feasible threshold.
-    Every test grows the matching of the largest threshold found infeasible.
+    column-minimum) until it is feasible (lb, lb + step, lb + 2 step, lb + 4
+    step, ...), then bisects on the sorted entries in between, over the sparse
+    graph of entries below the feasible threshold.  One pass over the dense
+    matrix takes the entries up to the last of :data:`GALLOP_BATCH` gallop
+    thresholds; the thresholds of the batch are tested on filtered copies of
+    that sparse graph, so a feasible threshold a few doublings up costs one
+    pass, not one each.  Every test grows the matching of the largest
+    threshold found infeasible.  The bisection runs between lb (z* is no
+    smaller) and the largest entry of the last perfect matching found (nor
+    larger), so z* = lb costs no bisection at all.
 
     Returns
     -------
@@ -202,34 +263,43 @@ def bottleneck_threshold(cost: np.ndarray):
         The graph of entries <= z (for the restricted LSAP and its duals).
     """
     m = len(cost)
-    finite = cost[np.isfinite(cost)]
-    if finite.size == 0:
-        return np.inf, None, None, None
-    top = float(finite.max())
-    lb = float(max(cost.min(axis=1).max(), cost.min(axis=0).max()))
+    none = np.inf, None, None, None
+    if m == 0:
+        return none
+    top, lb = (float(x) for x in threshold_bounds(np.ascontiguousarray(cost, dtype=float)))
+    if not lb <= top:  # no finite entry, or a row or column without one
+        return none
     lo, warm = -np.inf, None
     step = max((top - lb) / 1024, np.finfo(float).eps * max(abs(lb), 1.0))
-    t = lb
-    while True:  # gallop: lb, lb + step, lb + 2 step, lb + 4 step, ...
-        size, rows, colm, graph = max_matching(cost, t, warm=warm)
-        if size == m:
-            break
-        if t >= top:
-            return np.inf, None, None, None
-        lo, warm = t, (rows, colm)
-        t = min(lb + step, top)
+    points = [lb]
+    while points[-1] < top:
+        points.append(min(lb + step, top))
         step *= 2
-    perfect = (rows, colm)  # feasible at t
-    indptr, cols = graph
-    vals = cost[np.repeat(np.arange(m), np.diff(indptr)), cols]
-    cands = np.unique(vals[vals > lo])
-    a, b = 0, len(cands) - 1  # cands[b] == hi is feasible; every t <= lo is not
+    feasible = None
+    for first in range(0, len(points), GALLOP_BATCH):
+        batch = points[first:first + GALLOP_BATCH]
+        dense = csr_values_at_most(cost, batch[-1])
+        for t in batch:
+            indptr, cols, vals = dense if t == batch[-1] else csr_filter(*dense, t, False)
+            size, rows, colm = _grow(indptr, cols, m, warm)
+            if size == m:
+                feasible = (rows, colm)
+                break
+            lo, warm = t, (rows, colm)
+        if feasible is not None:
+            break
+    else:
+        return none
+    perfect = feasible
+    # z* >= lb, and z* <= the largest entry of any perfect matching found
+    cands = np.unique(vals[(vals > lo) & (vals >= lb) & (vals <= _largest(cost, perfect[0]))])
+    a, b = 0, len(cands) - 1  # cands[b] is feasible; every t <= lo is not
     while a < b:
         k = (a + b) // 2
         sub = csr_filter(indptr, cols, vals, cands[k], False)
         size, rows, colm = _grow(sub[0], sub[1], m, warm)
         if size == m:
-            b, perfect = k, (rows, colm)
+            b, perfect = int(np.searchsorted(cands, _largest(cost, rows))), (rows, colm)
         else:
             a, warm = k + 1, (rows, colm)
     z = float(cands[b])

@@ -54,8 +54,10 @@ class AssignmentSolver(Solver):
         m = len(cost)
         if m == 0:
             return Assignment.from_task_of(cost, [], method=self.method)
-        finite = cost[np.isfinite(cost)]
-        size = max_matching(cost, float(finite.max()))[0] if finite.size else 0
+        size = m  # every entry finite: the complete bipartite graph has a perfect matching
+        if not np.isfinite(cost).all():
+            finite = cost[np.isfinite(cost)]
+            size = max_matching(cost, float(finite.max()))[0] if finite.size else 0
         if size < m:
             raise InfeasibleError(
                 f"no assignment avoids the forbidden (inf) entries: at most {size} of {m} "
