@@ -154,6 +154,16 @@ def _bl_pair():
         lambda: linear_sum_assignment(cost))
 
 
+def _bl_scipy_pair():
+    from scipy.optimize import linear_sum_assignment
+
+    import solvers
+
+    cost = _geometric(2000)
+    return (lambda: solvers.assign(cost, "bottleneck-linear[backend=scipy]")), (
+        lambda: linear_sum_assignment(cost))
+
+
 def _elimination_pair():
     import solvers
 
@@ -178,6 +188,9 @@ def _simulator_pair():
 PAIRS = [
     Pair("bottleneck-linear/dense-lsap", "bottleneck-linear (solvers.assign, certificate "
          "included) over one dense scipy LSAP, m = 2000 geometric", _bl_pair),
+    Pair("bottleneck-linear-scipy/dense-lsap", "bottleneck-linear[backend=scipy] (the "
+         "scipy-only install's sparse kernel, certificate included) over one dense scipy "
+         "LSAP, m = 2000 geometric", _bl_scipy_pair),
     Pair("two-direction/csgraph", "two-direction search over scipy csgraph Dijkstra search, "
          "m = 100, 200-vertex random, one thread", _paths_pair("csgraph-dijkstra")),
     Pair("two-direction/networkx", "two-direction search over networkx Dijkstra search, "

@@ -3,6 +3,9 @@
 Each method is timed through ``solvers.assign`` (input checks, solve and
 certificate included); ``scipy-lsap`` is one raw dense
 ``scipy.optimize.linear_sum_assignment`` call, the yardstick of the targets.
+The one-thread group at m = 2000 sets bottleneck-linear's two sum-stage
+backends (``lap.lapmod`` and the scipy-only install's sparse kernel) beside
+that yardstick, on a geometric matrix (the bench-check pairs'; issue #18).
 """
 
 import numpy as np
@@ -11,6 +14,7 @@ from scipy.optimize import linear_sum_assignment
 
 import solvers
 from blabench.errors import SolverUnavailableError
+from blabench.threads import limited_threads
 from blabench.validate import check_certificate
 
 SIZES = [100, 500, 2000]
@@ -62,6 +66,29 @@ def test_assign(benchmark, matrices, kind, m, method):
     benchmark.extra_info.update(max=a.max_cost, sum=a.sum_cost, solve_s=a.seconds)
     if a.certificate is not None:
         assert check_certificate(cost, a)
+
+
+BACKENDS = ["scipy-lsap", "bottleneck-linear[backend=scipy]", "bottleneck-linear[backend=lap]"]
+
+
+@pytest.mark.parametrize("method", BACKENDS)
+def test_bottleneck_linear_backends_one_thread(benchmark, matrices, method):
+    if method != "scipy-lsap":
+        try:
+            solvers.get("assignment", method)
+        except SolverUnavailableError as exc:
+            pytest.skip(str(exc))
+    cost = matrices("geometric", 2000)
+    benchmark.group = "bottleneck-linear backends, one thread, geometric m=2000"
+    benchmark.extra_info.update(method=method, m=2000, kind="geometric")
+    with limited_threads(1):
+        if method == "scipy-lsap":
+            benchmark.pedantic(linear_sum_assignment, args=(cost,), rounds=3, iterations=1)
+            return
+        a = benchmark.pedantic(solvers.assign, args=(cost, method), rounds=3, iterations=1)
+    benchmark.extra_info.update(max=a.max_cost, sum=a.sum_cost, solve_s=a.seconds,
+                                restricted_lsap=a.info.get("restricted_lsap"))
+    assert check_certificate(cost, a)
 
 
 def test_mip_m50_within_time_limit(benchmark, matrices):
