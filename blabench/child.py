@@ -26,6 +26,7 @@ import cloudpickle
 __all__ = ["Child", "ChildDied", "ChildOverran"]
 
 _START_S = 120.0  # s: a cold child's imports take about 1 s; far more is a child that hangs
+_EXIT_S = 10.0  # s: an idle child asked to exit shuts its interpreter down well within this
 
 
 class ChildDied(Exception):
@@ -92,14 +93,14 @@ class Child:
 
         call = cloudpickle.dumps((fn, args))
         if self._process is None or not self._process.is_alive():  # (killed while idle)
-            self.close()
+            self.close(graceful=False)
             self._start()
         try:
             self._conn.send_bytes(call)
         except (BrokenPipeError, ConnectionResetError):
             # killed while idle, though it still looked alive (its threads were ending):
             # the call never reached it, so a fresh child takes it
-            self.close()
+            self.close(graceful=False)
             self._start()
             self._conn.send_bytes(call)
         ready = wait([self._conn, self._process.sentinel], timeout=deadline)
@@ -113,15 +114,26 @@ class Child:
                     return value
                 raise value
         process = self._process
-        self.close()
+        self.close(graceful=False)
         if not ready:
             raise ChildOverran(f"still running after {deadline:g} s")
         raise ChildDied(process.exitcode)
 
-    def close(self) -> None:
-        """Kill the child and what it started, if there is one (it holds nothing to keep)."""
+    def close(self, graceful: bool = True) -> None:
+        """End the child and what it started, if there is one (it holds nothing to keep).
+
+        An idle child is asked to exit first (its pipe closed), so that its
+        interpreter's shutdown releases what it holds — a semaphore a solver
+        made is left registered, and warned about at this process's exit, when
+        its maker is killed — and killed, with its process group, if it has
+        not exited within :data:`_EXIT_S`.  ``graceful=False`` kills at once
+        (a call overran, or the child died).
+        """
         if self._process is None:
             return
+        if graceful and self._process.is_alive():
+            self._conn.close()
+            self._process.join(_EXIT_S)
         try:  # its process group: processes a solver started go too
             os.killpg(self._process.pid, signal.SIGKILL)
         except (ProcessLookupError, PermissionError, AttributeError):  # no group (yet) of its own
@@ -153,7 +165,7 @@ class Child:
                 self._conn.recv_bytes()
                 return
         process = self._process
-        self.close()
+        self.close(graceful=False)
         raise ChildDied(process.exitcode, started=False)
 
 

@@ -694,7 +694,8 @@ def _claim_bt_steps(moment, report: Report) -> None:
 def _note_exchanges(moment, report: Report) -> None:
     """A line per assignment: its max and sum after exchanges beside the planned ones."""
     for method, label in ((GL, "GL (linear)"), (BT, "BT (bottleneck-linear)")):
-        grp = moment[[x.split("+")[0] == method for x in moment["method"]]]
+        # (a boolean mask: an empty list would select no columns, not no rows)
+        grp = moment[(moment["method"].str.split("+").str[0] == method).astype(bool)]
         ms = [m for m in grp["metrics"] if _get(m, "planned_max_before") is not None]
         swapped = [(r["instance"], m) for (_, r), m in zip(grp.iterrows(), grp["metrics"],
                                                           strict=True)

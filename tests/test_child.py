@@ -196,3 +196,37 @@ def test_a_result_that_does_not_pickle_is_an_error_here_and_the_child_lives_on()
         with pytest.raises(RuntimeError, match="cannot pickle '_thread.lock' object"):
             child.call(_a_lock, deadline=30)
         assert child.call(_pid_plus, 0, deadline=30) == pid
+
+
+_HOLDS_A_SEMAPHORE = '''
+from blabench.child import Child
+
+_KEEP = []
+
+
+def make_lock():
+    import multiprocessing
+
+    _KEEP.append(multiprocessing.get_context("spawn").Lock())  # a named POSIX semaphore
+    return "made"
+
+
+if __name__ == "__main__":
+    with Child() as child:
+        print(child.call(make_lock, deadline=300))
+'''
+
+
+def test_a_closed_child_leaves_no_semaphore_behind(tmp_path):
+    # An idle child is asked to exit, so its interpreter releases what a solver made; killed,
+    # it left the semaphore registered, and Python warned "leaked semaphore objects" at exit.
+    import subprocess
+    import sys
+
+    script = tmp_path / "holds.py"
+    script.write_text(_HOLDS_A_SEMAPHORE)
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "made"
+    assert "leaked" not in proc.stderr, proc.stderr

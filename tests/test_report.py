@@ -159,3 +159,17 @@ def test_detours_cut_to_the_first_robots_are_said_to_be(tmp_path):
     assert _table(md, "Motion by shape and layout (moment)")[0][5] == "1 (first robots)"
     assert "1 robots): 95th percentile 1.000" in _claims(md)[TRAVEL][1]
     assert "(1 runs kept the detours of their first robots only)" in _claims(md)[TRAVEL][1]
+
+
+def test_a_store_whose_every_moment_run_failed_still_reports(tmp_path):
+    # The note on exchanges selected the rows of each assignment with a list: empty when no
+    # moment run was ok, it selected no columns, and the report died of KeyError 'metrics'.
+    with Store(tmp_path) as store:
+        for method in ("linear+moment", "bottleneck-linear+moment"):
+            store.write(BASE | {"instance": "comb-m2-s1@00000000000000aa", "method": method,
+                                "metrics": {}, "status": "failed",
+                                "message": "set-up: AttributeError: no such thing"})
+    md, _ = build_report(tmp_path)
+    claims = _claims(md.read_text())
+    assert claims[SAFE][0] == "does not hold", claims[SAFE]
+    assert "failed" in claims[SAFE][1]
