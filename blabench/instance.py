@@ -95,7 +95,7 @@ class Params:
     DR : float
         Robot radius.
     SR : float
-        Longest step (length of a robot's PMDline; a task-point's is 2 SR).
+        Longest step (length of a robot's PMDline; a task-point's is 2 SR); at most DS.
     DS : float
         Influence distance of obstacles and robots.
     lambda_a : float
@@ -129,6 +129,9 @@ class Params:
                 raise InvalidInstanceError(
                     f"must lie in [{lo:g}, {hi:g}], got {number!r}", **where)
             object.__setattr__(self, f.name, number)
+        if self.SR > self.DS:  # a step past everything the robot senses (DS) could not be steered
+            raise InvalidInstanceError(f"must be at most DS = {self.DS:g}, got {self.SR:g}",
+                                       field="params.SR", value=self.SR)
 
     @classmethod
     def from_dict(cls, data: Any) -> Params:

@@ -218,11 +218,13 @@ def check_options(options: dict[str, Any], allowed: dict[str, tuple[float, float
         raise InvalidInstanceError(f"unknown simulator option {key!r} (options: "
                                    f"{', '.join(allowed)})", field=str(key), value=options[key])
     for key, value in options.items():
-        _, lo, hi = allowed[key]
+        default, lo, hi = allowed[key]
+        whole = isinstance(default, int)  # a count (patience) or a switch (align)
         if (isinstance(value, bool) or not isinstance(value, int | float | np.integer
                                                       | np.floating)
-                or not lo <= value <= hi):
-            raise InvalidInstanceError(f"must be a number in [{lo:g}, {hi:g}], got {brief(value)}",
+                or not lo <= value <= hi or (whole and value != int(value))):
+            raise InvalidInstanceError(f"must be {'an integer' if whole else 'a number'} in "
+                                       f"[{lo:g}, {hi:g}], got {brief(value)}",
                                        field=key, value=value)
     return {k: float(options.get(k, d)) for k, (d, _, _) in allowed.items()}
 

@@ -57,6 +57,7 @@ from blabench.visgraph import visibility_graph
         ("hook", {"teeth": 3}, r"teeth: unknown option 'teeth' for shape 'hook'"),
         ("convex", {"params": [1]}, r"params: must be an object, got list"),
         ("convex", {"params": {"DR": 1e-308}}, r"params.DR: must lie in \[1e-06, 1e\+15\]"),
+        ("convex", {"params": {"SR": 2.0}}, r"params.SR: must be at most DS = 1.2, got 2"),
         # each option within its range, together beyond what builds in seconds
         ("comb", {"teeth": 1000, "scale": 100}, r"scale: .* needs grid work .* more than"),
         ("convex", {"scale": 500, "band": (0.5, 1000)}, r"scale: .* needs grid work"),
@@ -283,7 +284,9 @@ def test_an_assignment_of_other_costs_is_refused(pair):
     ({"max_steps": 0}, "max_steps: must be an integer >= 1"),
     ({"max_steps": 2.5}, "max_steps: must be an integer >= 1"),
     ({"max_turn": 1e308}, r"max_turn: must be a number in \[1e-09, 3.14"),
-    ({"patience": math.nan}, r"patience: must be a number in \[1, 1e\+06\]"),
+    ({"patience": math.nan}, r"patience: must be an integer in \[1, 1e\+06\]"),
+    ({"patience": 1.5}, r"patience: must be an integer in \[1, 1e\+06\], got 1.5"),
+    ({"align": 0.5}, r"align: must be an integer in \[0, 1\]"),
     ({"k_attract": "1"}, "k_attract: must be a number"),
 ])
 def test_simulator_options_are_checked(pair, options, message):
