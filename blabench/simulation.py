@@ -111,7 +111,11 @@ class Simulation:
 
     @property
     def collisions(self) -> int:
-        """Robot–object and robot–robot overlaps (0: the safety filter forbids them)."""
+        """How many of the two kinds of overlap occurred: robot–object, robot–robot (0, 1 or 2).
+
+        Not a count of events (the contract's field); 0 whenever the safety filter
+        held, which :func:`blabench.validate.motion_problems` checks step by step.
+        """
         tol = -1e-9
         return int(self.min_object_clearance < tol) + int(self.min_robot_clearance < tol)
 
