@@ -3,7 +3,8 @@
 The reference tries every distinct finite entry in ascending order and stops
 at the first whose entries <= it hold a perfect matching.  The search is run
 with its gallop batches of every size from 1 (a dense pass per gallop
-threshold, as before the batches) up, so each way through it is taken.
+threshold, as before the batches) up, and cut short by the count of entries,
+so each way through it is taken.
 """
 
 import contextlib
@@ -61,30 +62,52 @@ def matrices(draw):
 
 
 @contextlib.contextmanager
-def batches_of(batch):
-    old, _matching.GALLOP_BATCH = _matching.GALLOP_BATCH, batch
+def batches_of(batch, entries=64):
+    old = _matching.GALLOP_BATCH, _matching.GALLOP_ENTRIES
+    _matching.GALLOP_BATCH, _matching.GALLOP_ENTRIES = batch, entries
     try:
         yield
     finally:
-        _matching.GALLOP_BATCH = old
+        _matching.GALLOP_BATCH, _matching.GALLOP_ENTRIES = old
 
 
-@pytest.mark.parametrize("batch", [1, 2, 7])
+BATCHES = [(1, 64), (2, 64), (7, 64), (7, 1)]  # (gallop thresholds a pass, entries a row)
+
+
+@pytest.mark.parametrize(("batch", "entries"), BATCHES)
 @settings(max_examples=150, deadline=None)
 @given(cost=matrices())
-def test_threshold_matches_a_scan(batch, cost):
-    with batches_of(batch):
+def test_threshold_matches_a_scan(batch, entries, cost):
+    with batches_of(batch, entries):
         check(cost)
 
 
-@pytest.mark.parametrize("batch", [1, 7])
+@pytest.mark.parametrize(("batch", "entries"), BATCHES)
 @pytest.mark.parametrize("kind", ["geometric", "uniform", "rounded"])
-def test_threshold_on_larger_matrices(batch, kind):
+def test_threshold_on_larger_matrices(batch, entries, kind):
     m = 120
     cost = _geometric(m, 4) if kind != "uniform" else np.random.default_rng(4).uniform(0, 1,
                                                                                        (m, m))
-    with batches_of(batch):
+    with batches_of(batch, entries):
         check(np.round(cost, 1) if kind == "rounded" else cost)
+
+
+def test_a_batch_stops_short_of_a_threshold_holding_too_many_entries():
+    cost = np.random.default_rng(0).uniform(0, 1, (200, 200))
+    cost[0, 0] = 1e9  # the second gallop threshold holds every other entry
+    calls = []
+    real = _matching.csr_values_at_most
+
+    def spy(c, ts, most):
+        out = real(c, ts, most)
+        calls.append(out[1].size)
+        return out
+    _matching.csr_values_at_most = spy
+    try:
+        check(cost)
+    finally:
+        _matching.csr_values_at_most = real
+    assert calls and max(calls) <= 64 * 200
 
 
 def test_threshold_degenerate():

@@ -38,15 +38,33 @@ def csr_at_most(cost, t, strict):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
-def csr_values_at_most(cost, t):  # pragma: no cover - compiled
-    """CSR ``(indptr, cols, vals)`` of the entries ``<= t`` of a dense matrix."""
-    m = cost.shape[0]
+def csr_values_at_most(cost, ts, most):  # pragma: no cover - compiled
+    """CSR ``(indptr, cols, vals)`` of the entries ``<= ts[k]`` of a dense matrix, and k.
+
+    ``ts`` ascend; k is the last of them below which there are at most ``most``
+    entries (0 if none), found by counting in the same pass that sizes the CSR.
+    """
+    m, n = cost.shape[0], ts.size
+    last = ts[n - 1]
+    per_row = np.zeros((m, n), dtype=np.int64)
+    for i in range(m):
+        for j in range(m):
+            x = cost[i, j]
+            if x <= last:
+                k = 0
+                while x > ts[k]:
+                    k += 1
+                per_row[i, k] += 1
+    total, level = 0, 0
+    for k in range(n):
+        total += per_row[:, k].sum()
+        if total > most:
+            break
+        level = k
+    t = ts[level]
     indptr = np.zeros(m + 1, dtype=np.int64)
     for i in range(m):
-        c = 0
-        for j in range(m):
-            c += cost[i, j] <= t
-        indptr[i + 1] = indptr[i] + c
+        indptr[i + 1] = indptr[i] + per_row[i, :level + 1].sum()
     cols = np.empty(indptr[m], dtype=np.int64)
     vals = np.empty(indptr[m])
     for i in range(m):
@@ -57,7 +75,7 @@ def csr_values_at_most(cost, t):  # pragma: no cover - compiled
                 cols[k] = j
                 vals[k] = x
                 k += 1
-    return indptr, cols, vals
+    return indptr, cols, vals, level
 
 
 @numba.njit(cache=True)
@@ -234,6 +252,8 @@ def _largest(cost, match_row):
 
 GALLOP_BATCH = 7
 """Gallop thresholds tested per pass over the dense matrix (lb, lb + step, ... lb + 32 step)."""
+GALLOP_ENTRIES = 64
+"""A batch stops short of a threshold with more entries than this many a row (unless its first)."""
 
 
 def bottleneck_threshold(cost: np.ndarray):
@@ -244,12 +264,14 @@ def bottleneck_threshold(cost: np.ndarray):
     step, ...), then bisects on the sorted entries in between, over the sparse
     graph of entries below the feasible threshold.  One pass over the dense
     matrix takes the entries up to the last of :data:`GALLOP_BATCH` gallop
-    thresholds; the thresholds of the batch are tested on filtered copies of
-    that sparse graph, so a feasible threshold a few doublings up costs one
-    pass, not one each.  Every test grows the matching of the largest
-    threshold found infeasible.  The bisection runs between lb (z* is no
-    smaller) and the largest entry of the last perfect matching found (nor
-    larger), so z* = lb costs no bisection at all.
+    thresholds (fewer where the pass that counts them finds more than
+    :data:`GALLOP_ENTRIES` a row below the last, so that entries far above a
+    feasible first threshold are not all copied); the thresholds of the batch
+    are tested on filtered copies of that sparse graph, so a feasible
+    threshold a few doublings up costs one pass, not one each.  Every test
+    grows the matching of the largest threshold found infeasible.  The
+    bisection runs between lb (z* is no smaller) and the largest entry of the
+    last perfect matching found (nor larger), so z* = lb costs no bisection.
 
     Returns
     -------
@@ -276,9 +298,12 @@ def bottleneck_threshold(cost: np.ndarray):
         points.append(min(lb + step, top))
         step *= 2
     feasible = None
-    for first in range(0, len(points), GALLOP_BATCH):
-        batch = points[first:first + GALLOP_BATCH]
-        dense = csr_values_at_most(cost, batch[-1])
+    first = 0
+    while first < len(points):
+        *dense, last = csr_values_at_most(cost, np.array(points[first:first + GALLOP_BATCH]),
+                                          GALLOP_ENTRIES * m)
+        batch = points[first:first + last + 1]
+        first += len(batch)
         for t in batch:
             indptr, cols, vals = dense if t == batch[-1] else csr_filter(*dense, t, False)
             size, rows, colm = _grow(indptr, cols, m, warm)
