@@ -8,14 +8,11 @@ Build it (warnings are errors) with::
 
 from __future__ import annotations
 
-import os
 import sys
 from pathlib import Path
 
 DOCS = Path(__file__).resolve().parent
 sys.path.insert(0, str(DOCS / "_ext"))
-
-os.environ.setdefault("COLUMNS", "100")  # the CLI page's usage lines, whatever the terminal
 
 project = "blabench"
 author = "the blabench developers"
@@ -47,7 +44,12 @@ exclude_patterns = ["_build", "Thumbs.db", ".DS_Store"]
 templates_path: list[str] = []
 default_role = "literal"  # `x` in a docstring is code, as in the project's docstrings
 pygments_style = "sphinx"
-nitpicky = False  # see nitpick_ignore_regex below if this is ever turned on
+# Unresolved references render as code, as in scipy's docs: a docstring naming an object
+# the pages do not document must not fail the build.  `-D nitpicky=1` lists them; the
+# names below are private or documented only in prose, and kept out of that list.
+nitpicky = False
+nitpick_ignore_regex = [(r"py:.*", r"(.+\.)?_[A-Za-z0-9_]+")]  # private names
+nitpick_ignore = [("py:attr", "options")]  # MotionSolver's Attributes section
 
 # -- autodoc / autosummary / numpydoc ------------------------------------------------------
 
@@ -77,3 +79,7 @@ html_theme_options = {
     "secondary_sidebar_items": ["page-toc"],
 }
 html_context = {"default_mode": "light"}
+# The single pages have no section navigation: no empty left sidebar there.
+html_sidebars = {page: [] for page in ("index", "architecture", "instance-format",
+                                       "solver-interface", "results-store", "cli",
+                                       "guides/*")}

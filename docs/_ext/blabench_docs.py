@@ -99,13 +99,13 @@ class _ReSTDirective(SphinxDirective):
 
 
 def _help(args: list[str]) -> str:
-    """What ``blabench ARGS --help`` prints, as plain text 96 columns wide."""
+    """What ``blabench ARGS --help`` prints, as plain text 80 columns wide."""
     from typer.testing import CliRunner
 
     from blabench.cli import app
 
     result = CliRunner().invoke(app, [*args, "--help"],
-                                env={"COLUMNS": "96", "NO_COLOR": "1", "TERM": "dumb"})
+                                env={"COLUMNS": "80", "NO_COLOR": "1", "TERM": "dumb"})
     if result.exit_code != 0:
         raise RuntimeError(f"blabench {' '.join(args)} --help exited {result.exit_code}: "
                            f"{result.output}")
@@ -124,7 +124,8 @@ def _commands() -> list[str]:
 
 
 def _literal(text: str) -> list[str]:
-    return ["::", "", *("    " + line if line.strip() else "" for line in text.splitlines()), ""]
+    body = ["    " + line if line.strip() else "" for line in text.splitlines()]
+    return [".. code-block:: text", "", *body, ""]
 
 
 class CliDirective(_ReSTDirective):
@@ -160,12 +161,16 @@ class MethodsDirective(_ReSTDirective):
 
         rows = []
         for r in solvers.available():
+            if r.family not in solvers.registry.FAMILIES:
+                continue  # a plugin that failed to load here
+            cls = solvers.registry.solver_class(r.family, r.name)
             params = "; ".join(f"``{k}``: {_grid(v)}" for k, v in r.parameters.items())
             exact = "" if r.family == "motion" else ("yes" if r.exact else "no")
-            rows.append([r.family, f"``{r.name}``", params, exact,
-                         _escape(r.summary or r.reason)])
-        out = _table(["family", "method", "parameters (first: default)", "exact", "what"],
-                     rows, "10 22 25 8 35")
+            needs = ", ".join(f"``{p}``" for p in cls.requirements)
+            rows.append([r.family, f"``{r.name}``", params, exact, needs,
+                         _escape(cls.summary)])
+        out = _table(["family", "method", "parameters (first: default)", "exact",
+                      "needs", "what"], rows, "10 20 22 7 11 30")
         run = "; ".join(f"``{k}``: {_grid(v)}" for k, v in RUN_PARAMETERS.items())
         out += [f"Every method also takes the run parameters {run} "
                 "(``two-direction[threads=1]``).", ""]
@@ -332,10 +337,15 @@ def check_paths(app, doctree, docname) -> None:
             app.env.blabench_outside.add((docname, text, source or ""))
     for node in doctree.findall(nodes.Text):
         parent = node.parent
+        if isinstance(parent, nodes.literal):
+            continue  # seen above
         source = _source(parent, doctree)
-        if _OUTSIDE.search(node.astext()) and _is_page(source):
+        found = _OUTSIDE.search(node.astext())
+        if found and _is_page(source):
             logger.warning("the page cites %r, a file outside the repository",
-                           _OUTSIDE.search(node.astext()).group(0), location=parent)
+                           found.group(0), location=parent)
+        elif found:
+            app.env.blabench_outside.add((docname, found.group(0), source or ""))
 
 
 def check_examples(app) -> None:
@@ -373,6 +383,82 @@ def escape_bars(app, what, name, obj, options, lines) -> None:
                            for part in parts)
 
 
+def _import(dotted: str):
+    """The object a dotted name names (a module, then attributes), or None."""
+    import importlib
+
+    parts = dotted.split(".")
+    for cut in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:cut]))
+        except ImportError:
+            continue
+        try:
+            for attr in parts[cut:]:
+                obj = getattr(obj, attr)
+        except AttributeError:
+            return None
+        return obj
+    return None
+
+
+def _is_code(obj) -> bool:
+    import functools
+
+    return callable(obj) or isinstance(obj, property | functools.cached_property)
+
+
+def _code_id(obj) -> int:
+    """The identity of a function, class or property (a property by its getter)."""
+    return id(getattr(obj, "fget", None) or getattr(obj, "func", None) or obj)
+
+
+def _documented_code(env) -> dict[int, str]:
+    """Documented functions, classes and properties by identity: an alias finds its entry."""
+    cache = getattr(env, "_blabench_by_id", None)
+    if cache is None:
+        cache = {}
+        for name in sorted(env.get_domain("py").objects):
+            obj = _import(name)
+            if _is_code(obj):
+                cache.setdefault(_code_id(obj), name)
+        env._blabench_by_id = cache
+    return cache
+
+
+def resolve_alias(app, env, node, contnode):
+    """Resolve a Python reference the domain did not find, to the entry it means.
+
+    Two spellings are at work in the docstrings: a name where it is defined
+    (``blabench.generator.generate``) and where the API exports it
+    (``blabench.generate``), and short names relative to the defining module
+    (``narrowest_slot``) read in a page of another module.  So: the documented
+    entry of the same Python object, else the one documented entry whose name
+    ends with the target.
+    """
+    from sphinx.util.nodes import make_refnode
+
+    if node.get("refdomain") != "py":
+        return None
+    target = node["reftarget"].lstrip("~.")
+    domain = env.get_domain("py")
+    name = None
+    obj = _import(target)
+    if obj is None and node.get("py:module"):
+        obj = _import(f"{node['py:module']}.{target}")
+    if _is_code(obj):
+        name = _documented_code(env).get(_code_id(obj))
+    if name is None:
+        ends = [n for n in domain.objects if n.endswith("." + target)]
+        if len(ends) == 1:
+            name = ends[0]
+    if name is None:
+        return None
+    entry = domain.objects[name]
+    return make_refnode(app.builder, node["refdoc"], entry.docname, entry.node_id, contnode,
+                        name)
+
+
 def init_env(app, env, docnames) -> None:
     """Start the build's list of docstring citations afresh."""
     env.blabench_outside = set()
@@ -391,4 +477,5 @@ def setup(app):
         app, doctree, app.env.docname))
     app.connect("build-finished", report_outside)
     app.connect("autodoc-process-docstring", escape_bars, priority=400)
+    app.connect("missing-reference", resolve_alias)
     return {"version": "1", "parallel_read_safe": False, "parallel_write_safe": True}
