@@ -15,8 +15,11 @@ given to the row of its minimum while that row is free) and a row reduction
 (``u[i]`` the least reduced cost of row i, a free row given its column when
 that column is free), so every reduced cost starts >= 0 and every chosen
 entry tight; each free row is then joined by a shortest path in reduced
-costs (ties go to free columns, so a search stops as early as it can), and
-the potentials updated as in Crouse's algorithm.
+costs, and the potentials updated as in Crouse's algorithm.  Only assigned
+columns nearer than the nearest free column reached go on the heap: that
+free column ends the search once nothing nearer is left (ties go to it, so
+a search stops as early as it can), and heap operations are most of the
+time.
 
 Floats round the reduced costs (they are clamped at 0), so the answer is
 only as good as float arithmetic: the caller proves it by its duals and
@@ -33,41 +36,44 @@ from blabench.errors import SolverError
 
 
 @numba.njit(cache=True, inline="always")
-def _before(d1, f1, d2, f2):  # pragma: no cover - compiled
-    return d1 < d2 or (d1 == d2 and f1 < f2)
-
-
-@numba.njit(cache=True)
-def _push(hd, hf, hj, size, d, f, j):  # pragma: no cover - compiled
+def _push(hd, hj, size, d, j):  # pragma: no cover - compiled
+    """Add (d, j) to the binary min-heap of ``size`` entries; the new size."""
     k = size
     while k > 0:
-        p = (k - 1) // 2
-        if not _before(d, f, hd[p], hf[p]):
+        p = (k - 1) >> 1
+        dp = hd[p]
+        if d >= dp:
             break
-        hd[k], hf[k], hj[k] = hd[p], hf[p], hj[p]
+        hd[k] = dp
+        hj[k] = hj[p]
         k = p
-    hd[k], hf[k], hj[k] = d, f, j
+    hd[k] = d
+    hj[k] = j
     return size + 1
 
 
-@numba.njit(cache=True)
-def _pop(hd, hf, hj, size):  # pragma: no cover - compiled
+@numba.njit(cache=True, inline="always")
+def _pop(hd, hj, size):  # pragma: no cover - compiled
     """Remove the root of a heap of ``size`` entries (the caller read it); the new size."""
     size -= 1
-    d, f, j = hd[size], hf[size], hj[size]
+    d = hd[size]
+    j = hj[size]
     k = 0
     while True:
         c = 2 * k + 1
         if c >= size:
             break
-        if c + 1 < size and _before(hd[c + 1], hf[c + 1], hd[c], hf[c]):
+        dc = hd[c]
+        if c + 1 < size and hd[c + 1] < dc:
             c += 1
-        if not _before(hd[c], hf[c], d, f):
+            dc = hd[c]
+        if dc >= d:
             break
-        hd[k], hf[k], hj[k] = hd[c], hf[c], hj[c]
+        hd[k] = dc
+        hj[k] = hj[c]
         k = c
-    if size > 0:
-        hd[k], hf[k], hj[k] = d, f, j
+    hd[k] = d
+    hj[k] = j
     return size
 
 
@@ -112,7 +118,6 @@ def _sparse_sap(indptr, cols, vals):  # pragma: no cover - compiled
 
     nnz = cols.size
     hd = np.empty(nnz + 1)
-    hf = np.empty(nnz + 1, dtype=np.int8)
     hj = np.empty(nnz + 1, dtype=np.int64)
     dist = np.full(m, inf)
     path = np.full(m, -1, dtype=np.int64)
@@ -125,6 +130,7 @@ def _sparse_sap(indptr, cols, vals):  # pragma: no cover - compiled
             continue
         n_touched, n_cols, n_rows, size = 0, 0, 0, 0
         i, low, sink = cur, 0.0, -1
+        free_d, free_j = inf, -1  # the nearest free column reached: the sink once nothing is nearer
         while sink < 0:
             done_rows[n_rows] = i
             n_rows += 1
@@ -140,16 +146,22 @@ def _sparse_sap(indptr, cols, vals):  # pragma: no cover - compiled
                         n_touched += 1
                     dist[j] = r
                     path[j] = i
-                    size = _push(hd, hf, hj, size, r, 0 if row4col[j] < 0 else 1, j)
+                    if row4col[j] < 0:
+                        if r < free_d:
+                            free_d, free_j = r, j
+                    elif r < free_d:  # no column at free_d or beyond is scanned before the sink
+                        size = _push(hd, hj, size, r, j)
             j = -1
-            while size > 0:
+            while size > 0 and hd[0] < free_d:
                 d, jj = hd[0], hj[0]
-                size = _pop(hd, hf, hj, size)
+                size = _pop(hd, hj, size)
                 if not scanned[jj] and d == dist[jj]:
                     j = jj
                     break
-            if j < 0:
-                return 1, col4row, u, v  # the free row reaches no free column
+            if j < 0:  # a tie goes to the free column
+                if free_j < 0:
+                    return 1, col4row, u, v  # the free row reaches no free column
+                j = free_j
             low = dist[j]
             scanned[j] = True
             done_cols[n_cols] = j
