@@ -192,10 +192,10 @@ class OptionsDirective(_ReSTDirective):
 
         out = ["**World** (every controller)", ""]
         out += _table(["option", "default", "range"], rows(WORLD_OPTIONS), "30 20 50")
-        solvers.available("motion")
-        for name, cls in sorted(registry._REGISTRY["motion"].items()):
+        for r in solvers.available("motion"):
+            cls = registry.solver_class("motion", r.name)
             if cls.options:
-                out += [f"**Controller** ``{name}``", ""]
+                out += [f"**Controller** ``{r.name}``", ""]
                 out += _table(["option", "default", "range"], rows(cls.options), "30 20 50")
         return out
 
@@ -219,14 +219,28 @@ STORE_COLUMNS = {
 }
 
 
+def _store_columns() -> list[str]:
+    """The columns of a new results store's ``cells`` table, as SQLite reports them."""
+    import sqlite3
+    import tempfile
+
+    from blabench.store import STORE_NAME, Store
+
+    with tempfile.TemporaryDirectory() as folder:
+        Store(folder).close()
+        db = sqlite3.connect(Path(folder) / STORE_NAME)
+        try:
+            return [row[1] for row in db.execute("PRAGMA table_info(cells)")]
+        finally:
+            db.close()
+
+
 class StoreColumnsDirective(_ReSTDirective):
     """``.. blabench-store-columns::`` — the ``cells`` table's columns, checked with the code."""
 
     def lines(self) -> list[str]:
         """The columns in the store's order, warning about any without a description."""
-        from blabench import store
-
-        columns = store._COLUMNS
+        columns = _store_columns()
         for c in columns:
             if c not in STORE_COLUMNS:
                 logger.warning("the results store has a column %r that the docs do not "
