@@ -187,8 +187,9 @@ class OptionsDirective(_ReSTDirective):
         from solvers import registry
 
         def rows(options):
-            return [[f"``{k}``", f"``{d:g}``", f"[{lo:g}, {hi:g}]"]
-                    for k, (d, lo, hi) in options.items()]
+            # an integer default marks a count or a switch: only whole values are taken
+            return [[f"``{k}``", f"``{d:g}``", ("an integer in " if isinstance(d, int) else "")
+                     + f"[{lo:g}, {hi:g}]"] for k, (d, lo, hi) in options.items()]
 
         out = ["**World** (every controller)", ""]
         out += _table(["option", "default", "range"], rows(WORLD_OPTIONS), "30 20 50")
