@@ -1,6 +1,6 @@
 """The ``blabench`` command line.
 
-Exit status (``DESIGN.md``): 0 success; 2 bad input or usage, with one line
+Exit status (``docs/cli.rst``): 0 success; 2 bad input or usage, with one line
 ``error: ...`` on stderr and no partial output file; 1 an internal failure; 130
 stopped with Ctrl-C.
 """

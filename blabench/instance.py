@@ -328,7 +328,7 @@ class Instance:
     Raises
     ------
     InvalidInstanceError
-        On any input listed under "Bad input" in ``DESIGN.md``: a bad polygon,
+        On any input listed under "Rules" in ``docs/instance-format.rst``: a bad polygon,
         non-finite numbers, robots or task-points inside the object or with
         discs overlapping it, robots or task-points a disc of radius DR cannot
         reach from outside the object (in a region closed off where its gaps

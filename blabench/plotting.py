@@ -40,7 +40,7 @@ def draw_instance(instance: Instance, ax) -> None:
     """Draw the object, the task-points and the robots, each with its PMDline.
 
     Task-points are hollow discs of radius DR with PMDlines of length 2 SR;
-    robots are filled discs with PMDlines of length SR (``ALGORITHMS.md`` §3).
+    robots are filled discs with PMDlines of length SR (``docs/algorithms/motion.rst``).
     """
     from matplotlib.collections import LineCollection, PatchCollection
     from matplotlib.patches import Circle, Polygon

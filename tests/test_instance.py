@@ -16,7 +16,7 @@ SQUARE = [[0, 0], [2, 0], [2, 2], [0, 2]]
 
 
 def valid_dict():
-    """The DESIGN.md example with concrete numbers: a clockwise square, closing vertex given."""
+    """The example of docs/instance-format.rst: a clockwise square, closing vertex given."""
     return {
         "schema": "blabench.instance/1",
         "name": "square-m2",

@@ -144,7 +144,7 @@ def test_cli_simulate(tmp_path, capsys):
                  "bottleneck-linear", "--json", "--plot", str(png), "--trajectory", str(npz),
                  "--gif", str(gif)]) == 0
     out = json.loads(capsys.readouterr().out)
-    # the contract's keys (DESIGN.md), and fields added beside them
+    # the contract's keys (docs/cli.rst), and fields added beside them
     assert {"status", "steps", "collisions", "min_clearance", "travelled", "planned"} <= set(out)
     assert {"free_motion_bound", "arrival_heading_error", "task_of", "counts"} <= set(out)
     assert out["status"] == "formed" and out["collisions"] == 0

@@ -27,8 +27,8 @@ its PMDline turns along the total moment and it steps SR along it.
   when the two close on each other, and both keep apart (``k_separate``)
   inside ``2 DR + SR`` otherwise.  The PMDline turns to the direction of the
   sum, and the world's safety filter takes the step.
-* **Heading.**  A robot faces the way it moves.  *Choice (ALGORITHMS.md asks for
-  the approach along the PMDline "where the space allows"):* within DS of its
+* **Heading.**  A robot faces the way it moves.  *Choice (the reconstruction, docs/algorithms/
+  motion.rst, asks for the approach along the PMDline "where the space allows"):* within DS of its
   task-point T and behind it along the task heading u by b, a robot aims at
   ``T - (b/2) u``, so it closes on T's PMDline and comes in along it, when its
   disc can slide there and on to T and that last leg passes 2 DR clear of every
