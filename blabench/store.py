@@ -3,7 +3,7 @@
 Schema (``results.sqlite``)::
 
     cells(suite, instance, kind, method, status, message, repeats,
-          median_s, spread_s, metrics, finished_at, run,
+          median_s, spread_s, metrics, finished_at, run, times,
           PRIMARY KEY (suite, instance, kind, method))
     runs(id INTEGER PRIMARY KEY, environment)
 
