@@ -4,16 +4,19 @@ Threshold search with Hopcroft–Karp finds z*; the LSAP is then solved on the
 entries <= z* only.  That restricted graph is usually sparse (about 20 entries
 a row on a geometric m = 2000 matrix), so a sparse LSAP solves it:
 
-* backend ``lap`` (``auto`` when ``lap`` is installed): the sparse
-  Jonker–Volgenant ``lap.lapmod``.  It takes costs in [0, 1e6): the entries
-  are shifted and scaled by a power of two into that range where that is
-  exact, else scipy solves it (and ``info["fallback"]`` says why);
-* backend ``scipy`` (``auto`` without ``lap``: the scipy-only install): the
-  compiled sparse shortest-augmenting-path kernel of ``_sparse_lsap``, numba
-  being a core dependency already.  scipy itself has no usable sparse LSAP
-  (its dense one works over all m**2 entries, hardly faster with the rest
-  forbidden; ``min_weight_full_bipartite_matching`` is 20x slower than that:
-  see ``_sparse_lsap``), so its dense LSAP, the rest forbidden, is only the
+* backend ``lap``: the sparse Jonker–Volgenant ``lap.lapmod``.  It takes
+  costs in [0, 1e6): the entries are shifted and scaled by a power of two
+  into that range where that is exact, else scipy solves it (and
+  ``info["fallback"]`` says why);
+* backend ``scipy`` (and ``auto``, with or without ``lap``): the compiled
+  sparse shortest-augmenting-path kernel of ``_sparse_lsap``, numba being a
+  core dependency already.  Measured in the same run at m = 500, 1000, 2000
+  (geometric, one thread) it took 0.73, 0.78 and 0.54 times lapmod's time end
+  to end, so ``auto`` takes it whether ``lap`` is installed or not.  scipy
+  itself has no usable sparse LSAP (its dense one works over all m**2
+  entries, hardly faster with the rest forbidden;
+  ``min_weight_full_bipartite_matching`` is 20x slower than that: see
+  ``_sparse_lsap``), so its dense LSAP, the rest forbidden, is only the
   fallback where the kernel fails.
 
 ``info["restricted_lsap"]`` names what solved it.  The duals then prove the sum, any negative
@@ -24,7 +27,6 @@ The certificate is the König cover proving z* and the duals proving the sum.
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 
 import numpy as np
 
@@ -45,8 +47,6 @@ from solvers.assignment._sparse_lsap import sparse_lsap
 from solvers.assignment.base import AssignmentSolver
 from solvers.assignment.bottleneck import bottleneck_certificate
 from solvers.registry import register
-
-_HAVE_LAP = importlib.util.find_spec("lap") is not None
 
 
 def lap_sparse(cost: np.ndarray, graph) -> np.ndarray:
@@ -79,8 +79,8 @@ class BottleneckLinear(AssignmentSolver):
     def solve(self):
         self._z, _, self._below, graph = bottleneck_threshold(self.cost)
         backend = self.params["backend"]
-        if backend == "auto":
-            backend = "lap" if _HAVE_LAP else "scipy"
+        if backend == "auto":  # the kernel: faster than lapmod where both run
+            backend = "scipy"
         info = {"bottleneck": self._z, "lsap_backend": backend,
                 "restricted_entries": int(graph[1].size)}
         task_of, self._duals, self._scale = restricted_lsap(
