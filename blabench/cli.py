@@ -650,11 +650,12 @@ def solvers_cmd(
             family = r.family
             console.print(("" if family == rows[0].family else "\n") + f"[bold]{family}[/]")
         tags = [] if family == "motion" else ["exact" if r.exact else "not exact"]
+        tags += [f"minimises {r.objective}"] if r.objective else []
         tags += [f"{k}: {', '.join(map(str, v))}" for k, v in r.parameters.items()]
-        state = "" if r.available else "  [red]not available[/]"
-        console.print(f"  [bold]{_plain(r.name)}[/]"
-                      + (f" ({_plain('; '.join(tags))})" if tags else "") + state,
-                      highlight=False)
+        head = _printable(r.name + (f" ({'; '.join(tags)})" if tags else "")
+                          + ("" if r.available else " - not available"))
+        for line in textwrap.wrap(head, width, initial_indent="  ", subsequent_indent="    "):
+            console.print(_plain(line), highlight=False)
         text = " ".join(_printable(r.summary if r.available else r.reason).split())
         for line in textwrap.wrap(text, width, initial_indent=" " * 6, subsequent_indent=" " * 6):
             console.print(_plain(line), highlight=False)

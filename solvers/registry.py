@@ -41,6 +41,7 @@ class MethodInfo:
     parameters: dict[str, tuple[Any, ...]]
     exact: bool
     summary: str
+    objective: str | None = None  # what an assignment method minimises (AssignmentSolver)
 
 
 def register(cls: type[Solver]) -> type[Solver]:
@@ -172,7 +173,7 @@ def available(family: str | None = None) -> list[MethodInfo]:
         for name, cls in sorted(_REGISTRY[fam].items()):
             reason = cls.unavailable_reason()
             rows.append(MethodInfo(name, fam, reason is None, reason or "", dict(cls.parameters),
-                                   cls.exact, cls.summary))
+                                   cls.exact, cls.summary, getattr(cls, "objective", None)))
     for ep_name, reason in _BROKEN:
         rows.append(MethodInfo(ep_name, "?", False, f"plugin failed to load: {reason}", {}, False,
                                "third-party plugin"))

@@ -236,6 +236,20 @@ def test_assignment_contract(method, pcm):
     assert one.task_of.tolist() == [0]
 
 
+BOTTLENECK_OBJECTIVES = ("max", "max-then-sum", "lexicographic")
+
+
+def _objective(method):
+    return type(solvers.get("assignment", method)).objective
+
+
+def test_every_assignment_method_declares_its_objective():
+    for method in ASSIGN_METHODS:
+        assert _objective(method) in ("sum", *BOTTLENECK_OBJECTIVES), method
+
+
 def test_bottleneck_family_shares_z_on_a_pcm(pcm):
-    z = {m: solvers.assign(pcm, m).max_cost for m in ASSIGN_METHODS if m != "linear"}
-    assert len(set(z.values())) == 1, z
+    # chosen by declared objective: a third-party method is held to its own kind only
+    z = {m: solvers.assign(pcm, m).max_cost for m in ASSIGN_METHODS
+         if _objective(m) in BOTTLENECK_OBJECTIVES}
+    assert len(z) >= 4 and len(set(z.values())) == 1, z

@@ -23,9 +23,23 @@ class AssignmentSolver(Solver):
     ``run`` checks the matrix (shape, NaN, -inf) and that a finite perfect
     matching exists, then times ``prepare``, ``solve`` and ``certify``.
     ``solve`` returns ``(task_of, status, info)``.
+
+    A method declares what it minimises in :attr:`objective`, so that tests
+    and reports compare it with the methods of the same objective (and a
+    third-party method is not held to another's):
+
+    * ``"sum"`` — the total cost (the linear assignment problem);
+    * ``"max"`` — the largest cost (the bottleneck problem);
+    * ``"max-then-sum"`` — the largest cost, then the total among those
+      assignments (bottleneck-linear);
+    * ``"lexicographic"`` — the sorted costs, largest first, lexicographically
+      (the lexicographic bottleneck problem); it is also max-then-sum optimal
+      in the max, not in the sum;
+    * ``None`` — not declared (heuristics, or a plugin that does not say).
     """
 
     family: ClassVar[str] = "assignment"
+    objective: ClassVar[str | None] = None
 
     def prepare(self, cost: np.ndarray) -> None:
         """Untimed set-up: keep the checked matrix."""

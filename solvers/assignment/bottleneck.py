@@ -23,6 +23,7 @@ class Bottleneck(AssignmentSolver):
     """Minimum maximum only: any perfect matching of the entries <= z*."""
 
     name = "bottleneck"
+    objective = "max"
     summary = "minimum maximum only (LBAP): threshold search + Hopcroft-Karp"
 
     def solve(self):

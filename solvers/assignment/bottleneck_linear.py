@@ -72,6 +72,7 @@ class BottleneckLinear(AssignmentSolver):
     """Lexicographic (max, sum): z* by threshold search, then LSAP on entries <= z*."""
 
     name = "bottleneck-linear"
+    objective = "max-then-sum"
     parameters = {"backend": ("auto", "scipy", "lap")}
     parameter_requirements = {("backend", "lap"): ("lap",)}
     summary = "the paper's BT: min max, then min sum (threshold + restricted LSAP)"

@@ -45,6 +45,7 @@ class BottleneckLinearLp(AssignmentSolver):
     """Threshold search for z*, then min sum over entries <= z* as a cvxpy LP (HiGHS)."""
 
     name = "bottleneck-linear-lp"
+    objective = "max-then-sum"
     requirements = ("cvxpy", "highspy")
     install = "pip install cvxpy highspy"
     summary = "bottleneck-linear with the sum stage as an LP in cvxpy (HiGHS)"

@@ -102,6 +102,7 @@ class BottleneckLinearMip(AssignmentSolver):
     """Two-stage lexicographic model in OR-Tools: min max (on ranks), then min sum."""
 
     name = "bottleneck-linear-mip"
+    objective = "max-then-sum"
     parameters = {"backend": ("cp-sat", "scip"), "time_limit": (60.0,)}
     summary = "bottleneck-linear as a two-stage lexicographic model in OR-Tools"
 

@@ -114,6 +114,7 @@ class Elimination(AssignmentSolver):
     """Lexicographic bottleneck: minimise the largest cost, then the second largest, ..."""
 
     name = "elimination"
+    objective = "lexicographic"
     summary = "ref [23]'s elimination method (LexBAP) by incremental reverse-delete"
 
     def solve(self):

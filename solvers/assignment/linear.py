@@ -77,6 +77,7 @@ class Linear(AssignmentSolver):
     """Minimum sum of path lengths (LSAP)."""
 
     name = "linear"
+    objective = "sum"
     parameters = {"backend": ("scipy", "lap", "ortools")}
     parameter_requirements = {("backend", "lap"): ("lap",)}
     summary = "minimum sum (the paper's GL): scipy LSAP; backends lap, ortools"
