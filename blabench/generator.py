@@ -289,21 +289,27 @@ MAX_ROBOTS = 100_000
 """Largest m: 100000 robots take ~46 s (the object grows with m, its grid ~m^2)."""
 
 GRID_WORK_BASE = 6e7
-GRID_WORK_PER_M2 = 0.2
+GRID_WORK_PER_M2 = 15.0
+GRID_POINTS_PER_M2 = 0.5
 
 
 def max_grid_work(m: int) -> float:
     """The most work allowed for drawing m robots: ``GRID_WORK_BASE + GRID_WORK_PER_M2 m^2``.
 
     The work is the number of points of the jittered grid (it covers the bounding
-    box of the object and its band) times sqrt(n), n the object's vertices: each
+    box of the object and its band) times sqrt(n), n the object's vertices: a
     point's containment test in the band costs ~5e-8 sqrt(n) s (measured: convex
-    scale 300, 1.2e7 units in 0.74 s; comb of 1000 teeth at scale 3, 1.4e7 in 1.15 s).
+    scale 300, 1.2e7 units in 0.74 s; comb of 1000 teeth at scale 3, 1.4e7 in 1.15 s),
+    though only the points of tiles that meet the band are tested now, and every
+    point's jitter is drawn (~1e-8 s a point), so the work is an upper bound.
     The base, ~4 s, bounds explicit options (scale, band, teeth) at small m; the
     automatic scale grows the object with m, its grid ~m^2: at m = MAX_ROBOTS it
     needs 1.2e9 (convex, the 46 s run), 1.9e9 (star), 0.4e9-1.2e9 (comb, spiral,
-    hook, cross), within the cap; random (60 vertices) needs 5.6e9 there and is
-    refused above m ~ 60000.
+    hook, cross), random (60 vertices) 5.6e9, within the cap; random of 1000 vertices
+    (the huge suite's object, its pockets grow it faster than m) needs 1.0e9 at
+    m = 10000 (built in ~8 s of CPU) and 2.3e10 at m = 40000 (30 s of CPU, 0.3 GB;
+    both with both cores busy with other work).  The grid's points are capped as well,
+    at ``GRID_WORK_BASE + GRID_POINTS_PER_M2 m^2`` (each one's jitter is drawn).
     """
     return GRID_WORK_BASE + GRID_WORK_PER_M2 * float(m) ** 2
 
@@ -402,6 +408,32 @@ def _check_options(shape: str, band: Any, shape_options: dict[str, Any],
 # ----------------------------------------------------------------------------- placement
 
 
+def _points_along(line: shapely.LineString, s: np.ndarray) -> np.ndarray:
+    """The points at arc lengths ``s >= 0`` along a line: ``shapely.line_interpolate_point``'s.
+
+    The same numbers, bit for bit (the tests check): GEOS walks the segments from the
+    start for each point, summing their lengths in order, and takes the first segment
+    whose end lies past ``s``, at fraction ``(s - before) / length`` of it; here the
+    same sums come from one cumulative sum and a binary search, so m points cost
+    O(m log N), not O(m N) (8.8 s -> 3 ms for 10000 points on a ring of 10821).
+    """
+    xy = shapely.get_coordinates(line)
+    d = np.diff(xy, axis=0)
+    seg = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
+    cum = np.cumsum(seg)  # (in order, as GEOS adds them)
+    s = np.asarray(s, dtype=float)
+    k = np.searchsorted(cum, s, side="right")
+    out = np.empty((len(s), 2))
+    end = k >= len(seg)
+    out[end] = xy[-1]
+    k = k[~end]
+    before = np.where(k > 0, cum[np.maximum(k - 1, 0)], 0.0)
+    frac = ((s[~end] - before) / seg[k])[:, None]
+    p0, p1 = xy[k], xy[k + 1]
+    out[~end] = np.where(frac <= 0, p0, np.where(frac >= 1, p1, (p1 - p0) * frac + p0))
+    return out
+
+
 def _place_tasks(poly: shapely.Polygon, m: int, params: Params, margin: float, heading: str,
                  transport: float) -> np.ndarray:
     """M task-points equally spaced by arc length on the offset curve, or raise."""
@@ -415,7 +447,7 @@ def _place_tasks(poly: shapely.Polygon, m: int, params: Params, margin: float, h
             field="robots", value=m,
         )
     s = (np.arange(m) + 0.5) * ring.length / m
-    xy = shapely.get_coordinates(shapely.line_interpolate_point(ring, s))
+    xy = _points_along(ring, s)
     if m > 1:
         d, _ = cKDTree(xy).query(xy, k=2)
         if d[:, 1].min() < _task_gap(dr, margin):
@@ -427,10 +459,7 @@ def _place_tasks(poly: shapely.Polygon, m: int, params: Params, margin: float, h
         theta = np.full(m, transport)
     else:
         boundary = poly.exterior
-        foot = shapely.get_coordinates(
-            shapely.line_interpolate_point(boundary, shapely.line_locate_point(
-                boundary, shapely.points(xy)))
-        )
+        foot = _points_along(boundary, shapely.line_locate_point(boundary, shapely.points(xy)))
         theta = np.arctan2(xy[:, 1] - foot[:, 1], xy[:, 0] - foot[:, 0])
     return np.c_[xy, theta]
 
@@ -456,6 +485,8 @@ def _check_grid(poly: shapely.Polygon, params: Params, band: tuple[float, float]
     work = points * math.sqrt(len(poly.exterior.coords) - 1)
     cells = (poly.length * (far - near) + math.pi * (far**2 - near**2)) / pitch**2
     for count, cap, what in ((work, max_grid_work(m), "grid work (points x sqrt(vertices))"),
+                             (points, GRID_WORK_BASE + GRID_POINTS_PER_M2 * float(m) ** 2,
+                              "grid points"),
                              (cells, MAX_BAND_CELLS, "grid points in the band")):
         if count > cap:
             raise InvalidInstanceError(
@@ -467,6 +498,36 @@ def _check_grid(poly: shapely.Polygon, params: Params, band: tuple[float, float]
 
 
 _GRID_BLOCK = 1 << 22  # grid points per block of rows (~200 MB of temporaries)
+_TILES = (128, 32, 8)  # grid points a side of the tiles tested against the region, coarse first
+
+
+def _tiles_near(region, xs: np.ndarray, ys: np.ndarray, grow: float) -> np.ndarray:
+    """Which tiles of the grid, their boxes grown by ``grow``, meet the (prepared) region.
+
+    A tile is ``_TILES[-1]`` x ``_TILES[-1]`` grid points; the result has a row of
+    tiles a row.  Coarse tiles first: only those meeting the region are split and
+    tested again.
+    """
+    rows = cols = None
+    for level, size in enumerate(_TILES):
+        nr, nc = -(-len(ys) // size), -(-len(xs) // size)
+        if level == 0:
+            rows, cols = (a.ravel() for a in np.indices((nr, nc)))
+        else:
+            f = _TILES[level - 1] // size
+            sub = np.arange(f)
+            rows = (rows[:, None, None] * f + sub[None, :, None]).repeat(f, axis=2).ravel()
+            cols = (cols[:, None, None] * f + sub[None, None, :]).repeat(f, axis=1).ravel()
+            inside = (rows < nr) & (cols < nc)
+            rows, cols = rows[inside], cols[inside]
+        x0, y0 = xs[cols * size] - grow, ys[rows * size] - grow
+        x1 = xs[np.minimum(cols * size + size - 1, len(xs) - 1)] + grow
+        y1 = ys[np.minimum(rows * size + size - 1, len(ys) - 1)] + grow
+        meets = shapely.intersects(region, shapely.box(x0, y0, x1, y1))
+        rows, cols = rows[meets], cols[meets]
+    near = np.zeros((nr, nc), dtype=bool)
+    near[rows, cols] = True
+    return near
 
 
 def _place_robots(poly: shapely.Polygon, m: int, params: Params, band: tuple[float, float],
@@ -483,12 +544,20 @@ def _place_robots(poly: shapely.Polygon, m: int, params: Params, band: tuple[flo
     xs, ys = np.arange(x0, x1, pitch), np.arange(y0, y1, pitch)
     # The grid covers the bounding box, of area ~m^2 (the object grows with m), the band
     # only ~m: a block of rows at a time keeps memory ~m (drawn in blocks, the jitter is
-    # the same stream as drawn at once).
+    # the same stream as drawn at once), and only the points of tiles that meet the
+    # region are tested (a tile's box, grown past the jitter, missing the region holds
+    # none of its points): the same points kept, without testing the object's inside
+    # and the far corners point by point.
+    near = _tiles_near(region, xs, ys, jitter + 1e-3 * pitch)
     block = max(1, _GRID_BLOCK // len(xs))
     kept = []
     for start in range(0, len(ys), block):
-        gx, gy = np.meshgrid(xs, ys[start:start + block])
-        pts = np.c_[gx.ravel(), gy.ravel()] + rng.uniform(-jitter, jitter, (gx.size, 2))
+        rows = ys[start:start + block]
+        jit = rng.uniform(-jitter, jitter, (len(rows) * len(xs), 2))
+        tile = _TILES[-1]
+        r, c = np.nonzero(near[np.arange(start, start + len(rows))[:, None] // tile,
+                               np.arange(len(xs))[None, :] // tile])
+        pts = np.c_[xs[c], rows[r]] + jit[r * len(xs) + c]
         kept.append(pts[shapely.contains_xy(region, pts[:, 0], pts[:, 1])])
     cells = np.concatenate(kept)
     if layout == "side":

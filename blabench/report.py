@@ -976,6 +976,104 @@ def _runtimes(df, report: Report, plt) -> None:
         _scaling(sizes, kind, "m", "n", "m (robots)", report, plt)
         if kind == "paths":  # an assignment sees only the m x m matrix, not the object
             _scaling(sizes, kind, "n", "m", "n (polygon vertices)", report, plt)
+    _memory(df, report)
+    _phase_exponents(df, report)
+
+
+# Per phase: (what, the phase's seconds or the metric of its memory, its unit).  Memory is
+# the peak resident set of the cell's process during the phase less its resident set as
+# the phase began (MiB): what the phase added to what the process already held.
+_PHASES = {
+    "paths": [("time", "total", "whole PCM"), ("time", "visibility", "visibility graph"),
+              ("time", "prepare", "set-up"), ("time", "search", "search"),
+              ("memory", "cell", "whole cell"), ("memory", "visibility", "visibility graph"),
+              ("memory", "prepare", "set-up"), ("memory", "search", "search")],
+    "assign": [("time", "total", "whole"), ("time", "prepare", "checks"),
+               ("time", "solve", "solve"), ("time", "certificate", "certificate"),
+               ("memory", "cell", "whole cell")],
+}
+
+
+def _phase_value(row, what: str, phase: str) -> float:
+    """A row's median seconds of a phase, or the memory (MiB) the phase added; NaN if none."""
+    if what == "time":
+        samples = _samples(row, phase)
+        return float(np.median(samples)) if samples else math.nan
+    m = row["metrics"]
+    if phase == "cell":
+        peak, start = m.get("peak_rss_mb"), m.get("rss_start_mb")
+        return math.nan if peak is None or start is None else float(peak - start)
+    added = m.get(f"{phase}_added_mb")
+    return math.nan if added is None else float(added)
+
+
+def _fit(values) -> float | None:
+    """The least-squares slope of log value on log size over a series of medians by size.
+
+    None unless at least 3 sizes span ``_SPAN`` and every value is positive.
+    """
+    v = values.dropna()
+    if len(v) < 3 or v.index.max() < _SPAN * v.index.min() or (v.values <= 0).any():
+        return None
+    return float(np.polyfit(np.log(v.index.astype(float)), np.log(v.values), 1)[0])
+
+
+def _phase_exponents(df, report: Report) -> None:
+    """Exponents of every phase's time and memory in m, the other size held, per method."""
+    for kind, phases in _PHASES.items():
+        rows = _rows(df, kind)
+        if not len(rows):
+            continue
+        table = []
+        for (method, n), grp in rows.groupby([rows["method"],
+                                              [mm["n"] for mm in rows["metrics"]]]):
+            ms = [mm["m"] for mm in grp["metrics"]]
+            for what, phase, label in phases:
+                values = [_phase_value(r, what, phase) for _, r in grp.iterrows()]
+                series = grp.assign(m=ms, v=values).groupby("m")["v"].median()
+                k = _fit(series)
+                if k is not None:
+                    table.append([method, f"n = {n}", what, label, f"{k:.2f}",
+                                  str(len(series.dropna())),
+                                  f"{int(series.dropna().index.min())}-"
+                                  f"{int(series.dropna().index.max())}"])
+        if table:
+            report.tables.append(Table(
+                f"Fitted exponents per phase ({kind}): time and memory ~ m^k",
+                ["method", "held", "what", "phase", "k", "sizes", "m"], table,
+                "k: the least-squares slope of log y on log m (no unit), y the median over a "
+                "size's rows of a phase's seconds, or of the memory it added (its process's "
+                "peak resident set during the phase less the resident set as it began, MiB; "
+                "whole cell: loading the instance and any reference PCM included); fitted "
+                f"where at least 3 sizes span {_SPAN:g}x with n held (the scale and huge "
+                "suites); a phase whose figure is 0 at some size (nothing to add) is not "
+                "fitted"))
+
+
+def _memory(df, report: Report) -> None:
+    """Peak memory of each cell and of each phase of a path method, where the rows have it."""
+    rows = df[(df["status"] == "ok") & df["kind"].isin(["paths", "assign"])]
+    rows = rows[[m.get("peak_rss_mb") is not None for m in rows["metrics"]]]
+    if not len(rows):
+        return
+    order = sorted(rows.index, key=lambda i: (_natural(rows.at[i, "instance"]),
+                                              rows.at[i, "kind"], rows.at[i, "method"]))
+    table = []
+    for r in (rows.loc[i] for i in order):
+        m = r["metrics"]
+        table.append([r["instance"], r["kind"], r["method"], _fmt(m["peak_rss_mb"], 4),
+                      _fmt(m.get("rss_start_mb"), 4),
+                      *[_fmt(m.get(f"{ph}_peak_mb"), 4) for ph in ("visibility", "prepare",
+                                                                   "search")]])
+    report.tables.append(Table(
+        "Peak memory per cell (MiB)",
+        ["instance", "kind", "method", "cell peak", "at start", "visibility peak",
+         "set-up peak", "search peak"], table,
+        "The peak resident set of the process that ran the cell (a serial run's child "
+        "process or a Dask worker, one cell at a time), over the whole cell and over each "
+        "phase of a path method (its largest over the repeats), from the kernel's "
+        "high-water mark reset as each began (Linux); at start: its resident set as the "
+        "cell began (imports, and what the process held)."))
 
 
 def _scaling(sizes, kind: str, vary: str, hold: str, axis: str, report: Report, plt) -> None:
@@ -989,9 +1087,9 @@ def _scaling(sizes, kind: str, vary: str, hold: str, axis: str, report: Report, 
     for held, series in sizes.groupby(hold):
         for method, grp in series.groupby("method"):
             t = grp.groupby(vary)["t"].median()
-            if len(t) < 3 or t.index.max() < _SPAN * t.index.min():
+            slope = _fit(t)
+            if slope is None:
                 continue
-            slope = np.polyfit(np.log(t.index), np.log(t.values), 1)[0]
             curves.append((t, f"{method}, {hold} = {held} (~{vary}^{slope:.2f})"))
             fits.append([method, f"{hold} = {held}", f"{slope:.2f}", str(len(t))])
     if not fits:

@@ -114,6 +114,7 @@ def _timed(fn: Callable[[], Any], repeats: int, warmup: int,
     times: Times = {"total": []}
     result = None
     for _ in range(repeats):
+        result = None  # the last repeat's result goes before the next is made (an m x m PCM)
         t = time.perf_counter()
         result = fn()
         wall = time.perf_counter() - t
@@ -142,14 +143,83 @@ def _paths_cell(cell: Cell, inst) -> tuple[dict, Times]:
     import solvers
 
     solver = solvers.get("paths", cell.method)
-    pc, times = _timed(lambda: solver.run(inst), cell.repeats, cell.warmup, lambda pc: {
-        "visibility": pc.visibility_s, "prepare": pc.prepare_s, "search": pc.search_s})
-    err = np.abs(pc.lengths - _reference_pcm(cell.folder, cell.instance, inst,
-                                             cell.reference_paths))
-    return {"m": inst.m, "n": inst.n_vertices, **_medians(times),
-            "max_abs_error": float(err.max()), "wrong_entries": int((err > 1e-9).sum()),
-            "entries": int(err.size), "pcm_max": float(pc.lengths.max()),
-            "reference": cell.reference_paths}, times
+    memory: dict[str, float] = {}
+
+    def phases(pc) -> dict[str, float]:
+        for phase, mark in pc.memory.items():  # the largest over the repeats
+            if mark.get("peak_mb") is not None:
+                for key, value in ((f"{phase}_peak_mb", mark["peak_mb"]),
+                                   (f"{phase}_added_mb", mark["peak_mb"] - mark["start_mb"])):
+                    memory[key] = max(memory.get(key, value), value)
+        return {"visibility": pc.visibility_s, "prepare": pc.prepare_s, "search": pc.search_s}
+
+    pc, times = _timed(lambda: solver.run(inst), cell.repeats, cell.warmup, phases)
+    errors = _errors(pc.lengths, cell, inst)
+    return {"m": inst.m, "n": inst.n_vertices, **_medians(times), **errors,
+            "pcm_max": float(pc.lengths.max()), "reference": cell.reference_paths,
+            **memory}, times
+
+
+_ROWS_BYTES = 1 << 26  # a block of PCM rows compared at a time (64 MB)
+
+
+def _errors(lengths: np.ndarray, cell: Cell, inst) -> dict[str, Any]:
+    """How far a PCM is from the reference PCM: the largest error, the entries off by > 1e-9.
+
+    The reference saved in the output folder is read a block of rows at a time (an
+    m x m PCM is 12.8 GB at m = 40000: it is not held twice, nor their difference);
+    without one that reads, it is made (and saved) as before.
+    """
+    target = _pcm_file(cell.folder, cell.instance, cell.reference_paths) if cell.folder \
+        else None
+    if target is not None and target.is_file():
+        with contextlib.suppress(*_UNREADABLE):  # damaged or stale: made again below
+            return _compare(lengths, _saved_rows(target, inst))
+    ref = _reference_pcm(cell.folder, cell.instance, inst, cell.reference_paths)
+    step = max(1, _ROWS_BYTES // (8 * max(1, ref.shape[1])))
+    return _compare(lengths, ((r, ref[r:r + step]) for r in range(0, len(ref), step)))
+
+
+def _compare(lengths: np.ndarray, blocks) -> dict[str, Any]:
+    """``max_abs_error`` (NaN if any entry is), ``wrong_entries``, ``entries`` of blocks of rows."""
+    largest, wrong, entries = [], 0, 0
+    for r0, ref in blocks:
+        err = np.abs(lengths[r0:r0 + len(ref)] - ref)
+        largest.append(err.max() if err.size else -np.inf)
+        wrong += int((err > 1e-9).sum())
+        entries += int(err.size)
+    if entries != lengths.size:
+        raise ValueError(f"the reference PCM has {entries} entries, this one {lengths.size}")
+    return {"max_abs_error": float(np.max(largest)), "wrong_entries": wrong, "entries": entries}
+
+
+def _saved_rows(path: Path, inst):
+    """The rows of a reference PCM saved by :func:`_reference_pcm`, a block at a time.
+
+    Checked first: the instance's digest and the shape; the zip member's CRC-32 when
+    its last block is read (a damaged file raises then).
+    """
+    with zipfile.ZipFile(path) as z:
+        with z.open("instance.npy") as f:
+            digest = str(np.lib.format.read_array(f, allow_pickle=False))
+        with z.open("pcm.npy") as f:
+            version = np.lib.format.read_magic(f)
+            header = {(1, 0): np.lib.format.read_array_header_1_0,
+                      (2, 0): np.lib.format.read_array_header_2_0}.get(version)
+            if header is None:
+                raise ValueError(f"{path}: npy format {version}")
+            shape, fortran, dtype = header(f)
+            if digest != inst.digest or shape != (inst.m, inst.m) or fortran \
+                    or dtype != np.float64:
+                raise ValueError(f"{path} is not the PCM of this instance")
+            step = max(1, _ROWS_BYTES // (8 * max(1, inst.m)))
+            for r0 in range(0, inst.m, step):
+                rows = min(step, inst.m - r0)
+                data = f.read(rows * inst.m * 8)
+                if len(data) != rows * inst.m * 8:
+                    raise EOFError(f"{path}: truncated")
+                yield r0, np.frombuffer(data, dtype=np.float64).reshape(rows, inst.m)
+            f.read()  # to the end: the CRC is checked
 
 
 # The set-up's files in the output folder: each named by its instance's content tag, and
@@ -254,6 +324,23 @@ def _reference_pcm(folder: str | Path, spec: InstanceSpec, inst, reference: str,
                    lambda pcm, f: np.savez(f, pcm=pcm, instance=np.str_(inst.digest)))
 
 
+def _saved_pcm_reads(folder: str | Path, spec: InstanceSpec, inst, reference: str) -> bool:
+    """Whether the output folder holds the instance's reference PCM, whole and right.
+
+    Read through a block of rows at a time (a resumed run need not hold an m x m
+    PCM only to check it); the visibility graph is then not needed.
+    """
+    target = _pcm_file(folder, spec, reference) if folder else None
+    if target is None or not target.is_file():
+        return False
+    try:
+        for _ in _saved_rows(target, inst):
+            pass
+    except _UNREADABLE:
+        return False
+    return True
+
+
 def prepare(spec: InstanceSpec, folder: str | Path, reference_paths: str) -> str:
     """The set-up of one instance's cells, done once per output folder and not measured.
 
@@ -269,7 +356,9 @@ def prepare(spec: InstanceSpec, folder: str | Path, reference_paths: str) -> str
     """
     try:
         inst = _instance_of(spec, folder)
-        _reference_pcm(folder, spec, inst, reference_paths, _visibility_graph(folder, spec, inst))
+        if not _saved_pcm_reads(folder, spec, inst, reference_paths):
+            _reference_pcm(folder, spec, inst, reference_paths,
+                           _visibility_graph(folder, spec, inst))
     except Exception as exc:  # noqa: BLE001 - reported by the cells
         return f"{type(exc).__name__}: {exc}"
     return ""
@@ -358,11 +447,22 @@ def _failed_row(cell: Cell, message: str, status: str = "failed") -> dict[str, A
 
 
 def run_cell(cell: Cell) -> dict[str, Any]:
-    """Run one cell and return its row; never raises (a failure is a ``failed`` row)."""
+    """Run one cell and return its row; never raises (a failure is a ``failed`` row).
+
+    Its metrics hold the peak resident set of the process during the cell
+    (``peak_rss_mb``, MiB, loading the instance and any reference PCM included) and
+    its resident set as the cell began (``rss_start_mb``): a serial run's child
+    process or a Dask worker runs one cell at a time (:mod:`blabench.memory`).
+    """
+    from blabench.memory import PeakMemory
+
     row = _failed_row(cell, "")
     try:
+        peak = PeakMemory().start()
         inst = _instance_of(cell.instance, cell.folder)
         metrics, times = _KINDS[cell.kind](cell, inst)
+        mark = peak.stop()
+        metrics.update(peak_rss_mb=mark["peak_mb"], rss_start_mb=mark["start_mb"])
         q1, med, q3 = np.percentile(times["total"], [25, 50, 75])
         row.update(metrics=metrics, times=times, median_s=float(med), spread_s=float(q3 - q1),
                    status="ok")

@@ -235,3 +235,43 @@ def test_fork_prongs_and_teeth_of_unequal_depth():
     assert len(heights) >= 1 + 1 + 6  # the bottom, the gaps' floor and six tooth tops
     b = SHAPES["teeth"](np.random.default_rng(0), teeth=6)
     np.testing.assert_array_equal(a, b)
+
+
+# ------------------------------------------------------------------ speed at huge m, same bytes
+
+
+@pytest.mark.parametrize("shape", ["random", "spiral", "comb", "ring", "castle", "star"])
+def test_points_along_are_shapelys_interpolation(shape):
+    # GEOS's interpolation, found by a binary search on the summed lengths: the same numbers
+    # (for arc lengths >= 0, all the generator asks for; GEOS counts negative ones from the end)
+    rng = np.random.default_rng(len(shape))
+    inst = generate(shape, robots=30, seed=1)
+    poly = shapely.Polygon(inst.object)
+    for offset in (0.2, 0.35, 3.1):
+        ring = shapely.buffer(poly, offset, quad_segs=16).exterior
+        xy = shapely.get_coordinates(ring)
+        d = np.diff(xy, axis=0)
+        cum = np.cumsum(np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]))
+        m = int(rng.integers(1, 3000))
+        s = np.r_[(np.arange(m) + 0.5) * ring.length / m, 0.0, -0.0, ring.length,
+                  2 * ring.length, rng.uniform(0, ring.length, 50),
+                  cum, np.nextafter(cum, 0), np.nextafter(cum, np.inf)]
+        want = shapely.get_coordinates(shapely.line_interpolate_point(ring, s))
+        np.testing.assert_array_equal(generator._points_along(ring, s), want)
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+@pytest.mark.parametrize("shape", ["random", "spiral", "ring", "slot"])
+def test_robot_grid_tested_by_tiles_keeps_the_same_robots(monkeypatch, shape, layout):
+    # only the points of tiles that meet the band are tested: the robots of testing them all
+    kw = {"robots": 400, "seed": 5, "layout": layout, "heading": "normal"}
+    tiled = generate(shape, **kw)
+
+    def every_tile(region, xs, ys, grow):
+        size = generator._TILES[-1]
+        return np.ones((-(-len(ys) // size), -(-len(xs) // size)), dtype=bool)
+
+    monkeypatch.setattr(generator, "_tiles_near", every_tile)
+    assert generate(shape, **kw).to_json() == tiled.to_json()
+    monkeypatch.setattr(generator, "_GRID_BLOCK", 97)  # and in blocks not a tile high
+    assert generate(shape, **kw).to_json() == tiled.to_json()

@@ -266,3 +266,76 @@ def test_boundary_order_square():
 
 def test_polyline_length():
     assert polyline_length([[0, 0], [3, 4], [3, 5]]) == 6.0
+
+
+# ------------------------------------------------------------------ the edge tree
+# A segment tries the edges next to its start edge, then only those of the edge tree's
+# boxes that come near it (and a pair of points at sight, when it clearly crosses an edge
+# next to either end): the answers must be those of trying every edge, bit for bit.
+
+
+@st.composite
+def big_polyomino(draw):
+    """An orthogonal polygon of up to 10 x 10 cells: dozens of edges, all the grazing cases."""
+    size = draw(st.integers(4, 10))
+    cells = draw(st.sets(st.tuples(st.integers(0, size - 1), st.integers(0, size - 1)),
+                         min_size=size, max_size=size * size))
+    union = shapely.union_all([shapely.box(x, y, x + 1, y + 1) for x, y in cells])
+    parts = getattr(union, "geoms", [union])
+    return normalize_polygon(np.asarray(max(parts, key=lambda g: g.area).exterior.coords))
+
+
+def assert_tree_is_scan(a, b, poly):
+    from blabench.geometry import _grid_blocked
+
+    np.testing.assert_array_equal(_grid_blocked(a, b, poly), _grid_blocked(a, b, poly, scan=True))
+    i = np.arange(len(a)).repeat(len(b))
+    j = np.tile(np.arange(len(b)), len(a))
+    np.testing.assert_array_equal(segments_blocked(a[i], b[j], poly),
+                                  segments_blocked(a[i], b[j], poly, _scan=True))
+
+
+@given(poly=st.one_of(big_polyomino(), lattice_star()),
+       s=st.sampled_from([1.0, 1e6, 1e-3]), shift=st.sampled_from([0.0, 1e5]))
+def test_edge_tree_answers_as_every_edge_on_lattices(poly, s, shift):
+    pts = np.vstack([poly, _outside_lattice_points(poly)])
+    if len(pts) > 250:
+        pts = pts[np.random.default_rng(len(pts)).choice(len(pts), 250, replace=False)]
+    poly, pts = poly * s + shift, pts * s + shift
+    assert_tree_is_scan(pts, pts, poly)
+    assert_tree_is_scan(pts, poly, poly)
+
+
+@pytest.mark.parametrize("s", [1.0, 1e6, 1e-3])
+@pytest.mark.parametrize("shape", ["random", "spiral", "comb", "castle", "ring", "slot"])
+def test_edge_tree_answers_as_every_edge_on_generated_instances(shape, s):
+    import blabench
+
+    opts = {"vertices": 400} if shape == "random" else {}
+    inst = blabench.generate(shape, robots=150, seed=2, **opts)
+    v, r, t = inst.object * s, inst.robots[:, :2] * s, inst.tasks[:, :2] * s
+    from blabench.geometry import _grid_blocked
+
+    for a, b in ((r, t), (r, v), (t, v), (v, v), (t, t)):
+        np.testing.assert_array_equal(_grid_blocked(a, b, v), _grid_blocked(a, b, v, scan=True))
+    i, j = np.triu_indices(len(v), 1)
+    np.testing.assert_array_equal(segments_blocked(v[i], v[j], v, start=i),
+                                  segments_blocked(v[i], v[j], v, start=i, _scan=True))
+
+
+def test_visible_pairs_are_the_dense_matrix_in_rows(monkeypatch):
+    import blabench
+    from blabench import geometry
+    from blabench.geometry import visible_pairs
+
+    inst = blabench.generate("random", robots=300, seed=3, vertices=200)
+    r, t, v = inst.robots[:, :2], inst.tasks[:, :2], inst.object
+    dense = point_point_visibility(r, t, v)
+    monkeypatch.setattr(geometry, "_ROWS_BYTES", 7 * len(t))  # blocks of 7 rows
+    indptr, indices = visible_pairs(r, t, v)
+    assert indptr.dtype == np.int64 and indices.dtype == np.int32
+    rows = np.repeat(np.arange(len(r)), np.diff(indptr))
+    got = np.zeros_like(dense)
+    got[rows, indices] = True
+    np.testing.assert_array_equal(got, dense)
+    assert (np.diff(indices)[np.diff(rows) == 0] > 0).all()  # increasing within a row

@@ -538,7 +538,8 @@ def test_an_instance_that_cannot_be_made_fails_only_its_cells(tmp_path):
 def _comparable(folder):
     df = pd.read_parquet(folder / "results.parquet")
     df["metrics"] = df["metrics"].map(lambda s: {k: v for k, v in json.loads(s).items()
-                                                 if not k.endswith("_s")})  # timings
+                                                 if not k.endswith(("_s", "_mb"))})  # timings,
+    # memory
     return df.sort_values(["instance", "kind", "method"])[
         ["instance", "kind", "method", "status", "metrics"]].reset_index(drop=True)
 

@@ -9,6 +9,7 @@ import numpy as np
 
 from blabench.errors import SolverError, SolverUnavailableError
 from blabench.instance import Instance
+from blabench.memory import PeakMemory
 from blabench.paths import PathCosts, PathTree
 from blabench.threads import limited_threads
 from blabench.visgraph import VisibilityGraph, check_graph, visibility_graph
@@ -53,17 +54,25 @@ class PathSolver(Solver):
             return self._run(instance, graph)
 
     def _run(self, instance: Instance, graph: VisibilityGraph | None) -> PathCosts:
+        memory = {}
         if self.uses_visibility_graph and graph is None:
+            peak = PeakMemory().start()
             graph = visibility_graph(instance)
+            memory["visibility"] = peak.stop()
         elif graph is not None:
             check_graph(graph, instance)
+        peak = PeakMemory().start()
         t0 = time.perf_counter()
         self.prepare(instance, graph if self.uses_visibility_graph else None)
         t1 = time.perf_counter()
+        memory["prepare"] = peak.stop()
+        peak = PeakMemory().start()
+        t1b = time.perf_counter()  # (the memory mark's reads are in neither phase)
         lengths, paths = self.solve()
         t2 = time.perf_counter()
+        memory["search"] = peak.stop()
         lengths = np.asarray(lengths, dtype=float)
-        if lengths.shape != (instance.m, instance.m) or np.isnan(lengths).any():
+        if lengths.shape != (instance.m, instance.m) or _has_nan(lengths):
             raise SolverError(f"{self.method} returned lengths of shape {lengths.shape} "
                               f"(expected {(instance.m, instance.m)}) or NaN")
         tree = paths if isinstance(paths, PathTree) else None
@@ -72,11 +81,18 @@ class PathSolver(Solver):
             method=self.method,
             visibility_s=graph.build_s if graph is not None else 0.0,
             prepare_s=t1 - t0,
-            search_s=t2 - t1,
+            search_s=t2 - t1b,
             tree=tree,
             polylines=None if tree is not None else paths,
             digest=instance.digest,
+            memory=memory,
         )
+
+
+def _has_nan(a: np.ndarray, rows: int = 1 << 24) -> bool:
+    """Whether a 2-d float array holds a NaN, a few rows at a time (not an m x m bool copy)."""
+    step = max(1, rows // max(1, a.shape[1]))
+    return any(np.isnan(a[r:r + step]).any() for r in range(0, len(a), step))
 
 
 class PerPairPeer(PathSolver):

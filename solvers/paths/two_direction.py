@@ -50,7 +50,7 @@ import numba
 import numpy as np
 
 from blabench.geometry import boundary_order, point_point_visibility
-from blabench.paths import DIRECT, UNREACHED, PathTree
+from blabench.paths import DIRECT, UNREACHED, LastVertices, PathTree
 from blabench.threads import threads_for
 from solvers.paths.base import PathSolver
 from solvers.registry import register
@@ -288,42 +288,94 @@ EXACT, LITERAL, PHASES = 0, 1, 2
 """Which search ``_all_robots`` runs: gap by gap, the literal reading, phase by phase."""
 
 
+@numba.njit(cache=True, inline="always")
+def _distance(ax, ay, bx, by):  # pragma: no cover - compiled
+    """|AB| as scipy's cdist and np.linalg.norm give it, bit for bit (the tests check)."""
+    dx, dy = ax - bx, ay - by
+    return np.sqrt(dx * dx + dy * dy)
+
+
 @numba.njit(cache=True, parallel=True)
-def _all_robots(o, indptr, nbr, wgt, d_r, sees, bends, search):  # pragma: no cover - compiled
-    m, n = d_r.shape
+def _all_robots(o, indptr, nbr, wgt, robots, nodes, sees, bends,
+                search):  # pragma: no cover - compiled
+    """Every robot's search; its lengths to the nodes are made a row at a time."""
+    m, n = sees.shape
     dist = np.empty((m, n))
     prev = np.empty((m, n), dtype=np.intp)
     for i in numba.prange(m):
+        d_r = np.empty(n)
+        for k in range(n):
+            d_r[k] = _distance(robots[i, 0], robots[i, 1], nodes[k, 0], nodes[k, 1])
         if search == EXACT:
-            _exact_search(indptr, nbr, wgt, d_r[i], sees[i], bends, dist[i], prev[i])
+            _exact_search(indptr, nbr, wgt, d_r, sees[i], bends, dist[i], prev[i])
         elif search == LITERAL:
-            dist[i], prev[i] = _literal_search(o, d_r[i], sees[i])
+            dist[i], prev[i] = _literal_search(o, d_r, sees[i])
         else:
-            dist[i], prev[i] = _phase_search(indptr, nbr, wgt, d_r[i], sees[i])
+            dist[i], prev[i] = _phase_search(indptr, nbr, wgt, d_r, sees[i])
     return dist, prev
 
 
 @numba.njit(cache=True, parallel=True)
-def _via_last_vertex(dist, indptr, nbr, wgt, rt):  # pragma: no cover - compiled
-    """Task lengths: the direct segment, else the best last visible vertex.
+def _via_last_vertex(dist, indptr, nbr, wgt, rt_indptr, rt_indices, robots,
+                     tasks):  # pragma: no cover - compiled
+    """Task lengths: the direct segment if robot i sees task j, else the best last vertex.
 
     ``indptr, nbr, wgt`` list the vertices each task-point sees (CSR), or the
-    convex ones (:func:`_only`).
+    convex ones (:func:`_only`); ``rt_indptr, rt_indices`` the task-points each
+    robot sees.  Each entry of the (m, m) result is written once; which vertex was
+    last is not kept (:class:`blabench.paths.LastVertices` finds it again).
     """
-    m = dist.shape[0]
-    lengths = rt.copy()
-    last = np.full(rt.shape, DIRECT, dtype=np.intp)
-    for i in numba.prange(m):
-        for j in range(rt.shape[1]):
-            if rt[i, j] < np.inf:
-                continue
-            best, arg = np.inf, UNREACHED
-            for e in range(indptr[j], indptr[j + 1]):
-                c = dist[i, nbr[e]] + wgt[e]
-                if c < best:
-                    best, arg = c, nbr[e]
-            lengths[i, j], last[i, j] = best, arg
-    return lengths, last
+    m, mt = dist.shape[0], tasks.shape[0]
+    lengths = np.empty((m, mt))
+    # In tiles of _TILE_R robots x _TILE_T task-points: a tile's task-points' vertex lists
+    # stay in cache for its robots (a robot over every task-point would read them all).
+    for t in numba.prange((m + _TILE_R - 1) // _TILE_R):
+        i0, i1 = t * _TILE_R, min(m, (t + 1) * _TILE_R)
+        at = rt_indptr[i0:i1].copy()  # each robot's next seen task-point
+        for j0 in range(0, mt, _TILE_T):
+            j1 = min(mt, j0 + _TILE_T)
+            for i in range(i0, i1):
+                p, end = at[i - i0], rt_indptr[i + 1]
+                for j in range(j0, j1):
+                    if p < end and rt_indices[p] == j:
+                        lengths[i, j] = _distance(robots[i, 0], robots[i, 1], tasks[j, 0],
+                                                  tasks[j, 1])
+                        p += 1
+                        continue
+                    best = np.inf
+                    for e in range(indptr[j], indptr[j + 1]):
+                        c = dist[i, nbr[e]] + wgt[e]
+                        if c < best:
+                            best = c
+                    lengths[i, j] = best
+                at[i - i0] = p
+    return lengths
+
+
+_TILE_R, _TILE_T = 32, 1024  # robots and task-points of a tile of :func:`_via_last_vertex`
+
+
+@numba.njit(cache=True)
+def _seen_edges(seen, a, b):  # pragma: no cover - compiled
+    """CSR (indptr, neighbours, lengths) of the pairs ``seen[j, k]``: a[j] to b[k]."""
+    rows, cols = seen.shape
+    indptr = np.zeros(rows + 1, dtype=np.intp)
+    for j in range(rows):
+        c = 0
+        for k in range(cols):
+            if seen[j, k]:
+                c += 1
+        indptr[j + 1] = indptr[j] + c
+    nbr = np.empty(indptr[rows], dtype=np.intp)
+    wgt = np.empty(indptr[rows])
+    e = 0
+    for j in range(rows):
+        for k in range(cols):
+            if seen[j, k]:
+                nbr[e] = k
+                wgt[e] = _distance(a[j, 0], a[j, 1], b[k, 0], b[k, 1])
+                e += 1
+    return indptr, nbr, wgt
 
 
 @numba.njit(cache=True)
@@ -401,10 +453,9 @@ class TwoDirection(PathSolver):
         if self.params["variant"] != "paper-order":
             self._nodes = graph.vertices
             self._o = graph.vv
-            self._sees = np.isfinite(graph.rv)
-            self._d_r = _euclidean(graph.robots, graph.vertices)
+            self._sees = graph.rv_seen
             self._adjacency = _sparse(self._o)
-            self._task_adjacency = _sparse(graph.tv, square=False)
+            self._task_adjacency = _seen_edges(graph.tv_seen, graph.tasks, graph.vertices)
             return
         # V = polygon vertices and task-points in the order of their boundary parameter.
         coords, kind, index = boundary_order(graph.vertices, graph.tasks)
@@ -415,8 +466,8 @@ class TwoDirection(PathSolver):
         full = np.block([[graph.vv, graph.tv.T], [graph.tv, tt]])
         self._nodes = coords
         self._o = np.ascontiguousarray(full[np.ix_(node, node)])
-        self._sees = np.isfinite(np.hstack([graph.rv, graph.rt]))[:, node]
-        self._d_r = _euclidean(graph.robots, coords)
+        self._sees = np.ascontiguousarray(np.hstack([graph.rv_seen, graph.rt_rows(0, graph.m)])
+                                          [:, node])
         self._task_pos = np.argsort(node)[n:]  # where task j sits in V
         self._adjacency = _sparse(self._o)
 
@@ -431,9 +482,9 @@ class TwoDirection(PathSolver):
 
     def _boundary_lengths(self, bends):
         search = {"exact": EXACT, "literal": LITERAL, "paper-order": PHASES}
-        with threads_for(self._d_r.size):
-            return _all_robots(self._o, *self._adjacency, self._d_r, self._sees, bends,
-                               search[self.params["variant"]])
+        with threads_for(self._sees.size):
+            return _all_robots(self._o, *self._adjacency, self._graph.robots, self._nodes,
+                               self._sees, bends, search[self.params["variant"]])
 
     def solve(self):
         g = self._graph
@@ -443,8 +494,10 @@ class TwoDirection(PathSolver):
             tasks_see = self._task_adjacency
             if self.exact:  # a shortest path's last bend is a convex vertex
                 tasks_see = _only(*tasks_see, bends)
-            with threads_for(g.rt.size):
-                lengths, last = _via_last_vertex(dist, *tasks_see, g.rt)
+            with threads_for(g.m * g.m):
+                lengths = _via_last_vertex(dist, *tasks_see, g.rt_indptr, g.rt_indices,
+                                           g.robots, g.tasks)
+            last = LastVertices(dist, *tasks_see, g.rt_indptr, g.rt_indices)
             return lengths, PathTree(g.vertices, g.robots, g.tasks, prev, last)
         pos = self._task_pos
         return dist[:, pos], PathTree(self._nodes, g.robots, g.tasks, prev, prev[:, pos])

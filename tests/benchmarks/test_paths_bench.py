@@ -7,10 +7,13 @@ one-thread groups compare the methods and not their cores (two-direction's
 target is at most csgraph's time there, issue #18).
 """
 
+import os
+
 import pytest
 
 import blabench
 import solvers
+from blabench.memory import PeakMemory
 from blabench.threads import limited_threads
 from blabench.visgraph import visibility_graph
 
@@ -99,3 +102,84 @@ def test_end_to_end_m1000(benchmark):
     pc = benchmark.pedantic(lambda: solvers.path_costs(inst, "two-direction"), rounds=3,
                             iterations=1)
     assert pc.lengths.shape == (1000, 1000)
+
+
+# ----------------------------------------------------------------------------- huge m
+# Issue #18's targets at m = 10000 robots round a 1000-vertex random object: the PCM and
+# bottleneck-linear with its certificate in <= 20 s and <= 3 GB; m = 40000 completes on a
+# 24 GB machine.  Minutes and up to ~14 GB each: skipped unless BLABENCH_HUGE=1 (then run
+# them with --benchmark-enable -k huge; the ordinary test run skips them, untimed or not).
+
+HUGE = os.environ.get("BLABENCH_HUGE", "") not in ("", "0")
+huge = pytest.mark.skipif(not HUGE, reason="huge m: set BLABENCH_HUGE=1 (minutes, ~14 GB "
+                                           "at m = 40000)")
+HUGE_M = [10_000, 40_000]
+
+
+@pytest.fixture(scope="module")
+def huge_instances():
+    cache = {}
+
+    def get(m):
+        if m not in cache:
+            cache.clear()  # one at a time: an m = 40000 instance's PCM is 12.8 GB
+            cache[m] = blabench.generate("random", robots=m, seed=1, vertices=1000)
+        return cache[m]
+
+    return get
+
+
+def _marks(benchmark, memory, phases):
+    benchmark.extra_info.update({k: v for k, v in phases.items()})
+    benchmark.extra_info.update(peak_rss_mb=memory["peak_mb"], rss_start_mb=memory["start_mb"])
+
+
+@huge
+@pytest.mark.parametrize("m", HUGE_M)
+def test_huge_generate(benchmark, m):
+    benchmark.group = f"huge generate random m={m} n=1000"
+    peak = PeakMemory().start()
+    inst = benchmark.pedantic(lambda: blabench.generate("random", robots=m, seed=1,
+                                                        vertices=1000), rounds=1, iterations=1)
+    _marks(benchmark, peak.stop(), {"m": inst.m, "n": inst.n_vertices})
+
+
+@huge
+@pytest.mark.parametrize("m", HUGE_M)
+def test_huge_pcm(benchmark, huge_instances, m):
+    """The PCM alone (solvers.path_costs, two-direction): visibility graph, set-up, search."""
+    inst = huge_instances(m)
+    benchmark.group = f"huge PCM random m={m} n=1000"
+    peak = PeakMemory().start()
+    pc = benchmark.pedantic(lambda: solvers.path_costs(inst, "two-direction"), rounds=1,
+                            iterations=1)
+    _marks(benchmark, peak.stop(), {
+        "m": m, "n": inst.n_vertices, "visibility_s": pc.visibility_s,
+        "prepare_s": pc.prepare_s, "search_s": pc.search_s,
+        **{f"{ph}_peak_mb": mark["peak_mb"] for ph, mark in pc.memory.items()}})
+    assert pc.lengths.shape == (m, m)
+
+
+@huge
+@pytest.mark.parametrize("m", HUGE_M)
+def test_huge_pcm_and_assignment(benchmark, huge_instances, m):
+    """The issue's target: the PCM, then bottleneck-linear with its certificate, on it."""
+    inst = huge_instances(m)
+    benchmark.group = f"huge PCM + bottleneck-linear random m={m} n=1000"
+    phases = {}
+
+    def run():
+        pc = solvers.path_costs(inst, "two-direction")
+        lengths = pc.lengths
+        phases.update(visibility_s=pc.visibility_s, prepare_s=pc.prepare_s,
+                      search_s=pc.search_s)
+        del pc  # its paths: not needed by the assignment
+        a = solvers.assign(lengths, "bottleneck-linear")
+        phases.update(assign_prepare_s=a.prepare_s, assign_solve_s=a.seconds,
+                      certificate_s=a.certificate_s)
+        return a
+
+    peak = PeakMemory().start()
+    a = benchmark.pedantic(run, rounds=1, iterations=1)
+    _marks(benchmark, peak.stop(), {"m": m, "n": inst.n_vertices, **phases})
+    assert a.task_of.shape == (m,) and a.certificate is not None
