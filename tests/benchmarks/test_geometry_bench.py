@@ -3,6 +3,8 @@
 Run with ``--benchmark-enable``; the ordinary test run runs each once, untimed.
 """
 
+import os
+
 import numpy as np
 import pytest
 
@@ -51,3 +53,20 @@ def test_robot_task_visibility_2000_by_2000(benchmark, scale_m2000, scan):
         vis = ~benchmark(segments_blocked, r[:, None], t[None], inst.object)
     assert vis.shape == (inst.m, inst.m)
     assert 0 < vis.sum() < vis.size
+
+
+HUGE = os.environ.get("BLABENCH_HUGE", "") not in ("", "0")
+
+
+@pytest.mark.skipif(not HUGE, reason="huge m: set BLABENCH_HUGE=1 (minutes)")
+@pytest.mark.parametrize("m", [10_000, 40_000])
+def test_huge_robot_task_visibility(benchmark, m):
+    """The robot-task rows of the huge suite's instances (m x m pairs, kept sparse)."""
+    from blabench.geometry import visible_pairs
+
+    inst = blabench.generate("random", robots=m, seed=1, vertices=1000)
+    benchmark.group = f"huge robot-task visibility m={m} n=1000"
+    indptr, _ = benchmark.pedantic(visible_pairs, (inst.robots, inst.tasks, inst.object),
+                                   rounds=1, iterations=1)
+    benchmark.extra_info.update(m=m, n=inst.n_vertices, visible_pairs=int(indptr[-1]))
+    assert len(indptr) == m + 1
