@@ -453,8 +453,27 @@ def _clearly_crosses(e, ax, ay, bx, by, other, near):  # pragma: no cover - comp
     return (op > near and oq < -near) or (op < -near and oq > near)
 
 
+@numba.njit(cache=True, inline="always")
+def _clearly_enters(k, dx, dy, to_prev, to_next, convex, eps, ang):  # pragma: no cover
+    """Whether (dx, dy), from vertex k, clearly points into its interior cone.
+
+    Unnormalised: each cross product must pass ``_CLEAR`` angle tolerances times
+    |dx| + |dy| (at least the length), and the segment be longer than 4 distance
+    tolerances, so :func:`_enters` of the unit direction passes whatever the rounding.
+    """
+    size = abs(dx) + abs(dy)
+    if size <= 4 * eps:
+        return False
+    tol = _CLEAR * ang * size
+    c_next = to_next[k, 0] * dy - to_next[k, 1] * dx
+    c_prev = dx * to_prev[k, 1] - dy * to_prev[k, 0]
+    if convex[k]:
+        return c_next > tol and c_prev > tol
+    return c_next > tol or c_prev > tol
+
+
 @numba.njit(cache=True, parallel=True)
-def _blocked_grid(a, b, start, start_b, poly, to_prev, to_next, convex, eps, ang,
+def _blocked_grid(a, b, start, start_b, cone, poly, to_prev, to_next, convex, eps, ang,
                   box):  # pragma: no cover - compiled
     """:func:`_segment_blocked` of every pair (a[i], b[j]), most of them decided at sight.
 
@@ -463,7 +482,10 @@ def _blocked_grid(a, b, start, start_b, poly, to_prev, to_next, convex, eps, ang
     ``_CLEAR`` tolerances, judged with unnormalised cross products (no square root or
     division) -- is blocked by case 1 of the rule whatever the rounding, so the full
     test runs only for the others (the answer is the same: a blocked segment stays
-    blocked).
+    blocked).  With ``cone`` the b are the polygon's own vertices (b[j] is vertex j):
+    a segment whose direction from b[j] back to a[i] clearly points into vertex j's
+    interior cone (by 2 angle tolerances) is blocked by case 2 of the rule at its
+    end point, as surely.
     """
     round_a = _edges_round(a, start, poly, eps)
     round_b = _edges_round(b, start_b, poly, eps)
@@ -487,11 +509,16 @@ def _blocked_grid(a, b, start, start_b, poly, to_prev, to_next, convex, eps, ang
                         if _clearly_crosses(e, ax, ay, bx, by, other, near):
                             seen = True
                             break
+                        if cone:
+                            continue
                         e = round_b[j, c]
                         other = (e[2] - e[0]) * (ay - e[1]) - (e[3] - e[1]) * (ax - e[0])
                         if _clearly_crosses(e, ax, ay, bx, by, other, near):
                             seen = True
                             break
+                    if cone and not seen:
+                        seen = _clearly_enters(j, ax - bx, ay - by, to_prev, to_next, convex,
+                                               eps, ang)
                     out[i, j] = seen or _segment_blocked(ax, ay, bx, by, start[i], poly,
                                                          to_prev, to_next, convex, eps, ang,
                                                          box, start_b[j])
@@ -510,7 +537,7 @@ def _blocked_pairs_scan(a, b, start, poly, to_prev, to_next, convex, eps, ang,
 
 
 @numba.njit(cache=True, parallel=True)
-def _blocked_grid_scan(a, b, start, start_b, poly, to_prev, to_next, convex, eps, ang,
+def _blocked_grid_scan(a, b, start, start_b, cone, poly, to_prev, to_next, convex, eps, ang,
                        box):  # pragma: no cover - compiled
     """:func:`_blocked_grid` trying every edge of every segment (the tests' reference)."""
     out = np.zeros((a.shape[0], b.shape[0]), dtype=np.bool_)
@@ -582,7 +609,12 @@ def _grid_blocked(pa: FloatArray, pb: FloatArray, poly: FloatArray,
     with threads_for(len(pa) * len(pb) * len(poly)):
         return (_blocked_grid_scan if scan else _blocked_grid)(
             np.ascontiguousarray(pa), np.ascontiguousarray(pb), nearest_edge(pa, poly),
-            nearest_edge(pb, poly), *scene)
+            nearest_edge(pb, poly), _are_vertices(pb, poly), *scene)
+
+
+def _are_vertices(points: FloatArray, poly: FloatArray) -> bool:
+    """Whether the points are the polygon's vertices, in order (b[j] is vertex j)."""
+    return points.shape == poly.shape and bool(np.array_equal(points, poly))
 
 
 _ROWS_BYTES = 1 << 24  # the dense block of visible_pairs: 16 MB of bools at a time
@@ -613,7 +645,7 @@ def visible_pairs(points_a: npt.ArrayLike, points_b: npt.ArrayLike, polygon: npt
     with threads_for(len(pa) * len(pb) * len(poly)):
         for r0 in range(0, len(pa), rows):
             seen = ~_blocked_grid(pa[r0:r0 + rows], pb, start_a[r0:r0 + rows], start_b,
-                                  *scene)
+                                  False, *scene)
             counts[r0 + 1:r0 + 1 + len(seen)] = seen.sum(axis=1)
             found.append(np.nonzero(seen)[1].astype(np.int32))
     return np.cumsum(counts), (np.concatenate(found) if found else np.zeros(0, np.int32))
