@@ -260,7 +260,7 @@ def test_certificate_catches_a_wrong_claim():
 
 def test_layered_adversarial_graph_is_fast_enough_to_finish():
     # Layered threshold graphs make scipy's maximum_bipartite_matching exponential
-    # (ALGORITHMS.md section 2); Hopcroft-Karp must still finish at once.
+    # (docs/algorithms/assignment.rst); Hopcroft-Karp must still finish at once.
     m = 400
     cost = np.full((m, m), 10.0)
     for i in range(m):

@@ -1,7 +1,7 @@
 """Bipartite matching kernels shared by the threshold-based assignment solvers.
 
 scipy's ``maximum_bipartite_matching`` takes exponential time on layered graphs
-(scipy issue #26147; ``ALGORITHMS.md`` §2), so this is Hopcroft–Karp with
+(scipy issue #26147; ``docs/algorithms/assignment.rst``), so this is Hopcroft–Karp with
 dead-end marking, compiled with numba, warm-started from a given matching.
 Graphs are CSR arrays ``(indptr, cols)`` over rows 0..m-1 and columns 0..m-1.
 """

@@ -1,15 +1,16 @@
 """``elimination``: ref [23]'s elimination method, the lexicographic bottleneck (LexBAP).
 
 [reconstruction] The method repeatedly takes the largest uneliminated entry and
-selects it if eliminating it leaves no m independent entries (``ALGORITHMS.md``
-§2).  Done as reverse-delete: keep a perfect matching of the remaining entries
-and visit entries in descending order; an entry outside the matching is
-eliminated for free; a matched entry is removed and the matching repaired by one
-augmenting-path search; if no repair exists the entry is essential — it is
-selected and the rest of its row and column dropped.  The start is the
-bottleneck matching, so every entry above z* goes for free.  Deleting tied
-entries one by one is order-dependent and not exact, so a value shared by
-several entries is settled at once by a 0/1 LSAP (see ``_fewest_at_level``).
+selects it if eliminating it leaves no m independent entries
+(``docs/algorithms/assignment.rst``). Done as reverse-delete: keep a perfect
+matching of the remaining entries and visit entries in descending order; an
+entry outside the matching is eliminated for free; a matched entry is removed
+and the matching repaired by one augmenting-path search; if no repair exists the
+entry is essential — it is selected and the rest of its row and column dropped.
+The start is the bottleneck matching, so every entry above z* goes for free.
+Deleting tied entries one by one is order-dependent and not exact, so a value
+shared by several entries is settled at once by a 0/1 LSAP (see
+``_fewest_at_level``).
 """
 
 from __future__ import annotations
