@@ -407,15 +407,15 @@ class World:
             # For each stuck robot, the waiter nearest it.
             by = np.lexsort((np.linalg.norm(self.pos[a] - self.pos[b], axis=1), b))
             first = by[np.r_[True, b[by][1:] != b[by][:-1]]] if len(by) else by
-            pairs += [(min(x, y), max(x, y), "in the way")
+            pairs += [(x, y, "in the way")
                       for x, y in zip(a[first].tolist(), b[first].tolist(), strict=True)]
         swapped = False
         busy: set[int] = set()
         for a, b, rule in pairs:
-            pair = (a, b)
-            if self._key(a, b, rule) in self._exchanged or busy & set(pair):
+            pair, key = (a, b), self._key(a, b, rule)
+            if key in self._exchanged or busy & set(pair):
                 continue
-            self._exchanged.add(self._key(a, b, rule))
+            self._exchanged.add(key)
             busy |= set(pair)
             self.task_of[[a, b]] = self.task_of[[b, a]]
             self._best[[a, b]] = np.inf  # progress is judged on the new routes
