@@ -12,19 +12,48 @@ from blabench import errors
 
 # The rest of the API is loaded on first use (PEP 562): it brings numba and scipy,
 # which the command line's --help and its light commands need not wait for.
-_LAZY = {"generate": "blabench.generator",
-         **dict.fromkeys(("SCHEMA", "Instance", "Params", "load_instance", "save_instance"),
-                         "blabench.instance"),
-         **dict.fromkeys(("Simulation", "simulate"), "blabench.simulation")}
+_LAZY = {
+    "generate": "blabench.generator",
+    **dict.fromkeys(
+        ("SCHEMA", "Instance", "Params", "load_instance", "save_instance"), "blabench.instance"
+    ),
+    **dict.fromkeys(("Simulation", "simulate"), "blabench.simulation"),
+}
 
-__all__ = ["SCHEMA", "Instance", "Params", "Simulation", "errors", "generate", "load_instance",
-           "save_instance", "simulate"]
+__all__ = [
+    "SCHEMA",
+    "Instance",
+    "Params",
+    "Simulation",
+    "errors",
+    "generate",
+    "load_instance",
+    "save_instance",
+    "simulate",
+]
 __version__ = "0.1.0"
 
 
-_MODULES = {"assignment", "benchcheck", "child", "cli", "generator", "geometry", "instance",
-            "motion", "paths", "plotting", "report", "runner", "simulation", "store", "suite",
-            "threads", "validate", "visgraph"}
+_MODULES = {
+    "assignment",
+    "benchcheck",
+    "child",
+    "cli",
+    "generator",
+    "geometry",
+    "instance",
+    "motion",
+    "paths",
+    "plotting",
+    "report",
+    "runner",
+    "simulation",
+    "store",
+    "suite",
+    "threads",
+    "validate",
+    "visgraph",
+}
 
 
 def __getattr__(name: str):

@@ -35,15 +35,21 @@ def _real_entries(a: np.ndarray, field: str) -> np.ndarray:
     out = np.empty(a.shape)
     for idx, x in np.ndenumerate(a):
         if isinstance(x, bool | np.bool_) or not isinstance(x, numbers.Real):
-            raise InvalidMatrixError(f"must be a numeric matrix, got dtype object with "
-                                     f"{type(x).__name__} {x!r}", field=field, index=idx,
-                                     value=x)
+            raise InvalidMatrixError(
+                f"must be a numeric matrix, got dtype object with {type(x).__name__} {x!r}",
+                field=field,
+                index=idx,
+                value=x,
+            )
         try:
             out[idx] = float(x)
         except OverflowError:
-            raise InvalidMatrixError(f"{x!r} is beyond the float range "
-                                     f"(largest {np.finfo(float).max!r})", field=field,
-                                     index=idx, value=x) from None
+            raise InvalidMatrixError(
+                f"{x!r} is beyond the float range (largest {np.finfo(float).max!r})",
+                field=field,
+                index=idx,
+                value=x,
+            ) from None
     return out
 
 
@@ -67,11 +73,13 @@ def as_cost_matrix(cost: Any, field: str = "cost") -> FloatArray:
     try:
         raw = np.asarray(cost)
     except (TypeError, ValueError) as exc:
-        raise InvalidMatrixError(f"must be a numeric matrix ({exc})", field=field,
-                                 value=type(cost).__name__) from None
+        raise InvalidMatrixError(
+            f"must be a numeric matrix ({exc})", field=field, value=type(cost).__name__
+        ) from None
     if raw.ndim != 2 or raw.shape[0] != raw.shape[1]:
-        raise InvalidMatrixError(f"must be square, got shape {raw.shape}", field=field,
-                                 value=raw.shape)
+        raise InvalidMatrixError(
+            f"must be square, got shape {raw.shape}", field=field, value=raw.shape
+        )
     if raw.dtype.kind == "O":
         a = _real_entries(raw, field)
     elif raw.dtype.kind in "iuf":
@@ -83,24 +91,37 @@ def as_cost_matrix(cost: Any, field: str = "cost") -> FloatArray:
             inexact |= np.abs(a) > 2.0**63  # (the cast back is undefined past int64)
             if inexact.any():
                 idx = _first(inexact)
-                raise InvalidMatrixError(f"{raw[idx]!r} has no exact float (integers are "
-                                         "exact up to 2**53)", field=field, index=idx,
-                                         value=int(raw[idx]))
+                raise InvalidMatrixError(
+                    f"{raw[idx]!r} has no exact float (integers are exact up to 2**53)",
+                    field=field,
+                    index=idx,
+                    value=int(raw[idx]),
+                )
         if beyond.any():
             idx = _first(beyond)
-            raise InvalidMatrixError(f"{raw[idx]!r} is beyond the float range "
-                                     f"(largest {np.finfo(float).max!r})", field=field,
-                                     index=idx, value=raw[idx])
+            raise InvalidMatrixError(
+                f"{raw[idx]!r} is beyond the float range (largest {np.finfo(float).max!r})",
+                field=field,
+                index=idx,
+                value=raw[idx],
+            )
     else:
         what = {"b": "booleans", "c": "complex numbers", "M": "dates", "m": "durations"}
-        raise InvalidMatrixError(f"must be a numeric matrix of real costs, got dtype "
-                                 f"{raw.dtype} ({what.get(raw.dtype.kind, 'not numbers')})",
-                                 field=field, value=str(raw.dtype))
+        raise InvalidMatrixError(
+            f"must be a numeric matrix of real costs, got dtype "
+            f"{raw.dtype} ({what.get(raw.dtype.kind, 'not numbers')})",
+            field=field,
+            value=str(raw.dtype),
+        )
     for bad, what in ((np.isnan(a), "NaN"), (np.isneginf(a), "-inf")):
         if bad.any():
             idx = _first(bad)
-            raise InvalidMatrixError(f"entries must not be {what}, got {a[idx]!r}", field=field,
-                                     index=idx, value=float(a[idx]))
+            raise InvalidMatrixError(
+                f"entries must not be {what}, got {a[idx]!r}",
+                field=field,
+                index=idx,
+                value=float(a[idx]),
+            )
     a.setflags(write=False)
     return a
 

@@ -39,9 +39,19 @@ import numpy as np
 from blabench.errors import BlabenchError
 from blabench.threads import limited_threads
 
-__all__ = ["PAIRS", "Pair", "Measured", "measure", "measure_pair", "check", "load_baseline",
-           "save_baseline", "machine",
-           "others_busy", "BASELINE"]
+__all__ = [
+    "PAIRS",
+    "Pair",
+    "Measured",
+    "measure",
+    "measure_pair",
+    "check",
+    "load_baseline",
+    "save_baseline",
+    "machine",
+    "others_busy",
+    "BASELINE",
+]
 
 BASELINE = Path(__file__).resolve().parents[1] / "tests" / "benchmarks" / "ratios-baseline.json"
 SAMPLE_S = 0.05
@@ -110,6 +120,7 @@ def _paths_pair(yardstick: str) -> Callable:
         inst = _instance(100, 200)
         graph = _graph(inst)
         return _search("two-direction", inst, graph), _search(yardstick, inst, graph)
+
     return build
 
 
@@ -121,6 +132,7 @@ def _pcm_pair():
 
     def pcm(method):
         return lambda: solvers.get("paths", method).run(inst, _graph(inst))
+
     return pcm("two-direction"), pcm("csgraph-dijkstra")
 
 
@@ -134,7 +146,9 @@ def _parallel_pair():
         def run():
             with limited_threads(threads):
                 return solve()
+
         return run
+
     return on(numba.config.NUMBA_NUM_THREADS), on(1)
 
 
@@ -151,7 +165,8 @@ def _bl_pair():
 
     cost = _geometric(2000)
     return (lambda: solvers.assign(cost, "bottleneck-linear")), (
-        lambda: linear_sum_assignment(cost))
+        lambda: linear_sum_assignment(cost)
+    )
 
 
 def _bl_scipy_pair():
@@ -161,7 +176,8 @@ def _bl_scipy_pair():
 
     cost = _geometric(2000)
     return (lambda: solvers.assign(cost, "bottleneck-linear[backend=scipy]")), (
-        lambda: linear_sum_assignment(cost))
+        lambda: linear_sum_assignment(cost)
+    )
 
 
 def _elimination_pair():
@@ -169,7 +185,8 @@ def _elimination_pair():
 
     cost = _geometric(500)
     return (lambda: solvers.assign(cost, "elimination")), (
-        lambda: solvers.assign(cost, "bottleneck-linear"))
+        lambda: solvers.assign(cost, "bottleneck-linear")
+    )
 
 
 def _simulator_pair():
@@ -186,24 +203,54 @@ def _simulator_pair():
 
 
 PAIRS = [
-    Pair("bottleneck-linear/dense-lsap", "bottleneck-linear (solvers.assign, certificate "
-         "included) over one dense scipy LSAP, m = 2000 geometric", _bl_pair),
-    Pair("bottleneck-linear-scipy/dense-lsap", "bottleneck-linear[backend=scipy] (the "
-         "scipy-only install's sparse kernel, certificate included) over one dense scipy "
-         "LSAP, m = 2000 geometric", _bl_scipy_pair),
-    Pair("two-direction/csgraph", "two-direction search over scipy csgraph Dijkstra search, "
-         "m = 100, 200-vertex random, one thread", _paths_pair("csgraph-dijkstra")),
-    Pair("two-direction/networkx", "two-direction search over networkx Dijkstra search, "
-         "m = 100, 200-vertex random, one thread", _paths_pair("visibility-dijkstra")),
-    Pair("two-direction-pcm/csgraph-pcm", "the whole PCM (visibility graph + search) of "
-         "two-direction over that of csgraph Dijkstra, m = 100, 200-vertex random", _pcm_pair),
-    Pair("two-direction-all-threads/one-thread", "two-direction search on every numba thread "
-         "over one thread, m = 500, 200-vertex random (the parallel speed-up)",
-         _parallel_pair, parallel=True),
-    Pair("elimination/bottleneck-linear", "elimination over bottleneck-linear, m = 500 "
-         "geometric", _elimination_pair),
-    Pair("simulator-m500/m50", "8 simulator steps at m = 500 over m = 50 (how the step cost "
-         "grows with m)", _simulator_pair),
+    Pair(
+        "bottleneck-linear/dense-lsap",
+        "bottleneck-linear (solvers.assign, certificate "
+        "included) over one dense scipy LSAP, m = 2000 geometric",
+        _bl_pair,
+    ),
+    Pair(
+        "bottleneck-linear-scipy/dense-lsap",
+        "bottleneck-linear[backend=scipy] (the "
+        "scipy-only install's sparse kernel, certificate included) over one dense scipy "
+        "LSAP, m = 2000 geometric",
+        _bl_scipy_pair,
+    ),
+    Pair(
+        "two-direction/csgraph",
+        "two-direction search over scipy csgraph Dijkstra search, "
+        "m = 100, 200-vertex random, one thread",
+        _paths_pair("csgraph-dijkstra"),
+    ),
+    Pair(
+        "two-direction/networkx",
+        "two-direction search over networkx Dijkstra search, "
+        "m = 100, 200-vertex random, one thread",
+        _paths_pair("visibility-dijkstra"),
+    ),
+    Pair(
+        "two-direction-pcm/csgraph-pcm",
+        "the whole PCM (visibility graph + search) of "
+        "two-direction over that of csgraph Dijkstra, m = 100, 200-vertex random",
+        _pcm_pair,
+    ),
+    Pair(
+        "two-direction-all-threads/one-thread",
+        "two-direction search on every numba thread "
+        "over one thread, m = 500, 200-vertex random (the parallel speed-up)",
+        _parallel_pair,
+        parallel=True,
+    ),
+    Pair(
+        "elimination/bottleneck-linear",
+        "elimination over bottleneck-linear, m = 500 geometric",
+        _elimination_pair,
+    ),
+    Pair(
+        "simulator-m500/m50",
+        "8 simulator steps at m = 500 over m = 50 (how the step cost grows with m)",
+        _simulator_pair,
+    ),
 ]
 
 
@@ -245,20 +292,27 @@ def _batched(fn: Callable[[], object], clock: Callable[[], float]) -> tuple[Call
     def sample():
         for _ in range(calls):
             fn()
+
     return sample, calls
 
 
 def _slowed(fn: Callable[[], object], factor: int) -> Callable[[], object]:
     """``fn`` made ``factor`` times slower by doing its work ``factor`` times."""
+
     def slow():
         for _ in range(factor):
             result = fn()
         return result
+
     return slow
 
 
-def measure_pair(method: Callable[[], object], yardstick: Callable[[], object], rounds: int,
-                 clock: Callable[[], float] | None = None) -> Measured:
+def measure_pair(
+    method: Callable[[], object],
+    yardstick: Callable[[], object],
+    rounds: int,
+    clock: Callable[[], float] | None = None,
+) -> Measured:
     """Median over ``rounds`` of the ratio of ``method``'s time to ``yardstick``'s.
 
     The two alternate (A B, B A, ...) and each sample batches calls up to
@@ -276,12 +330,17 @@ def measure_pair(method: Callable[[], object], yardstick: Callable[[], object], 
             side[1].append(clock() - t)
     ta_, tb_ = np.array(ta) / calls_a, np.array(tb) / calls_b
     ratios = ta_ / tb_
-    return Measured(float(np.median(ratios)), float(np.median(ta_)), float(np.median(tb_)),
-                    ratios.tolist())
+    return Measured(
+        float(np.median(ratios)), float(np.median(ta_)), float(np.median(tb_)), ratios.tolist()
+    )
 
 
-def measure(rounds: int = 15, pairs=None, slow_down: dict[str, tuple[str, int]] | None = None,
-            clock: Callable[[], float] | None = None) -> dict[str, Measured]:
+def measure(
+    rounds: int = 15,
+    pairs=None,
+    slow_down: dict[str, tuple[str, int]] | None = None,
+    clock: Callable[[], float] | None = None,
+) -> dict[str, Measured]:
     """Measure every pair's ratio in this process.
 
     Parameters
@@ -306,8 +365,7 @@ def measure(rounds: int = 15, pairs=None, slow_down: dict[str, tuple[str, int]] 
                 method = _slowed(method, factor)
             else:
                 yardstick = _slowed(yardstick, factor)
-        with limited_threads("all" if pair.parallel else 1), \
-                others_busy() as others:
+        with limited_threads("all" if pair.parallel else 1), others_busy() as others:
             result = measure_pair(method, yardstick, rounds, clock)
         result.others_cores = others[0]
         result.judged = not pair.parallel or others[0] is None or others[0] < IDLE_CORES
@@ -315,8 +373,9 @@ def measure(rounds: int = 15, pairs=None, slow_down: dict[str, tuple[str, int]] 
     return out
 
 
-def check(measured: dict[str, Measured], baseline: dict[str, float | None],
-          tolerance: float = 0.5) -> list[str]:
+def check(
+    measured: dict[str, Measured], baseline: dict[str, float | None], tolerance: float = 0.5
+) -> list[str]:
     """Regressions: judged pairs whose ratio left ``[base / (1 + tol), base * (1 + tol)]``.
 
     The default band (1.5x either way) holds through the load of other processes
@@ -332,12 +391,16 @@ def check(measured: dict[str, Measured], baseline: dict[str, float | None],
         if base is None or not m.judged:  # not recorded, or measured on busy cores
             continue
         if m.ratio > base * (1 + tolerance):
-            problems.append(f"{name}: ratio {m.ratio:.3g} exceeds the baseline {base:.3g} "
-                            f"by more than {100 * tolerance:.0f} % (the method got slower)")
+            problems.append(
+                f"{name}: ratio {m.ratio:.3g} exceeds the baseline {base:.3g} "
+                f"by more than {100 * tolerance:.0f} % (the method got slower)"
+            )
         elif m.ratio < base / (1 + tolerance):
-            problems.append(f"{name}: ratio {m.ratio:.3g} is below the baseline {base:.3g} "
-                            f"/ {1 + tolerance:g} (the yardstick got slower, or the method "
-                            "faster: record a new baseline)")
+            problems.append(
+                f"{name}: ratio {m.ratio:.3g} is below the baseline {base:.3g} "
+                f"/ {1 + tolerance:g} (the yardstick got slower, or the method "
+                "faster: record a new baseline)"
+            )
     return problems
 
 
@@ -373,8 +436,10 @@ def load_baseline(path: Path = BASELINE) -> tuple[dict[str, float | None], dict[
     if not path.is_file():
         raise BlabenchError(f"--baseline {str(path)!r}: not a regular file")
     if path.stat().st_size > _MOST_BYTES:
-        raise BlabenchError(f"--baseline {str(path)!r}: {path.stat().st_size} bytes, not a "
-                            f"baseline of ratios (at most {_MOST_BYTES})")
+        raise BlabenchError(
+            f"--baseline {str(path)!r}: {path.stat().st_size} bytes, not a "
+            f"baseline of ratios (at most {_MOST_BYTES})"
+        )
     try:
         base = json.loads(path.read_text())
     except (ValueError, RecursionError) as exc:
@@ -382,21 +447,30 @@ def load_baseline(path: Path = BASELINE) -> tuple[dict[str, float | None], dict[
     if not isinstance(base, dict):
         raise BlabenchError(f"{path}: a baseline is a JSON object, got {type(base).__name__}")
     if not isinstance(base.get("ratios"), dict):
-        raise BlabenchError(f"{path}: no 'ratios' object (a baseline of an older blabench? "
-                            "record one with --update)")
+        raise BlabenchError(
+            f"{path}: no 'ratios' object (a baseline of an older blabench? "
+            "record one with --update)"
+        )
     for pair, ratio in base["ratios"].items():
-        if ratio is not None and (isinstance(ratio, bool) or not isinstance(ratio, int | float)
-                                  or not math.isfinite(ratio) or not ratio > 0):
-            raise BlabenchError(f"{path}: ratios: {pair}: a ratio must be a positive finite "
-                                f"number (or null: not recorded), got {ratio!r}")
+        if ratio is not None and (
+            isinstance(ratio, bool)
+            or not isinstance(ratio, int | float)
+            or not math.isfinite(ratio)
+            or not ratio > 0
+        ):
+            raise BlabenchError(
+                f"{path}: ratios: {pair}: a ratio must be a positive finite "
+                f"number (or null: not recorded), got {ratio!r}"
+            )
     recorded = base.get("machine", {})
     if not isinstance(recorded, dict):
         raise BlabenchError(f"{path}: 'machine' must be an object of facts, got {recorded!r}")
     return base["ratios"], recorded
 
 
-def save_baseline(measured: dict[str, Measured], path: Path = BASELINE,
-                  old: dict[str, float | None] | None = None) -> list[str]:
+def save_baseline(
+    measured: dict[str, Measured], path: Path = BASELINE, old: dict[str, float | None] | None = None
+) -> list[str]:
     """Rewrite the baseline with the measured ratios and this machine, atomically.
 
     A pair measured while other processes kept the cores busy (not ``judged``)

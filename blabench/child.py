@@ -39,8 +39,11 @@ class ChildDied(Exception):
     def __init__(self, exitcode: int | None, started: bool = True):
         self.exitcode = exitcode
         self.started = started
-        super().__init__(f"its process died ({_death(exitcode)})" if started else
-                         f"it did not start: {_death(exitcode)}")
+        super().__init__(
+            f"its process died ({_death(exitcode)})"
+            if started
+            else f"it did not start: {_death(exitcode)}"
+        )
 
 
 class ChildOverran(Exception):
@@ -50,8 +53,11 @@ class ChildOverran(Exception):
 def _death(exitcode: int | None) -> str:
     if exitcode is not None and exitcode < 0:
         name = signal.Signals(-exitcode).name
-        why = ": a crash, or the out-of-memory killer" if name in ("SIGKILL", "SIGSEGV",
-                                                                  "SIGBUS", "SIGABRT") else ""
+        why = (
+            ": a crash, or the out-of-memory killer"
+            if name in ("SIGKILL", "SIGSEGV", "SIGBUS", "SIGABRT")
+            else ""
+        )
         return f"killed by {name}{why}"
     return f"exit status {exitcode}"
 
@@ -156,8 +162,9 @@ class Child:
         self._conn, theirs = ctx.Pipe()
         # Not daemonic, so that a solver may start processes of its own; it dies with
         # this process all the same (_exit_with), and close() ends it.
-        self._process = ctx.Process(target=_serve, args=(theirs, self._setup), daemon=False,
-                                    name="blabench-cell")
+        self._process = ctx.Process(
+            target=_serve, args=(theirs, self._setup), daemon=False, name="blabench-cell"
+        )
         self._process.start()
         theirs.close()
         if self._conn in wait([self._conn, self._process.sentinel], timeout=_START_S):

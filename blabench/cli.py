@@ -24,8 +24,20 @@ from blabench.errors import BlabenchError
 
 # Spelled out here rather than imported: the generator loads numba and scipy, and every
 # --help would wait for them (a test checks these against blabench.generator).
-SHAPES = ("convex", "star", "comb", "spiral", "hook", "cross", "random", "slot", "fork", "teeth",
-          "ring", "castle")
+SHAPES = (
+    "convex",
+    "star",
+    "comb",
+    "spiral",
+    "hook",
+    "cross",
+    "random",
+    "slot",
+    "fork",
+    "teeth",
+    "ring",
+    "castle",
+)
 LAYOUTS = ("around", "side")
 HEADINGS = ("transport", "normal")
 
@@ -65,8 +77,7 @@ def _output_path(path: Path, *inputs: Path | None) -> Path:
     check_output(path)
     for source in inputs:
         if source is not None and source.exists() and path.exists() and path.samefile(source):
-            raise UsageFailure(f"cannot write {str(path)!r}: it is the input file "
-                               f"{str(source)!r}")
+            raise UsageFailure(f"cannot write {str(path)!r}: it is the input file {str(source)!r}")
     return path
 
 
@@ -142,9 +153,11 @@ def generate_cmd(
         sys.stdout.write(inst.to_json())
     else:
         save_instance(inst, output)
-        console.print(f"wrote {_plain(output)}: {_plain(inst.name)}, m = {inst.m}, "
-                      f"{inst.n_vertices} vertices",
-                      highlight=False)
+        console.print(
+            f"wrote {_plain(output)}: {_plain(inst.name)}, m = {inst.m}, "
+            f"{inst.n_vertices} vertices",
+            highlight=False,
+        )
 
 
 @app.command("validate")
@@ -155,8 +168,11 @@ def validate_cmd(
     from blabench.instance import load_instance
 
     inst = load_instance(file)
-    console.print(f"ok: {_plain(file)}: {_plain(inst.name or 'unnamed')}, m = {inst.m}, "
-                  f"{inst.n_vertices} vertices", highlight=False)
+    console.print(
+        f"ok: {_plain(file)}: {_plain(inst.name or 'unnamed')}, m = {inst.m}, "
+        f"{inst.n_vertices} vertices",
+        highlight=False,
+    )
 
 
 @app.command("show")
@@ -200,24 +216,38 @@ def solve_cmd(
 
     inst = load_instance(file)
     pc = solvers.path_costs(inst, method=paths)
-    result: dict[str, Any] = {"pcm": pc.lengths.tolist(), "task_of": None, "max_cost": None,
-                              "sum_cost": None, "paths_s": pc.total_s, "assign_s": None}
+    result: dict[str, Any] = {
+        "pcm": pc.lengths.tolist(),
+        "task_of": None,
+        "max_cost": None,
+        "sum_cost": None,
+        "paths_s": pc.total_s,
+        "assign_s": None,
+    }
     if assign is not None:
         a = solvers.assign(pc.lengths, method=assign)
-        result.update(task_of=a.task_of.tolist(), max_cost=a.max_cost, sum_cost=a.sum_cost,
-                      assign_s=a.seconds)
+        result.update(
+            task_of=a.task_of.tolist(), max_cost=a.max_cost, sum_cost=a.sum_cost, assign_s=a.seconds
+        )
     if as_json:
         _print_json(result)
         return
     finite = pc.lengths[np.isfinite(pc.lengths)]
-    console.print(f"{_plain(inst.name or file)}: m = {inst.m}, {inst.n_vertices} vertices",
-                  highlight=False)
-    console.print(f"paths  {pc.method}: PCM {inst.m}x{inst.m}, lengths {finite.min():.4g} to "
-                  f"{finite.max():.4g}; visibility {pc.visibility_s:.3f} s, set-up "
-                  f"{pc.prepare_s:.3f} s, search {pc.search_s:.3f} s", highlight=False)
+    console.print(
+        f"{_plain(inst.name or file)}: m = {inst.m}, {inst.n_vertices} vertices", highlight=False
+    )
+    console.print(
+        f"paths  {pc.method}: PCM {inst.m}x{inst.m}, lengths {finite.min():.4g} to "
+        f"{finite.max():.4g}; visibility {pc.visibility_s:.3f} s, set-up "
+        f"{pc.prepare_s:.3f} s, search {pc.search_s:.3f} s",
+        highlight=False,
+    )
     if assign is not None:
-        console.print(f"assign {assign}: max {result['max_cost']:.6g}, sum "
-                      f"{result['sum_cost']:.6g} ({result['assign_s']:.3f} s)", highlight=False)
+        console.print(
+            f"assign {assign}: max {result['max_cost']:.6g}, sum "
+            f"{result['sum_cost']:.6g} ({result['assign_s']:.3f} s)",
+            highlight=False,
+        )
 
 
 def _read_matrix(path: Path):
@@ -230,11 +260,15 @@ def _read_matrix(path: Path):
     if not path.exists():
         raise InvalidMatrixError("no such file", value=str(path), source=str(path))
     if not path.is_file():
-        raise InvalidMatrixError("not a regular file (a folder, a FIFO or a device)",
-                                 value=str(path), source=str(path))
+        raise InvalidMatrixError(
+            "not a regular file (a folder, a FIFO or a device)", value=str(path), source=str(path)
+        )
     if suffix not in (".npy", ".csv"):
-        raise InvalidMatrixError(f"expected a .npy or .csv file, got {suffix or 'no suffix'!r}",
-                                 value=str(path), source=str(path))
+        raise InvalidMatrixError(
+            f"expected a .npy or .csv file, got {suffix or 'no suffix'!r}",
+            value=str(path),
+            source=str(path),
+        )
     try:
         if suffix == ".npy":
             return np.load(path, allow_pickle=False)
@@ -243,21 +277,33 @@ def _read_matrix(path: Path):
             text = np.char.strip(np.loadtxt(path, delimiter=",", dtype=str, ndmin=2))
         cost = text.astype(float)
     except (ValueError, UserWarning, EOFError, OSError) as exc:  # EOFError: an empty .npy
-        raise InvalidMatrixError(f"cannot read the matrix: {exc or type(exc).__name__}",
-                                 value=str(path), source=str(path)) from None
+        raise InvalidMatrixError(
+            f"cannot read the matrix: {exc or type(exc).__name__}",
+            value=str(path),
+            source=str(path),
+        ) from None
     spaced = np.char.find(text, "_") >= 0  # Python reads "1_000" as 1000: not a CSV number
     if spaced.any():
         i, j = (int(k) for k in np.argwhere(spaced)[0])
-        raise InvalidMatrixError(f"{str(text[i, j])!r} is not a number", field="cost",
-                                 index=(i, j), value=str(text[i, j]), source=str(path))
+        raise InvalidMatrixError(
+            f"{str(text[i, j])!r} is not a number",
+            field="cost",
+            index=(i, j),
+            value=str(text[i, j]),
+            source=str(path),
+        )
     # "1e400" reads as inf, a forbidden pair: a value the user did not write
     spelled = np.isin(np.char.lstrip(np.char.lower(text), "+-"), ("inf", "infinity"))
     beyond = np.argwhere(np.isinf(cost) & ~spelled)
     if beyond.size:
         i, j = (int(k) for k in beyond[0])
-        raise InvalidMatrixError(f"{str(text[i, j])!r} is beyond the float range (write inf "
-                                 "for a forbidden pair)", field="cost", index=(i, j),
-                                 value=str(text[i, j]), source=str(path))
+        raise InvalidMatrixError(
+            f"{str(text[i, j])!r} is beyond the float range (write inf for a forbidden pair)",
+            field="cost",
+            index=(i, j),
+            value=str(text[i, j]),
+            source=str(path),
+        )
     return cost
 
 
@@ -286,14 +332,23 @@ def assign_cmd(
     except InvalidMatrixError as exc:
         raise exc.with_source(str(matrix)) from None
     certified = a.certificate is not None and check_certificate(cost, a)
-    result = {"task_of": a.task_of.tolist(), "max_cost": a.max_cost, "sum_cost": a.sum_cost,
-              "status": a.status, "certified": certified, "assign_s": a.seconds}
+    result = {
+        "task_of": a.task_of.tolist(),
+        "max_cost": a.max_cost,
+        "sum_cost": a.sum_cost,
+        "status": a.status,
+        "certified": certified,
+        "assign_s": a.seconds,
+    }
     if as_json:
         _print_json(result)
         return
-    console.print(f"{a.method}: m = {a.m}, max {a.max_cost:.6g}, sum {a.sum_cost:.6g}, "
-                  f"{a.status}{', certificate checked' if certified else ''} "
-                  f"({a.seconds:.3f} s)", highlight=False)
+    console.print(
+        f"{a.method}: m = {a.m}, max {a.max_cost:.6g}, sum {a.sum_cost:.6g}, "
+        f"{a.status}{', certificate checked' if certified else ''} "
+        f"({a.seconds:.3f} s)",
+        highlight=False,
+    )
 
 
 @app.command("simulate")
@@ -301,13 +356,14 @@ def simulate_cmd(
     file: Annotated[Path, typer.Argument(help="Instance file.")],
     paths: Annotated[str, typer.Option("--paths", help="Path method.")] = "two-direction",
     assign: Annotated[str, typer.Option("--assign", help="Assignment method.")] = (
-        "bottleneck-linear"),
+        "bottleneck-linear"
+    ),
     controller: Annotated[
         str, typer.Option("--controller", help="Motion controller: moment or orca.")
     ] = "moment",
     max_steps: Annotated[
-        int | None, typer.Option("--max-steps", min=1, metavar="N",
-                                 help="Step cap (default from the paths).")
+        int | None,
+        typer.Option("--max-steps", min=1, metavar="N", help="Step cap (default from the paths)."),
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
     plot: Annotated[Path | None, typer.Option("--plot", help="PNG of the run.")] = None,
@@ -349,8 +405,7 @@ def simulate_cmd(
     a = solvers.assign(pc.lengths, method=assign)
     options = dict(_parse_option(o) for o in option or [])
     if "max_steps" in options or "controller" in options:
-        raise UsageFailure("--option max_steps / controller: give it as --max-steps / "
-                           "--controller")
+        raise UsageFailure("--option max_steps / controller: give it as --max-steps / --controller")
     if max_steps is not None:
         options["max_steps"] = max_steps
     sim = solvers.drive(inst, a, pc, controller, **options)
@@ -367,15 +422,22 @@ def simulate_cmd(
     if as_json:
         _print_json(sim.summary())
         return
-    stuck = (f"; stuck: {len(sim.stalled)} robots ({', '.join(sorted(set(sim.stalled.values())))})"
-             if sim.stalled else "")
-    console.print(f"{_plain(inst.name or file)}: {sim.status} in {sim.steps} steps "
-                  f"({sim.controller}); "
-                  f"min clearance {sim.min_clearance:.4g}, collisions {sim.collisions}, "
-                  f"travelled/planned max {sim.detour.max():.3f}{stuck}", highlight=False)
+    stuck = (
+        f"; stuck: {len(sim.stalled)} robots ({', '.join(sorted(set(sim.stalled.values())))})"
+        if sim.stalled
+        else ""
+    )
+    console.print(
+        f"{_plain(inst.name or file)}: {sim.status} in {sim.steps} steps "
+        f"({sim.controller}); "
+        f"min clearance {sim.min_clearance:.4g}, collisions {sim.collisions}, "
+        f"travelled/planned max {sim.detour.max():.3f}{stuck}",
+        highlight=False,
+    )
     # The robots stuck by themselves first (the others wait for them or hit the cap).
-    causes = sorted(sim.stall_detail, key=lambda r: (sim.stalled.get(r) not in (
-        "deadlock", "livelock"), r))
+    causes = sorted(
+        sim.stall_detail, key=lambda r: (sim.stalled.get(r) not in ("deadlock", "livelock"), r)
+    )
     for r in causes[:3]:
         console.print(f"  robot {r}: {sim.stall_detail[r]}", highlight=False)
     if len(causes) > 3:
@@ -392,24 +454,38 @@ def _cpus() -> int:
 
 @app.command("run")
 def run_cmd(
-    suite: Annotated[str, typer.Option("--suite", help="Suite name (paper, motion, scale, "
-                                       "stress, peers) or a suite .toml file.")],
+    suite: Annotated[
+        str,
+        typer.Option(
+            "--suite",
+            help="Suite name (paper, motion, scale, stress, peers) or a suite .toml file.",
+        ),
+    ],
     out: Annotated[  # a str: a Path would turn '' into the current folder
         str | None, typer.Option("--out", help="Output folder (default: reports/<suite>).")
     ] = None,
     jobs: Annotated[
-        int | None, typer.Option("--jobs", min=1, metavar="N",
-                                 help="Worker processes of a local Dask cluster "
-                                 "(at most one per CPU, or cells share cores and time slower).")
+        int | None,
+        typer.Option(
+            "--jobs",
+            min=1,
+            metavar="N",
+            help="Worker processes of a local Dask cluster "
+            "(at most one per CPU, or cells share cores and time slower).",
+        ),
     ] = None,
     scheduler: Annotated[
-        str | None, typer.Option("--scheduler", help="Address of a Dask scheduler, "
-                                 "e.g. tcp://host:8786.")
+        str | None,
+        typer.Option("--scheduler", help="Address of a Dask scheduler, e.g. tcp://host:8786."),
     ] = None,
     force: Annotated[bool, typer.Option("--force", help="Redo finished cells.")] = False,
-    retry_failed: Annotated[bool, typer.Option(
-        "--retry-failed", help="Run again the cells that failed, timed out or were "
-        "unavailable; keep the rest.")] = False,
+    retry_failed: Annotated[
+        bool,
+        typer.Option(
+            "--retry-failed",
+            help="Run again the cells that failed, timed out or were unavailable; keep the rest.",
+        ),
+    ] = False,
     no_report: Annotated[bool, typer.Option("--no-report", help="Skip the reports.")] = False,
 ) -> None:
     """Run a suite: every instance x solver cell, stored as it finishes; resumes by default.
@@ -447,13 +523,19 @@ def run_cmd(
             pass
         check_output_folder(out)  # and one with a link out of it
         if jobs is not None and jobs > (cpus := _cpus()):  # after every check of the input
-            sys.stderr.write(f"warning: --jobs {jobs} exceeds the {cpus} CPU"
-                             f"{'s' * (cpus != 1)} here: cells will share cores, so their "
-                             "times will be longer than on their own\n")
+            sys.stderr.write(
+                f"warning: --jobs {jobs} exceeds the {cpus} CPU"
+                f"{'s' * (cpus != 1)} here: cells will share cores, so their "
+                "times will be longer than on their own\n"
+            )
         failed = [0]
-        columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                   TextColumn("failed {task.fields[failed]}, remaining {task.remaining:.0f}"),
-                   TimeElapsedColumn())
+        columns = (
+            TextColumn("[bold]{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("failed {task.fields[failed]}, remaining {task.remaining:.0f}"),
+            TimeElapsedColumn(),
+        )
         with Progress(*columns, console=Console(stderr=True), transient=False) as progress:
             task = progress.add_task(spec.name, total=total, failed=0)
 
@@ -465,31 +547,45 @@ def run_cmd(
                 progress.update(task, advance=1, failed=failed[0])
 
             try:
-                counts = run_suite(spec, out, jobs=jobs, scheduler=scheduler, force=force,
-                                   retry_failed=retry_failed, on_plan=on_plan, on_row=on_row)
+                counts = run_suite(
+                    spec,
+                    out,
+                    jobs=jobs,
+                    scheduler=scheduler,
+                    force=force,
+                    retry_failed=retry_failed,
+                    on_plan=on_plan,
+                    on_row=on_row,
+                )
             except KeyboardInterrupt:
                 with Store(out) as store:
                     kept = len(keys & store.done(spec.name).keys())
-                raise Interrupted(f"interrupted: {kept} of {total} cells are stored in {out}; "
-                                  "the same command resumes the run") from None
+                raise Interrupted(
+                    f"interrupted: {kept} of {total} cells are stored in {out}; "
+                    "the same command resumes the run"
+                ) from None
         with Store(out) as store:
             store.export()
         if not no_report:
             build_report(out)
-    console.print(f"{spec.name}: {counts['total']} cells, {counts['skipped']} already done, "
-                  f"{counts['ok']} ok, {counts['failed']} failed, {counts['timeout']} timed out, "
-                  f"{counts['unavailable']} unavailable"
-                  f" -> {out}", highlight=False)
+    console.print(
+        f"{spec.name}: {counts['total']} cells, {counts['skipped']} already done, "
+        f"{counts['ok']} ok, {counts['failed']} failed, {counts['timeout']} timed out, "
+        f"{counts['unavailable']} unavailable"
+        f" -> {out}",
+        highlight=False,
+    )
 
 
 @app.command("report")
 def report_cmd(
-    folder: Annotated[
-        Path | None, typer.Argument(help="A results folder of blabench run.")
-    ] = None,
+    folder: Annotated[Path | None, typer.Argument(help="A results folder of blabench run.")] = None,
     benchmarks: Annotated[
-        Path | None, typer.Option("--benchmarks", help="Render the history of saved "
-                                  "pytest-benchmark runs in this folder instead.")
+        Path | None,
+        typer.Option(
+            "--benchmarks",
+            help="Render the history of saved pytest-benchmark runs in this folder instead.",
+        ),
     ] = None,
 ) -> None:
     """Rebuild report.md and report.html of a results folder from its store.
@@ -517,21 +613,42 @@ def report_cmd(
 
 @app.command("bench-check")
 def bench_check_cmd(
-    update: Annotated[bool, typer.Option("--update", help="Rewrite the baseline with this "
-                                         "run's ratios and this machine.")] = False,
-    tolerance: Annotated[float, typer.Option("--tolerance", min=0.0, max=100.0, metavar="X",
-                                             help="Allowed "
-                                             "change of a ratio either way (0.5 = 1.5x).")] = 0.5,
-    rounds: Annotated[int, typer.Option("--rounds", min=1, max=1000, metavar="N",
-                                        help="Alternating rounds "
-                                        "per pair; the ratio is their median.")] = 15,
-    baseline: Annotated[
-        Path | None, typer.Option("--baseline", help="Baseline JSON file.")
+    update: Annotated[
+        bool,
+        typer.Option(
+            "--update", help="Rewrite the baseline with this run's ratios and this machine."
+        ),
+    ] = False,
+    tolerance: Annotated[
+        float,
+        typer.Option(
+            "--tolerance",
+            min=0.0,
+            max=100.0,
+            metavar="X",
+            help="Allowed change of a ratio either way (0.5 = 1.5x).",
+        ),
+    ] = 0.5,
+    rounds: Annotated[
+        int,
+        typer.Option(
+            "--rounds",
+            min=1,
+            max=1000,
+            metavar="N",
+            help="Alternating rounds per pair; the ratio is their median.",
+        ),
+    ] = 15,
+    baseline: Annotated[Path | None, typer.Option("--baseline", help="Baseline JSON file.")] = None,
+    slow_down: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--slow-down",
+            metavar="PAIR:SIDE:FACTOR",
+            help="Make one side of a pair (method or yardstick) do its work FACTOR times (2 to "
+            "100), to see the check catch it; repeatable, once a pair.",
+        ),
     ] = None,
-    slow_down: Annotated[list[str] | None, typer.Option(
-        "--slow-down", metavar="PAIR:SIDE:FACTOR",
-        help="Make one side of a pair (method or yardstick) do its work FACTOR times (2 to "
-             "100), to see the check catch it; repeatable, once a pair.")] = None,
 ) -> None:
     """Same-run speed ratios of the key method pairs against a committed baseline.
 
@@ -547,8 +664,10 @@ def bench_check_cmd(
     injected = _slow_downs(slow_down or [], set(names))
     if update:
         if injected:
-            raise UsageFailure("--update with --slow-down would record the slowed ratios as "
-                               "the baseline; run --update without it")
+            raise UsageFailure(
+                "--update with --slow-down would record the slowed ratios as "
+                "the baseline; run --update without it"
+            )
         _output_path(path)  # before the minutes of timing
         try:
             base, recorded = benchcheck.load_baseline(path)
@@ -560,30 +679,46 @@ def bench_check_cmd(
         base, recorded = benchcheck.load_baseline(path)  # a bad one fails before timing
         missing = [n for n in names if n not in base]
         if missing:
-            raise UsageFailure(f"--baseline {str(path)!r} has no ratio for "
-                               f"{', '.join(missing)} (record one with --update)")
+            raise UsageFailure(
+                f"--baseline {str(path)!r} has no ratio for "
+                f"{', '.join(missing)} (record one with --update)"
+            )
         extra = sorted(set(base) - set(names))
         if extra:
-            console.print(f"note: the baseline's {', '.join(extra)} is no pair of this "
-                          "blabench: not measured", highlight=False, markup=False)
+            console.print(
+                f"note: the baseline's {', '.join(extra)} is no pair of this "
+                "blabench: not measured",
+                highlight=False,
+                markup=False,
+            )
     if rounds < 9:
-        console.print(f"note: {rounds} round{'s' * (rounds != 1)} a pair: on a busy machine a "
-                      "ratio of few rounds can leave the band by chance (default 15)",
-                      highlight=False)
+        console.print(
+            f"note: {rounds} round{'s' * (rounds != 1)} a pair: on a busy machine a "
+            "ratio of few rounds can leave the band by chance (default 15)",
+            highlight=False,
+        )
     here = benchcheck.machine()
     if recorded and recorded != here:
-        differ = ", ".join(f"{k} {recorded.get(k, '?')} -> {here.get(k, '?')}"
-                           for k in sorted(set(recorded) | set(here))
-                           if recorded.get(k) != here.get(k))
-        console.print(f"note: the baseline was recorded on another set-up ({differ})",
-                      highlight=False, markup=False)
+        differ = ", ".join(
+            f"{k} {recorded.get(k, '?')} -> {here.get(k, '?')}"
+            for k in sorted(set(recorded) | set(here))
+            if recorded.get(k) != here.get(k)
+        )
+        console.print(
+            f"note: the baseline was recorded on another set-up ({differ})",
+            highlight=False,
+            markup=False,
+        )
     measured = benchcheck.measure(rounds=rounds, slow_down=injected)
     _print_ratios(measured, base)
     if update:
         kept = benchcheck.save_baseline(measured, path, old=base)
-        console.print(f"baseline written: {path}" + (
-            f" ({', '.join(kept)} kept from before: measured on busy cores)" if kept else ""),
-            highlight=False, markup=False)
+        console.print(
+            f"baseline written: {path}"
+            + (f" ({', '.join(kept)} kept from before: measured on busy cores)" if kept else ""),
+            highlight=False,
+            markup=False,
+        )
         return
     problems = benchcheck.check(measured, base, tolerance)
     if problems:
@@ -601,15 +736,23 @@ def _print_ratios(measured, base: dict[str, float | None]) -> None:
         q1, q3 = m.iqr
         ref = base.get(name)
         load = "" if m.others_cores is None else f"; others busy {m.others_cores:.2f} cores"
-        why = ("" if m.judged else f": not judged (a parallel pair is judged when other "
-               f"processes keep under {IDLE_CORES:g} cores busy)")
+        why = (
+            ""
+            if m.judged
+            else f": not judged (a parallel pair is judged when other "
+            f"processes keep under {IDLE_CORES:g} cores busy)"
+        )
         if m.judged and name in base and ref is None:
             why = ": not judged (no ratio recorded: record one on a quiet machine)"
         n = len(m.rounds)
-        console.print(f"{name}\n    ratio {m.ratio:.3g} (IQR {q1:.3g}–{q3:.3g}, {n} "
-                      f"round{'s' * (n != 1)}), baseline {'–' if ref is None else f'{ref:.3g}'}"
-                      f"; a call {m.method_s:.3g} s / {m.yardstick_s:.3g} s{load}{why}",
-                      highlight=False, markup=False, soft_wrap=True)
+        console.print(
+            f"{name}\n    ratio {m.ratio:.3g} (IQR {q1:.3g}–{q3:.3g}, {n} "
+            f"round{'s' * (n != 1)}), baseline {'–' if ref is None else f'{ref:.3g}'}"
+            f"; a call {m.method_s:.3g} s / {m.yardstick_s:.3g} s{load}{why}",
+            highlight=False,
+            markup=False,
+            soft_wrap=True,
+        )
 
 
 def _slow_downs(specs: list[str], names: set[str]) -> dict[str, tuple[str, int]]:
@@ -617,11 +760,18 @@ def _slow_downs(specs: list[str], names: set[str]) -> dict[str, tuple[str, int]]
     out: dict[str, tuple[str, int]] = {}
     for spec in specs:
         parts = spec.rsplit(":", 2)
-        if len(parts) != 3 or parts[0] not in names or parts[1] not in ("method", "yardstick") \
-                or not parts[2].isdigit() or not 2 <= int(parts[2]) <= 100:
-            raise UsageFailure(f"--slow-down {spec!r}: expected PAIR:SIDE:FACTOR with PAIR one "
-                               f"of {', '.join(sorted(names))}, SIDE method or yardstick and "
-                               "a whole FACTOR from 2 to 100")
+        if (
+            len(parts) != 3
+            or parts[0] not in names
+            or parts[1] not in ("method", "yardstick")
+            or not parts[2].isdigit()
+            or not 2 <= int(parts[2]) <= 100
+        ):
+            raise UsageFailure(
+                f"--slow-down {spec!r}: expected PAIR:SIDE:FACTOR with PAIR one "
+                f"of {', '.join(sorted(names))}, SIDE method or yardstick and "
+                "a whole FACTOR from 2 to 100"
+            )
         if parts[0] in out:
             raise UsageFailure(f"--slow-down {spec!r}: pair {parts[0]} is slowed down twice")
         out[parts[0]] = (parts[1], int(parts[2]))
@@ -652,16 +802,23 @@ def solvers_cmd(
         tags = [] if family == "motion" else ["exact" if r.exact else "not exact"]
         tags += [f"minimises {r.objective}"] if r.objective else []
         tags += [f"{k}: {', '.join(map(str, v))}" for k, v in r.parameters.items()]
-        head = _printable(r.name + (f" ({'; '.join(tags)})" if tags else "")
-                          + ("" if r.available else " - not available"))
+        head = _printable(
+            r.name
+            + (f" ({'; '.join(tags)})" if tags else "")
+            + ("" if r.available else " - not available")
+        )
         for line in textwrap.wrap(head, width, initial_indent="  ", subsequent_indent="    "):
             console.print(_plain(line), highlight=False)
         text = " ".join(_printable(r.summary if r.available else r.reason).split())
         for line in textwrap.wrap(text, width, initial_indent=" " * 6, subsequent_indent=" " * 6):
             console.print(_plain(line), highlight=False)
     console.print()
-    console.print("Every method also takes threads=1 (e.g. two-direction[threads=1]): its numba "
-                  "and BLAS kernels on one thread.", highlight=False, markup=False)
+    console.print(
+        "Every method also takes threads=1 (e.g. two-direction[threads=1]): its numba "
+        "and BLAS kernels on one thread.",
+        highlight=False,
+        markup=False,
+    )
 
 
 def _printable(text: Any) -> str:
@@ -705,8 +862,10 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # noqa: BLE001 - the contract: exit 1, no traceback by default
         if os.environ.get("BLABENCH_DEBUG"):
             raise
-        return _fail(f"internal failure: {type(exc).__name__}: {exc} "
-                     "(set BLABENCH_DEBUG=1 for a traceback)", 1)
+        return _fail(
+            f"internal failure: {type(exc).__name__}: {exc} (set BLABENCH_DEBUG=1 for a traceback)",
+            1,
+        )
     return result if isinstance(result, int) else 0
 
 

@@ -18,8 +18,19 @@ from scipy.spatial import cKDTree
 from blabench.errors import InfeasibleError, InvalidInstanceError
 from blabench.instance import Instance, Params, _closed_off
 
-__all__ = ["SHAPES", "LAYOUTS", "HEADINGS", "DECIMALS", "MAX_ROBOTS", "MAX_BAND_CELLS",
-           "max_grid_work", "narrowest_slot", "OPTION_LIMITS", "SHAPE_OPTIONS", "generate"]
+__all__ = [
+    "SHAPES",
+    "LAYOUTS",
+    "HEADINGS",
+    "DECIMALS",
+    "MAX_ROBOTS",
+    "MAX_BAND_CELLS",
+    "max_grid_work",
+    "narrowest_slot",
+    "OPTION_LIMITS",
+    "SHAPE_OPTIONS",
+    "generate",
+]
 
 DECIMALS = 9
 LAYOUTS = ("around", "side")
@@ -100,16 +111,38 @@ def _spiral(rng: np.random.Generator, turns: float = 2.0) -> np.ndarray:
 def _hook(rng: np.random.Generator) -> np.ndarray:
     # A G: a C of thickness t whose lower arm turns up into a lip, leaving a pocket.
     w, h, t, lip = 4.0, 4.0, 0.8, 1.6
-    pts = [(0, 0), (w, 0), (w, lip), (w - t, lip), (w - t, t), (t, t), (t, h - t), (w, h - t),
-           (w, h), (0, h)]
+    pts = [
+        (0, 0),
+        (w, 0),
+        (w, lip),
+        (w - t, lip),
+        (w - t, t),
+        (t, t),
+        (t, h - t),
+        (w, h - t),
+        (w, h),
+        (0, h),
+    ]
     return np.array(pts, dtype=float) - [w / 2, h / 2]
 
 
 def _cross(rng: np.random.Generator, arm: float = 1.6) -> np.ndarray:
     a = 0.7  # half the arm width
     b = a + arm
-    pts = [(a, -b), (a, -a), (b, -a), (b, a), (a, a), (a, b), (-a, b), (-a, a), (-b, a),
-           (-b, -a), (-a, -a), (-a, -b)]
+    pts = [
+        (a, -b),
+        (a, -a),
+        (b, -a),
+        (b, a),
+        (a, a),
+        (a, b),
+        (-a, b),
+        (-a, a),
+        (-b, a),
+        (-b, -a),
+        (-a, -a),
+        (-a, -b),
+    ]
     return np.array(pts, dtype=float)
 
 
@@ -134,7 +167,8 @@ def _random(rng: np.random.Generator, vertices: int = 60) -> np.ndarray:
         if shapely.Polygon(v).is_valid:
             return v
     raise InfeasibleError(  # pragma: no cover - practically unreachable
-        f"no simple random polygon with {vertices} vertices found", field="vertices",
+        f"no simple random polygon with {vertices} vertices found",
+        field="vertices",
         value=vertices,
     )
 
@@ -181,8 +215,9 @@ def _ring(rng: np.random.Generator, mouth: float = 1.2) -> np.ndarray:
     a_out, a_in = math.asin(mouth / 2 / r_out), math.asin(mouth / 2 / r_in)
     t_out = np.linspace(a_out, 2 * np.pi - a_out, n + 1)
     t_in = np.linspace(2 * np.pi - a_in, a_in, n + 1)
-    return np.r_[r_out * np.c_[np.cos(t_out), np.sin(t_out)],
-                 r_in * np.c_[np.cos(t_in), np.sin(t_in)]]
+    return np.r_[
+        r_out * np.c_[np.cos(t_out), np.sin(t_out)], r_in * np.c_[np.cos(t_in), np.sin(t_in)]
+    ]
 
 
 def _fitted_defaults(shape: str, dr: float, margin: float) -> dict[str, float]:
@@ -204,11 +239,15 @@ def _check_slot_width(options: dict[str, Any], dr: float, margin: float) -> None
         raise InfeasibleError(
             f"task-points enter a {what} {w:g} wide but, level on its two walls, come closer "
             f"than 2 DR + task_margin / 2: give at least {hi:g} (narrowest_slot), or less than "
-            f"2 (DR + task_margin) = {lo:g} for one they stay out of", field=key, value=w)
+            f"2 (DR + task_margin) = {lo:g} for one they stay out of",
+            field=key,
+            value=w,
+        )
 
 
-def _slot(rng: np.random.Generator, fit: _Fit, slots: int = 2,
-          width: float | None = None) -> np.ndarray:
+def _slot(
+    rng: np.random.Generator, fit: _Fit, slots: int = 2, width: float | None = None
+) -> np.ndarray:
     """A block 2 high cut from the top by ``slots`` slots 1.4 deep, between walls 1 thick.
 
     Built at the scale (``fit``): the slots' ``width`` is in scene units and does not
@@ -227,8 +266,9 @@ def _slot(rng: np.random.Generator, fit: _Fit, slots: int = 2,
     return np.array(pts) - [total / 2, height / 2]
 
 
-def _castle(rng: np.random.Generator, fit: _Fit, posts: int = 3,
-            notch: float | None = None) -> np.ndarray:
+def _castle(
+    rng: np.random.Generator, fit: _Fit, posts: int = 3, notch: float | None = None
+) -> np.ndarray:
     """A bar 0.7 thick over ``posts`` posts 1.4 long, overhanging the outer ones by 0.6.
 
     Under the bar are re-entrant corners: notches between the posts, ``notch`` wide in
@@ -359,8 +399,9 @@ def _check_number(name: str, value: Any, kind: type, lo: float, hi: float) -> An
     Python number is returned as given (so ``meta`` keeps its spelling).
     """
     what = "an integer" if kind is int else "a number"
-    bad = InvalidInstanceError(f"must be {what} in [{lo:g}, {hi:g}], got {_brief(value)}",
-                               field=name, value=value)
+    bad = InvalidInstanceError(
+        f"must be {what} in [{lo:g}, {hi:g}], got {_brief(value)}", field=name, value=value
+    )
     allowed = (int, np.integer) if kind is int else (int, float, np.integer, np.floating)
     if isinstance(value, bool | np.bool_) or not isinstance(value, allowed):
         raise bad
@@ -382,8 +423,9 @@ def _brief(value: Any) -> str:
     return brief(value)
 
 
-def _check_options(shape: str, band: Any, shape_options: dict[str, Any],
-                   **general: Any) -> tuple[tuple[float, float], dict[str, Any], dict[str, Any]]:
+def _check_options(
+    shape: str, band: Any, shape_options: dict[str, Any], **general: Any
+) -> tuple[tuple[float, float], dict[str, Any], dict[str, Any]]:
     """Check every option up front; return the band, the shape options and the rest."""
     allowed = SHAPE_OPTIONS[shape]
     unknown = set(shape_options) - set(allowed)
@@ -392,15 +434,21 @@ def _check_options(shape: str, band: Any, shape_options: dict[str, Any],
         raise InvalidInstanceError(
             f"unknown option {key!r} for shape {shape!r} (options: "
             f"{', '.join([*sorted(allowed), *OPTION_LIMITS, 'params']) or 'none'})",
-            field=str(key), value=shape_options[key],
+            field=str(key),
+            value=shape_options[key],
         )
-    shaped = {k: v if v is None and k in _AUTOMATIC_SHAPE else _check_number(k, v, *allowed[k])
-              for k, v in shape_options.items()}
-    rest = {k: v if v is None and k in _AUTOMATIC else _check_number(k, v, *OPTION_LIMITS[k])
-            for k, v in general.items()}
+    shaped = {
+        k: v if v is None and k in _AUTOMATIC_SHAPE else _check_number(k, v, *allowed[k])
+        for k, v in shape_options.items()
+    }
+    rest = {
+        k: v if v is None and k in _AUTOMATIC else _check_number(k, v, *OPTION_LIMITS[k])
+        for k, v in general.items()
+    }
     if not isinstance(band, list | tuple | np.ndarray) or len(band) != 2:
-        raise InvalidInstanceError(f"must be two distances [near, far], got {_brief(band)}",
-                                   field="band", value=band)
+        raise InvalidInstanceError(
+            f"must be two distances [near, far], got {_brief(band)}", field="band", value=band
+        )
     near, far = (_check_number("band", b, *OPTION_LIMITS["band"]) for b in band)
     return (near, far), shaped, rest
 
@@ -434,8 +482,9 @@ def _points_along(line: shapely.LineString, s: np.ndarray) -> np.ndarray:
     return out
 
 
-def _place_tasks(poly: shapely.Polygon, m: int, params: Params, margin: float, heading: str,
-                 transport: float) -> np.ndarray:
+def _place_tasks(
+    poly: shapely.Polygon, m: int, params: Params, margin: float, heading: str, transport: float
+) -> np.ndarray:
     """M task-points equally spaced by arc length on the offset curve, or raise."""
     dr = params.DR
     ring = shapely.buffer(poly, dr + margin, quad_segs=16).exterior
@@ -444,7 +493,8 @@ def _place_tasks(poly: shapely.Polygon, m: int, params: Params, margin: float, h
         raise InfeasibleError(
             f"object too small for m={m} task-points: its offset curve is {ring.length:.4g} long, "
             f"room for at most {int(ring.length // need)} at spacing {need:g}",
-            field="robots", value=m,
+            field="robots",
+            value=m,
         )
     s = (np.arange(m) + 0.5) * ring.length / m
     xy = _points_along(ring, s)
@@ -453,7 +503,9 @@ def _place_tasks(poly: shapely.Polygon, m: int, params: Params, margin: float, h
         if d[:, 1].min() < _task_gap(dr, margin):
             raise InfeasibleError(
                 f"object too small for m={m} task-points: points on opposite walls of a pocket "
-                f"come {d[:, 1].min():.4g} apart, less than 2 DR", field="robots", value=m,
+                f"come {d[:, 1].min():.4g} apart, less than 2 DR",
+                field="robots",
+                value=m,
             )
     if heading == "transport":
         theta = np.full(m, transport)
@@ -470,8 +522,9 @@ def _grid_spacing(params: Params) -> tuple[float, float]:
     return gap, 1.5 * gap
 
 
-def _check_grid(poly: shapely.Polygon, params: Params, band: tuple[float, float],
-                scale: float, m: int) -> None:
+def _check_grid(
+    poly: shapely.Polygon, params: Params, band: tuple[float, float], scale: float, m: int
+) -> None:
     """Refuse a robot grid beyond :func:`max_grid_work` or :data:`MAX_BAND_CELLS`.
 
     Estimated before anything is drawn: the grid covers the bounding box (time),
@@ -484,16 +537,19 @@ def _check_grid(poly: shapely.Polygon, params: Params, band: tuple[float, float]
     points = ((x1 - x0 + 2 * far) / pitch + 1) * ((y1 - y0 + 2 * far) / pitch + 1)
     work = points * math.sqrt(len(poly.exterior.coords) - 1)
     cells = (poly.length * (far - near) + math.pi * (far**2 - near**2)) / pitch**2
-    for count, cap, what in ((work, max_grid_work(m), "grid work (points x sqrt(vertices))"),
-                             (points, GRID_WORK_BASE + GRID_POINTS_PER_M2 * float(m) ** 2,
-                              "grid points"),
-                             (cells, MAX_BAND_CELLS, "grid points in the band")):
+    for count, cap, what in (
+        (work, max_grid_work(m), "grid work (points x sqrt(vertices))"),
+        (points, GRID_WORK_BASE + GRID_POINTS_PER_M2 * float(m) ** 2, "grid points"),
+        (cells, MAX_BAND_CELLS, "grid points in the band"),
+    ):
         if count > cap:
             raise InvalidInstanceError(
                 f"the robots' band round an object {x1 - x0:.4g} x {y1 - y0:.4g} across "
                 f"(scale {scale:g}, band {near:g}-{far:g}, m={m}) needs {what} of "
                 f"{count:.3g}, more than the {cap:.3g} allowed: choose a smaller scale, band "
-                "or shape option", field="scale", value=scale,
+                "or shape option",
+                field="scale",
+                value=scale,
             )
 
 
@@ -530,8 +586,15 @@ def _tiles_near(region, xs: np.ndarray, ys: np.ndarray, grow: float) -> np.ndarr
     return near
 
 
-def _place_robots(poly: shapely.Polygon, m: int, params: Params, band: tuple[float, float],
-                  layout: str, side: float, rng: np.random.Generator) -> np.ndarray:
+def _place_robots(
+    poly: shapely.Polygon,
+    m: int,
+    params: Params,
+    band: tuple[float, float],
+    layout: str,
+    side: float,
+    rng: np.random.Generator,
+) -> np.ndarray:
     """M robots in the band round the object, on a jittered grid so they never overlap."""
     gap, pitch = _grid_spacing(params)
     jitter = (pitch - gap) / 2  # neighbours stay at least `gap` apart
@@ -552,11 +615,15 @@ def _place_robots(poly: shapely.Polygon, m: int, params: Params, band: tuple[flo
     block = max(1, _GRID_BLOCK // len(xs))
     kept = []
     for start in range(0, len(ys), block):
-        rows = ys[start:start + block]
+        rows = ys[start : start + block]
         jit = rng.uniform(-jitter, jitter, (len(rows) * len(xs), 2))
         tile = _TILES[-1]
-        r, c = np.nonzero(near[np.arange(start, start + len(rows))[:, None] // tile,
-                               np.arange(len(xs))[None, :] // tile])
+        r, c = np.nonzero(
+            near[
+                np.arange(start, start + len(rows))[:, None] // tile,
+                np.arange(len(xs))[None, :] // tile,
+            ]
+        )
         pts = np.c_[xs[c], rows[r]] + jit[r * len(xs) + c]
         kept.append(pts[shapely.contains_xy(region, pts[:, 0], pts[:, 1])])
     cells = np.concatenate(kept)
@@ -568,7 +635,9 @@ def _place_robots(poly: shapely.Polygon, m: int, params: Params, band: tuple[flo
     if len(cells) < m:
         raise InfeasibleError(
             f"no room for m={m} robots in the band {band[0]:g}-{band[1]:g} from the object "
-            f"(layout {layout!r}): at most {len(cells)} fit", field="robots", value=m,
+            f"(layout {layout!r}): at most {len(cells)} fit",
+            field="robots",
+            value=m,
         )
     chosen = cells[np.sort(rng.choice(len(cells), size=m, replace=False))]
     return np.c_[chosen, rng.uniform(-np.pi, np.pi, m)]
@@ -672,20 +741,29 @@ def generate(
         params = Params.from_dict(params)
     robots = _check_number("robots", robots, int, 1, MAX_ROBOTS)
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-        raise InvalidInstanceError(f"must be an integer >= 0, got {_brief(seed)}", field="seed",
-                                   value=seed)
+        raise InvalidInstanceError(
+            f"must be an integer >= 0, got {_brief(seed)}", field="seed", value=seed
+        )
     _check_choice("layout", layout, LAYOUTS)
     _check_choice("heading", heading, HEADINGS)
     _check_choice("shape", shape, tuple(SHAPES))
     band, shape_options, checked = _check_options(
-        shape, band, shape_options, scale=scale, task_margin=task_margin, transport=transport,
-        side=side)
-    scale, task_margin, transport, side = (checked[k] for k in ("scale", "task_margin",
-                                                                "transport", "side"))
+        shape,
+        band,
+        shape_options,
+        scale=scale,
+        task_margin=task_margin,
+        transport=transport,
+        side=side,
+    )
+    scale, task_margin, transport, side = (
+        checked[k] for k in ("scale", "task_margin", "transport", "side")
+    )
     if not (params.DR <= band[0] < band[1]):
         raise InvalidInstanceError(
             f"must be two distances with DR <= near < far, got {_brief(list(band))}",
-            field="band", value=band,
+            field="band",
+            value=band,
         )
     m = int(robots)
     rng = np.random.default_rng(seed)
@@ -716,12 +794,23 @@ def generate(
             grow = 1.1 * m * (2 * params.DR + task_margin) / ring
             current = round(current * 1.25 ** max(1, math.ceil(math.log(grow, 1.25))), 6)
     else:  # the slots of a fitted shape, too narrow for task-points on both walls at any scale
-        raise InfeasibleError(f"no scale up to {tried:g} holds m={m} task-points; at that one: "
-                              f"{last.reason}", field="robots", value=m)
+        raise InfeasibleError(
+            f"no scale up to {tried:g} holds m={m} task-points; at that one: {last.reason}",
+            field="robots",
+            value=m,
+        )
     _check_grid(poly, params, band, current, m)
     robot_poses = _place_robots(poly, m, params, band, layout, side, rng)
-    options = {"layout": layout, "heading": heading, "transport": transport, "band": list(band),
-               "side": side, "scale": current, "task_margin": task_margin, **shape_options}
+    options = {
+        "layout": layout,
+        "heading": heading,
+        "transport": transport,
+        "band": list(band),
+        "side": side,
+        "scale": current,
+        "task_margin": task_margin,
+        **shape_options,
+    }
     name = f"{shape}-m{m}-s{seed}" + ("-side" if layout == "side" else "")
     return Instance(
         object=np.asarray(poly.exterior.coords)[:-1],
@@ -729,8 +818,12 @@ def generate(
         tasks=_round(tasks),
         params=params,
         name=name,
-        meta={"generator": "blabench.generate", "shape": shape, "seed": int(seed),
-              "options": options},
+        meta={
+            "generator": "blabench.generate",
+            "shape": shape,
+            "seed": int(seed),
+            "options": options,
+        },
     )
 
 

@@ -82,13 +82,16 @@ def normalize_polygon(vertices: npt.ArrayLike, field: str = "object") -> FloatAr
     if v.ndim != 2 or v.shape[1] != 2:
         raise InvalidInstanceError(
             f"expected a list of [x, y] vertices, got an array of shape {v.shape}",
-            field=field, value=v.shape,
+            field=field,
+            value=v.shape,
         )
     bad = np.flatnonzero(~np.isfinite(v).all(axis=1))
     if bad.size:
         i = int(bad[0])
         raise InvalidInstanceError(
-            f"vertex has a non-finite coordinate: {v[i].tolist()}", field=field, index=i,
+            f"vertex has a non-finite coordinate: {v[i].tolist()}",
+            field=field,
+            index=i,
             value=v[i].tolist(),
         )
     # Drop consecutive repeats, cyclically (this removes the closing duplicate too).
@@ -98,13 +101,16 @@ def normalize_polygon(vertices: npt.ArrayLike, field: str = "object") -> FloatAr
     if len(distinct) < 3:
         raise InvalidInstanceError(
             f"a polygon needs at least 3 distinct vertices, got {len(distinct)}",
-            field=field, value=len(distinct),
+            field=field,
+            value=len(distinct),
         )
     if len(distinct) < len(v):
         dup = _first_duplicate(v)
         raise InvalidInstanceError(
             f"vertex {v[dup].tolist()} occurs twice: the boundary touches itself",
-            field=field, index=dup, value=v[dup].tolist(),
+            field=field,
+            index=dup,
+            value=v[dup].tolist(),
         )
     spread = np.linalg.svd(v - v.mean(axis=0), compute_uv=False)
     if spread[1] <= EPS_REL * spread[0]:
@@ -115,7 +121,9 @@ def normalize_polygon(vertices: npt.ArrayLike, field: str = "object") -> FloatAr
     if not poly.is_valid:
         reason = shapely.is_valid_reason(poly)
         raise InvalidInstanceError(
-            f"not a simple polygon ({reason})", field=field, value=reason,
+            f"not a simple polygon ({reason})",
+            field=field,
+            value=reason,
         )
     if poly.area <= (EPS_REL * _extent(v)) ** 2:  # pragma: no cover - GEOS rejects these first
         raise InvalidInstanceError(
@@ -157,7 +165,9 @@ def _drop_straight_vertices(v: FloatArray, field: str) -> FloatArray:
         i = int(spikes[0])
         raise InvalidInstanceError(
             f"degenerate polygon: the boundary turns back on itself at {v[i].tolist()}",
-            field=field, index=i, value=v[i].tolist(),
+            field=field,
+            index=i,
+            value=v[i].tolist(),
         )
     v = v[~straight]
     if len(v) < 3:
@@ -192,8 +202,9 @@ def _enters(k, dx, dy, to_prev, to_next, convex, ang):  # pragma: no cover - com
 
 
 @numba.njit(cache=True, inline="always")
-def _edge_blocks(k, ax, ay, bx, by, ux, uy, length, poly, to_prev, to_next, convex, eps,
-                 ang):  # pragma: no cover - compiled
+def _edge_blocks(
+    k, ax, ay, bx, by, ux, uy, length, poly, to_prev, to_next, convex, eps, ang
+):  # pragma: no cover - compiled
     """The blocked rule for segment AB (unit direction u) and polygon edge k alone."""
     n = poly.shape[0]
     k1 = k + 1 if k + 1 < n else 0
@@ -269,8 +280,8 @@ def _edge_tree(poly: FloatArray) -> FloatArray:
     box = np.empty((2 * size, 4))
     box[:, :2], box[:, 2:] = np.inf, -np.inf
     at = np.arange(0, n, _LEAF)
-    box[size:size + leaves, :2] = np.minimum.reduceat(lo, at, axis=0)
-    box[size:size + leaves, 2:] = np.maximum.reduceat(hi, at, axis=0)
+    box[size : size + leaves, :2] = np.minimum.reduceat(lo, at, axis=0)
+    box[size : size + leaves, 2:] = np.maximum.reduceat(hi, at, axis=0)
     for i in range(size - 1, 0, -1):
         box[i, :2] = np.minimum(box[2 * i, :2], box[2 * i + 1, :2])
         box[i, 2:] = np.maximum(box[2 * i, 2:], box[2 * i + 1, 2:])
@@ -304,8 +315,9 @@ def _box_near(box, node, ax, ay, dx, dy, margin):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
-def _segment_blocked(ax, ay, bx, by, k0, poly, to_prev, to_next, convex, eps, ang, box,
-                     kb=-1):  # pragma: no cover - compiled
+def _segment_blocked(
+    ax, ay, bx, by, k0, poly, to_prev, to_next, convex, eps, ang, box, kb=-1
+):  # pragma: no cover - compiled
     """The blocked rule for one segment AB: any edge blocking it (:func:`_edge_blocks`).
 
     The edges next to edge k0 are tried first (an edge near the segment's start
@@ -326,8 +338,9 @@ def _segment_blocked(ax, ay, bx, by, k0, poly, to_prev, to_next, convex, eps, an
             k -= n
         elif k < 0:
             k += n
-        if _edge_blocks(k, ax, ay, bx, by, ux, uy, length, poly, to_prev, to_next, convex,
-                        eps, ang):
+        if _edge_blocks(
+            k, ax, ay, bx, by, ux, uy, length, poly, to_prev, to_next, convex, eps, ang
+        ):
             return True
     if near == n:
         return False
@@ -338,8 +351,9 @@ def _segment_blocked(ax, ay, bx, by, k0, poly, to_prev, to_next, convex, eps, an
                 k -= n
             elif k < 0:
                 k += n
-            if _edge_blocks(k, ax, ay, bx, by, ux, uy, length, poly, to_prev, to_next,
-                            convex, eps, ang):
+            if _edge_blocks(
+                k, ax, ay, bx, by, ux, uy, length, poly, to_prev, to_next, convex, eps, ang
+            ):
                 return True
     below, above = (near - 1) // 2, near // 2  # edges k0 - below .. k0 + above are done
     leaves = box.shape[0] // 2
@@ -367,8 +381,9 @@ def _segment_blocked(ax, ay, bx, by, k0, poly, to_prev, to_next, convex, eps, an
                 off += n
             if off <= above or off >= n - below:
                 continue
-            if _edge_blocks(k, ax, ay, bx, by, ux, uy, length, poly, to_prev, to_next,
-                            convex, eps, ang):
+            if _edge_blocks(
+                k, ax, ay, bx, by, ux, uy, length, poly, to_prev, to_next, convex, eps, ang
+            ):
                 return True
     return False
 
@@ -377,12 +392,14 @@ def _segment_blocked(ax, ay, bx, by, k0, poly, to_prev, to_next, convex, eps, an
 def _along(box, node, ax, ay, dx, dy):  # pragma: no cover - compiled
     """How far along AB (times its length) the centre of a tree box lies."""
     return (0.5 * (box[node, 0] + box[node, 2]) - ax) * dx + (
-        0.5 * (box[node, 1] + box[node, 3]) - ay) * dy
+        0.5 * (box[node, 1] + box[node, 3]) - ay
+    ) * dy
 
 
 @numba.njit(cache=True)
-def _segment_blocked_scan(ax, ay, bx, by, k0, poly, to_prev, to_next, convex, eps,
-                          ang):  # pragma: no cover - compiled
+def _segment_blocked_scan(
+    ax, ay, bx, by, k0, poly, to_prev, to_next, convex, eps, ang
+):  # pragma: no cover - compiled
     """The blocked rule trying every edge in turn: the reference the tests hold the tree to."""
     n = poly.shape[0]
     length = np.hypot(bx - ax, by - ay)
@@ -391,19 +408,33 @@ def _segment_blocked_scan(ax, ay, bx, by, k0, poly, to_prev, to_next, convex, ep
     ux, uy = (bx - ax) / length, (by - ay) / length
     for i in range(n):
         k = (k0 + ((i + 1) // 2 if i % 2 else -(i // 2))) % n
-        if _edge_blocks(k, ax, ay, bx, by, ux, uy, length, poly, to_prev, to_next, convex,
-                        eps, ang):
+        if _edge_blocks(
+            k, ax, ay, bx, by, ux, uy, length, poly, to_prev, to_next, convex, eps, ang
+        ):
             return True
     return False
 
 
 @numba.njit(cache=True, parallel=True)
-def _blocked_pairs(a, b, start, poly, to_prev, to_next, convex, eps, ang,
-                   box):  # pragma: no cover - compiled
+def _blocked_pairs(
+    a, b, start, poly, to_prev, to_next, convex, eps, ang, box
+):  # pragma: no cover - compiled
     out = np.zeros(a.shape[0], dtype=np.bool_)
     for s in numba.prange(a.shape[0]):
-        out[s] = _segment_blocked(a[s, 0], a[s, 1], b[s, 0], b[s, 1], start[s], poly, to_prev,
-                                  to_next, convex, eps, ang, box)
+        out[s] = _segment_blocked(
+            a[s, 0],
+            a[s, 1],
+            b[s, 0],
+            b[s, 1],
+            start[s],
+            poly,
+            to_prev,
+            to_next,
+            convex,
+            eps,
+            ang,
+            box,
+        )
     return out
 
 
@@ -473,8 +504,9 @@ def _clearly_enters(k, dx, dy, to_prev, to_next, convex, eps, ang):  # pragma: n
 
 
 @numba.njit(cache=True, parallel=True)
-def _blocked_grid(a, b, start, start_b, cone, poly, to_prev, to_next, convex, eps, ang,
-                  box):  # pragma: no cover - compiled
+def _blocked_grid(
+    a, b, start, start_b, cone, poly, to_prev, to_next, convex, eps, ang, box
+):  # pragma: no cover - compiled
     """:func:`_segment_blocked` of every pair (a[i], b[j]), most of them decided at sight.
 
     A segment that clearly crosses one of the three edges round a[i]'s start edge or
@@ -517,34 +549,61 @@ def _blocked_grid(a, b, start, start_b, cone, poly, to_prev, to_next, convex, ep
                             seen = True
                             break
                     if cone and not seen:
-                        seen = _clearly_enters(j, ax - bx, ay - by, to_prev, to_next, convex,
-                                               eps, ang)
-                    out[i, j] = seen or _segment_blocked(ax, ay, bx, by, start[i], poly,
-                                                         to_prev, to_next, convex, eps, ang,
-                                                         box, start_b[j])
+                        seen = _clearly_enters(
+                            j, ax - bx, ay - by, to_prev, to_next, convex, eps, ang
+                        )
+                    out[i, j] = seen or _segment_blocked(
+                        ax,
+                        ay,
+                        bx,
+                        by,
+                        start[i],
+                        poly,
+                        to_prev,
+                        to_next,
+                        convex,
+                        eps,
+                        ang,
+                        box,
+                        start_b[j],
+                    )
     return out
 
 
 @numba.njit(cache=True, parallel=True)
-def _blocked_pairs_scan(a, b, start, poly, to_prev, to_next, convex, eps, ang,
-                        box):  # pragma: no cover - compiled
+def _blocked_pairs_scan(
+    a, b, start, poly, to_prev, to_next, convex, eps, ang, box
+):  # pragma: no cover - compiled
     """:func:`_blocked_pairs` trying every edge of every segment (the tests' reference)."""
     out = np.zeros(a.shape[0], dtype=np.bool_)
     for s in numba.prange(a.shape[0]):
-        out[s] = _segment_blocked_scan(a[s, 0], a[s, 1], b[s, 0], b[s, 1], start[s], poly,
-                                       to_prev, to_next, convex, eps, ang)
+        out[s] = _segment_blocked_scan(
+            a[s, 0], a[s, 1], b[s, 0], b[s, 1], start[s], poly, to_prev, to_next, convex, eps, ang
+        )
     return out
 
 
 @numba.njit(cache=True, parallel=True)
-def _blocked_grid_scan(a, b, start, start_b, cone, poly, to_prev, to_next, convex, eps, ang,
-                       box):  # pragma: no cover - compiled
+def _blocked_grid_scan(
+    a, b, start, start_b, cone, poly, to_prev, to_next, convex, eps, ang, box
+):  # pragma: no cover - compiled
     """:func:`_blocked_grid` trying every edge of every segment (the tests' reference)."""
     out = np.zeros((a.shape[0], b.shape[0]), dtype=np.bool_)
     for i in numba.prange(a.shape[0]):
         for j in range(b.shape[0]):
-            out[i, j] = _segment_blocked_scan(a[i, 0], a[i, 1], b[j, 0], b[j, 1], start[i],
-                                              poly, to_prev, to_next, convex, eps, ang)
+            out[i, j] = _segment_blocked_scan(
+                a[i, 0],
+                a[i, 1],
+                b[j, 0],
+                b[j, 1],
+                start[i],
+                poly,
+                to_prev,
+                to_next,
+                convex,
+                eps,
+                ang,
+            )
     return out
 
 
@@ -556,8 +615,14 @@ def _scene(poly: FloatArray, *points: FloatArray) -> tuple:
     return poly, to_prev, to_next, convex, EPS_REL * scale, EPS_REL, _edge_tree(poly)
 
 
-def segments_blocked(a: npt.ArrayLike, b: npt.ArrayLike, polygon: npt.ArrayLike,
-                     start: npt.ArrayLike | None = None, *, _scan: bool = False) -> BoolArray:
+def segments_blocked(
+    a: npt.ArrayLike,
+    b: npt.ArrayLike,
+    polygon: npt.ArrayLike,
+    start: npt.ArrayLike | None = None,
+    *,
+    _scan: bool = False,
+) -> BoolArray:
     """Whether each segment from ``a`` to ``b`` is blocked by the polygon.
 
     Parameters
@@ -587,18 +652,23 @@ def segments_blocked(a: npt.ArrayLike, b: npt.ArrayLike, polygon: npt.ArrayLike,
     scene = _scene(poly, a, b)
     a, b = np.broadcast_arrays(a, b)
     shape = a.shape[:-1]
-    start = np.broadcast_to(np.zeros((), np.intp) if start is None else
-                            np.asarray(start, dtype=np.intp) % len(poly), shape)
+    start = np.broadcast_to(
+        np.zeros((), np.intp) if start is None else np.asarray(start, dtype=np.intp) % len(poly),
+        shape,
+    )
     with threads_for(a.size // 2 * len(poly)):
         out = (_blocked_pairs_scan if _scan else _blocked_pairs)(
-                             np.ascontiguousarray(a.reshape(-1, 2)),
-                             np.ascontiguousarray(b.reshape(-1, 2)),
-                             np.ascontiguousarray(start.reshape(-1)), *scene)
+            np.ascontiguousarray(a.reshape(-1, 2)),
+            np.ascontiguousarray(b.reshape(-1, 2)),
+            np.ascontiguousarray(start.reshape(-1)),
+            *scene,
+        )
     return out.reshape(shape)
 
 
-def _grid_blocked(pa: FloatArray, pb: FloatArray, poly: FloatArray,
-                  scan: bool = False) -> BoolArray:
+def _grid_blocked(
+    pa: FloatArray, pb: FloatArray, poly: FloatArray, scan: bool = False
+) -> BoolArray:
     """:func:`segments_blocked` of every pair (pa[i], pb[j]), without copying the pairs.
 
     ``scan`` tries every edge of every segment (:func:`_segment_blocked_scan`): the
@@ -608,8 +678,13 @@ def _grid_blocked(pa: FloatArray, pb: FloatArray, poly: FloatArray,
     scene = _scene(poly, pa, pb)
     with threads_for(len(pa) * len(pb) * len(poly)):
         return (_blocked_grid_scan if scan else _blocked_grid)(
-            np.ascontiguousarray(pa), np.ascontiguousarray(pb), nearest_edge(pa, poly),
-            nearest_edge(pb, poly), _are_vertices(pb, poly), *scene)
+            np.ascontiguousarray(pa),
+            np.ascontiguousarray(pb),
+            nearest_edge(pa, poly),
+            nearest_edge(pb, poly),
+            _are_vertices(pb, poly),
+            *scene,
+        )
 
 
 def _are_vertices(points: FloatArray, poly: FloatArray) -> bool:
@@ -620,8 +695,11 @@ def _are_vertices(points: FloatArray, poly: FloatArray) -> bool:
 _ROWS_BYTES = 1 << 24  # the dense block of visible_pairs: 16 MB of bools at a time
 
 
-def visible_pairs(points_a: npt.ArrayLike, points_b: npt.ArrayLike, polygon: npt.ArrayLike,
-                  ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int32]]:
+def visible_pairs(
+    points_a: npt.ArrayLike,
+    points_b: npt.ArrayLike,
+    polygon: npt.ArrayLike,
+) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int32]]:
     """:func:`point_point_visibility` as sparse rows: which b each a sees, a few rows at a time.
 
     The same answers (one tolerance, from the whole scene), without the dense
@@ -644,9 +722,10 @@ def visible_pairs(points_a: npt.ArrayLike, points_b: npt.ArrayLike, polygon: npt
     found = []
     with threads_for(len(pa) * len(pb) * len(poly)):
         for r0 in range(0, len(pa), rows):
-            seen = ~_blocked_grid(pa[r0:r0 + rows], pb, start_a[r0:r0 + rows], start_b,
-                                  False, *scene)
-            counts[r0 + 1:r0 + 1 + len(seen)] = seen.sum(axis=1)
+            seen = ~_blocked_grid(
+                pa[r0 : r0 + rows], pb, start_a[r0 : r0 + rows], start_b, False, *scene
+            )
+            counts[r0 + 1 : r0 + 1 + len(seen)] = seen.sum(axis=1)
             found.append(np.nonzero(seen)[1].astype(np.int32))
     return np.cumsum(counts), (np.concatenate(found) if found else np.zeros(0, np.int32))
 

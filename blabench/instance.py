@@ -31,8 +31,19 @@ from scipy.spatial import cKDTree
 from blabench.errors import InvalidInstanceError, OutputError
 from blabench.geometry import normalize_polygon
 
-__all__ = ["SCHEMA", "COORD_LIMIT", "RESOLUTION", "PARAM_LIMITS", "Params", "Instance",
-           "load_instance", "save_instance", "write_atomic", "atomic_path", "brief"]
+__all__ = [
+    "SCHEMA",
+    "COORD_LIMIT",
+    "RESOLUTION",
+    "PARAM_LIMITS",
+    "Params",
+    "Instance",
+    "load_instance",
+    "save_instance",
+    "write_atomic",
+    "atomic_path",
+    "brief",
+]
 
 SCHEMA = "blabench.instance/1"
 _KEYS = ("schema", "name", "object", "robots", "tasks", "params", "meta")
@@ -116,7 +127,8 @@ class Params:
             lo, hi = PARAM_LIMITS[f.name]
             where = {"field": f"params.{f.name}", "value": value}
             if isinstance(value, bool | np.bool_) or not isinstance(
-                    value, int | float | np.integer | np.floating):
+                value, int | float | np.integer | np.floating
+            ):
                 raise InvalidInstanceError(f"must be a number, got {brief(value)}", **where)
             try:
                 number = float(value)
@@ -124,14 +136,17 @@ class Params:
                 number = math.inf
             if not math.isfinite(number) or number <= 0:
                 raise InvalidInstanceError(
-                    f"must be a finite positive number, got {brief(value)}", **where)
+                    f"must be a finite positive number, got {brief(value)}", **where
+                )
             if not lo <= number <= hi:
-                raise InvalidInstanceError(
-                    f"must lie in [{lo:g}, {hi:g}], got {number!r}", **where)
+                raise InvalidInstanceError(f"must lie in [{lo:g}, {hi:g}], got {number!r}", **where)
             object.__setattr__(self, f.name, number)
         if self.SR > self.DS:  # a step past everything the robot senses (DS) could not be steered
-            raise InvalidInstanceError(f"must be at most DS = {self.DS:g}, got {self.SR:g}",
-                                       field="params.SR", value=self.SR)
+            raise InvalidInstanceError(
+                f"must be at most DS = {self.DS:g}, got {self.SR:g}",
+                field="params.SR",
+                value=self.SR,
+            )
 
     @classmethod
     def from_dict(cls, data: Any) -> Params:
@@ -145,7 +160,8 @@ class Params:
             if key not in known:
                 raise InvalidInstanceError(
                     f"unknown parameter {brief(key)} (known: {', '.join(sorted(known))})",
-                    field="params", value=key,
+                    field="params",
+                    value=key,
                 )
         return cls(**data)
 
@@ -158,8 +174,11 @@ def _number_rows(value: Any, name: str, width: int, what: str) -> npt.NDArray[np
     """
     if isinstance(value, np.ndarray):
         if value.dtype.kind not in "iuf":
-            raise InvalidInstanceError(f"must hold real numbers, got dtype {value.dtype}",
-                                       field=name, value=str(value.dtype))
+            raise InvalidInstanceError(
+                f"must hold real numbers, got dtype {value.dtype}",
+                field=name,
+                value=str(value.dtype),
+            )
         arr = value.astype(float, copy=True)
     else:
         if not isinstance(value, list | tuple):
@@ -173,14 +192,18 @@ def _number_rows(value: Any, name: str, width: int, what: str) -> npt.NDArray[np
                 )
             for k, x in enumerate(row):
                 if isinstance(x, bool | np.bool_) or not isinstance(
-                        x, int | float | np.integer | np.floating):
+                    x, int | float | np.integer | np.floating
+                ):
                     raise InvalidInstanceError(
                         f"must be a number, got {brief(x)}", field=name, index=(i, k), value=x
                     )
                 if isinstance(x, int) and abs(x) > COORD_LIMIT:  # maybe beyond float range
                     raise InvalidInstanceError(
                         f"must be at most {COORD_LIMIT:g} in magnitude, got {brief(x)}",
-                        field=name, index=(i, k), value=x)
+                        field=name,
+                        index=(i, k),
+                        value=x,
+                    )
         arr = np.array(value, dtype=float).reshape(len(value), width)
     if arr.ndim != 2 or arr.shape[1] != width:
         raise InvalidInstanceError(
@@ -196,8 +219,11 @@ def _number_rows(value: Any, name: str, width: int, what: str) -> npt.NDArray[np
     if big.size:
         i, k = (int(x) for x in big[0])
         raise InvalidInstanceError(
-            f"must be at most {COORD_LIMIT:g} in magnitude, got {arr[i, k]!r}", field=name,
-            index=(i, k), value=float(arr[i, k]))
+            f"must be at most {COORD_LIMIT:g} in magnitude, got {arr[i, k]!r}",
+            field=name,
+            index=(i, k),
+            value=float(arr[i, k]),
+        )
     return arr
 
 
@@ -220,11 +246,16 @@ def _polygon_array(value: Any) -> npt.NDArray[np.float64]:
     return normalize_polygon(arr, field="object")
 
 
-def _check_resolution(poly: np.ndarray, robots: np.ndarray, tasks: np.ndarray,
-                      params: Params) -> None:
+def _check_resolution(
+    poly: np.ndarray, robots: np.ndarray, tasks: np.ndarray, params: Params
+) -> None:
     """The :data:`RESOLUTION` rule: lengths not lost in the float spacing of the coordinates."""
-    reach = max(1.0, float(np.abs(poly).max()), float(np.abs(robots[:, :2]).max()),
-                float(np.abs(tasks[:, :2]).max()))
+    reach = max(
+        1.0,
+        float(np.abs(poly).max()),
+        float(np.abs(robots[:, :2]).max()),
+        float(np.abs(tasks[:, :2]).max()),
+    )
     floor = RESOLUTION * reach
     extent = float(np.ptp(poly, axis=0).max())
     lengths = {f"params.{k}": getattr(params, k) for k in ("DR", "SR", "DS")}
@@ -234,7 +265,10 @@ def _check_resolution(poly: np.ndarray, robots: np.ndarray, tasks: np.ndarray,
             raise InvalidInstanceError(
                 f"{what}{value:g} is below {RESOLUTION:g} x the largest coordinate "
                 f"{reach:g}: too small to resolve at that distance from the origin (scale "
-                "or translate the instance)", field=name, value=value)
+                "or translate the instance)",
+                field=name,
+                value=value,
+            )
 
 
 def _check_clear_of_object(poses: np.ndarray, polygon: shapely.Polygon, dr: float, name: str):
@@ -244,7 +278,9 @@ def _check_clear_of_object(poses: np.ndarray, polygon: shapely.Polygon, dr: floa
         i = int(inside[0])
         raise InvalidInstanceError(
             f"centre {poses[i, :2].tolist()} lies inside the object or on its boundary",
-            field=name, index=i, value=poses[i, :2].tolist(),
+            field=name,
+            index=i,
+            value=poses[i, :2].tolist(),
         )
     dist = shapely.distance(polygon, pts)
     close = np.flatnonzero(dist < dr * (1 - _TOUCH))
@@ -252,7 +288,9 @@ def _check_clear_of_object(poses: np.ndarray, polygon: shapely.Polygon, dr: floa
         i = int(close[0])
         raise InvalidInstanceError(
             f"disc of radius DR={dr:g} at {poses[i, :2].tolist()} overlaps the object "
-            f"(centre {dist[i]:.6g} from its boundary)", field=name, index=i,
+            f"(centre {dist[i]:.6g} from its boundary)",
+            field=name,
+            index=i,
             value=poses[i, :2].tolist(),
         )
 
@@ -266,8 +304,7 @@ def _closed_off(polygon: shapely.Polygon, dr: float) -> shapely.MultiPolygon | N
     usual case) when it has no hole.
     """
     grown = shapely.buffer(polygon, dr * (1 - _REACH_TOL), quad_segs=_REACH_QUAD_SEGS)
-    holes = [shapely.Polygon(ring) for part in shapely.get_parts(grown)
-             for ring in part.interiors]
+    holes = [shapely.Polygon(ring) for part in shapely.get_parts(grown) for ring in part.interiors]
     if not holes:
         return None
     region = shapely.MultiPolygon(holes)
@@ -275,8 +312,9 @@ def _closed_off(polygon: shapely.Polygon, dr: float) -> shapely.MultiPolygon | N
     return region
 
 
-def _check_reachable(poses: np.ndarray, closed: shapely.MultiPolygon | None, dr: float,
-                     name: str) -> None:
+def _check_reachable(
+    poses: np.ndarray, closed: shapely.MultiPolygon | None, dr: float, name: str
+) -> None:
     if closed is None:
         return
     shut = np.flatnonzero(shapely.contains_xy(closed, poses[:, 0], poses[:, 1]))
@@ -285,7 +323,10 @@ def _check_reachable(poses: np.ndarray, closed: shapely.MultiPolygon | None, dr:
         raise InvalidInstanceError(
             f"centre {poses[i, :2].tolist()}: a disc of radius DR={dr:g} cannot reach it from "
             "outside the object (it lies in a region closed off where the object's gaps are "
-            "narrower than 2 DR)", field=name, index=i, value=poses[i, :2].tolist(),
+            "narrower than 2 DR)",
+            field=name,
+            index=i,
+            value=poses[i, :2].tolist(),
         )
 
 
@@ -296,7 +337,9 @@ def _check_spacing(poses: np.ndarray, min_dist: float, name: str, what: str) -> 
         d = float(np.hypot(*(poses[i, :2] - poses[j, :2])))
         raise InvalidInstanceError(
             f"{what} {name}[{i}]: centres {d:.6g} apart, less than 2 DR = {min_dist:g}",
-            field=name, index=j, value=poses[j, :2].tolist(),
+            field=name,
+            index=j,
+            value=poses[j, :2].tolist(),
         )
 
 
@@ -353,7 +396,8 @@ class Instance:
             )
         if not isinstance(self.meta, Mapping):
             raise InvalidInstanceError(
-                f"must be an object, got {type(self.meta).__name__}", field="meta",
+                f"must be an object, got {type(self.meta).__name__}",
+                field="meta",
                 value=self.meta,
             )
         try:  # a JSON-clean copy
@@ -362,14 +406,17 @@ class Instance:
             raise InvalidInstanceError(
                 f"must be plain JSON (numbers, strings, lists, objects, nested at most "
                 f"~{sys.getrecursionlimit() // 2} deep): {type(exc).__name__}: {brief(str(exc))}",
-                field="meta", value=type(self.meta).__name__) from None
+                field="meta",
+                value=type(self.meta).__name__,
+            ) from None
         poly = _polygon_array(self.object)
         robots = _pose_array(self.robots, "robots")
         tasks = _pose_array(self.tasks, "tasks")
         if len(robots) != len(tasks):
             raise InvalidInstanceError(
                 f"{len(robots)} robots but {len(tasks)} task-points: the counts must match",
-                field="tasks", value=len(tasks),
+                field="tasks",
+                value=len(tasks),
             )
         _check_resolution(poly, robots, tasks, self.params)
         dr = self.params.DR
@@ -404,8 +451,12 @@ class Instance:
         instance share a digest, and an edited file gets a new one.  Results,
         caches and visibility graphs are keyed by it, never by a file name.
         """
-        content = {"object": self.object.tolist(), "robots": self.robots.tolist(),
-                   "tasks": self.tasks.tolist(), "params": asdict(self.params)}
+        content = {
+            "object": self.object.tolist(),
+            "robots": self.robots.tolist(),
+            "tasks": self.tasks.tolist(),
+            "params": asdict(self.params),
+        }
         return hashlib.sha256(json.dumps(content).encode()).hexdigest()
 
     # ------------------------------------------------------------------ JSON
@@ -448,7 +499,8 @@ class Instance:
             if key not in _KEYS:
                 raise InvalidInstanceError(
                     f"unknown key {brief(key)} (allowed: {', '.join(_KEYS)})",
-                    field=key if isinstance(key, str) else brief(key), value=key,
+                    field=key if isinstance(key, str) else brief(key),
+                    value=key,
                 )
         for key in _REQUIRED:
             if key not in data:
@@ -456,7 +508,8 @@ class Instance:
         if not isinstance(data["schema"], str) or data["schema"] != SCHEMA:
             raise InvalidInstanceError(
                 f"unsupported schema {brief(data['schema'])}, expected {SCHEMA!r}",
-                field="schema", value=data["schema"],
+                field="schema",
+                value=data["schema"],
             )
         return cls(
             object=data["object"],
@@ -556,12 +609,18 @@ def check_output(path: str | os.PathLike[str]) -> os.stat_result | None:
     except OSError as exc:
         raise OutputError(f"cannot write: {exc.strerror}", str(path)) from None
     if stat.S_ISLNK(st.st_mode):
-        raise OutputError("is a symbolic link: refusing to replace it (write to its target "
-                          "or remove it first)", str(path))
+        raise OutputError(
+            "is a symbolic link: refusing to replace it (write to its target or remove it first)",
+            str(path),
+        )
     if not stat.S_ISREG(st.st_mode):
-        kind = {stat.S_IFIFO: "a FIFO", stat.S_IFCHR: "a character device",
-                stat.S_IFBLK: "a block device", stat.S_IFSOCK: "a socket",
-                stat.S_IFDIR: "a folder"}.get(stat.S_IFMT(st.st_mode), "not a regular file")
+        kind = {
+            stat.S_IFIFO: "a FIFO",
+            stat.S_IFCHR: "a character device",
+            stat.S_IFBLK: "a block device",
+            stat.S_IFSOCK: "a socket",
+            stat.S_IFDIR: "a folder",
+        }.get(stat.S_IFMT(st.st_mode), "not a regular file")
         raise OutputError(f"is {kind}, not a regular file: refusing to replace it", str(path))
     return st
 
@@ -585,8 +644,7 @@ def atomic_path(path: str | os.PathLike[str], suffix: str = "") -> Iterator[Path
     """
     path = Path(path)
     existing = check_output(path)
-    mode = (stat.S_IMODE(existing.st_mode) if existing is not None
-            else 0o666 & ~_umask())
+    mode = stat.S_IMODE(existing.st_mode) if existing is not None else 0o666 & ~_umask()
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent or ".")
     try:
         os.fchmod(fd, mode)  # mkstemp makes it 0600

@@ -32,8 +32,12 @@ def _seg_seg_dist(ax, ay, bx, by, cx, cy, dx, dy):  # pragma: no cover - compile
     d4 = ux * (dy - ay) - uy * (dx - ax)
     if ((d1 > 0 > d2) or (d1 < 0 < d2)) and ((d3 > 0 > d4) or (d3 < 0 < d4)):
         return 0.0  # they cross
-    return min(_point_segment(ax, ay, cx, cy, vx, vy), _point_segment(bx, by, cx, cy, vx, vy),
-               _point_segment(cx, cy, ax, ay, ux, uy), _point_segment(dx, dy, ax, ay, ux, uy))
+    return min(
+        _point_segment(ax, ay, cx, cy, vx, vy),
+        _point_segment(bx, by, cx, cy, vx, vy),
+        _point_segment(cx, cy, ax, ay, ux, uy),
+        _point_segment(dx, dy, ax, ay, ux, uy),
+    )
 
 
 @numba.njit(cache=True)
@@ -86,8 +90,11 @@ def advance_waypoints(pos, active, cur, last, wp, poly, clearance, passed):  # p
         while cur[i] < last[i]:
             here = np.hypot(wp[cur[i], 0] - pos[i, 0], wp[cur[i], 1] - pos[i, 1])
             nx, ny = wp[cur[i] + 1, 0], wp[cur[i] + 1, 1]
-            if here > passed and segment_object_distance(
-                    pos[i, 0], pos[i, 1], nx, ny, poly, clearance) < clearance:
+            if (
+                here > passed
+                and segment_object_distance(pos[i, 0], pos[i, 1], nx, ny, poly, clearance)
+                < clearance
+            ):
                 break
             cur[i] += 1
 
@@ -104,8 +111,23 @@ def _pair_clear(px, py, dvx, dvy, qx, qy, dwx, dwy, min_d):  # pragma: no cover 
 
 
 @numba.njit(cache=True)
-def safety_filter(pos, desired, length, goal, may_arrive, moving, order, nbr_ptr, nbr, poly,
-                  dr, sr, dtheta, max_turns, fallback):  # pragma: no cover - compiled
+def safety_filter(
+    pos,
+    desired,
+    length,
+    goal,
+    may_arrive,
+    moving,
+    order,
+    nbr_ptr,
+    nbr,
+    poly,
+    dr,
+    sr,
+    dtheta,
+    max_turns,
+    fallback,
+):  # pragma: no cover - compiled
     """Choose each robot's move for one step, safe over the whole swept step.
 
     Robots are taken in ``order``; each tries, in turn, a step onto its
@@ -133,8 +155,13 @@ def safety_filter(pos, desired, length, goal, may_arrive, moving, order, nbr_ptr
         px, py = pos[i, 0], pos[i, 1]
         # A robot left touching the object (or a disc) by the rounding of its last
         # step may move as long as it gets no closer: else it would be stuck for good.
-        need = min(obj_min, max(segment_object_distance(px, py, px, py, poly, obj_min)
-                                * (1 - 1e-12), dr * (1 - 1e-6)))
+        need = min(
+            obj_min,
+            max(
+                segment_object_distance(px, py, px, py, poly, obj_min) * (1 - 1e-12),
+                dr * (1 - 1e-6),
+            ),
+        )
         gx, gy = goal[i, 0] - px, goal[i, 1] - py
         to_goal = np.hypot(gx, gy)
         n_turned = 1 + 3 * (2 * max_turns + 1)
@@ -164,8 +191,12 @@ def safety_filter(pos, desired, length, goal, may_arrive, moving, order, nbr_ptr
             for e in range(nbr_ptr[i], nbr_ptr[i + 1]):
                 j = nbr[e]
                 wx, wy = (move[j, 0], move[j, 1]) if decided[j] else (0.0, 0.0)
-                gap = min(rob_min, max(np.hypot(px - pos[j, 0], py - pos[j, 1]) * (1 - 1e-12),
-                                       2 * dr * (1 - 1e-6)))
+                gap = min(
+                    rob_min,
+                    max(
+                        np.hypot(px - pos[j, 0], py - pos[j, 1]) * (1 - 1e-12), 2 * dr * (1 - 1e-6)
+                    ),
+                )
                 if not _pair_clear(px, py, dvx, dvy, pos[j, 0], pos[j, 1], wx, wy, gap):
                     ok = False
                     break
@@ -182,6 +213,10 @@ def in_view(pos, target, active, poly, clearance):  # pragma: no cover - compile
     out = np.ones(pos.shape[0], dtype=np.bool_)
     for i in range(pos.shape[0]):
         if active[i]:
-            out[i] = segment_object_distance(pos[i, 0], pos[i, 1], target[i, 0], target[i, 1],
-                                             poly, clearance) >= clearance
+            out[i] = (
+                segment_object_distance(
+                    pos[i, 0], pos[i, 1], target[i, 0], target[i, 1], poly, clearance
+                )
+                >= clearance
+            )
     return out

@@ -33,8 +33,15 @@ class LastVertices:
     ``last[i, j]`` is one entry; ``np.asarray(last)`` the whole (m, m) matrix.
     """
 
-    def __init__(self, dist: FloatArray, indptr: IntArray, nbr: IntArray, wgt: FloatArray,
-                 rt_indptr: IntArray, rt_indices: npt.NDArray[np.int32]):
+    def __init__(
+        self,
+        dist: FloatArray,
+        indptr: IntArray,
+        nbr: IntArray,
+        wgt: FloatArray,
+        rt_indptr: IntArray,
+        rt_indices: npt.NDArray[np.int32],
+    ):
         self._dist, self._indptr, self._nbr, self._wgt = dist, indptr, nbr, wgt
         self._rt_indptr, self._rt_indices = rt_indptr, rt_indices
 
@@ -44,7 +51,7 @@ class LastVertices:
         return len(self._dist), len(self._indptr) - 1
 
     def _one(self, i: int, j: int) -> int:
-        seen = self._rt_indices[self._rt_indptr[i]:self._rt_indptr[i + 1]]
+        seen = self._rt_indices[self._rt_indptr[i] : self._rt_indptr[i + 1]]
         at = np.searchsorted(seen, j)
         if at < len(seen) and seen[at] == j:
             return DIRECT
@@ -55,11 +62,15 @@ class LastVertices:
         return int(self._nbr[e][np.argmin(via)])  # the first least, as the search's `<`
 
     def __getitem__(self, key):
-        if isinstance(key, tuple) and len(key) == 2 and all(
-                isinstance(k, int | np.integer) for k in key):
+        if (
+            isinstance(key, tuple)
+            and len(key) == 2
+            and all(isinstance(k, int | np.integer) for k in key)
+        ):
             m, mt = self.shape
-            i, j = (int(k) + size if k < 0 else int(k) for k, size in zip(key, (m, mt),
-                                                                           strict=True))
+            i, j = (
+                int(k) + size if k < 0 else int(k) for k, size in zip(key, (m, mt), strict=True)
+            )
             if not (0 <= i < m and 0 <= j < mt):
                 raise IndexError(f"index {key} out of range for shape {self.shape}")
             return self._one(i, j)
@@ -67,8 +78,9 @@ class LastVertices:
 
     def __array__(self, dtype=None, copy=None):
         m, mt = self.shape
-        out = np.array([[self._one(i, j) for j in range(mt)] for i in range(m)],
-                       dtype=np.intp).reshape(m, mt)
+        out = np.array(
+            [[self._one(i, j) for j in range(mt)] for i in range(m)], dtype=np.intp
+        ).reshape(m, mt)
         return out if dtype is None else out.astype(dtype)
 
 

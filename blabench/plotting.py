@@ -14,8 +14,13 @@ import numpy as np
 
 from blabench.instance import Instance, atomic_path
 
-__all__ = ["draw_instance", "save_instance_plot", "draw_simulation", "save_simulation_plot",
-           "save_simulation_gif"]
+__all__ = [
+    "draw_instance",
+    "save_instance_plot",
+    "draw_simulation",
+    "save_simulation_plot",
+    "save_simulation_gif",
+]
 
 
 def _save_png(fig, path: Path, dpi: int) -> Path:
@@ -46,23 +51,41 @@ def draw_instance(instance: Instance, ax) -> None:
     from matplotlib.patches import Circle, Polygon
 
     p = instance.params
-    ax.add_patch(Polygon(instance.object, closed=True, facecolor="0.75", edgecolor="0.2",
-                         linewidth=1.0, zorder=1))
-    tasks = PatchCollection([Circle(xy, p.DR) for xy in instance.tasks[:, :2]],
-                            facecolor="none", edgecolor="tab:green", linewidth=0.8, zorder=2)
-    robots = PatchCollection([Circle(xy, p.DR) for xy in instance.robots[:, :2]],
-                             facecolor="tab:blue", edgecolor="navy", alpha=0.8, linewidth=0.5,
-                             zorder=3)
+    ax.add_patch(
+        Polygon(
+            instance.object, closed=True, facecolor="0.75", edgecolor="0.2", linewidth=1.0, zorder=1
+        )
+    )
+    tasks = PatchCollection(
+        [Circle(xy, p.DR) for xy in instance.tasks[:, :2]],
+        facecolor="none",
+        edgecolor="tab:green",
+        linewidth=0.8,
+        zorder=2,
+    )
+    robots = PatchCollection(
+        [Circle(xy, p.DR) for xy in instance.robots[:, :2]],
+        facecolor="tab:blue",
+        edgecolor="navy",
+        alpha=0.8,
+        linewidth=0.5,
+        zorder=3,
+    )
     ax.add_collection(tasks)
     ax.add_collection(robots)
-    ax.add_collection(LineCollection(_pmd_segments(instance.tasks, 2 * p.SR), colors="tab:green",
-                                     linewidths=0.8, zorder=2))
-    ax.add_collection(LineCollection(_pmd_segments(instance.robots, p.SR), colors="navy",
-                                     linewidths=0.8, zorder=4))
+    ax.add_collection(
+        LineCollection(
+            _pmd_segments(instance.tasks, 2 * p.SR), colors="tab:green", linewidths=0.8, zorder=2
+        )
+    )
+    ax.add_collection(
+        LineCollection(
+            _pmd_segments(instance.robots, p.SR), colors="navy", linewidths=0.8, zorder=4
+        )
+    )
     ax.set_aspect("equal")
     ax.autoscale_view()
-    ax.set_title(f"{instance.name or 'instance'}: m = {instance.m}, "
-                 f"{instance.n_vertices} vertices")
+    ax.set_title(f"{instance.name or 'instance'}: m = {instance.m}, {instance.n_vertices} vertices")
     ax.plot([], [], "o", color="tab:blue", label="robot")
     ax.plot([], [], "o", mfc="none", color="tab:green", label="task-point")
     ax.legend(loc="upper right", fontsize="small")
@@ -102,35 +125,69 @@ def draw_simulation(instance: Instance, sim, ax) -> None:
 
     p = instance.params
     final = sim.poses[-1]
-    ax.add_patch(Polygon(instance.object, closed=True, facecolor="0.75", edgecolor="0.2",
-                         linewidth=1.0, zorder=1))
-    ax.add_collection(PatchCollection([Circle(xy, p.DR) for xy in instance.tasks[:, :2]],
-                                      facecolor="none", edgecolor="tab:green", linewidth=0.6,
-                                      zorder=2))
-    ax.add_collection(LineCollection(_pmd_segments(instance.tasks, 2 * p.SR), colors="tab:green",
-                                     linewidths=0.6, zorder=2))
+    ax.add_patch(
+        Polygon(
+            instance.object, closed=True, facecolor="0.75", edgecolor="0.2", linewidth=1.0, zorder=1
+        )
+    )
+    ax.add_collection(
+        PatchCollection(
+            [Circle(xy, p.DR) for xy in instance.tasks[:, :2]],
+            facecolor="none",
+            edgecolor="tab:green",
+            linewidth=0.6,
+            zorder=2,
+        )
+    )
+    ax.add_collection(
+        LineCollection(
+            _pmd_segments(instance.tasks, 2 * p.SR), colors="tab:green", linewidths=0.6, zorder=2
+        )
+    )
     colours = colormaps["turbo"](np.linspace(0.05, 0.95, max(sim.m, 2)))
-    ax.add_collection(LineCollection(np.transpose(sim.poses[:, :, :2], (1, 0, 2)),
-                                     colors=colours[: sim.m], linewidths=0.9, zorder=3))
-    ax.add_collection(PatchCollection([Circle(xy, p.DR) for xy in instance.robots[:, :2]],
-                                      facecolor="none", edgecolor="0.4", linestyle=":",
-                                      linewidth=0.6, zorder=3))
+    ax.add_collection(
+        LineCollection(
+            np.transpose(sim.poses[:, :, :2], (1, 0, 2)),
+            colors=colours[: sim.m],
+            linewidths=0.9,
+            zorder=3,
+        )
+    )
+    ax.add_collection(
+        PatchCollection(
+            [Circle(xy, p.DR) for xy in instance.robots[:, :2]],
+            facecolor="none",
+            edgecolor="0.4",
+            linestyle=":",
+            linewidth=0.6,
+            zorder=3,
+        )
+    )
     stuck = np.zeros(sim.m, bool)
     stuck[list(sim.stalled)] = True
-    ax.add_collection(PatchCollection([Circle(xy, p.DR) for xy in final[:, :2]],
-                                      facecolor=np.where(stuck[:, None], [[0.85, 0.1, 0.1, 0.9]],
-                                                         colours[: sim.m]),
-                                      edgecolor="k", linewidth=0.4, zorder=4))
-    ax.add_collection(LineCollection(_pmd_segments(final, p.SR), colors="k", linewidths=0.6,
-                                     zorder=5))
+    ax.add_collection(
+        PatchCollection(
+            [Circle(xy, p.DR) for xy in final[:, :2]],
+            facecolor=np.where(stuck[:, None], [[0.85, 0.1, 0.1, 0.9]], colours[: sim.m]),
+            edgecolor="k",
+            linewidth=0.4,
+            zorder=4,
+        )
+    )
+    ax.add_collection(
+        LineCollection(_pmd_segments(final, p.SR), colors="k", linewidths=0.6, zorder=5)
+    )
     ax.set_aspect("equal")
     ax.autoscale_view()
-    ax.set_title(f"{instance.name or 'instance'}: {sim.status} in {sim.steps} steps"
-                 + (f", {len(sim.stalled)} robots stuck" if sim.stalled else ""))
+    ax.set_title(
+        f"{instance.name or 'instance'}: {sim.status} in {sim.steps} steps"
+        + (f", {len(sim.stalled)} robots stuck" if sim.stalled else "")
+    )
 
 
-def save_simulation_plot(instance: Instance, sim, path: str | os.PathLike[str],
-                         dpi: int = 150) -> Path:
+def save_simulation_plot(
+    instance: Instance, sim, path: str | os.PathLike[str], dpi: int = 150
+) -> Path:
     """Draw a simulation into a PNG file, written atomically."""
     import matplotlib
 
@@ -143,8 +200,9 @@ def save_simulation_plot(instance: Instance, sim, path: str | os.PathLike[str],
     return _save_png(fig, path, dpi)
 
 
-def save_simulation_gif(instance: Instance, sim, path: str | os.PathLike[str],
-                        max_frames: int = 150, fps: int = 12) -> Path:
+def save_simulation_gif(
+    instance: Instance, sim, path: str | os.PathLike[str], max_frames: int = 150, fps: int = 12
+) -> Path:
     """Animate a simulation into a GIF (matplotlib's Pillow writer), written atomically."""
     import matplotlib
 
@@ -155,15 +213,20 @@ def save_simulation_gif(instance: Instance, sim, path: str | os.PathLike[str],
     from matplotlib.patches import Circle
 
     path = Path(path)
-    frames = np.unique(np.linspace(0, len(sim.poses) - 1, min(max_frames, len(sim.poses)))
-                       .round().astype(int))
+    frames = np.unique(
+        np.linspace(0, len(sim.poses) - 1, min(max_frames, len(sim.poses))).round().astype(int)
+    )
     fig, ax = plt.subplots(figsize=(6, 6))
     try:
         draw_instance(instance, ax)
         ax.collections[1].remove()  # the robots' starting discs are redrawn per frame
         dr = instance.params.DR
-        discs = PatchCollection([Circle(xy, dr) for xy in sim.poses[0, :, :2]],
-                                facecolor="tab:blue", edgecolor="navy", zorder=4)
+        discs = PatchCollection(
+            [Circle(xy, dr) for xy in sim.poses[0, :, :2]],
+            facecolor="tab:blue",
+            edgecolor="navy",
+            zorder=4,
+        )
         ax.add_collection(discs)
 
         def show(k):

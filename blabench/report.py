@@ -133,8 +133,11 @@ def _instance_facts(folder: Path, keys) -> dict[str, tuple[str, str, float | Non
             found = _NAME_SHAPE.match(name)
             shape = found.group(1) if found else "other"
         if layout is None:
-            layout = "side" if name.endswith("-side") or re.search(
-                r"\[[^]]*\blayout=side\b", name) else "around"
+            layout = (
+                "side"
+                if name.endswith("-side") or re.search(r"\[[^]]*\blayout=side\b", name)
+                else "around"
+            )
         facts[key] = (shape, layout, delta)
     return facts
 
@@ -169,8 +172,7 @@ def _reached_detours(m: dict) -> list[float]:
     detours = _get(m, "detours") or []
     errors = _get(m, "arrival_heading_errors")
     if errors is not None and len(errors) >= len(detours):  # a row may keep the first robots'
-        detours = [d for d, e in zip(detours, errors[:len(detours)], strict=True)
-                   if e is not None]
+        detours = [d for d, e in zip(detours, errors[: len(detours)], strict=True) if e is not None]
     return [float(d) for d in detours if d is not None]
 
 
@@ -201,17 +203,28 @@ def _scenario_figures(folder: Path, df, report: Report, plt) -> None:
     for key in _scenario_keys(sims, report):
         grp = sims[sims["key"] == key]
         shown = grp["instance"].iloc[0]
-        rows = {r["method"].split("+")[0]: r for _, r in grp.iterrows()
-                if r["method"].endswith("+moment")}
+        rows = {
+            r["method"].split("+")[0]: r
+            for _, r in grp.iterrows()
+            if r["method"].endswith("+moment")
+        }
         if GL not in rows or BT not in rows:
             continue
         try:
             inst = load_instance(instance_file(folder, key))
-            trajectories = {name: read_trajectory(folder, key, f"{name}+moment", inst.m)
-                            for name in (GL, BT)}
+            trajectories = {
+                name: read_trajectory(folder, key, f"{name}+moment", inst.m) for name in (GL, BT)
+            }
         except Exception as exc:  # noqa: BLE001 - a damaged file loses its figure, no more
-            report.failures.append([shown, "simulate", "linear, bottleneck-linear", "no figure",
-                                    f"a file of the results folder cannot be read: {exc}"])
+            report.failures.append(
+                [
+                    shown,
+                    "simulate",
+                    "linear, bottleneck-linear",
+                    "no figure",
+                    f"a file of the results folder cannot be read: {exc}",
+                ]
+            )
             continue
         fig, axes = plt.subplots(1, 2, figsize=(12, 5.5))
         runs = {}
@@ -223,20 +236,33 @@ def _scenario_figures(folder: Path, df, report: Report, plt) -> None:
             ax.set_title(f"{label}: {metrics['status']} in {metrics['steps']} steps")
             runs[name] = (metrics, task_of)
         fig.suptitle(shown)
-        report.figures.append(Figure(f"trajectories-{key.rpartition('@')[2]}",
-                                     f"{shown}: GL and BT", _png(fig)))
+        report.figures.append(
+            Figure(f"trajectories-{key.rpartition('@')[2]}", f"{shown}: GL and BT", _png(fig))
+        )
         plt.close(fig)
         (gl, gl_task), (bt, bt_task) = runs[GL], runs[BT]
-        report.scenarios.append({
-            "instance": shown,
-            "figure": report.figures[-1],
-            "summary": [[label, _fmt(m["steps"]), m["status"], _fmt(m["planned_max"]),
-                         _fmt(m["planned_sum"]), _fmt(m["travelled_max"]),
-                         _fmt(m["travelled_sum"])]
-                        for label, m in (("GL", gl), ("BT", bt))],
-            "tasks": [[str(i), str(int(g)), str(int(b))] for i, (g, b) in
-                      enumerate(zip(gl_task, bt_task, strict=True))],
-        })
+        report.scenarios.append(
+            {
+                "instance": shown,
+                "figure": report.figures[-1],
+                "summary": [
+                    [
+                        label,
+                        _fmt(m["steps"]),
+                        m["status"],
+                        _fmt(m["planned_max"]),
+                        _fmt(m["planned_sum"]),
+                        _fmt(m["travelled_max"]),
+                        _fmt(m["travelled_sum"]),
+                    ]
+                    for label, m in (("GL", gl), ("BT", bt))
+                ],
+                "tasks": [
+                    [str(i), str(int(g)), str(int(b))]
+                    for i, (g, b) in enumerate(zip(gl_task, bt_task, strict=True))
+                ],
+            }
+        )
 
 
 _MOST_SCENARIOS = 24  # a scenario section per instance up to here; past it, a choice
@@ -250,14 +276,16 @@ def _scenario_keys(sims, report: Report) -> list[str]:
     and layouts in turn, so that the figures do not all show one shape.
     """
     moment = sims[sims["method"].str.endswith("+moment")]
-    both = [key for key, grp in moment.groupby("key")
-            if {GL, BT} <= {m.split("+")[0] for m in grp["method"]}]
+    both = [
+        key
+        for key, grp in moment.groupby("key")
+        if {GL, BT} <= {m.split("+")[0] for m in grp["method"]}
+    ]
     keys = sorted(both)
     if len(keys) <= _MOST_SCENARIOS:
         return keys
     failed = set(moment[[m.get("status") != "formed" for m in moment["metrics"]]]["key"])
-    group_of = dict(zip(sims["key"], zip(sims["shape"], sims["layout"], strict=True),
-                        strict=True))
+    group_of = dict(zip(sims["key"], zip(sims["shape"], sims["layout"], strict=True), strict=True))
 
     def round_robin(pool: list[str]) -> list[str]:
         queues: dict[tuple, list[str]] = {}
@@ -271,15 +299,19 @@ def _scenario_keys(sims, report: Report) -> list[str]:
                     out.append(queues[g].pop(0))
         return out
 
-    chosen = (round_robin([k for k in keys if k in failed])
-              + round_robin([k for k in keys if k not in failed]))[:_MOST_SCENARIOS]
+    chosen = (
+        round_robin([k for k in keys if k in failed])
+        + round_robin([k for k in keys if k not in failed])
+    )[:_MOST_SCENARIOS]
     report.scenarios_left_out = (
         f"{_MOST_SCENARIOS} of {len(keys)} instances are shown as scenarios: those where a "
         f"moment run did not form first ({min(len(failed & set(keys)), _MOST_SCENARIOS)} shown "
         f"of {len(failed & set(keys))}), then one shape and layout after another; every run is "
-        "in the tables below.")
-    return sorted(chosen, key=lambda k: (k not in failed, _shape_order(group_of[k][0]),
-                                         group_of[k][1], k))
+        "in the tables below."
+    )
+    return sorted(
+        chosen, key=lambda k: (k not in failed, _shape_order(group_of[k][0]), group_of[k][1], k)
+    )
 
 
 def _shown_names(keys) -> dict[str, str]:
@@ -287,8 +319,7 @@ def _shown_names(keys) -> dict[str, str]:
     names: dict[str, list[str]] = {}
     for key in keys:
         names.setdefault(key.rpartition("@")[0] or key, []).append(key)
-    return {key: (name if len(same) == 1 else key) for name, same in names.items()
-            for key in same}
+    return {key: (name if len(same) == 1 else key) for name, same in names.items() for key in same}
 
 
 def _change(new: float, old: float) -> str:
@@ -326,8 +357,9 @@ class _SimView:
 def _claims(df, report: Report) -> None:
     sims = _rows(df, "simulate")
     moment = sims[sims["method"].str.endswith("+moment")]
-    lost = df[(df["kind"] == "simulate") & (df["status"] != "ok")
-              & df["method"].str.endswith("+moment")]
+    lost = df[
+        (df["kind"] == "simulate") & (df["status"] != "ok") & df["method"].str.endswith("+moment")
+    ]
     if len(moment) or len(lost):
         others = sims[~sims["method"].str.endswith("+moment")]
         _claim_safety(moment, others, report, lost["status"].value_counts().to_dict())
@@ -341,8 +373,13 @@ def _claims(df, report: Report) -> None:
         if "two-direction" in set(paths["method"]):
             _claim_optimal_paths(paths, report)
         else:
-            report.claims.append(Claim(OPTIMAL_PATHS, "not measured",
-                                       "no two-direction row (the exact method, all cores)"))
+            report.claims.append(
+                Claim(
+                    OPTIMAL_PATHS,
+                    "not measured",
+                    "no two-direction row (the exact method, all cores)",
+                )
+            )
 
 
 def _claim_optimal_paths(paths, report: Report) -> None:
@@ -353,24 +390,38 @@ def _claim_optimal_paths(paths, report: Report) -> None:
     """
     exact = paths[paths["method"] == "two-direction"]
     refs = [m.get("reference", "") for m in exact["metrics"]]  # "": a row of before
-    judged = [m for m, ref in zip(exact["metrics"], refs, strict=True)
-              if not ref.startswith("two-direction")]
+    judged = [
+        m
+        for m, ref in zip(exact["metrics"], refs, strict=True)
+        if not ref.startswith("two-direction")
+    ]
     variants = ("two-direction[variant=literal]", "two-direction[variant=paper-order]")
-    wrong = {v: sum(m["wrong_entries"] for m in paths[paths["method"] == v]["metrics"])
-             for v in variants if v in set(paths["method"])}
+    wrong = {
+        v: sum(m["wrong_entries"] for m in paths[paths["method"] == v]["metrics"])
+        for v in variants
+        if v in set(paths["method"])
+    }
     named = sorted({r for r in refs if r}) or ["the suite's reference"]
     if not judged:
-        report.claims.append(Claim(
-            OPTIMAL_PATHS, "not measured",
-            f"the reference PCM is two-direction's own ({', '.join(named)}): equal to it by "
-            "construction, not a result; compare with csgraph-dijkstra (reference_paths)"))
+        report.claims.append(
+            Claim(
+                OPTIMAL_PATHS,
+                "not measured",
+                f"the reference PCM is two-direction's own ({', '.join(named)}): equal to it by "
+                "construction, not a result; compare with csgraph-dijkstra (reference_paths)",
+            )
+        )
         return
     worst = max(m["max_abs_error"] for m in judged)
-    report.claims.append(Claim(
-        OPTIMAL_PATHS, "holds" if worst <= 1e-9 else "does not hold",
-        f"exact reconstruction: largest difference from the reference PCM ({', '.join(named)}) "
-        f"{worst:.3g} over {len(judged)} instances (holds up to 1e-9, rounding)"
-        + "".join(f"; {v}: {n} entries too long" for v, n in wrong.items())))
+    report.claims.append(
+        Claim(
+            OPTIMAL_PATHS,
+            "holds" if worst <= 1e-9 else "does not hold",
+            f"exact reconstruction: largest difference from the reference PCM ({', '.join(named)}) "
+            f"{worst:.3g} over {len(judged)} instances (holds up to 1e-9, rounding)"
+            + "".join(f"; {v}: {n} entries too long" for v, n in wrong.items()),
+        )
+    )
 
 
 _RIVALS = {"csgraph-dijkstra": "scipy csgraph Dijkstra", "visibility-dijkstra": "networkx Dijkstra"}
@@ -444,8 +495,9 @@ def _claim_efficiency(paths, report: Report) -> None:
 
     found: dict[tuple[str, Any], list[tuple[str, int, int, float, float]]] = {}
     table = []
-    for (inst, threads), methods in sorted(by.items(), key=lambda kv: (
-            _natural(kv[0][0]), kv[0][1] != "all")):
+    for (inst, threads), methods in sorted(
+        by.items(), key=lambda kv: (_natural(kv[0][0]), kv[0][1] != "all")
+    ):
         td = methods.get("two-direction")
         if td is None or not any(r in methods for r in _RIVALS):
             continue
@@ -461,19 +513,27 @@ def _claim_efficiency(paths, report: Report) -> None:
                 cells += ["–", "–"]
                 continue
             found.setdefault((rival, threads), []).append(
-                (inst, td["metrics"]["m"], td["metrics"]["n"], full, search))
+                (inst, td["metrics"]["m"], td["metrics"]["n"], full, search)
+            )
             cells += [_fmt(full, 3), _fmt(search, 3)]
-        table.append([inst, str(td["metrics"]["m"]), str(td["metrics"]["n"]), _THREADS[threads],
-                      *cells])
+        table.append(
+            [inst, str(td["metrics"]["m"]), str(td["metrics"]["n"]), _THREADS[threads], *cells]
+        )
     if not found:
-        report.claims.append(Claim(
-            EFFICIENCY, "not measured", "no instance has two-direction and csgraph-dijkstra or "
-            "visibility-dijkstra on the same thread setting (threads=1 or all cores) with their "
-            "timed repeats"))
+        report.claims.append(
+            Claim(
+                EFFICIENCY,
+                "not measured",
+                "no instance has two-direction and csgraph-dijkstra or "
+                "visibility-dijkstra on the same thread setting (threads=1 or all cores) with "
+                "their timed repeats",
+            )
+        )
         return
     parts, wins, total = [], 0, 0
-    for (rival, threads), rows in sorted(found.items(), key=lambda kv: (kv[0][0],
-                                                                        kv[0][1] != "all")):
+    for (rival, threads), rows in sorted(
+        found.items(), key=lambda kv: (kv[0][0], kv[0][1] != "all")
+    ):
         whole = np.array([r[3] for r in rows])
         search = np.array([r[4] for r in rows if math.isfinite(r[4])])
         lost = [f"m {m}, n {n}" for _, m, n, w, _ in rows if w <= 1]
@@ -485,24 +545,46 @@ def _claim_efficiency(paths, report: Report) -> None:
             + (f"search only {np.median(search):.3g}x; " if len(search) else "")
             + f"two-direction faster on {(whole > 1).sum()} "
             f"of {len(rows)} instances"
-            + (f", slower at {'; '.join(lost[:6])}{' ...' if len(lost) > 6 else ''}"
-               if lost else ""))
+            + (
+                f", slower at {'; '.join(lost[:6])}{' ...' if len(lost) > 6 else ''}"
+                if lost
+                else ""
+            )
+        )
     verdict = "holds" if wins == total else "does not hold" if wins == 0 else "partly holds"
-    report.claims.append(Claim(EFFICIENCY, verdict, "; ".join(parts) + ". Above 1x two-direction "
-                               "is faster; judged on the whole PCM (the visibility graph, the "
-                               "same build for every graph method, plus each method's set-up "
-                               "and search), medians of the timed repeats: holds if two-direction "
-                               "is faster on every instance against every rival on every thread "
-                               "setting, partly holds if on some, does not hold if on none."))
-    report.tables.append(Table(
-        "Two-direction against Dijkstra: a rival's time over two-direction's", [
-            "instance", "m", "n", "threads", "csgraph: whole PCM", "csgraph: search",
-            "networkx: whole PCM", "networkx: search"], table,
-        "Ratios of median times (no unit; above 1: two-direction is faster). The whole PCM is "
-        "the visibility graph plus a method's set-up and search; every graph method builds the "
-        "same graph with the same code, so its time is the median over all their repeats at "
-        "that thread setting. one thread: numba and BLAS limited to one thread "
-        "(method[threads=1])."))
+    report.claims.append(
+        Claim(
+            EFFICIENCY,
+            verdict,
+            "; ".join(parts) + ". Above 1x two-direction "
+            "is faster; judged on the whole PCM (the visibility graph, the "
+            "same build for every graph method, plus each method's set-up "
+            "and search), medians of the timed repeats: holds if two-direction "
+            "is faster on every instance against every rival on every thread "
+            "setting, partly holds if on some, does not hold if on none.",
+        )
+    )
+    report.tables.append(
+        Table(
+            "Two-direction against Dijkstra: a rival's time over two-direction's",
+            [
+                "instance",
+                "m",
+                "n",
+                "threads",
+                "csgraph: whole PCM",
+                "csgraph: search",
+                "networkx: whole PCM",
+                "networkx: search",
+            ],
+            table,
+            "Ratios of median times (no unit; above 1: two-direction is faster). The whole PCM is "
+            "the visibility graph plus a method's set-up and search; every graph method builds the "
+            "same graph with the same code, so its time is the median over all their repeats at "
+            "that thread setting. one thread: numba and BLAS limited to one thread "
+            "(method[threads=1]).",
+        )
+    )
 
 
 _THRESHOLD_DETOUR = 1.10  # "slightly": the median run's total travelled / total planned
@@ -532,45 +614,73 @@ def _claim_safety(moment, others, report: Report, lost: dict[str, int]) -> None:
     for (_, r), m in zip(moment.iterrows(), ms, strict=True):
         detail = _get(m, "stall_detail")
         if m.get("status") != "formed" and isinstance(detail, dict) and detail:
-            robot, what = sorted(detail.items(), key=lambda kv: int(kv[0])
-                                 if str(kv[0]).isdigit() else 0)[0]
+            robot, what = sorted(
+                detail.items(), key=lambda kv: int(kv[0]) if str(kv[0]).isdigit() else 0
+            )[0]
             example = f"; e.g. {r['instance']}, {r['method'].split('+')[0]}: robot {robot} {what}"
             break
-    evidence = (f"{formed} of {n} runs formed ({_pct(formed, n)}); {n - formed} stalled"
-                + (f", {robots} robots in all (runs with "
-                   + ", ".join(f"{k}: {v}" for k, v in reasons.items()) + ")" if reasons else "")
-                + example
-                + f"; {viol} safety violations found by the independent swept check"
-                + (f"; smallest clearance {min(clear):.3g} (a length in the instance's units)"
-                   if clear else ""))
+    evidence = (
+        f"{formed} of {n} runs formed ({_pct(formed, n)}); {n - formed} stalled"
+        + (
+            f", {robots} robots in all (runs with "
+            + ", ".join(f"{k}: {v}" for k, v in reasons.items())
+            + ")"
+            if reasons
+            else ""
+        )
+        + example
+        + f"; {viol} safety violations found by the independent swept check"
+        + (
+            f"; smallest clearance {min(clear):.3g} (a length in the instance's units)"
+            if clear
+            else ""
+        )
+    )
     if lost:
-        evidence = (", ".join(f"{k} {'timed out' if s == 'timeout' else s}"
-                              for s, k in sorted(lost.items()))
-                    + f" of {n + sum(lost.values())} runs, with no result; of the others, "
-                    + evidence)
+        evidence = (
+            ", ".join(
+                f"{k} {'timed out' if s == 'timeout' else s}" for s, k in sorted(lost.items())
+            )
+            + f" of {n + sum(lost.values())} runs, with no result; of the others, "
+            + evidence
+        )
     counted = [m for m in ms if _get(m, "exchanges") is not None]
     if counted:
-        total = {k: sum(int(_get(m, k) or 0) for m in counted)
-                 for k in ("exchanges", "overrides", "sealed", "no_route")}
-        evidence += (f"; the world's rules: {total['exchanges']} exchanges of task-points "
-                     f"(mutual waiters or a waiter in the way), {total['overrides']} overrides "
-                     "(cycles of waits broken), "
-                     f"{total['sealed']} routes sealed by standing robots, {total['no_route']} "
-                     "robots with no disc route")
+        total = {
+            k: sum(int(_get(m, k) or 0) for m in counted)
+            for k in ("exchanges", "overrides", "sealed", "no_route")
+        }
+        evidence += (
+            f"; the world's rules: {total['exchanges']} exchanges of task-points "
+            f"(mutual waiters or a waiter in the way), {total['overrides']} overrides "
+            "(cycles of waits broken), "
+            f"{total['sealed']} routes sealed by standing robots, {total['no_route']} "
+            "robots with no disc route"
+        )
         if len(counted) < n:
-            evidence += (f" (in {len(counted)} runs; {n - len(counted)} older rows do not "
-                         "count them)")
+            evidence += (
+                f" (in {len(counted)} runs; {n - len(counted)} older rows do not count them)"
+            )
     holds = sum(int(_get(m, "holds") or 0) for m in ms)
     evidence += f"; robot-steps held back by the arrival order: {holds}"
     for ctrl in sorted({_controller(x) for x in others["method"]}):
-        os_ = [m for x, m in zip(others["method"], others["metrics"], strict=True)
-               if _controller(x) == ctrl]
-        evidence += (f"; {ctrl} beside it: {sum(m.get('status') == 'formed' for m in os_)} of "
-                     f"{len(os_)} formed, "
-                     f"{sum(int(_get(m, 'violations') or 0) for m in os_)} violations")
-    report.claims.append(Claim(
-        "Every formation is achieved safely (no collision, no deadlock or livelock).",
-        "holds" if formed == n and viol == 0 and not lost else "does not hold", evidence))
+        os_ = [
+            m
+            for x, m in zip(others["method"], others["metrics"], strict=True)
+            if _controller(x) == ctrl
+        ]
+        evidence += (
+            f"; {ctrl} beside it: {sum(m.get('status') == 'formed' for m in os_)} of "
+            f"{len(os_)} formed, "
+            f"{sum(int(_get(m, 'violations') or 0) for m in os_)} violations"
+        )
+    report.claims.append(
+        Claim(
+            "Every formation is achieved safely (no collision, no deadlock or livelock).",
+            "holds" if formed == n and viol == 0 and not lost else "does not hold",
+            evidence,
+        )
+    )
 
 
 def _claim_heading(moment, report: Report) -> None:
@@ -595,30 +705,54 @@ def _claim_heading(moment, report: Report) -> None:
         errs += got
         within += sum(e <= delta + 1e-12 for e in got)
         deltas.add(delta)
-    left = "".join([f"; {older} runs recorded before the arrival heading was kept are left out"
-                    if older else "",
-                    f"; {unknown} runs whose instance file cannot be read (no delta_theta) are "
-                    "left out" if unknown else ""])
+    left = "".join(
+        [
+            f"; {older} runs recorded before the arrival heading was kept are left out"
+            if older
+            else "",
+            f"; {unknown} runs whose instance file cannot be read (no delta_theta) are left out"
+            if unknown
+            else "",
+        ]
+    )
     claim = "Each robot arrives with its task-point's heading."
     if not errs:
-        report.claims.append(Claim(claim, "not measured",
-                                   ("no robot reached its task-point" if runs else
-                                    "no run recorded the heading on arrival") + left))
+        report.claims.append(
+            Claim(
+                claim,
+                "not measured",
+                (
+                    "no robot reached its task-point"
+                    if runs
+                    else "no run recorded the heading on arrival"
+                )
+                + left,
+            )
+        )
         return
-    bound = (f"delta_theta = {min(deltas):.4g} rad" if len(deltas) == 1 else
-             f"its instance's delta_theta ({min(deltas):.4g} to {max(deltas):.4g} rad)")
-    finals = [f for f in (_get(m, "max_heading_error") for m in moment["metrics"])
-              if f is not None]
+    bound = (
+        f"delta_theta = {min(deltas):.4g} rad"
+        if len(deltas) == 1
+        else f"its instance's delta_theta ({min(deltas):.4g} to {max(deltas):.4g} rad)"
+    )
+    finals = [f for f in (_get(m, "max_heading_error") for m in moment["metrics"]) if f is not None]
     turns = sum(int(_get(m, "turn_steps") or 0) for m in moment["metrics"])
-    evidence = (f"heading error at the moment each robot reached its task-point, before any "
-                f"turn in place ({len(errs)} robots of {runs} runs): median {_median(errs):.3g} "
-                f"rad, 90th percentile {_percentile(errs, 90):.3g} rad, largest {max(errs):.3g} "
-                f"rad; {within} of {len(errs)} ({_pct(within, len(errs))}) within {bound}"
-                + (f"; the final heading, set by turning in place ({turns} robot-steps), is off by "
-                   f"at most {max(finals):.3g} rad (not what is judged)" if finals else "")
-                + left)
-    report.claims.append(Claim(claim, "holds" if within == len(errs) else "does not hold",
-                               evidence))
+    evidence = (
+        f"heading error at the moment each robot reached its task-point, before any "
+        f"turn in place ({len(errs)} robots of {runs} runs): median {_median(errs):.3g} "
+        f"rad, 90th percentile {_percentile(errs, 90):.3g} rad, largest {max(errs):.3g} "
+        f"rad; {within} of {len(errs)} ({_pct(within, len(errs))}) within {bound}"
+        + (
+            f"; the final heading, set by turning in place ({turns} robot-steps), is off by "
+            f"at most {max(finals):.3g} rad (not what is judged)"
+            if finals
+            else ""
+        )
+        + left
+    )
+    report.claims.append(
+        Claim(claim, "holds" if within == len(errs) else "does not hold", evidence)
+    )
 
 
 def _claim_travel(moment, report: Report) -> None:
@@ -632,24 +766,35 @@ def _claim_travel(moment, report: Report) -> None:
         where.append(f"{r['instance']}, {r['method'].split('+')[0]}")
         robots += _reached_detours(m)
     if not ratios:
-        report.claims.append(Claim(
-            "The travelled paths differ only slightly from the planned optimal ones.",
-            "not measured", "no run formed"))
+        report.claims.append(
+            Claim(
+                "The travelled paths differ only slightly from the planned optimal ones.",
+                "not measured",
+                "no run formed",
+            )
+        )
         return
     med, worst = float(np.median(ratios)), int(np.argmax(ratios))
-    evidence = (f"total travelled / total planned length per formed run ({len(ratios)} runs): "
-                f"median {med:.3f}, worst {ratios[worst]:.3f} ({where[worst]})")
+    evidence = (
+        f"total travelled / total planned length per formed run ({len(ratios)} runs): "
+        f"median {med:.3f}, worst {ratios[worst]:.3f} ({where[worst]})"
+    )
     if robots:
         cut = sum(_detours_cut(m) for m in moment["metrics"] if _total_ratio(m) is not None)
-        evidence += (f"; per robot (travelled / planned length to its final task-point, "
-                     f"{len(robots)} robots): 95th percentile {_percentile(robots, 95):.3f}, "
-                     f"largest {max(robots):.3f}"
-                     + (f" ({cut} runs kept the detours of their first robots only)"
-                        if cut else ""))
+        evidence += (
+            f"; per robot (travelled / planned length to its final task-point, "
+            f"{len(robots)} robots): 95th percentile {_percentile(robots, 95):.3f}, "
+            f"largest {max(robots):.3f}"
+            + (f" ({cut} runs kept the detours of their first robots only)" if cut else "")
+        )
     evidence += f" (threshold for 'slightly': median ≤ {_THRESHOLD_DETOUR:.2f})"
-    report.claims.append(Claim(
-        "The travelled paths differ only slightly from the planned optimal ones.",
-        "holds" if med <= _THRESHOLD_DETOUR else "does not hold", evidence))
+    report.claims.append(
+        Claim(
+            "The travelled paths differ only slightly from the planned optimal ones.",
+            "holds" if med <= _THRESHOLD_DETOUR else "does not hold",
+            evidence,
+        )
+    )
 
 
 def _claim_bt_steps(moment, report: Report) -> None:
@@ -669,26 +814,45 @@ def _claim_bt_steps(moment, report: Report) -> None:
     gl_only = sum(g["status"] == "formed" != b["status"] for _, g, b in pairs)
     judged = len(both) + bt_only + gl_only
     shorter_max = sum(b["planned_max"] <= g["planned_max"] + 1e-9 for _, g, b in pairs)
-    evidence = (f"BT took fewer steps in {fewer}, as many in {equal}, more in "
-                f"{len(both) - fewer - equal} of {len(both)} scenarios where both formed")
+    evidence = (
+        f"BT took fewer steps in {fewer}, as many in {equal}, more in "
+        f"{len(both) - fewer - equal} of {len(both)} scenarios where both formed"
+    )
     if both:
         ratio = _median([b["steps"] / g["steps"] for _, g, b in both if g["steps"]])
-        evidence += (f" (median steps GL {_median([g['steps'] for _, g, _ in both]):.4g}, BT "
-                     f"{_median([b['steps'] for _, _, b in both]):.4g}"
-                     + (f"; median BT / GL {ratio:.3f}" if ratio is not None else "") + ")")
+        evidence += (
+            f" (median steps GL {_median([g['steps'] for _, g, _ in both]):.4g}, BT "
+            f"{_median([b['steps'] for _, _, b in both]):.4g}"
+            + (f"; median BT / GL {ratio:.3f}" if ratio is not None else "")
+            + ")"
+        )
     if bt_only or gl_only:
-        evidence += (f"; only BT formed in {bt_only} scenarios (counted as fewer), only GL in "
-                     f"{gl_only} (counted as more)")
+        evidence += (
+            f"; only BT formed in {bt_only} scenarios (counted as fewer), only GL in "
+            f"{gl_only} (counted as more)"
+        )
     if judged < len(pairs):
         evidence += f"; {len(pairs) - judged} scenarios where both stalled are left out"
-    evidence += (f"; its longest planned path is no longer than GL's in {shorter_max} of "
-                 f"{len(pairs)}")
+    evidence += (
+        f"; its longest planned path is no longer than GL's in {shorter_max} of {len(pairs)}"
+    )
     wins = fewer + bt_only
-    verdict = ("not measured" if not judged else "holds" if wins == judged
-               else "partly holds" if wins else "does not hold")
-    report.claims.append(Claim(
-        "BT (bottleneck-linear) forms the formation in fewer steps than GL (linear).",
-        verdict, evidence))
+    verdict = (
+        "not measured"
+        if not judged
+        else "holds"
+        if wins == judged
+        else "partly holds"
+        if wins
+        else "does not hold"
+    )
+    report.claims.append(
+        Claim(
+            "BT (bottleneck-linear) forms the formation in fewer steps than GL (linear).",
+            verdict,
+            evidence,
+        )
+    )
 
 
 def _note_exchanges(moment, report: Report) -> None:
@@ -697,33 +861,54 @@ def _note_exchanges(moment, report: Report) -> None:
         # (a boolean mask: an empty list would select no columns, not no rows)
         grp = moment[(moment["method"].str.split("+").str[0] == method).astype(bool)]
         ms = [m for m in grp["metrics"] if _get(m, "planned_max_before") is not None]
-        swapped = [(r["instance"], m) for (_, r), m in zip(grp.iterrows(), grp["metrics"],
-                                                          strict=True)
-                   if _get(m, "planned_max_before") is not None and (_get(m, "exchanges") or 0)]
+        swapped = [
+            (r["instance"], m)
+            for (_, r), m in zip(grp.iterrows(), grp["metrics"], strict=True)
+            if _get(m, "planned_max_before") is not None and (_get(m, "exchanges") or 0)
+        ]
         if not ms:
             continue
         if not swapped:
-            report.notes.append(f"{label}: no exchange of task-points in its {len(ms)} runs: "
-                                "the assignment driven is the one planned.")
+            report.notes.append(
+                f"{label}: no exchange of task-points in its {len(ms)} runs: "
+                "the assignment driven is the one planned."
+            )
             continue
-        dmax = [m["planned_max_after"] / m["planned_max_before"] - 1 for _, m in swapped
-                if m["planned_max_before"]]
-        dsum = [m["planned_sum_after"] / m["planned_sum_before"] - 1 for _, m in swapped
-                if m["planned_sum_before"]]
-        line = (f"{label}: task-points exchanged in {len(swapped)} of {len(ms)} runs "
-                f"({sum(int(m['exchanges']) for _, m in swapped)} exchanges); there the "
-                "assignment's longest path, planned → after exchanges: ")
+        dmax = [
+            m["planned_max_after"] / m["planned_max_before"] - 1
+            for _, m in swapped
+            if m["planned_max_before"]
+        ]
+        dsum = [
+            m["planned_sum_after"] / m["planned_sum_before"] - 1
+            for _, m in swapped
+            if m["planned_sum_before"]
+        ]
+        line = (
+            f"{label}: task-points exchanged in {len(swapped)} of {len(ms)} runs "
+            f"({sum(int(m['exchanges']) for _, m in swapped)} exchanges); there the "
+            "assignment's longest path, planned → after exchanges: "
+        )
         if dmax:
-            line += (f"median change {100 * _median(dmax):+.1f} %, largest "
-                     f"{100 * max(dmax):+.1f} %, longer in {sum(d > 1e-12 for d in dmax)}")
+            line += (
+                f"median change {100 * _median(dmax):+.1f} %, largest "
+                f"{100 * max(dmax):+.1f} %, longer in {sum(d > 1e-12 for d in dmax)}"
+            )
         if dsum:
-            line += (f"; its sum: median change {100 * _median(dsum):+.1f} %, largest "
-                     f"{100 * max(dsum):+.1f} %")
+            line += (
+                f"; its sum: median change {100 * _median(dsum):+.1f} %, largest "
+                f"{100 * max(dsum):+.1f} %"
+            )
         shown = swapped[:5]
-        line += "; " + "; ".join(
-            f"{name}: max {_fmt(m['planned_max_before'])} → {_fmt(m['planned_max_after'])}, "
-            f"sum {_fmt(m['planned_sum_before'])} → {_fmt(m['planned_sum_after'])}"
-            for name, m in shown) + ("; ..." if len(swapped) > len(shown) else "")
+        line += (
+            "; "
+            + "; ".join(
+                f"{name}: max {_fmt(m['planned_max_before'])} → {_fmt(m['planned_max_after'])}, "
+                f"sum {_fmt(m['planned_sum_before'])} → {_fmt(m['planned_sum_after'])}"
+                for name, m in shown
+            )
+            + ("; ..." if len(swapped) > len(shown) else "")
+        )
         report.notes.append(line)
 
 
@@ -734,8 +919,9 @@ def _optimality(df, report: Report) -> None:
     rows = []
     for inst_key, grp in assign.groupby("instance"):
         by = {r["method"]: r["metrics"] for _, r in grp.iterrows()}
-        lsap = by.get("linear", {}).get("sum_cost") if by.get("linear", {}).get("certified") \
-            else None
+        lsap = (
+            by.get("linear", {}).get("sum_cost") if by.get("linear", {}).get("certified") else None
+        )
         bl = by.get(BT) if by.get(BT, {}).get("certified") else None
         lex = by.get("elimination", {}).get("sorted_costs")
         for method, m in sorted(by.items()):
@@ -760,35 +946,57 @@ def _optimality(df, report: Report) -> None:
                 verdict = "no certified optimum"
             else:
                 gap = got - target
-                verdict = "optimal" if abs(gap) <= 1e-9 * max(1.0, abs(target)) else \
-                    f"off by {gap:.3g}"
+                verdict = (
+                    "optimal" if abs(gap) <= 1e-9 * max(1.0, abs(target)) else f"off by {gap:.3g}"
+                )
             extra = ""
             if name == "elimination" and lex is not None:
                 extra = " (lexicographic: " + ", ".join(_fmt(x, 3) for x in lex[:4]) + ", ...)"
-            rows.append([inst_key, method, _fmt(m["max_cost"]), _fmt(m["sum_cost"]), what,
-                         verdict + extra, "yes" if m["certified"] else "–"])
-    report.tables.append(Table("Optimality: every assignment method against the certified "
-                               "optimum of its objective",
-                               ["instance", "method", "max", "sum", "compared", "verdict",
-                                "own certificate"], rows,
-                               "max: the longest assigned path; sum: the total; lengths in the "
-                               "instance's units"))
+            rows.append(
+                [
+                    inst_key,
+                    method,
+                    _fmt(m["max_cost"]),
+                    _fmt(m["sum_cost"]),
+                    what,
+                    verdict + extra,
+                    "yes" if m["certified"] else "–",
+                ]
+            )
+    report.tables.append(
+        Table(
+            "Optimality: every assignment method against the certified optimum of its objective",
+            ["instance", "method", "max", "sum", "compared", "verdict", "own certificate"],
+            rows,
+            "max: the longest assigned path; sum: the total; lengths in the instance's units",
+        )
+    )
     # what BT buys over GL on each instance
     gains = []
     for inst_key, grp in assign.groupby("instance"):
         by = {r["method"]: r["metrics"] for _, r in grp.iterrows()}
         if GL in by and BT in by:
             g, b = by[GL], by[BT]
-            gains.append([inst_key, _fmt(g["max_cost"]), _fmt(b["max_cost"]),
-                          _change(b["max_cost"], g["max_cost"]),
-                          _fmt(g["sum_cost"]), _fmt(b["sum_cost"]),
-                          _change(b["sum_cost"], g["sum_cost"])])
+            gains.append(
+                [
+                    inst_key,
+                    _fmt(g["max_cost"]),
+                    _fmt(b["max_cost"]),
+                    _change(b["max_cost"], g["max_cost"]),
+                    _fmt(g["sum_cost"]),
+                    _fmt(b["sum_cost"]),
+                    _change(b["sum_cost"], g["sum_cost"]),
+                ]
+            )
     if gains:
-        report.tables.append(Table("BT against GL on the planned paths",
-                                   ["instance", "GL max", "BT max", "max change", "GL sum",
-                                    "BT sum", "sum change"], gains,
-                                   "Lengths in the instance's units; change: BT's relative to "
-                                   "GL's, in %"))
+        report.tables.append(
+            Table(
+                "BT against GL on the planned paths",
+                ["instance", "GL max", "BT max", "max change", "GL sum", "BT sum", "sum change"],
+                gains,
+                "Lengths in the instance's units; change: BT's relative to GL's, in %",
+            )
+        )
 
 
 def _reference_verdict(method: str, m: dict, by: dict[str, dict]) -> tuple:
@@ -798,20 +1006,35 @@ def _reference_verdict(method: str, m: dict, by: dict[str, dict]) -> tuple:
     (its certificate is wrong: "off by"), or it is the reference, optimal by the
     certificate checked for it, which is not a measurement.
     """
-    same = ("linear",) if method == "linear" else (BT, "bottleneck-linear-mip",
-                                                   "bottleneck-linear-lp")
-    key = (lambda r: (r["sum_cost"],)) if method == "linear" else (
-        lambda r: (r["max_cost"], r["sum_cost"]))
-    others = [r for other, r in by.items()
-              if other != method and other.split("[")[0] in same and r.get("certified")]
+    same = (
+        ("linear",) if method == "linear" else (BT, "bottleneck-linear-mip", "bottleneck-linear-lp")
+    )
+    key = (
+        (lambda r: (r["sum_cost"],))
+        if method == "linear"
+        else (lambda r: (r["max_cost"], r["sum_cost"]))
+    )
+    others = [
+        r
+        for other, r in by.items()
+        if other != method and other.split("[")[0] in same and r.get("certified")
+    ]
     what = "the reference, against the other certified methods of its objective"
     if others:
         best = min(others, key=key)
         for got, target in zip(key(m), key(best), strict=True):
             if got > target + 1e-9 * max(1.0, abs(target)):
                 return target, got, what, f"off by {got - target:.3g}"
-    return None, None, what, ("the reference: its certificate checked" if m.get("certified")
-                              else "no certified optimum")
+    return (
+        None,
+        None,
+        what,
+        (
+            "the reference: its certificate checked"
+            if m.get("certified")
+            else "no certified optimum"
+        ),
+    )
 
 
 def _pcm_errors(df, report: Report) -> None:
@@ -819,15 +1042,29 @@ def _pcm_errors(df, report: Report) -> None:
     paths = _rows(df, "paths")
     if not len(paths):
         return
-    prow = [[r["instance"], r["method"], _fmt(r["metrics"]["max_abs_error"], 3),
-             f"{r['metrics']['wrong_entries']} / {r['metrics']['entries']}"
-             + (" (the reference: equal by construction)"
-                if r["method"] == r["metrics"].get("reference") else "")]
-            for _, r in paths.iterrows()]
-    report.tables.append(Table("Path cost matrices against the reference",
-                               ["instance", "method", "max |error|", "entries too long"],
-                               prow, "max |error|: the largest difference from the "
-                               "reference PCM's entry, a length in the instance's units"))
+    prow = [
+        [
+            r["instance"],
+            r["method"],
+            _fmt(r["metrics"]["max_abs_error"], 3),
+            f"{r['metrics']['wrong_entries']} / {r['metrics']['entries']}"
+            + (
+                " (the reference: equal by construction)"
+                if r["method"] == r["metrics"].get("reference")
+                else ""
+            ),
+        ]
+        for _, r in paths.iterrows()
+    ]
+    report.tables.append(
+        Table(
+            "Path cost matrices against the reference",
+            ["instance", "method", "max |error|", "entries too long"],
+            prow,
+            "max |error|: the largest difference from the "
+            "reference PCM's entry, a length in the instance's units",
+        )
+    )
 
 
 _COUNTED = ("exchanges", "overrides", "sealed")
@@ -842,74 +1079,122 @@ def _motion(df, report: Report, plt) -> None:
     for _, r in sims.iterrows():
         m = r["metrics"]
         ratio = m["travelled_sum"] / m["planned_sum"] if m["planned_sum"] else float("nan")
-        rows.append([r["instance"], r["method"], m["status"], _fmt(m["steps"]),
-                     _fmt(_get(m, "free_motion_bound")), str(m["violations"]),
-                     _fmt(m["min_clearance"], 3), _fmt(ratio, 4),
-                     _fmt(_get(m, "exchanges")), str(m["holds"]),
-                     _median_iqr(_samples(r), scale=1.0)])
-    report.tables.append(Table(
-        "Motion: every run, scored by blabench's own checks",
-        ["instance", "assignment+controller", "status", "steps", "free-motion bound",
-         "swept violations", "min clearance", "travelled/planned", "exchanges",
-         "held robot-steps", "time (s)"], rows,
-        "Violations come from the independent swept check of every step (blabench.validate."
-        "motion_problems), never from a controller's own word. The free-motion bound is "
-        "ceil(longest planned path / SR): the steps the longest path needs with nobody in "
-        "the way. Steps are simulator steps; the clearance is a length in the instance's "
-        "units; travelled/planned is a ratio; time: seconds, of the one timed run (the median "
-        "and interquartile range where a suite times several)."))
+        rows.append(
+            [
+                r["instance"],
+                r["method"],
+                m["status"],
+                _fmt(m["steps"]),
+                _fmt(_get(m, "free_motion_bound")),
+                str(m["violations"]),
+                _fmt(m["min_clearance"], 3),
+                _fmt(ratio, 4),
+                _fmt(_get(m, "exchanges")),
+                str(m["holds"]),
+                _median_iqr(_samples(r), scale=1.0),
+            ]
+        )
+    report.tables.append(
+        Table(
+            "Motion: every run, scored by blabench's own checks",
+            [
+                "instance",
+                "assignment+controller",
+                "status",
+                "steps",
+                "free-motion bound",
+                "swept violations",
+                "min clearance",
+                "travelled/planned",
+                "exchanges",
+                "held robot-steps",
+                "time (s)",
+            ],
+            rows,
+            "Violations come from the independent swept check of every step (blabench.validate."
+            "motion_problems), never from a controller's own word. The free-motion bound is "
+            "ceil(longest planned path / SR): the steps the longest path needs with nobody in "
+            "the way. Steps are simulator steps; the clearance is a length in the instance's "
+            "units; travelled/planned is a ratio; time: seconds, of the one timed run (the median "
+            "and interquartile range where a suite times several).",
+        )
+    )
 
 
 def _motion_by_shape(sims, report: Report, plt) -> None:
     """Per controller: formation rate, detours, steps over the bound and rule counts by shape."""
     by: dict[str, dict[tuple[str, str], list[dict]]] = {}
-    for method, shape, layout, m in zip(sims["method"], sims["shape"], sims["layout"],
-                                        sims["metrics"], strict=True):
+    for method, shape, layout, m in zip(
+        sims["method"], sims["shape"], sims["layout"], sims["metrics"], strict=True
+    ):
         by.setdefault(_controller(method), {}).setdefault((shape, layout), []).append(m)
     plotted: dict[str, dict[tuple[str, str], tuple[float, float | None]]] = {}
     for ctrl in sorted(by, key=lambda c: (c != "moment", c)):
         rows = []
         plotted[ctrl] = {}
-        for (shape, layout), ms in sorted(by[ctrl].items(),
-                                          key=lambda kv: (_shape_order(kv[0][0]), kv[0][1])):
+        for (shape, layout), ms in sorted(
+            by[ctrl].items(), key=lambda kv: (_shape_order(kv[0][0]), kv[0][1])
+        ):
             formed = sum(m.get("status") == "formed" for m in ms)
             totals = [x for x in map(_total_ratio, ms) if x is not None]
             robots = [d for m in ms if m.get("status") == "formed" for d in _reached_detours(m)]
             bound = [x for x in map(_steps_over_bound, ms) if x is not None]
             counted = [m for m in ms if _get(m, "exchanges") is not None]
             cut = any(_detours_cut(m) for m in ms if m.get("status") == "formed")
-            rows.append([shape, layout, str(len(ms)),
-                         f"{formed} ({_pct(formed, len(ms))})",
-                         _fmt(_median(totals), 4),
-                         _fmt(_percentile(robots, 95), 4) + (" (first robots)" if cut else ""),
-                         _fmt(_median(bound), 3),
-                         *[str(sum(int(_get(m, k) or 0) for m in counted)) if counted else "–"
-                           for k in _COUNTED]])
+            rows.append(
+                [
+                    shape,
+                    layout,
+                    str(len(ms)),
+                    f"{formed} ({_pct(formed, len(ms))})",
+                    _fmt(_median(totals), 4),
+                    _fmt(_percentile(robots, 95), 4) + (" (first robots)" if cut else ""),
+                    _fmt(_median(bound), 3),
+                    *[
+                        str(sum(int(_get(m, k) or 0) for m in counted)) if counted else "–"
+                        for k in _COUNTED
+                    ],
+                ]
+            )
             plotted[ctrl][(shape, layout)] = (100 * formed / len(ms), _median(bound))
-        report.tables.append(Table(
-            f"Motion by shape and layout ({ctrl})",
-            ["shape", "layout", "runs", "formed", "travelled/planned (median run total)",
-             "detour p95 (per robot)", "steps / free-motion bound (median)", *_COUNTED], rows,
-            "Over the formed runs: travelled/planned is each run's total travelled over its "
-            "total planned length; the detour is a robot's travelled over planned length to its "
-            "final task-point (95th percentile over the robots that reached it); the bound is "
-            "ceil(longest planned path / SR). exchanges: task-points swapped by mutual waiters "
-            "or a waiter in the way; overrides: cycles of waits broken (nearest its goal "
-            "first); sealed: routes blocked by standing robots with no way round. A dash: not "
-            "recorded by older rows; (first robots): some rows kept the detours of their first "
-            "robots only."))
+        report.tables.append(
+            Table(
+                f"Motion by shape and layout ({ctrl})",
+                [
+                    "shape",
+                    "layout",
+                    "runs",
+                    "formed",
+                    "travelled/planned (median run total)",
+                    "detour p95 (per robot)",
+                    "steps / free-motion bound (median)",
+                    *_COUNTED,
+                ],
+                rows,
+                "Over the formed runs: travelled/planned is each run's total travelled over "
+                "its total planned length; the detour is a robot's travelled over planned length "
+                "to its final task-point (95th percentile over the robots that reached it); the "
+                "bound is ceil(longest planned path / SR). exchanges: task-points swapped by "
+                "mutual waiters or a waiter in the way; overrides: cycles of waits broken "
+                "(nearest its goal first); sealed: routes blocked by standing robots with no way "
+                "round. A dash: not recorded by older rows; (first robots): some rows kept the "
+                "detours of their first robots only.",
+            )
+        )
     _motion_figure(plotted, report, plt)
 
 
 def _motion_figure(plotted, report: Report, plt) -> None:
     """Formation rate and median steps over the free-motion bound per shape, bars per run kind."""
     shapes = sorted({s for cells in plotted.values() for s, _ in cells}, key=_shape_order)
-    series = [(ctrl, layout) for ctrl in plotted
-              for layout in sorted({lay for _, lay in plotted[ctrl]})]
+    series = [
+        (ctrl, layout) for ctrl in plotted for layout in sorted({lay for _, lay in plotted[ctrl]})
+    ]
     if not shapes or not series:
         return
-    fig, (top, bottom) = plt.subplots(2, 1, figsize=(max(7.0, 0.9 * len(shapes) + 2), 6.5),
-                                      sharex=True)
+    fig, (top, bottom) = plt.subplots(
+        2, 1, figsize=(max(7.0, 0.9 * len(shapes) + 2), 6.5), sharex=True
+    )
     fig.subplots_adjust(left=0.09, right=0.98, bottom=0.08, top=0.86, hspace=0.12)
     width = 0.8 / len(series)
     x = np.arange(len(shapes))
@@ -922,17 +1207,28 @@ def _motion_figure(plotted, report: Report, plt) -> None:
         bottom.bar(at, over, width, label=f"{ctrl}, {layout}")
     top.set_ylabel("formed (% of runs)")
     top.set_ylim(0, 105)
-    fig.suptitle("Motion by shape: formation rate and steps over the free-motion bound",
-                 y=0.985)
+    fig.suptitle("Motion by shape: formation rate and steps over the free-motion bound", y=0.985)
     handles, labels = top.get_legend_handles_labels()  # above the axes: bars reach 100 %
-    fig.legend(handles, labels, fontsize="small", ncol=min(len(series), 4),
-               loc="upper center", bbox_to_anchor=(0.5, 0.94))
+    fig.legend(
+        handles,
+        labels,
+        fontsize="small",
+        ncol=min(len(series), 4),
+        loc="upper center",
+        bbox_to_anchor=(0.5, 0.94),
+    )
     bottom.axhline(1.0, color="grey", lw=0.8)
     bottom.set_ylabel("steps / bound (median, formed)")
     bottom.set_xticks(x, shapes)
-    report.figures.append(Figure("motion-by-shape", "Motion by shape: the share of runs that "
-                                 "formed, and the median steps over the free-motion bound of the "
-                                 "formed runs, per controller and layout", _png(fig, tight=False)))
+    report.figures.append(
+        Figure(
+            "motion-by-shape",
+            "Motion by shape: the share of runs that "
+            "formed, and the median steps over the free-motion bound of the "
+            "formed runs, per controller and layout",
+            _png(fig, tight=False),
+        )
+    )
     plt.close(fig)
 
 
@@ -942,37 +1238,64 @@ _SPAN = 4.0  # the least ratio of largest to smallest size an exponent is fitted
 def _runtimes(df, report: Report, plt) -> None:
     # the latest run's way of running: side by side, cells time slower than one at a time
     ran = f"; cells ran {' or '.join(report.executions)}" if report.executions else ""
-    spread = ("Milliseconds: the median (interquartile range) of the timed repeats; a single "
-              "repeat has no range")
-    phases = {"paths": (("total", "whole PCM"), ("visibility", "visibility graph"),
-                        ("prepare", "set-up"), ("search", "search")),
-              "assign": (("total", "whole"), ("prepare", "checks"), ("solve", "solve"),
-                         ("certificate", "certificate"))}
-    titles = {"paths": "Path methods: time of the whole PCM and its parts (ms)",
-              "assign": "Assignment methods: time (ms)"}
-    notes = {"paths": "; the whole PCM is the visibility graph a method builds, its set-up and "
-                      "its search (a peer builds its own structures, under set-up); the median "
-                      "of a sum is not the sum of the medians",
-             "assign": "; whole: the checks of the matrix, the solve and the certificate"}
+    spread = (
+        "Milliseconds: the median (interquartile range) of the timed repeats; a single "
+        "repeat has no range"
+    )
+    phases = {
+        "paths": (
+            ("total", "whole PCM"),
+            ("visibility", "visibility graph"),
+            ("prepare", "set-up"),
+            ("search", "search"),
+        ),
+        "assign": (
+            ("total", "whole"),
+            ("prepare", "checks"),
+            ("solve", "solve"),
+            ("certificate", "certificate"),
+        ),
+    }
+    titles = {
+        "paths": "Path methods: time of the whole PCM and its parts (ms)",
+        "assign": "Assignment methods: time (ms)",
+    }
+    notes = {
+        "paths": "; the whole PCM is the visibility graph a method builds, its set-up and "
+        "its search (a peer builds its own structures, under set-up); the median "
+        "of a sum is not the sum of the medians",
+        "assign": "; whole: the checks of the matrix, the solve and the certificate",
+    }
     for kind in ("paths", "assign"):
         rows = _rows(df, kind)
         if not len(rows):
             continue
-        order = sorted(rows.index, key=lambda i: (_natural(rows.at[i, "instance"]),
-                                                   rows.at[i, "method"]))
-        table = [[r["instance"], r["method"], str(len(_samples(r)))]
-                 + [_median_iqr(_samples(r, ph)) for ph, _ in phases[kind]]
-                 for r in (rows.loc[i] for i in order)]
-        report.tables.append(Table(
-            titles[kind], ["instance", "method", "repeats", *(c for _, c in phases[kind])],
-            table, spread + notes[kind] + "; exponents are fitted where at least 3 sizes span "
-            f"{_SPAN:g}x with the other size held (the scale suite)" + ran))
+        order = sorted(
+            rows.index, key=lambda i: (_natural(rows.at[i, "instance"]), rows.at[i, "method"])
+        )
+        table = [
+            [r["instance"], r["method"], str(len(_samples(r)))]
+            + [_median_iqr(_samples(r, ph)) for ph, _ in phases[kind]]
+            for r in (rows.loc[i] for i in order)
+        ]
+        report.tables.append(
+            Table(
+                titles[kind],
+                ["instance", "method", "repeats", *(c for _, c in phases[kind])],
+                table,
+                spread + notes[kind] + "; exponents are fitted where at least 3 sizes span "
+                f"{_SPAN:g}x with the other size held (the scale suite)" + ran,
+            )
+        )
         # scaling: the search of a path method (its graph is the same for all), an
         # assignment's whole time
-        value = [float(np.median(_samples(r, "search" if kind == "paths" else "total") or
-                                 [np.nan])) for _, r in rows.iterrows()]
-        sizes = rows.assign(m=[mm["m"] for mm in rows["metrics"]],
-                            n=[mm["n"] for mm in rows["metrics"]], t=value)
+        value = [
+            float(np.median(_samples(r, "search" if kind == "paths" else "total") or [np.nan]))
+            for _, r in rows.iterrows()
+        ]
+        sizes = rows.assign(
+            m=[mm["m"] for mm in rows["metrics"]], n=[mm["n"] for mm in rows["metrics"]], t=value
+        )
         _scaling(sizes, kind, "m", "n", "m (robots)", report, plt)
         if kind == "paths":  # an assignment sees only the m x m matrix, not the object
             _scaling(sizes, kind, "n", "m", "n (polygon vertices)", report, plt)
@@ -984,13 +1307,23 @@ def _runtimes(df, report: Report, plt) -> None:
 # the peak resident set of the cell's process during the phase less its resident set as
 # the phase began (MiB): what the phase added to what the process already held.
 _PHASES = {
-    "paths": [("time", "total", "whole PCM"), ("time", "visibility", "visibility graph"),
-              ("time", "prepare", "set-up"), ("time", "search", "search"),
-              ("memory", "cell", "whole cell"), ("memory", "visibility", "visibility graph"),
-              ("memory", "prepare", "set-up"), ("memory", "search", "search")],
-    "assign": [("time", "total", "whole"), ("time", "prepare", "checks"),
-               ("time", "solve", "solve"), ("time", "certificate", "certificate"),
-               ("memory", "cell", "whole cell")],
+    "paths": [
+        ("time", "total", "whole PCM"),
+        ("time", "visibility", "visibility graph"),
+        ("time", "prepare", "set-up"),
+        ("time", "search", "search"),
+        ("memory", "cell", "whole cell"),
+        ("memory", "visibility", "visibility graph"),
+        ("memory", "prepare", "set-up"),
+        ("memory", "search", "search"),
+    ],
+    "assign": [
+        ("time", "total", "whole"),
+        ("time", "prepare", "checks"),
+        ("time", "solve", "solve"),
+        ("time", "certificate", "certificate"),
+        ("memory", "cell", "whole cell"),
+    ],
 }
 
 
@@ -1025,29 +1358,40 @@ def _phase_exponents(df, report: Report) -> None:
         if not len(rows):
             continue
         table = []
-        for (method, n), grp in rows.groupby([rows["method"],
-                                              [mm["n"] for mm in rows["metrics"]]]):
+        for (method, n), grp in rows.groupby([rows["method"], [mm["n"] for mm in rows["metrics"]]]):
             ms = [mm["m"] for mm in grp["metrics"]]
             for what, phase, label in phases:
                 values = [_phase_value(r, what, phase) for _, r in grp.iterrows()]
                 series = grp.assign(m=ms, v=values).groupby("m")["v"].median()
                 k = _fit(series)
                 if k is not None:
-                    table.append([method, f"n = {n}", what, label, f"{k:.2f}",
-                                  str(len(series.dropna())),
-                                  f"{int(series.dropna().index.min())}-"
-                                  f"{int(series.dropna().index.max())}"])
+                    table.append(
+                        [
+                            method,
+                            f"n = {n}",
+                            what,
+                            label,
+                            f"{k:.2f}",
+                            str(len(series.dropna())),
+                            f"{int(series.dropna().index.min())}-"
+                            f"{int(series.dropna().index.max())}",
+                        ]
+                    )
         if table:
-            report.tables.append(Table(
-                f"Fitted exponents per phase ({kind}): time and memory ~ m^k",
-                ["method", "held", "what", "phase", "k", "sizes", "m"], table,
-                "k: the least-squares slope of log y on log m (no unit), y the median over a "
-                "size's rows of a phase's seconds, or of the memory it added (its process's "
-                "peak resident set during the phase less the resident set as it began, MiB; "
-                "whole cell: loading the instance and any reference PCM included); fitted "
-                f"where at least 3 sizes span {_SPAN:g}x with n held (the scale and huge "
-                "suites); a phase whose figure is 0 at some size (nothing to add) is not "
-                "fitted"))
+            report.tables.append(
+                Table(
+                    f"Fitted exponents per phase ({kind}): time and memory ~ m^k",
+                    ["method", "held", "what", "phase", "k", "sizes", "m"],
+                    table,
+                    "k: the least-squares slope of log y on log m (no unit), y the median over a "
+                    "size's rows of a phase's seconds, or of the memory it added (its process's "
+                    "peak resident set during the phase less the resident set as it began, MiB; "
+                    "whole cell: loading the instance and any reference PCM included); fitted "
+                    f"where at least 3 sizes span {_SPAN:g}x with n held (the scale and huge "
+                    "suites); a phase whose figure is 0 at some size (nothing to add) is not "
+                    "fitted",
+                )
+            )
 
 
 def _memory(df, report: Report) -> None:
@@ -1056,24 +1400,44 @@ def _memory(df, report: Report) -> None:
     rows = rows[[m.get("peak_rss_mb") is not None for m in rows["metrics"]]]
     if not len(rows):
         return
-    order = sorted(rows.index, key=lambda i: (_natural(rows.at[i, "instance"]),
-                                              rows.at[i, "kind"], rows.at[i, "method"]))
+    order = sorted(
+        rows.index,
+        key=lambda i: (_natural(rows.at[i, "instance"]), rows.at[i, "kind"], rows.at[i, "method"]),
+    )
     table = []
     for r in (rows.loc[i] for i in order):
         m = r["metrics"]
-        table.append([r["instance"], r["kind"], r["method"], _fmt(m["peak_rss_mb"], 4),
-                      _fmt(m.get("rss_start_mb"), 4),
-                      *[_fmt(m.get(f"{ph}_peak_mb"), 4) for ph in ("visibility", "prepare",
-                                                                   "search")]])
-    report.tables.append(Table(
-        "Peak memory per cell (MiB)",
-        ["instance", "kind", "method", "cell peak", "at start", "visibility peak",
-         "set-up peak", "search peak"], table,
-        "The peak resident set of the process that ran the cell (a serial run's child "
-        "process or a Dask worker, one cell at a time), over the whole cell and over each "
-        "phase of a path method (its largest over the repeats), from the kernel's "
-        "high-water mark reset as each began (Linux); at start: its resident set as the "
-        "cell began (imports, and what the process held)."))
+        table.append(
+            [
+                r["instance"],
+                r["kind"],
+                r["method"],
+                _fmt(m["peak_rss_mb"], 4),
+                _fmt(m.get("rss_start_mb"), 4),
+                *[_fmt(m.get(f"{ph}_peak_mb"), 4) for ph in ("visibility", "prepare", "search")],
+            ]
+        )
+    report.tables.append(
+        Table(
+            "Peak memory per cell (MiB)",
+            [
+                "instance",
+                "kind",
+                "method",
+                "cell peak",
+                "at start",
+                "visibility peak",
+                "set-up peak",
+                "search peak",
+            ],
+            table,
+            "The peak resident set of the process that ran the cell (a serial run's child "
+            "process or a Dask worker, one cell at a time), over the whole cell and over each "
+            "phase of a path method (its largest over the repeats), from the kernel's "
+            "high-water mark reset as each began (Linux); at start: its resident set as the "
+            "cell began (imports, and what the process held).",
+        )
+    )
 
 
 def _scaling(sizes, kind: str, vary: str, hold: str, axis: str, report: Report, plt) -> None:
@@ -1102,12 +1466,20 @@ def _scaling(sizes, kind: str, vary: str, hold: str, axis: str, report: Report, 
     ax.set_ylabel("seconds")
     ax.set_title(f"{kind}: time against {vary}", y=1.0)  # placed: no search of the tick labels
     ax.legend(fontsize="small")
-    report.figures.append(Figure(f"scaling-{kind}-{vary}", f"{kind}: log-log scaling in {vary}",
-                                 _png(fig, tight=False)))
+    report.figures.append(
+        Figure(
+            f"scaling-{kind}-{vary}", f"{kind}: log-log scaling in {vary}", _png(fig, tight=False)
+        )
+    )
     plt.close(fig)
-    report.tables.append(Table(f"Fitted exponents ({kind}): time ~ {vary}^k",
-                               ["method", "held", "k", "sizes"], fits,
-                               "k: the least-squares slope of log time on log size (no unit)"))
+    report.tables.append(
+        Table(
+            f"Fitted exponents ({kind}): time ~ {vary}^k",
+            ["method", "held", "k", "sizes"],
+            fits,
+            "k: the least-squares slope of log time on log size (no unit)",
+        )
+    )
 
 
 def build_report(folder: str | Path) -> tuple[Path, Path]:
@@ -1138,10 +1510,13 @@ def build_report(folder: str | Path) -> tuple[Path, Path]:
         df[column] = [facts[key][k] for key in df["key"]]
     suites = sorted(df["suite"].unique()) if len(df) else ["(empty)"]
     used = sorted(set(df["run"]) & set(runs))  # the runs whose rows the report shows
-    report = Report(suite=", ".join(suites), cells=len(df),
-                    status_counts=df["status"].value_counts().to_dict() if len(df) else {},
-                    environment=runs[used[-1]] if used else {},
-                    executions=sorted({runs[r].get("execution", "") for r in used} - {""}))
+    report = Report(
+        suite=", ".join(suites),
+        cells=len(df),
+        status_counts=df["status"].value_counts().to_dict() if len(df) else {},
+        environment=runs[used[-1]] if used else {},
+        executions=sorted({runs[r].get("execution", "") for r in used} - {""}),
+    )
     if len(df):
         _scenario_figures(folder, df, report, plt)
         _claims(df, report)
@@ -1150,21 +1525,31 @@ def build_report(folder: str | Path) -> tuple[Path, Path]:
         _motion(df, report, plt)
         _runtimes(df, report, plt)
         bad = df[df["status"] != "ok"]
-        report.failures += [[r["instance"], r["kind"], r["method"], r["status"], r["message"]]
-                            for _, r in bad.iterrows()]
+        report.failures += [
+            [r["instance"], r["kind"], r["method"], r["status"], r["message"]]
+            for _, r in bad.iterrows()
+        ]
     try:
         import solvers
 
-        report.availability = [[r.family, r.name, "yes" if r.available else "no",
-                                r.summary if r.available else r.reason]
-                               for r in solvers.available()]
+        report.availability = [
+            [
+                r.family,
+                r.name,
+                "yes" if r.available else "no",
+                r.summary if r.available else r.reason,
+            ]
+            for r in solvers.available()
+        ]
     except Exception as exc:  # noqa: BLE001 - the report must render without solvers too
         report.availability = [["?", "?", "no", f"solvers not importable: {exc}"]]
     fig_dir = subfolder(folder, "figures")
     for f in report.figures:
         write_atomic(fig_dir / f"{f.name}.png", lambda fh, f=f: fh.write(f.png))
-    md, html = (write_atomic(folder / name, _render(name, r=report))
-                for name in ("report.md", "report.html"))
+    md, html = (
+        write_atomic(folder / name, _render(name, r=report))
+        for name in ("report.md", "report.html")
+    )
     return md, html
 
 
@@ -1190,9 +1575,14 @@ def _render(name: str, **context: Any) -> str:
     import jinja2
 
     html = name.endswith(".html")
-    env = jinja2.Environment(loader=jinja2.FileSystemLoader(TEMPLATES), autoescape=html,
-                             finalize=None if html else _md_text, trim_blocks=True,
-                             lstrip_blocks=True, undefined=jinja2.StrictUndefined)
+    env = jinja2.Environment(
+        loader=jinja2.FileSystemLoader(TEMPLATES),
+        autoescape=html,
+        finalize=None if html else _md_text,
+        trim_blocks=True,
+        lstrip_blocks=True,
+        undefined=jinja2.StrictUndefined,
+    )
     env.filters["cells"] = lambda row: _Markdown(" | ".join(map(_md_text, row)))
     return env.get_template(name + ".j2").render(**context)
 
@@ -1212,11 +1602,14 @@ def _benchmark_runs(folder: Path) -> list[dict]:
             continue
         try:  # a file that is not a pytest-benchmark run is passed over, like bad JSON
             marks = data["benchmarks"]
-            runs.append({"name": path.stem, "datetime": str(data.get("datetime", "")),
-                         "medians": {str(b["fullname"]): float(b["stats"]["median"])
-                                     for b in marks},
-                         "groups": {str(b["fullname"]): str(b.get("group") or "")
-                                    for b in marks}})
+            runs.append(
+                {
+                    "name": path.stem,
+                    "datetime": str(data.get("datetime", "")),
+                    "medians": {str(b["fullname"]): float(b["stats"]["median"]) for b in marks},
+                    "groups": {str(b["fullname"]): str(b.get("group") or "") for b in marks},
+                }
+            )
         except (KeyError, TypeError, ValueError, AttributeError):
             continue
     return sorted(runs, key=lambda r: (r["datetime"], r["name"]))
@@ -1243,8 +1636,10 @@ def build_benchmark_report(folder: str | Path, out: str | Path | None = None) ->
     out = Path(out) if out is not None else folder
     runs = _benchmark_runs(folder)
     if not runs:
-        raise BlabenchError(f"{folder}: no saved pytest-benchmark runs "
-                            "(run pytest tests/benchmarks --benchmark-enable --benchmark-autosave)")
+        raise BlabenchError(
+            f"{folder}: no saved pytest-benchmark runs "
+            "(run pytest tests/benchmarks --benchmark-enable --benchmark-autosave)"
+        )
     names = sorted({n for r in runs for n in r["medians"]})
     groups: dict[str, list[str]] = {}
     for n in names:
@@ -1272,13 +1667,18 @@ def build_benchmark_report(folder: str | Path, out: str | Path | None = None) ->
         old = previous["medians"].get(n) if previous else None
         change = f"{100 * (new / old - 1):+.1f} %" if old else "–"
         rows.append([n, _fmt(old, 3), _fmt(new, 3), change])
-    table = Table(f"Latest run ({latest['name']}) against the previous "
-                  f"({previous['name'] if previous else 'none'})",
-                  ["benchmark", "previous median s", "latest median s", "change"], rows,
-                  "Runs on a shared machine swing by ±50 %; compare ratios within one run.")
+    table = Table(
+        f"Latest run ({latest['name']}) against the previous "
+        f"({previous['name'] if previous else 'none'})",
+        ["benchmark", "previous median s", "latest median s", "change"],
+        rows,
+        "Runs on a shared machine swing by ±50 %; compare ratios within one run.",
+    )
     out.mkdir(parents=True, exist_ok=True)
     for f in figures:  # the Markdown links them; the HTML inlines them
         write_atomic(out / f"{f.name}.png", lambda fh, f=f: fh.write(f.png))
-    md, html = (write_atomic(out / name, _render(name, runs=runs, figures=figures, table=table))
-                for name in ("benchmarks.md", "benchmarks.html"))
+    md, html = (
+        write_atomic(out / name, _render(name, runs=runs, figures=figures, table=table))
+        for name in ("benchmarks.md", "benchmarks.html")
+    )
     return md, html

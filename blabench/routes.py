@@ -78,8 +78,9 @@ class DiscRoutes:
         Route length from each node to each goal (inf: none).
     """
 
-    def __init__(self, polygon: FloatArray, goals: FloatArray, radius: float,
-                 fine: bool = False) -> None:
+    def __init__(
+        self, polygon: FloatArray, goals: FloatArray, radius: float, fine: bool = False
+    ) -> None:
         self.polygon = np.ascontiguousarray(polygon, dtype=float)
         self.radius = float(radius)
         segs, fill = (FINE_QUAD_SEGS, FINE_FILL) if fine else (QUAD_SEGS, GROWN_FILL)
@@ -106,18 +107,24 @@ class DiscRoutes:
         # Goal nodes have outgoing edges only, so no route passes through another goal.
         i, j = np.nonzero(vis & ~np.eye(k, dtype=bool))
         gi, gj = np.nonzero(sees)
-        w = np.concatenate([np.linalg.norm(pts[i] - pts[j], axis=1),
-                            np.linalg.norm(self._goal_portal[gi] - pts[gj], axis=1)])
+        w = np.concatenate(
+            [
+                np.linalg.norm(pts[i] - pts[j], axis=1),
+                np.linalg.norm(self._goal_portal[gi] - pts[gj], axis=1),
+            ]
+        )
         n_all = k + len(self.goals)
-        graph = coo_array((w, (np.concatenate([i, k + gi]), np.concatenate([j, gj]))),
-                          shape=(n_all, n_all)).tocsr()
-        d, pred = dijkstra(graph, directed=True, indices=k + np.arange(len(self.goals)),
-                           return_predecessors=True)
+        graph = coo_array(
+            (w, (np.concatenate([i, k + gi]), np.concatenate([j, gj]))), shape=(n_all, n_all)
+        ).tocsr()
+        d, pred = dijkstra(
+            graph, directed=True, indices=k + np.arange(len(self.goals)), return_predecessors=True
+        )
         self.dist = d[:, :k]
         self._pred = pred
         self._k = k
-        self._edges = (i, j, w[:len(i)])
-        self._goal_edges = (gi, gj, w[len(i):])
+        self._edges = (i, j, w[: len(i)])
+        self._goal_edges = (gi, gj, w[len(i) :])
 
     # --------------------------------------------------------------------- geometry
 
@@ -131,9 +138,14 @@ class DiscRoutes:
             out[near] = foot[near] + self.offset * (1 + 1e-6) * u
         return out
 
-    def route(self, start: npt.ArrayLike, goal: int, avoid: FloatArray | None = None,
-              avoid_radius: float | None = None, longest: float | None = None,
-              ) -> FloatArray | None:
+    def route(
+        self,
+        start: npt.ArrayLike,
+        goal: int,
+        avoid: FloatArray | None = None,
+        avoid_radius: float | None = None,
+        longest: float | None = None,
+    ) -> FloatArray | None:
         """The shortest disc route from ``start`` to goal ``goal``, or None if there is none.
 
         Parameters
@@ -158,15 +170,19 @@ class DiscRoutes:
         """
         p = np.asarray(start, dtype=float)[:2].reshape(1, 2)
         entry = self._portals(p)
-        exit_ = self._goal_portal[goal:goal + 1]
+        exit_ = self._goal_portal[goal : goal + 1]
         ends = [p[0], entry[0], exit_[0], self.goals[goal]]
         if avoid is not None and len(avoid) == 0:
             avoid = None
         # Legs from the start or into the goal may begin or end touching a standing
         # disc (the start) or pass a neighbour placed 2 DR off (the goal): no margin.
         touch = 2 * self.radius * (1 - 1e-6)
-        if avoid is not None and _near(np.array([ends[0], ends[2]]), np.array([ends[1], ends[3]]),
-                                       avoid, touch).any():
+        if (
+            avoid is not None
+            and _near(
+                np.array([ends[0], ends[2]]), np.array([ends[1], ends[3]]), avoid, touch
+            ).any()
+        ):
             return None  # a standing disc sits on the first or the last straight leg
         chain: list[FloatArray] = []
         direct = self._sees(entry, exit_)[0] and self.clear(entry, exit_)[0]
@@ -178,16 +194,20 @@ class DiscRoutes:
         else:
             radius = 2 * self.radius * (1 + MARGIN) if avoid_radius is None else avoid_radius
             if not direct or _near(entry, exit_, avoid, _from(entry[0], avoid, radius))[0]:
-                chain = self._chain_avoiding(entry, goal, np.asarray(avoid, dtype=float),
-                                             radius, longest)
+                chain = self._chain_avoiding(
+                    entry, goal, np.asarray(avoid, dtype=float), radius, longest
+                )
                 if chain is None:
                     return None
         points = [ends[0], ends[1], *chain, ends[2], ends[3]]
         keep = [True] + [not np.array_equal(a, b) for a, b in zip(points, points[1:], strict=False)]
         return np.array([q for q, k in zip(points, keep, strict=True) if k])
 
-    def _entry_edges(self, entry: FloatArray, which: npt.NDArray[np.intp] | None = None,
-                     ) -> npt.NDArray[np.bool_]:
+    def _entry_edges(
+        self,
+        entry: FloatArray,
+        which: npt.NDArray[np.intp] | None = None,
+    ) -> npt.NDArray[np.bool_]:
         """Which grown-object nodes (all, or ``which`` of them) the entry point sees.
 
         Seen with a disc's clearance from the object.
@@ -199,8 +219,12 @@ class DiscRoutes:
         sees[sees] = self.clear(np.repeat(entry, int(sees.sum()), axis=0), pts[sees])
         return sees
 
-    def _chain(self, entry: FloatArray, goal: int, sees: npt.NDArray[np.bool_] | None = None,
-               ) -> list[FloatArray] | None:
+    def _chain(
+        self,
+        entry: FloatArray,
+        goal: int,
+        sees: npt.NDArray[np.bool_] | None = None,
+    ) -> list[FloatArray] | None:
         """The grown-object vertices of the shortest route from ``entry`` to the goal.
 
         ``sees``: :meth:`_entry_edges` of ``entry``, if known.
@@ -218,8 +242,9 @@ class DiscRoutes:
             v = int(self._pred[goal, v])
         return chain
 
-    def _chain_avoiding(self, entry: FloatArray, goal: int, avoid: FloatArray,
-                        radius: float, longest: float | None) -> list[FloatArray] | None:
+    def _chain_avoiding(
+        self, entry: FloatArray, goal: int, avoid: FloatArray, radius: float, longest: float | None
+    ) -> list[FloatArray] | None:
         """As :meth:`_chain`, keeping ``radius`` from each avoided centre.
 
         The graph gains the corners of an octagon circumscribing each avoided
@@ -231,8 +256,11 @@ class DiscRoutes:
         exit_ = self._goal_portal[goal]
         if longest is None:
             free = self._chain(entry, goal)
-            span = (np.linalg.norm(exit_ - entry[0]) if free is None or not free else
-                    _polyline([entry[0], *free, exit_]))
+            span = (
+                np.linalg.norm(exit_ - entry[0])
+                if free is None or not free
+                else _polyline([entry[0], *free, exit_])
+            )
         limit = 1.5 * span + 8 * self.radius if longest is None else longest
 
         def in_ellipse(q):
@@ -286,16 +314,22 @@ class DiscRoutes:
         goal_nodes = np.flatnonzero(ends_ok)
         rows = np.concatenate([i[ok], a, b, np.full(len(goal_nodes), n)])
         cols = np.concatenate([j[ok], b, a, goal_nodes])
-        wts = np.concatenate([w[ok], np.linalg.norm(nodes[a] - nodes[b], axis=1),
-                              np.linalg.norm(nodes[a] - nodes[b], axis=1),
-                              np.linalg.norm(nodes[goal_nodes] - exit_, axis=1)])
+        wts = np.concatenate(
+            [
+                w[ok],
+                np.linalg.norm(nodes[a] - nodes[b], axis=1),
+                np.linalg.norm(nodes[a] - nodes[b], axis=1),
+                np.linalg.norm(nodes[goal_nodes] - exit_, axis=1),
+            ]
+        )
         graph = coo_array((wts, (rows, cols)), shape=(n + 1, n + 1)).tocsr()
         d, pr = dijkstra(graph, directed=True, indices=n, return_predecessors=True)
         sees = np.zeros(n, bool)
         sees[:k] = entry_sees
         sees[k:] = self.clear(np.repeat(entry, n - k, axis=0), corners)
-        sees &= ~_near(np.repeat(entry, n, axis=0), nodes, avoid_near,
-                       _from(entry[0], avoid_near, radius))
+        sees &= ~_near(
+            np.repeat(entry, n, axis=0), nodes, avoid_near, _from(entry[0], avoid_near, radius)
+        )
         total = np.where(sees, np.linalg.norm(nodes - entry, axis=1) + d[:n], np.inf)
         v = int(np.argmin(total))
         if not np.isfinite(total[v]):
@@ -313,9 +347,13 @@ class DiscRoutes:
 
     def clear(self, a: FloatArray, b: FloatArray) -> npt.NDArray[np.bool_]:
         """Whether each segment a→b keeps a disc of radius DR clear of the object."""
-        return _clear_kernel(np.ascontiguousarray(a, dtype=float).reshape(-1, 2),
-                             np.ascontiguousarray(b, dtype=float).reshape(-1, 2),
-                             self.polygon, self.radius * (1 + 1e-9))
+        return _clear_kernel(
+            np.ascontiguousarray(a, dtype=float).reshape(-1, 2),
+            np.ascontiguousarray(b, dtype=float).reshape(-1, 2),
+            self.polygon,
+            self.radius * (1 + 1e-9),
+        )
+
 
 def _from(start: FloatArray, avoid: FloatArray, radius: float) -> float:
     """The clearance asked of legs from ``start``: a robot nearer a disc may leave it."""
@@ -352,9 +390,12 @@ def _near_kernel(a, b, s, r):  # pragma: no cover - compiled
 
 def _near(a: FloatArray, b: FloatArray, points: FloatArray, r: float) -> npt.NDArray[np.bool_]:
     """Whether each segment a[e] -> b[e] passes within ``r`` of any of the points."""
-    return _near_kernel(np.ascontiguousarray(a, dtype=float).reshape(-1, 2),
-                        np.ascontiguousarray(b, dtype=float).reshape(-1, 2),
-                        np.ascontiguousarray(points, dtype=float).reshape(-1, 2), float(r))
+    return _near_kernel(
+        np.ascontiguousarray(a, dtype=float).reshape(-1, 2),
+        np.ascontiguousarray(b, dtype=float).reshape(-1, 2),
+        np.ascontiguousarray(points, dtype=float).reshape(-1, 2),
+        float(r),
+    )
 
 
 @numba.njit(cache=True)

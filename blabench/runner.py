@@ -48,8 +48,16 @@ from blabench.store import (
 )
 from blabench.suite import InstanceSpec, Suite
 
-__all__ = ["Cell", "cells_of", "check_output_folder", "check_scheduler", "prepare", "run_cell",
-           "run_suite", "environment"]
+__all__ = [
+    "Cell",
+    "cells_of",
+    "check_output_folder",
+    "check_scheduler",
+    "prepare",
+    "run_cell",
+    "run_suite",
+    "environment",
+]
 
 _MAX_LISTED = 60  # longest cost vector / assignment kept in a row's metrics
 
@@ -86,14 +94,35 @@ def cells_of(suite: Suite, folder: str | Path = "") -> list[Cell]:
     for spec in suite.instances:
         for kind, methods in (("paths", suite.paths), ("assign", suite.assignment)):
             for ms in methods:
-                cells.append(Cell(suite.name, spec, kind, ms.method, ms.repeats or suite.repeats,
-                                  suite.warmup if ms.warmup is None else ms.warmup,
-                                  suite.timeout, suite.reference_paths, folder=str(folder)))
+                cells.append(
+                    Cell(
+                        suite.name,
+                        spec,
+                        kind,
+                        ms.method,
+                        ms.repeats or suite.repeats,
+                        suite.warmup if ms.warmup is None else ms.warmup,
+                        suite.timeout,
+                        suite.reference_paths,
+                        folder=str(folder),
+                    )
+                )
         for ms in suite.simulate:
             for ctrl in suite.controllers:
-                cells.append(Cell(suite.name, spec, "simulate", ms.method, ms.repeats or 1,
-                                  0 if ms.warmup is None else ms.warmup, suite.timeout,
-                                  suite.reference_paths, ctrl.method, str(folder)))
+                cells.append(
+                    Cell(
+                        suite.name,
+                        spec,
+                        "simulate",
+                        ms.method,
+                        ms.repeats or 1,
+                        0 if ms.warmup is None else ms.warmup,
+                        suite.timeout,
+                        suite.reference_paths,
+                        ctrl.method,
+                        str(folder),
+                    )
+                )
     return cells
 
 
@@ -101,8 +130,12 @@ Times = dict[str, list[float]]
 """Seconds of every timed repeat: ``{"total": [...], "<phase>": [...]}``, one entry a repeat."""
 
 
-def _timed(fn: Callable[[], Any], repeats: int, warmup: int,
-           phases: Callable[[Any], dict[str, float]] | None = None) -> tuple[Any, Times]:
+def _timed(
+    fn: Callable[[], Any],
+    repeats: int,
+    warmup: int,
+    phases: Callable[[Any], dict[str, float]] | None = None,
+) -> tuple[Any, Times]:
     """Run ``fn`` ``warmup`` times untimed, then ``repeats`` times, keeping every repeat.
 
     ``phases`` reads the stage times a result carries (e.g. a PCM's ``search_s``);
@@ -148,16 +181,24 @@ def _paths_cell(cell: Cell, inst) -> tuple[dict, Times]:
     def phases(pc) -> dict[str, float]:
         for phase, mark in pc.memory.items():  # the largest over the repeats
             if mark.get("peak_mb") is not None:
-                for key, value in ((f"{phase}_peak_mb", mark["peak_mb"]),
-                                   (f"{phase}_added_mb", mark["peak_mb"] - mark["start_mb"])):
+                for key, value in (
+                    (f"{phase}_peak_mb", mark["peak_mb"]),
+                    (f"{phase}_added_mb", mark["peak_mb"] - mark["start_mb"]),
+                ):
                     memory[key] = max(memory.get(key, value), value)
         return {"visibility": pc.visibility_s, "prepare": pc.prepare_s, "search": pc.search_s}
 
     pc, times = _timed(lambda: solver.run(inst), cell.repeats, cell.warmup, phases)
     errors = _errors(pc.lengths, cell, inst)
-    return {"m": inst.m, "n": inst.n_vertices, **_medians(times), **errors,
-            "pcm_max": float(pc.lengths.max()), "reference": cell.reference_paths,
-            **memory}, times
+    return {
+        "m": inst.m,
+        "n": inst.n_vertices,
+        **_medians(times),
+        **errors,
+        "pcm_max": float(pc.lengths.max()),
+        "reference": cell.reference_paths,
+        **memory,
+    }, times
 
 
 _ROWS_BYTES = 1 << 26  # a block of PCM rows compared at a time (64 MB)
@@ -170,21 +211,20 @@ def _errors(lengths: np.ndarray, cell: Cell, inst) -> dict[str, Any]:
     m x m PCM is 12.8 GB at m = 40000: it is not held twice, nor their difference);
     without one that reads, it is made (and saved) as before.
     """
-    target = _pcm_file(cell.folder, cell.instance, cell.reference_paths) if cell.folder \
-        else None
+    target = _pcm_file(cell.folder, cell.instance, cell.reference_paths) if cell.folder else None
     if target is not None and target.is_file():
         with contextlib.suppress(*_UNREADABLE):  # damaged or stale: made again below
             return _compare(lengths, _saved_rows(target, inst))
     ref = _reference_pcm(cell.folder, cell.instance, inst, cell.reference_paths)
     step = max(1, _ROWS_BYTES // (8 * max(1, ref.shape[1])))
-    return _compare(lengths, ((r, ref[r:r + step]) for r in range(0, len(ref), step)))
+    return _compare(lengths, ((r, ref[r : r + step]) for r in range(0, len(ref), step)))
 
 
 def _compare(lengths: np.ndarray, blocks) -> dict[str, Any]:
     """``max_abs_error`` (NaN if any entry is), ``wrong_entries``, ``entries`` of blocks of rows."""
     largest, wrong, entries = [], 0, 0
     for r0, ref in blocks:
-        err = np.abs(lengths[r0:r0 + len(ref)] - ref)
+        err = np.abs(lengths[r0 : r0 + len(ref)] - ref)
         largest.append(err.max() if err.size else -np.inf)
         wrong += int((err > 1e-9).sum())
         entries += int(err.size)
@@ -204,13 +244,14 @@ def _saved_rows(path: Path, inst):
             digest = str(np.lib.format.read_array(f, allow_pickle=False))
         with z.open("pcm.npy") as f:
             version = np.lib.format.read_magic(f)
-            header = {(1, 0): np.lib.format.read_array_header_1_0,
-                      (2, 0): np.lib.format.read_array_header_2_0}.get(version)
+            header = {
+                (1, 0): np.lib.format.read_array_header_1_0,
+                (2, 0): np.lib.format.read_array_header_2_0,
+            }.get(version)
             if header is None:
                 raise ValueError(f"{path}: npy format {version}")
             shape, fortran, dtype = header(f)
-            if digest != inst.digest or shape != (inst.m, inst.m) or fortran \
-                    or dtype != np.float64:
+            if digest != inst.digest or shape != (inst.m, inst.m) or fortran or dtype != np.float64:
                 raise ValueError(f"{path} is not the PCM of this instance")
             step = max(1, _ROWS_BYTES // (8 * max(1, inst.m)))
             for r0 in range(0, inst.m, step):
@@ -225,6 +266,7 @@ def _saved_rows(path: Path, inst):
 # The set-up's files in the output folder: each named by its instance's content tag, and
 # checked against it when read; one that is damaged or not the instance's is made again.
 
+
 def _graph_file(folder: str | Path, spec: InstanceSpec) -> Path:
     return Path(folder) / "visgraph" / f"{spec.tag}.npz"
 
@@ -238,8 +280,12 @@ def _pcm_file(folder: str | Path, spec: InstanceSpec, reference: str) -> Path:
 _UNREADABLE = (BlabenchError, OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile)
 
 
-def _cached(target: Path | None, read: Callable[[Path], Any], make: Callable[[], Any],
-            write: Callable[[Any, Any], None]) -> Any:
+def _cached(
+    target: Path | None,
+    read: Callable[[Path], Any],
+    make: Callable[[], Any],
+    write: Callable[[Any, Any], None],
+) -> Any:
     """What ``target`` holds if it reads back whole and right, else made (and saved there).
 
     ``target`` None (no output folder) makes it.  Any failure to read (a truncated or
@@ -277,7 +323,8 @@ def _instance_of(spec: InstanceSpec, folder: str | Path = ""):
         if spec.digest is not None and inst.digest != spec.digest:
             raise StaleInstanceError(
                 f"{spec.file or spec.name}: the instance changed after the suite was loaded "
-                "(its results would be mixed with the old one's); run the command again")
+                "(its results would be mixed with the old one's); run the command again"
+            )
         return inst
 
     target = instance_file(folder, spec.key) if folder and spec.digest else None
@@ -289,18 +336,26 @@ def _visibility_graph(folder: str | Path, spec: InstanceSpec, inst):
     from blabench.visgraph import load_graph, save_graph, visibility_graph
 
     target = _graph_file(folder, spec) if folder else None
-    return _cached(target, lambda path: load_graph(path, inst),
-                   lambda: (_load_kernels(), visibility_graph(inst))[1], save_graph)
+    return _cached(
+        target,
+        lambda path: load_graph(path, inst),
+        lambda: (_load_kernels(), visibility_graph(inst))[1],
+        save_graph,
+    )
 
 
 def _graph_for(cell: Cell, inst, solver):
     """The cell's instance's visibility graph if ``solver`` searches one, else None."""
-    return _visibility_graph(cell.folder, cell.instance, inst) \
-        if solver.uses_visibility_graph else None
+    return (
+        _visibility_graph(cell.folder, cell.instance, inst)
+        if solver.uses_visibility_graph
+        else None
+    )
 
 
-def _reference_pcm(folder: str | Path, spec: InstanceSpec, inst, reference: str,
-                   graph=None) -> np.ndarray:
+def _reference_pcm(
+    folder: str | Path, spec: InstanceSpec, inst, reference: str, graph=None
+) -> np.ndarray:
     """The reference PCM of an instance: the one saved in ``folder``, else computed (and saved).
 
     ``graph``, the instance's visibility graph if the caller has it, spares building it again.
@@ -315,13 +370,17 @@ def _reference_pcm(folder: str | Path, spec: InstanceSpec, inst, reference: str,
         return pcm
 
     def make():
-        g = graph if graph is not None or not solvers.get(
-            "paths", reference).uses_visibility_graph else _visibility_graph(folder, spec, inst)
+        g = (
+            graph
+            if graph is not None or not solvers.get("paths", reference).uses_visibility_graph
+            else _visibility_graph(folder, spec, inst)
+        )
         return solvers.path_costs(inst, reference, g).lengths
 
     target = _pcm_file(folder, spec, reference) if folder else None
-    return _cached(target, read, make,
-                   lambda pcm, f: np.savez(f, pcm=pcm, instance=np.str_(inst.digest)))
+    return _cached(
+        target, read, make, lambda pcm, f: np.savez(f, pcm=pcm, instance=np.str_(inst.digest))
+    )
 
 
 def _saved_pcm_reads(folder: str | Path, spec: InstanceSpec, inst, reference: str) -> bool:
@@ -357,8 +416,9 @@ def prepare(spec: InstanceSpec, folder: str | Path, reference_paths: str) -> str
     try:
         inst = _instance_of(spec, folder)
         if not _saved_pcm_reads(folder, spec, inst, reference_paths):
-            _reference_pcm(folder, spec, inst, reference_paths,
-                           _visibility_graph(folder, spec, inst))
+            _reference_pcm(
+                folder, spec, inst, reference_paths, _visibility_graph(folder, spec, inst)
+            )
     except Exception as exc:  # noqa: BLE001 - reported by the cells
         return f"{type(exc).__name__}: {exc}"
     return ""
@@ -390,14 +450,24 @@ def _assign_cell(cell: Cell, inst) -> tuple[dict, Times]:
     from blabench.validate import check_certificate
 
     pcm = _reference_pcm(cell.folder, cell.instance, inst, cell.reference_paths)
-    a, times = _timed(lambda: solvers.assign(pcm, cell.method), cell.repeats, cell.warmup,
-                      lambda a: {"prepare": a.prepare_s, "solve": a.seconds,
-                                 "certificate": a.certificate_s})
-    return {"m": inst.m, "n": inst.n_vertices, "max_cost": a.max_cost, "sum_cost": a.sum_cost,
-            "sorted_costs": _listed(a.sorted_costs), "status": a.status,
-            "certified": bool(a.certificate is not None and check_certificate(pcm, a)),
-            **_medians(times), "task_of": _listed(a.task_of), "info": {
-                k: v for k, v in a.info.items() if isinstance(v, int | float | str)}}, times
+    a, times = _timed(
+        lambda: solvers.assign(pcm, cell.method),
+        cell.repeats,
+        cell.warmup,
+        lambda a: {"prepare": a.prepare_s, "solve": a.seconds, "certificate": a.certificate_s},
+    )
+    return {
+        "m": inst.m,
+        "n": inst.n_vertices,
+        "max_cost": a.max_cost,
+        "sum_cost": a.sum_cost,
+        "sorted_costs": _listed(a.sorted_costs),
+        "status": a.status,
+        "certified": bool(a.certificate is not None and check_certificate(pcm, a)),
+        **_medians(times),
+        "task_of": _listed(a.task_of),
+        "info": {k: v for k, v in a.info.items() if isinstance(v, int | float | str)},
+    }, times
 
 
 def _simulate_cell(cell: Cell, inst) -> tuple[dict, Times]:
@@ -407,32 +477,52 @@ def _simulate_cell(cell: Cell, inst) -> tuple[dict, Times]:
     reference = solvers.get("paths", cell.reference_paths)
     pc = reference.run(inst, _graph_for(cell, inst, reference))
     a = solvers.assign(pc.lengths, cell.method)
-    sim, times = _timed(lambda: solvers.drive(inst, a, pc, cell.controller), cell.repeats,
-                        cell.warmup)
+    sim, times = _timed(
+        lambda: solvers.drive(inst, a, pc, cell.controller), cell.repeats, cell.warmup
+    )
     problems = motion_problems(inst, sim)
     arrived = sim.arrival_step >= 0
-    return {"m": inst.m, "n": inst.n_vertices, "status": sim.status, "steps": sim.steps,
-            "stalled": len(sim.stalled), "stall_reasons": sorted(set(sim.stalled.values())),
-            "stalled_robots": sorted(sim.stalled),
-            "violations": len(problems), "first_violation": problems[0] if problems else "",
-            "min_clearance": sim.min_clearance,
-            "max_heading_error": float(np.nanmax(sim.heading_error)) if arrived.any() else None,
-            "travelled_sum": float(sim.travelled.sum()), "planned_sum": float(sim.planned.sum()),
-            "travelled_max": float(sim.travelled.max()), "planned_max": float(sim.planned.max()),
-            "detour_max": float(sim.detour[arrived].max()) if arrived.any() else None,
-            "shortened": sim.shortened, "waits": sim.waits, "holds": sim.holds,
-            "free_motion_bound": sim.free_motion_bound,
-            "detours": sim.detour.tolist(),
-            "arrival_heading_errors": [None if np.isnan(e) else float(e)
-                                       for e in sim.arrival_heading_error],
-            "stall_detail": {str(k): v for k, v in sorted(sim.stall_detail.items())},
-            **{k: int(v) for k, v in sim.counts.items()},
-            **{k: sim.info[k] for k in ("planned_max_before", "planned_sum_before",
-                                        "planned_max_after", "planned_sum_after")},
-            # per robot, whole: the trajectory file is checked against task_of
-            "task_of_planned": sim.task_of_planned.tolist(),
-            "task_of": sim.task_of.tolist(), "poses": sim.poses.tolist()
-            if sim.poses.size <= 400_000 else None}, times
+    return {
+        "m": inst.m,
+        "n": inst.n_vertices,
+        "status": sim.status,
+        "steps": sim.steps,
+        "stalled": len(sim.stalled),
+        "stall_reasons": sorted(set(sim.stalled.values())),
+        "stalled_robots": sorted(sim.stalled),
+        "violations": len(problems),
+        "first_violation": problems[0] if problems else "",
+        "min_clearance": sim.min_clearance,
+        "max_heading_error": float(np.nanmax(sim.heading_error)) if arrived.any() else None,
+        "travelled_sum": float(sim.travelled.sum()),
+        "planned_sum": float(sim.planned.sum()),
+        "travelled_max": float(sim.travelled.max()),
+        "planned_max": float(sim.planned.max()),
+        "detour_max": float(sim.detour[arrived].max()) if arrived.any() else None,
+        "shortened": sim.shortened,
+        "waits": sim.waits,
+        "holds": sim.holds,
+        "free_motion_bound": sim.free_motion_bound,
+        "detours": sim.detour.tolist(),
+        "arrival_heading_errors": [
+            None if np.isnan(e) else float(e) for e in sim.arrival_heading_error
+        ],
+        "stall_detail": {str(k): v for k, v in sorted(sim.stall_detail.items())},
+        **{k: int(v) for k, v in sim.counts.items()},
+        **{
+            k: sim.info[k]
+            for k in (
+                "planned_max_before",
+                "planned_sum_before",
+                "planned_max_after",
+                "planned_sum_after",
+            )
+        },
+        # per robot, whole: the trajectory file is checked against task_of
+        "task_of_planned": sim.task_of_planned.tolist(),
+        "task_of": sim.task_of.tolist(),
+        "poses": sim.poses.tolist() if sim.poses.size <= 400_000 else None,
+    }, times
 
 
 _KINDS = {"paths": _paths_cell, "assign": _assign_cell, "simulate": _simulate_cell}
@@ -440,10 +530,20 @@ _KINDS = {"paths": _paths_cell, "assign": _assign_cell, "simulate": _simulate_ce
 
 def _failed_row(cell: Cell, message: str, status: str = "failed") -> dict[str, Any]:
     """The row of a cell that produced no result (yet): ``failed``, or ``timeout``."""
-    return {"suite": cell.suite, "instance": cell.instance.key, "kind": cell.kind,
-            "method": cell.label, "repeats": cell.repeats, "median_s": None, "spread_s": None,
-            "times": {}, "metrics": {}, "status": status, "message": message,
-            "finished_at": datetime.now(UTC).isoformat(timespec="seconds")}
+    return {
+        "suite": cell.suite,
+        "instance": cell.instance.key,
+        "kind": cell.kind,
+        "method": cell.label,
+        "repeats": cell.repeats,
+        "median_s": None,
+        "spread_s": None,
+        "times": {},
+        "metrics": {},
+        "status": status,
+        "message": message,
+        "finished_at": datetime.now(UTC).isoformat(timespec="seconds"),
+    }
 
 
 def run_cell(cell: Cell) -> dict[str, Any]:
@@ -464,28 +564,52 @@ def run_cell(cell: Cell) -> dict[str, Any]:
         mark = peak.stop()
         metrics.update(peak_rss_mb=mark["peak_mb"], rss_start_mb=mark["start_mb"])
         q1, med, q3 = np.percentile(times["total"], [25, 50, 75])
-        row.update(metrics=metrics, times=times, median_s=float(med), spread_s=float(q3 - q1),
-                   status="ok")
+        row.update(
+            metrics=metrics, times=times, median_s=float(med), spread_s=float(q3 - q1), status="ok"
+        )
         if med > cell.timeout:
-            row.update(status="timeout",
-                       message=f"median {med:.3g} s exceeds the suite's timeout {cell.timeout} s")
+            row.update(
+                status="timeout",
+                message=f"median {med:.3g} s exceeds the suite's timeout {cell.timeout} s",
+            )
     except SolverUnavailableError as exc:
         row.update(status="unavailable", message=str(exc))
     except Exception as exc:  # noqa: BLE001 - one bad cell must not end the suite
         last = traceback.extract_tb(exc.__traceback__)[-1]
-        row.update(status="failed", message=f"{type(exc).__name__}: {exc} "
-                                            f"({Path(last.filename).name}:{last.lineno})")
+        row.update(
+            status="failed",
+            message=f"{type(exc).__name__}: {exc} ({Path(last.filename).name}:{last.lineno})",
+        )
     row["finished_at"] = datetime.now(UTC).isoformat(timespec="seconds")
     return row
 
 
 def environment() -> list[tuple[str, str]]:
     """Package versions and machine facts, recorded with every run."""
-    items = [("python", platform.python_version()), ("platform", platform.platform()),
-             ("cpus", str(os.cpu_count())), ("recorded_at", datetime.now(UTC).isoformat())]
-    for pkg in ("blabench", "numpy", "scipy", "shapely", "networkx", "numba", "ortools",
-                "cvxpy", "highspy", "pandas", "dask", "distributed", "lap",
-                "extremitypathfinder", "pyvisgraph", "pyrvo"):
+    items = [
+        ("python", platform.python_version()),
+        ("platform", platform.platform()),
+        ("cpus", str(os.cpu_count())),
+        ("recorded_at", datetime.now(UTC).isoformat()),
+    ]
+    for pkg in (
+        "blabench",
+        "numpy",
+        "scipy",
+        "shapely",
+        "networkx",
+        "numba",
+        "ortools",
+        "cvxpy",
+        "highspy",
+        "pandas",
+        "dask",
+        "distributed",
+        "lap",
+        "extremitypathfinder",
+        "pyvisgraph",
+        "pyrvo",
+    ):
         try:
             items.append((pkg, metadata.version(pkg)))
         except metadata.PackageNotFoundError:
@@ -523,8 +647,12 @@ def _save_trajectory(folder: Path, row: dict) -> None:
         return
     target = trajectory_file(folder, row["instance"], row["method"])
     try:
-        _write_atomically(target, lambda f: save_trajectory(
-            f, row["instance"], row["method"], poses, row["metrics"]["task_of"]))
+        _write_atomically(
+            target,
+            lambda f: save_trajectory(
+                f, row["instance"], row["method"], poses, row["metrics"]["task_of"]
+            ),
+        )
     except BlabenchError as exc:
         row.update(status="failed", message=f"its trajectory cannot be saved: {exc}")
     else:
@@ -548,10 +676,17 @@ _SUBFOLDERS = ("instances", "visgraph", "pcm", "trajectories", "figures")
 _OUTPUTS = ("results.parquet", "results.csv", "report.md", "report.html")
 
 
-def run_suite(suite: Suite, out: str | Path, *, jobs: int | None = None,
-              scheduler: str | None = None, force: bool = False, retry_failed: bool = False,
-              on_plan: Callable[[int, int], None] | None = None,
-              on_row: Callable[[dict], None] | None = None) -> dict[str, int]:
+def run_suite(
+    suite: Suite,
+    out: str | Path,
+    *,
+    jobs: int | None = None,
+    scheduler: str | None = None,
+    force: bool = False,
+    retry_failed: bool = False,
+    on_plan: Callable[[int, int], None] | None = None,
+    on_row: Callable[[dict], None] | None = None,
+) -> dict[str, int]:
     """Run every cell of a suite not already in the store of ``out``.
 
     The folder is held for the run (:class:`blabench.store.FolderLock`): a second
@@ -601,16 +736,28 @@ def run_suite(suite: Suite, out: str | Path, *, jobs: int | None = None,
             store.forget(suite.name)
         keys = {spec.key for spec in suite.instances}
         names = {_name_of(key) for key in keys}
-        store.forget(suite.name, {key for key, _, _ in store.done(suite.name)  # edited files
-                                  if _name_of(key) in names and key not in keys})
+        store.forget(
+            suite.name,
+            {
+                key
+                for key, _, _ in store.done(suite.name)  # edited files
+                if _name_of(key) in names and key not in keys
+            },
+        )
         run = store.begin_run([*environment(), ("execution", _execution(jobs, scheduler))])
         folder = str(out.resolve())
         cells = cells_of(suite, folder)
         done = store.done(suite.name)
-        lost = {k for k, m in store.metrics(suite.name, "simulate").items()
-                if _trajectory_lost(out, k, m)}  # the report's figures need them: run again
-        todo = [c for c in cells if c.key not in done or c.key in lost
-                or (retry_failed and done[c.key] in _RETRIED)]
+        lost = {
+            k
+            for k, m in store.metrics(suite.name, "simulate").items()
+            if _trajectory_lost(out, k, m)
+        }  # the report's figures need them: run again
+        todo = [
+            c
+            for c in cells
+            if c.key not in done or c.key in lost or (retry_failed and done[c.key] in _RETRIED)
+        ]
         counts.update(total=len(cells), skipped=len(cells) - len(todo))
         if on_plan is not None:
             on_plan(counts["total"], counts["skipped"])
@@ -663,13 +810,17 @@ def _refuse_in_a_child() -> None:
     frame = sys._getframe(1)
     while frame is not None:  # a spawned process imports the main script as __mp_main__
         if frame.f_globals.get("__name__") == "__mp_main__":
-            raise RunnerError(f"a process importing your script to run cells was asked to "
-                              f"start a run: {_UNGUARDED}")
+            raise RunnerError(
+                f"a process importing your script to run cells was asked to "
+                f"start a run: {_UNGUARDED}"
+            )
         frame = frame.f_back
 
 
-_UNGUARDED = ('call it under if __name__ == "__main__": (the runner\'s processes import '
-              "your script, and would run it again)")
+_UNGUARDED = (
+    'call it under if __name__ == "__main__": (the runner\'s processes import '
+    "your script, and would run it again)"
+)
 
 
 def _set_up_rows(spec: InstanceSpec, cells: list[Cell], message: str) -> list[dict]:
@@ -677,8 +828,7 @@ def _set_up_rows(spec: InstanceSpec, cells: list[Cell], message: str) -> list[di
     return [_failed_row(c, f"set-up: {message}") for c in cells if c.instance.key == spec.key]
 
 
-def _run_here(suite: Suite, todo: list[Cell], folder: str, finish: Callable[[dict], None]
-              ) -> None:
+def _run_here(suite: Suite, todo: list[Cell], folder: str, finish: Callable[[dict], None]) -> None:
     """Run the set-ups, then the cells, one at a time in a child process of this one.
 
     A set-up or cell still running at its :func:`_deadline` is stopped, one that
@@ -692,13 +842,16 @@ def _run_here(suite: Suite, todo: list[Cell], folder: str, finish: Callable[[dic
     with Child(setup=_solvers_here()) as child:
         for spec in _instances_of(todo):
             try:
-                message = child.call(prepare, spec, folder, suite.reference_paths,
-                                     deadline=_deadline(spec, suite))
+                message = child.call(
+                    prepare, spec, folder, suite.reference_paths, deadline=_deadline(spec, suite)
+                )
             except ChildDied as exc:
                 if not exc.started:
-                    raise RunnerError(f"the run's child process could not start ({exc}); "
-                                      "its error is printed above; if you run a suite from "
-                                      f"a script, {_UNGUARDED}") from None
+                    raise RunnerError(
+                        f"the run's child process could not start ({exc}); "
+                        "its error is printed above; if you run a suite from "
+                        f"a script, {_UNGUARDED}"
+                    ) from None
                 message = _stopped(exc, spec, suite)
             except Exception as exc:  # noqa: BLE001 - its cells say why
                 message = _stopped(exc, spec, suite)
@@ -712,8 +865,11 @@ def _run_here(suite: Suite, todo: list[Cell], folder: str, finish: Callable[[dic
             try:
                 row = child.call(run_cell, cell, deadline=_deadline(cell, suite))
             except Exception as exc:  # noqa: BLE001 - one bad cell must not end the suite
-                row = _failed_row(cell, _stopped(exc, cell, suite),
-                                  "timeout" if isinstance(exc, ChildOverran) else "failed")
+                row = _failed_row(
+                    cell,
+                    _stopped(exc, cell, suite),
+                    "timeout" if isinstance(exc, ChildOverran) else "failed",
+                )
             finish(row)
 
 
@@ -761,8 +917,10 @@ def _stopped(exc: Exception, job: Cell | InstanceSpec, suite: Suite) -> str:
 
 
 def _overran(job: Cell | InstanceSpec, suite: Suite) -> str:
-    return (f"still running after {_deadline(job, suite):g} s (the deadline is "
-            f"{_DEADLINE_RULE[isinstance(job, Cell)]}, at least {_LEAST_DEADLINE:g} s): stopped")
+    return (
+        f"still running after {_deadline(job, suite):g} s (the deadline is "
+        f"{_DEADLINE_RULE[isinstance(job, Cell)]}, at least {_LEAST_DEADLINE:g} s): stopped"
+    )
 
 
 def _instances_of(cells: list[Cell]) -> list[InstanceSpec]:
@@ -777,8 +935,9 @@ def check_scheduler(address: str) -> None:
     try:
         resolve_address(address)
     except (ValueError, OSError) as exc:
-        raise ClusterError(f"scheduler address {address!r}: {exc} "
-                           "(expected one like tcp://host:8786)") from None
+        raise ClusterError(
+            f"scheduler address {address!r}: {exc} (expected one like tcp://host:8786)"
+        ) from None
 
 
 def _local_cluster(jobs: int):
@@ -796,28 +955,45 @@ def _local_cluster(jobs: int):
     # memory monitors, and work stealing, which _dispatch has no need of): it kept an idle
     # 2-worker cluster 10 % of a core busy, 2 % at these intervals, and the scale suite
     # ran 8 % faster (medians of 8 runs each, measured).
-    with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
-                          "distributed.worker.profile.enabled": False,
-                          "distributed.admin.tick.interval": "1s",
-                          "distributed.admin.system-monitor.interval": "5s",
-                          "distributed.worker.memory.monitor-interval": "1s",
-                          "distributed.scheduler.work-stealing": False}):
+    with dask.config.set(
+        {
+            "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+            "distributed.worker.profile.enabled": False,
+            "distributed.admin.tick.interval": "1s",
+            "distributed.admin.system-monitor.interval": "5s",
+            "distributed.worker.memory.monitor-interval": "1s",
+            "distributed.scheduler.work-stealing": False,
+        }
+    ):
         # One numba thread per worker: the workers already fill the cores.
-        return LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
-                            dashboard_address=None, env={"NUMBA_NUM_THREADS": "1"},
-                            silence_logs=logging.ERROR)  # the rows say what went wrong
+        return LocalCluster(
+            n_workers=jobs,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            env={"NUMBA_NUM_THREADS": "1"},
+            silence_logs=logging.ERROR,
+        )  # the rows say what went wrong
 
 
-def _run_on_dask(suite: Suite, todo: list[Cell], folder: str, finish: Callable[[dict], None],
-                 jobs: int | None, scheduler: str | None) -> None:
+def _run_on_dask(
+    suite: Suite,
+    todo: list[Cell],
+    folder: str,
+    finish: Callable[[dict], None],
+    jobs: int | None,
+    scheduler: str | None,
+) -> None:
     """Prepare the instances and run the cells on Dask workers; ``finish`` each row here."""
     from dask.distributed import Client
 
     try:
         cluster = _local_cluster(jobs) if scheduler is None else None
     except Exception as exc:  # noqa: BLE001 - e.g. workers that died importing the script
-        raise RunnerError(f"the local Dask cluster could not start ({type(exc).__name__}: "
-                          f"{exc}); if you run a suite from a script, {_UNGUARDED}") from None
+        raise RunnerError(
+            f"the local Dask cluster could not start ({type(exc).__name__}: "
+            f"{exc}); if you run a suite from a script, {_UNGUARDED}"
+        ) from None
     try:
         try:
             client = Client(cluster if cluster is not None else scheduler)
@@ -847,8 +1023,9 @@ def _kill_workers(cluster) -> None:
             cluster.sync(nanny.kill, timeout=0.1)
 
 
-def _dispatch(client, suite: Suite, todo: list[Cell], folder: str,
-              finish: Callable[[dict], None]) -> None:
+def _dispatch(
+    client, suite: Suite, todo: list[Cell], folder: str, finish: Callable[[dict], None]
+) -> None:
     """List scheduling on the cluster: a task per worker thread, the next sent as one ends.
 
     First the set-ups (:func:`prepare`), biggest instance first; an instance's cells
@@ -889,8 +1066,11 @@ def _dispatch(client, suite: Suite, todo: list[Cell], folder: str,
     while sent:
         first_due = min(due for _, due in sent.values())
         try:
-            done = wait(list(sent), timeout=max(0.0, first_due - time.monotonic()),
-                        return_when="FIRST_COMPLETED").done
+            done = wait(
+                list(sent),
+                timeout=max(0.0, first_due - time.monotonic()),
+                return_when="FIRST_COMPLETED",
+            ).done
         except TimeoutError:
             done = set()
         now = time.monotonic()
@@ -905,13 +1085,18 @@ def _dispatch(client, suite: Suite, todo: list[Cell], folder: str,
                 try:
                     outcome = fut.result()
                 except KilledWorker as exc:  # Dask tried it on allowed_failures + 1 workers
-                    outcome = (f"the worker died {exc.allowed_failures + 1} times while "
-                               f"running this (a crash, or out of memory); {_NOT_AGAIN}")
+                    outcome = (
+                        f"the worker died {exc.allowed_failures + 1} times while "
+                        f"running this (a crash, or out of memory); {_NOT_AGAIN}"
+                    )
                 except Exception as exc:  # noqa: BLE001 - a lost worker fails its cell only
                     outcome = f"worker: {type(exc).__name__}: {exc}"
             if isinstance(job, Cell):
-                rows.append(outcome if isinstance(outcome, dict) else _failed_row(
-                    job, outcome, "timeout" if fut in overdue else "failed"))
+                rows.append(
+                    outcome
+                    if isinstance(outcome, dict)
+                    else _failed_row(job, outcome, "timeout" if fut in overdue else "failed")
+                )
             elif outcome:  # a failed set-up fails its cells, as in a serial run
                 rows += _set_up_rows(job, cells_of_instance[job.key], outcome)
             else:  # its cells are ready
@@ -924,8 +1109,10 @@ def _dispatch(client, suite: Suite, todo: list[Cell], folder: str,
 
 _NOT_AGAIN = "not tried again (--force tries every cell again)"
 _LEAST_DEADLINE = 10.0  # s: a cold process's imports and an instance's loading fit in it
-_DEADLINE_RULE = {True: "(warmup + repeats + 1) x the suite's timeout",
-                  False: "2 x the suite's timeout, for a set-up"}
+_DEADLINE_RULE = {
+    True: "(warmup + repeats + 1) x the suite's timeout",
+    False: "2 x the suite's timeout, for a set-up",
+}
 
 
 def _deadline(job: Cell | InstanceSpec, suite: Suite) -> float:

@@ -127,8 +127,9 @@ class Simulation:
     @property
     def detour(self) -> FloatArray:
         """Travelled over planned length per robot (>= 1)."""
-        return np.divide(self.travelled, self.planned, out=np.ones_like(self.planned),
-                         where=self.planned > 0)
+        return np.divide(
+            self.travelled, self.planned, out=np.ones_like(self.planned), where=self.planned > 0
+        )
 
     @property
     def free_motion_bound(self) -> int:
@@ -138,16 +139,22 @@ class Simulation:
     def summary(self) -> dict[str, Any]:
         """The JSON summary of ``blabench simulate --json``."""
         reached = self.arrival_heading_error
-        return {"status": self.status, "steps": self.steps, "collisions": self.collisions,
-                "min_clearance": self.min_clearance, "travelled": self.travelled.tolist(),
-                "planned": self.planned.tolist(), "controller": self.controller,
-                "free_motion_bound": self.free_motion_bound,
-                "task_of": self.task_of.tolist(),
-                "arrival_heading_error": None if reached is None else [
-                    None if np.isnan(e) else float(e) for e in reached],
-                "stalled": {str(k): v for k, v in sorted(self.stalled.items())},
-                "counts": dict(self.counts)}
-
+        return {
+            "status": self.status,
+            "steps": self.steps,
+            "collisions": self.collisions,
+            "min_clearance": self.min_clearance,
+            "travelled": self.travelled.tolist(),
+            "planned": self.planned.tolist(),
+            "controller": self.controller,
+            "free_motion_bound": self.free_motion_bound,
+            "task_of": self.task_of.tolist(),
+            "arrival_heading_error": None
+            if reached is None
+            else [None if np.isnan(e) else float(e) for e in reached],
+            "stalled": {str(k): v for k, v in sorted(self.stalled.items())},
+            "counts": dict(self.counts),
+        }
 
 
 # ----------------------------------------------------------------------------- set-up
@@ -165,19 +172,30 @@ def check_inputs(instance: Instance, assignment: Assignment, costs: PathCosts) -
     task_of = np.asarray(assignment.task_of)
     if task_of.shape != (m,):
         raise InvalidInstanceError(
-            f"has {task_of.size} entries for an instance of {m} robots", field="assignment",
-            value=task_of.size)
+            f"has {task_of.size} entries for an instance of {m} robots",
+            field="assignment",
+            value=task_of.size,
+        )
     if sorted(task_of.tolist()) != list(range(m)):
-        raise InvalidInstanceError("task_of is not a permutation of the task-points",
-                                   field="assignment", value=task_of.tolist()[:10])
+        raise InvalidInstanceError(
+            "task_of is not a permutation of the task-points",
+            field="assignment",
+            value=task_of.tolist()[:10],
+        )
     task_of = task_of.astype(np.intp)
     if costs.m != m:
-        raise InvalidInstanceError(f"are {costs.m}x{costs.m} for an instance of {m} robots",
-                                   field="path_costs", value=costs.m)
+        raise InvalidInstanceError(
+            f"are {costs.m}x{costs.m} for an instance of {m} robots",
+            field="path_costs",
+            value=costs.m,
+        )
     if costs.digest and costs.digest != instance.digest:
         raise InvalidInstanceError(
             f"were computed for another instance (digest {costs.digest[:12]}..., this one's is "
-            f"{instance.digest[:12]}...)", field="path_costs", value=costs.digest)
+            f"{instance.digest[:12]}...)",
+            field="path_costs",
+            value=costs.digest,
+        )
     chosen = costs.lengths[np.arange(m), task_of]
     given = np.asarray(assignment.costs, dtype=float)
     if given.shape != (m,) or not np.array_equal(given, chosen):
@@ -186,14 +204,22 @@ def check_inputs(instance: Instance, assignment: Assignment, costs: PathCosts) -
             "was not computed on these path costs: robot "
             f"{i}'s cost {brief(given.tolist()[i] if given.shape == (m,) else given.shape)} is "
             f"not path_costs.lengths[{i}, {int(task_of[i])}] = {chosen[i]!r}",
-            field="assignment", index=i, value=given.tolist()[:10])
+            field="assignment",
+            index=i,
+            value=given.tolist()[:10],
+        )
     for i in range(m):
         p = costs.path(i, int(task_of[i]))
-        if not (np.array_equal(p[0], instance.robots[i, :2])
-                and np.array_equal(p[-1], instance.tasks[task_of[i], :2])):
+        if not (
+            np.array_equal(p[0], instance.robots[i, :2])
+            and np.array_equal(p[-1], instance.tasks[task_of[i], :2])
+        ):
             raise InvalidInstanceError(
                 "path_costs were computed for another instance: the path of robot "
-                f"{i} does not join it to its task-point", field="path_costs", index=i)
+                f"{i} does not join it to its task-point",
+                field="path_costs",
+                index=i,
+            )
     return task_of
 
 
@@ -202,8 +228,13 @@ def run_metrics(instance: Instance, poses: np.ndarray) -> tuple[FloatArray, floa
     p = instance.params
     travelled = np.linalg.norm(np.diff(poses[:, :, :2], axis=0), axis=2).sum(axis=0)
     poly = np.ascontiguousarray(instance.object)
-    min_obj = min(float(nearest_boundary(np.ascontiguousarray(step[:, :2]), poly)[0].min())
-                  for step in poses) - p.DR
+    min_obj = (
+        min(
+            float(nearest_boundary(np.ascontiguousarray(step[:, :2]), poly)[0].min())
+            for step in poses
+        )
+        - p.DR
+    )
     min_rob = np.inf
     if instance.m > 1:
         for step in poses:
@@ -213,29 +244,46 @@ def run_metrics(instance: Instance, poses: np.ndarray) -> tuple[FloatArray, floa
     return travelled, min_obj, min_rob
 
 
-def check_options(options: dict[str, Any], allowed: dict[str, tuple[float, float, float]],
-                  ) -> dict[str, float]:
+def check_options(
+    options: dict[str, Any],
+    allowed: dict[str, tuple[float, float, float]],
+) -> dict[str, float]:
     """Options as numbers within their ranges, defaults filled in, or raise naming the key."""
     unknown = set(options) - set(allowed)
     if unknown:
         key = sorted(unknown, key=str)[0]
-        raise InvalidInstanceError(f"unknown simulator option {key!r} (options: "
-                                   f"{', '.join(allowed)})", field=str(key), value=options[key])
+        raise InvalidInstanceError(
+            f"unknown simulator option {key!r} (options: {', '.join(allowed)})",
+            field=str(key),
+            value=options[key],
+        )
     for key, value in options.items():
         default, lo, hi = allowed[key]
         whole = isinstance(default, int)  # a count (patience) or a switch (align)
-        if (isinstance(value, bool) or not isinstance(value, int | float | np.integer
-                                                      | np.floating)
-                or not lo <= value <= hi or (whole and value != int(value))):
-            raise InvalidInstanceError(f"must be {'an integer' if whole else 'a number'} in "
-                                       f"[{lo:g}, {hi:g}], got {brief(value)}",
-                                       field=key, value=value)
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, int | float | np.integer | np.floating)
+            or not lo <= value <= hi
+            or (whole and value != int(value))
+        ):
+            raise InvalidInstanceError(
+                f"must be {'an integer' if whole else 'a number'} in "
+                f"[{lo:g}, {hi:g}], got {brief(value)}",
+                field=key,
+                value=value,
+            )
     return {k: float(options.get(k, d)) for k, (d, _, _) in allowed.items()}
 
 
-def simulate(instance: Instance, assignment: Assignment, path_costs: PathCosts, *,
-             controller: Any = "moment", max_steps: int | None = None,
-             **options: float) -> Simulation:
+def simulate(
+    instance: Instance,
+    assignment: Assignment,
+    path_costs: PathCosts,
+    *,
+    controller: Any = "moment",
+    max_steps: int | None = None,
+    **options: float,
+) -> Simulation:
     """Drive every robot along its route to its task-point with a motion controller.
 
     Parameters
@@ -279,15 +327,20 @@ def simulate(instance: Instance, assignment: Assignment, path_costs: PathCosts, 
         raise InvalidInstanceError(
             f"must be a motion method name or a controller with start(world, **options) and "
             f"command(world) (e.g. a solvers.motion.MotionSolver), got "
-            f"{type(controller).__name__}", field="controller", value=type(controller).__name__)
+            f"{type(controller).__name__}",
+            field="controller",
+            value=type(controller).__name__,
+        )
     own = dict(getattr(controller, "options", {}))
     checked = check_options(options, {**WORLD_OPTIONS, **own})
     world_opts = {k: checked[k] for k in WORLD_OPTIONS}
     ctrl_opts = {k: checked[k] for k in own}
-    if max_steps is not None and (isinstance(max_steps, bool) or not isinstance(
-            max_steps, int | np.integer) or max_steps < 1):
-        raise InvalidInstanceError(f"must be an integer >= 1, got {brief(max_steps)}",
-                                   field="max_steps", value=max_steps)
+    if max_steps is not None and (
+        isinstance(max_steps, bool) or not isinstance(max_steps, int | np.integer) or max_steps < 1
+    ):
+        raise InvalidInstanceError(
+            f"must be an integer >= 1, got {brief(max_steps)}", field="max_steps", value=max_steps
+        )
     task_of = check_inputs(instance, assignment, path_costs)
     p = instance.params
     m = instance.m
@@ -301,22 +354,41 @@ def simulate(instance: Instance, assignment: Assignment, path_costs: PathCosts, 
     travelled, min_obj, min_rob = run_metrics(instance, poses)
     planned = path_costs.lengths[np.arange(m), world.task_of].copy()
     goal_heading = instance.tasks[world.task_of, 2]
-    err = np.where(world.aligned, np.abs((poses[-1, :, 2] - goal_heading + np.pi)
-                                         % (2 * np.pi) - np.pi), np.nan)
+    err = np.where(
+        world.aligned,
+        np.abs((poses[-1, :, 2] - goal_heading + np.pi) % (2 * np.pi) - np.pi),
+        np.nan,
+    )
     return Simulation(
-        poses=poses, task_of=world.task_of.copy(),
-        status="formed" if world.aligned.all() else "stalled", steps=world.step_no,
-        arrival_step=world.arrival_step, stalled=dict(world.stalled), travelled=travelled,
-        planned=planned, min_object_clearance=min_obj, min_robot_clearance=min_rob,
-        shortened=world.counts["shortened"], waits=world.counts["waits"],
-        holds=world.counts["holds"], heading_error=err, seconds=timing["seconds"],
+        poses=poses,
+        task_of=world.task_of.copy(),
+        status="formed" if world.aligned.all() else "stalled",
+        steps=world.step_no,
+        arrival_step=world.arrival_step,
+        stalled=dict(world.stalled),
+        travelled=travelled,
+        planned=planned,
+        min_object_clearance=min_obj,
+        min_robot_clearance=min_rob,
+        shortened=world.counts["shortened"],
+        waits=world.counts["waits"],
+        holds=world.counts["holds"],
+        heading_error=err,
+        seconds=timing["seconds"],
         controller=getattr(controller, "method", type(controller).__name__),
-        info={"max_steps": int(max_steps), **world_opts, **ctrl_opts,
-              "free_motion_bound": int(math.ceil(planned_before.max() / p.SR - 1e-9)),
-              "planned_max_before": float(planned_before.max()),
-              "planned_sum_before": float(planned_before.sum()),
-              "planned_max_after": float(planned.max()),
-              "planned_sum_after": float(planned.sum())},
-        arrival_heading_error=world.reach_error.copy(), reach_step=world.reach_step.copy(),
-        task_of_planned=world.task_of_planned, counts=dict(world.counts),
-        stall_detail=dict(world.stall_detail))
+        info={
+            "max_steps": int(max_steps),
+            **world_opts,
+            **ctrl_opts,
+            "free_motion_bound": int(math.ceil(planned_before.max() / p.SR - 1e-9)),
+            "planned_max_before": float(planned_before.max()),
+            "planned_sum_before": float(planned_before.sum()),
+            "planned_max_after": float(planned.max()),
+            "planned_sum_after": float(planned.sum()),
+        },
+        arrival_heading_error=world.reach_error.copy(),
+        reach_step=world.reach_step.copy(),
+        task_of_planned=world.task_of_planned,
+        counts=dict(world.counts),
+        stall_detail=dict(world.stall_detail),
+    )

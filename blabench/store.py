@@ -37,8 +37,16 @@ from typing import Any
 
 from blabench.errors import FolderBusyError, OutputError, StoreError
 
-__all__ = ["FolderLock", "Store", "STORE_NAME", "instance_file", "read_trajectory",
-           "save_trajectory", "subfolder", "trajectory_file"]
+__all__ = [
+    "FolderLock",
+    "Store",
+    "STORE_NAME",
+    "instance_file",
+    "read_trajectory",
+    "save_trajectory",
+    "subfolder",
+    "trajectory_file",
+]
 
 STORE_NAME = "results.sqlite"
 LOCK_NAME = ".blabench-run.lock"
@@ -59,8 +67,11 @@ def subfolder(folder: str | Path, name: str) -> Path:
     """
     path = Path(folder) / name
     if path.is_symlink() or (path.exists() and not path.is_dir()):
-        raise OutputError("is a link or not a folder: blabench writes only inside the results "
-                          "folder; move it away", str(path))
+        raise OutputError(
+            "is a link or not a folder: blabench writes only inside the results "
+            "folder; move it away",
+            str(path),
+        )
     path.mkdir(parents=True, exist_ok=True)
     return path
 
@@ -76,8 +87,9 @@ def trajectory_file(folder: str | Path, instance_key: str, method: str) -> Path:
     return Path(folder) / "trajectories" / f"{_tag(instance_key)}__{safe}.npz"
 
 
-def read_trajectory(folder: str | Path, instance_key: str, method: str, m: int | None = None
-                    ) -> tuple[Any, Any]:
+def read_trajectory(
+    folder: str | Path, instance_key: str, method: str, m: int | None = None
+) -> tuple[Any, Any]:
     """The ``poses`` (steps+1, m, 3) and ``task_of`` (m,) a run saved for a simulate row.
 
     Raises
@@ -97,8 +109,12 @@ def read_trajectory(folder: str | Path, instance_key: str, method: str, m: int |
     except (OSError, KeyError, EOFError, zipfile.BadZipFile) as exc:
         raise ValueError(f"{path}: {type(exc).__name__}: {exc}") from None
     want = m if m is not None else len(task_of)
-    if key != f"{instance_key} {method}" or poses.ndim != 3 or poses.shape[1:] != (want, 3) \
-            or task_of.shape != (want,):
+    if (
+        key != f"{instance_key} {method}"
+        or poses.ndim != 3
+        or poses.shape[1:] != (want, 3)
+        or task_of.shape != (want,)
+    ):
         raise ValueError(f"{path} is not the trajectory of {method} on {instance_key}")
     return poses, task_of
 
@@ -107,8 +123,12 @@ def save_trajectory(file: Any, instance_key: str, method: str, poses: Any, task_
     """Write a trajectory for :func:`read_trajectory` (to a binary file object)."""
     import numpy as np
 
-    np.savez_compressed(file, poses=np.asarray(poses), task_of=np.asarray(task_of),
-                        row=np.str_(f"{instance_key} {method}"))
+    np.savez_compressed(
+        file,
+        poses=np.asarray(poses),
+        task_of=np.asarray(task_of),
+        row=np.str_(f"{instance_key} {method}"),
+    )
 
 
 class FolderLock:
@@ -137,20 +157,22 @@ class FolderLock:
         self.folder.mkdir(parents=True, exist_ok=True)
         lock = self.folder / LOCK_NAME
         if lock.is_symlink() or (lock.exists() and not lock.is_file()):
-            raise StoreError(f"{lock}: a link or not a regular file, not blabench's lock; "
-                             "move it away")
+            raise StoreError(
+                f"{lock}: a link or not a regular file, not blabench's lock; move it away"
+            )
         fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o666)  # (the umask's)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             holder = os.pread(fd, 500, 0).decode(errors="replace").strip() or "another process"
             os.close(fd)
-            raise FolderBusyError(f"{self.folder} is in use by another run ({holder}); wait "
-                                  "for it to end, or give another --out") from None
+            raise FolderBusyError(
+                f"{self.folder} is in use by another run ({holder}); wait "
+                "for it to end, or give another --out"
+            ) from None
         os.ftruncate(fd, 0)
         since = datetime.now(UTC).isoformat(timespec="seconds")
-        os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()}, since {since}\n".encode(),
-                  0)
+        os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()}, since {since}\n".encode(), 0)
         self._held[self.folder] = fd, 1
         return self
 
@@ -161,6 +183,7 @@ class FolderLock:
             return
         os.ftruncate(fd, 0)
         os.close(fd)  # releases the lock
+
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS cells (
@@ -173,8 +196,21 @@ CREATE TABLE IF NOT EXISTS cells (
 CREATE TABLE IF NOT EXISTS runs (id INTEGER PRIMARY KEY, environment TEXT NOT NULL);
 DROP TABLE IF EXISTS started;  -- where older serial runs marked the cells they began
 """
-_COLUMNS = ("suite", "instance", "kind", "method", "status", "message", "repeats", "median_s",
-            "spread_s", "metrics", "finished_at", "run", "times")
+_COLUMNS = (
+    "suite",
+    "instance",
+    "kind",
+    "method",
+    "status",
+    "message",
+    "repeats",
+    "median_s",
+    "spread_s",
+    "metrics",
+    "finished_at",
+    "run",
+    "times",
+)
 _JSON = ("metrics", "times")  # columns of JSON text
 _BEFORE_TIMES = _COLUMNS[:-1]  # a store of before repeats were kept: its rows have no samples
 _BEFORE_RUNS = _COLUMNS[:-2]  # before runs were recorded: its rows are run 0's
@@ -190,8 +226,10 @@ class Store:
         self.path = self.folder / STORE_NAME
         if self.path.is_symlink() or (self.path.exists() and not self.path.is_file()):
             # a link would write another folder's store (WAL files beside the link, too)
-            raise StoreError(f"{self.path}: a link or not a regular file, not a results "
-                             "store; move it away or use another folder")
+            raise StoreError(
+                f"{self.path}: a link or not a regular file, not a results "
+                "store; move it away or use another folder"
+            )
         if not self.path.exists():  # SQLite makes it 0644 whatever the umask: made here
             os.close(os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
         self._db = sqlite3.connect(self.path, timeout=60)
@@ -207,23 +245,29 @@ class Store:
     def _check_schema(self) -> None:
         """Refuse, before writing to it, a file that is not a results store (a new one is)."""
         try:
-            tables = {r[0] for r in self._db.execute(
-                "SELECT name FROM sqlite_master WHERE type = 'table'")}
+            tables = {
+                r[0]
+                for r in self._db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")
+            }
             columns = tuple(r[1] for r in self._db.execute("PRAGMA table_info(cells)"))
         except sqlite3.DatabaseError as exc:
-            raise StoreError(f"{self.path}: not a results store ({exc}); move it away "
-                             "or use another folder") from None
+            raise StoreError(
+                f"{self.path}: not a results store ({exc}); move it away or use another folder"
+            ) from None
         if not tables <= {"cells", "runs", "environment", "started"}:  # older: see _upgrade
             raise StoreError(f"{self.path}: holds tables {sorted(tables)}, not a results store")
         if "cells" in tables and columns not in (_COLUMNS, *_OLDER):
-            raise StoreError(f"{self.path}: its table 'cells' has columns {columns}, not a "
-                             f"results store's {_COLUMNS}")
+            raise StoreError(
+                f"{self.path}: its table 'cells' has columns {columns}, not a "
+                f"results store's {_COLUMNS}"
+            )
 
     def _upgrade(self) -> None:
         """Bring an older store up to date: new columns, and its one environment is run 0's."""
         columns = tuple(r[1] for r in self._db.execute("PRAGMA table_info(cells)"))
-        tables = {r[0] for r in self._db.execute(
-            "SELECT name FROM sqlite_master WHERE type = 'table'")}
+        tables = {
+            r[0] for r in self._db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")
+        }
         with self._db:
             if columns == _BEFORE_RUNS:
                 self._db.execute("ALTER TABLE cells ADD COLUMN run INTEGER NOT NULL DEFAULT 0")
@@ -232,8 +276,9 @@ class Store:
             if "environment" in tables:  # (_SCHEMA has made the runs table)
                 env = dict(self._db.execute("SELECT key, value FROM environment"))
                 if env:
-                    self._db.execute("INSERT OR REPLACE INTO runs VALUES (0, ?)",
-                                     (json.dumps(env),))
+                    self._db.execute(
+                        "INSERT OR REPLACE INTO runs VALUES (0, ?)", (json.dumps(env),)
+                    )
                 self._db.execute("DROP TABLE environment")
 
     def close(self) -> None:
@@ -249,13 +294,17 @@ class Store:
     def done(self, suite: str) -> dict[tuple[str, str, str], str]:
         """The status of every finished cell of a suite, by (instance, kind, method)."""
         rows = self._db.execute(
-            "SELECT instance, kind, method, status FROM cells WHERE suite = ?", (suite,))
+            "SELECT instance, kind, method, status FROM cells WHERE suite = ?", (suite,)
+        )
         return {(i, k, m): status for i, k, m, status in rows}
 
     def metrics(self, suite: str, kind: str) -> dict[tuple[str, str, str], str]:
         """The metrics (JSON text) of a suite's ``ok`` cells of one kind."""
-        rows = self._db.execute("SELECT instance, kind, method, metrics FROM cells WHERE "
-                                "suite = ? AND kind = ? AND status = 'ok'", (suite, kind))
+        rows = self._db.execute(
+            "SELECT instance, kind, method, metrics FROM cells WHERE "
+            "suite = ? AND kind = ? AND status = 'ok'",
+            (suite, kind),
+        )
         return {(i, k, m): metrics for i, k, m, metrics in rows}
 
     def write(self, row: dict[str, Any], run: int = 0) -> None:
@@ -263,8 +312,11 @@ class Store:
         row = {"times": {}, **row, "run": run}
         values = [json.dumps(row[c], default=float) if c in _JSON else row[c] for c in _COLUMNS]
         with self._db:
-            self._db.execute(f"INSERT OR REPLACE INTO cells ({', '.join(_COLUMNS)}) "
-                             f"VALUES ({', '.join('?' * len(_COLUMNS))})", values)
+            self._db.execute(
+                f"INSERT OR REPLACE INTO cells ({', '.join(_COLUMNS)}) "
+                f"VALUES ({', '.join('?' * len(_COLUMNS))})",
+                values,
+            )
 
     def forget(self, suite: str, instances: Iterable[str] | None = None) -> None:
         """Delete every cell of a suite (``--force``), or those of some of its instances."""
@@ -272,20 +324,25 @@ class Store:
             if instances is None:
                 self._db.execute("DELETE FROM cells WHERE suite = ?", (suite,))
             else:
-                self._db.executemany("DELETE FROM cells WHERE suite = ? AND instance = ?",
-                                     [(suite, i) for i in instances])
+                self._db.executemany(
+                    "DELETE FROM cells WHERE suite = ? AND instance = ?",
+                    [(suite, i) for i in instances],
+                )
 
     def begin_run(self, environment: Iterable[tuple[str, str]]) -> int:
         """Record a run's environment (package versions, machine); return the run's id."""
         with self._db:
-            cur = self._db.execute("INSERT INTO runs (environment) VALUES (?)",
-                                   (json.dumps(dict(environment)),))
+            cur = self._db.execute(
+                "INSERT INTO runs (environment) VALUES (?)", (json.dumps(dict(environment)),)
+            )
         return int(cur.lastrowid)
 
     def runs(self) -> dict[int, dict[str, str]]:
         """The environment of every recorded run, by run id, oldest first."""
-        return {i: json.loads(env) for i, env in
-                self._db.execute("SELECT id, environment FROM runs ORDER BY id")}
+        return {
+            i: json.loads(env)
+            for i, env in self._db.execute("SELECT id, environment FROM runs ORDER BY id")
+        }
 
     def environment(self) -> dict[str, str]:
         """The environment of the latest run (empty if none was recorded)."""
@@ -300,8 +357,9 @@ class Store:
         """
         import pandas as pd
 
-        df = pd.read_sql_query("SELECT * FROM cells ORDER BY suite, instance, kind, method",
-                               self._db)
+        df = pd.read_sql_query(
+            "SELECT * FROM cells ORDER BY suite, instance, kind, method", self._db
+        )
         for column in _JSON:
             df[column] = df[column].map(json.loads)
         return df
@@ -313,7 +371,8 @@ class Store:
         df = self.frame()
         for column in _JSON:
             df[column] = df[column].map(lambda d: json.dumps(d, default=float))
-        parquet = write_atomic(self.folder / "results.parquet",
-                               lambda f: df.to_parquet(f, index=False))
+        parquet = write_atomic(
+            self.folder / "results.parquet", lambda f: df.to_parquet(f, index=False)
+        )
         csv = write_atomic(self.folder / "results.csv", df.to_csv(index=False))
         return parquet, csv

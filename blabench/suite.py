@@ -39,15 +39,28 @@ from typing import Any
 
 from blabench.errors import BlabenchError
 
-__all__ = ["DIGEST_CHARS", "InvalidSuiteError", "InstanceSpec", "MethodSpec", "Suite", "load_suite",
-           "suite_path", "SUITES_DIR"]
+__all__ = [
+    "DIGEST_CHARS",
+    "InvalidSuiteError",
+    "InstanceSpec",
+    "MethodSpec",
+    "Suite",
+    "load_suite",
+    "suite_path",
+    "SUITES_DIR",
+]
 
 SUITES_DIR = Path(__file__).resolve().parents[1] / "instances"
 
 _TOP = {"name", "description", "repeats", "warmup", "timeout", "instances", "solvers"}
 _SOLVER_KEYS = {"paths", "assignment", "simulate", "reference_paths", "controllers"}
-_FAMILY = {"paths": "paths", "assignment": "assignment", "simulate": "assignment",
-           "controllers": "motion", "reference_paths": "paths"}
+_FAMILY = {
+    "paths": "paths",
+    "assignment": "assignment",
+    "simulate": "assignment",
+    "controllers": "motion",
+    "reference_paths": "paths",
+}
 
 
 class InvalidSuiteError(BlabenchError, ValueError):
@@ -75,8 +88,9 @@ class InstanceSpec:
         if self.file is not None:
             return load_instance(self.file)
         args = dict(self.generate or {})
-        return generate(args.pop("shape"), robots=args.pop("robots"), seed=args.pop("seed", 0),
-                        **args)
+        return generate(
+            args.pop("shape"), robots=args.pop("robots"), seed=args.pop("seed", 0), **args
+        )
 
     @property
     def name(self) -> str:
@@ -138,18 +152,24 @@ _MOST_TIMEOUT = 1e6  # s (11 days): past it, a deadline is no deadline
 
 def _count(path: Path, where: str, value: Any, least: int) -> int:
     """An integer from ``least`` to ``_MOST_REPEATS`` (not a bool, which TOML lets pass)."""
-    if isinstance(value, bool) or not isinstance(value, int) or not (
-            least <= value <= _MOST_REPEATS):
-        raise _fail(path, f"{where} must be an integer from {least} to {_MOST_REPEATS}, "
-                          f"got {value!r}")
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int)
+        or not (least <= value <= _MOST_REPEATS)
+    ):
+        raise _fail(
+            path, f"{where} must be an integer from {least} to {_MOST_REPEATS}, got {value!r}"
+        )
     return value
 
 
 def _settings(ms: MethodSpec) -> str:
     """A method's repeats and warm-up as a suite lists them ("the suite's": not given)."""
     default = "(the suite's)"
-    return ", ".join(f"{name} {default if v is None else v}"
-                     for name, v in (("repeats", ms.repeats), ("warmup", ms.warmup)))
+    return ", ".join(
+        f"{name} {default if v is None else v}"
+        for name, v in (("repeats", ms.repeats), ("warmup", ms.warmup))
+    )
 
 
 def _methods(path: Path, key: str, value: Any) -> tuple[MethodSpec, ...]:
@@ -161,17 +181,23 @@ def _methods(path: Path, key: str, value: Any) -> tuple[MethodSpec, ...]:
     for k, item in enumerate(value):
         if isinstance(item, str):
             spec = MethodSpec(item)
-        elif isinstance(item, dict) and isinstance(item.get("method"), str) and set(item) <= {
-                "method", "repeats", "warmup"}:
+        elif (
+            isinstance(item, dict)
+            and isinstance(item.get("method"), str)
+            and set(item) <= {"method", "repeats", "warmup"}
+        ):
             where = f"solvers.{key}[{k}]"
-            spec = MethodSpec(item["method"],
-                              _count(path, f"{where}.repeats", item["repeats"], 1)
-                              if "repeats" in item else None,
-                              _count(path, f"{where}.warmup", item["warmup"], 0)
-                              if "warmup" in item else None)
+            spec = MethodSpec(
+                item["method"],
+                _count(path, f"{where}.repeats", item["repeats"], 1) if "repeats" in item else None,
+                _count(path, f"{where}.warmup", item["warmup"], 0) if "warmup" in item else None,
+            )
         else:
-            raise _fail(path, f"solvers.{key}[{k}] must be a method string or "
-                              f"{{method = ..., repeats = ...}}, got {item!r}")
+            raise _fail(
+                path,
+                f"solvers.{key}[{k}] must be a method string or "
+                f"{{method = ..., repeats = ...}}, got {item!r}",
+            )
         try:
             cls = solvers.registry.solver_class(_FAMILY[key], spec.method)
         except BlabenchError as exc:
@@ -181,9 +207,12 @@ def _methods(path: Path, key: str, value: Any) -> tuple[MethodSpec, ...]:
         spec = replace(spec, method=canonical)
         same = [s for s in out if s.method == canonical]
         if same and same[0] != spec:  # the same method twice, with other repeats or warm-up
-            raise _fail(path, f"solvers.{key}[{k}]: {item!r} is {canonical!r} again, with "
-                              f"{_settings(spec)} against {_settings(same[0])} before: list "
-                              "it once")
+            raise _fail(
+                path,
+                f"solvers.{key}[{k}]: {item!r} is {canonical!r} again, with "
+                f"{_settings(spec)} against {_settings(same[0])} before: list "
+                "it once",
+            )
         if not same:  # listed twice alike: run once
             out.append(spec)
     return tuple(out)
@@ -224,9 +253,12 @@ def _instance(path: Path, k: int, item: Any) -> InstanceSpec:
     from blabench.errors import InfeasibleError
 
     if isinstance(item, dict) and set(item) - {"file", "generate"}:
-        raise _fail(path, f"instances[{k}]: unknown key "
-                          f"{sorted(set(item) - {'file', 'generate'})[0]!r} (allowed: file, "
-                          "generate)")
+        raise _fail(
+            path,
+            f"instances[{k}]: unknown key "
+            f"{sorted(set(item) - {'file', 'generate'})[0]!r} (allowed: file, "
+            "generate)",
+        )
     if not isinstance(item, dict) or set(item) not in ({"file"}, {"generate"}):
         raise _fail(path, f"instances[{k}] must have exactly one of 'file' or 'generate'")
     if "file" in item:
@@ -272,8 +304,11 @@ def load_suite(name_or_path: str | Path) -> Suite:
     name = data.get("name", path.stem)
     # The name names the output folder (reports/<name>): a path would write elsewhere.
     if not isinstance(name, str) or not _NAME.fullmatch(name) or ".." in name:
-        raise _fail(path, f"name must be a plain name (letters, digits, '_', '.', '+', '-'; "
-                          f"no '/' or '..'), got {name!r}")
+        raise _fail(
+            path,
+            f"name must be a plain name (letters, digits, '_', '.', '+', '-'; "
+            f"no '/' or '..'), got {name!r}",
+        )
     description = data.get("description", "")
     if not isinstance(description, str):
         raise _fail(path, f"description must be a string, got {description!r}")
@@ -282,21 +317,35 @@ def load_suite(name_or_path: str | Path) -> Suite:
         raise _fail(path, f"solvers must be a table, got {solvers_table!r}")
     for key in solvers_table:
         if key not in _SOLVER_KEYS:
-            raise _fail(path, f"unknown key solvers.{key} "
-                              f"(allowed: {', '.join(sorted(_SOLVER_KEYS))})")
+            raise _fail(
+                path, f"unknown key solvers.{key} (allowed: {', '.join(sorted(_SOLVER_KEYS))})"
+            )
     repeats = _count(path, "repeats", data.get("repeats", 3), 1)
     warmup = _count(path, "warmup", data.get("warmup", 1), 0)
     timeout = data.get("timeout", 120.0)
-    if isinstance(timeout, bool) or not isinstance(timeout, int | float) or not (
-            0 < timeout <= _MOST_TIMEOUT):
-        raise _fail(path, f"timeout must be a finite number of seconds > 0 and at most "
-                          f"{_MOST_TIMEOUT:g}, got {timeout!r}")
+    if (
+        isinstance(timeout, bool)
+        or not isinstance(timeout, int | float)
+        or not (0 < timeout <= _MOST_TIMEOUT)
+    ):
+        raise _fail(
+            path,
+            f"timeout must be a finite number of seconds > 0 and at most "
+            f"{_MOST_TIMEOUT:g}, got {timeout!r}",
+        )
     ref = solvers_table.get("reference_paths", "csgraph-dijkstra")
     if not isinstance(ref, str):
         raise _fail(path, f"solvers.reference_paths must be a method string, got {ref!r}")
     _methods(path, "reference_paths", [ref])
-    methods = {key: _methods(path, key, solvers_table.get(key, default)) for key, default in (
-        ("paths", []), ("assignment", []), ("simulate", []), ("controllers", ["moment"]))}
+    methods = {
+        key: _methods(path, key, solvers_table.get(key, default))
+        for key, default in (
+            ("paths", []),
+            ("assignment", []),
+            ("simulate", []),
+            ("controllers", ["moment"]),
+        )
+    }
     items = data.get("instances", [])
     if not isinstance(items, list):
         raise _fail(path, f"instances must be an array of tables, got {items!r}")
@@ -304,6 +353,14 @@ def load_suite(name_or_path: str | Path) -> Suite:
     specs = tuple({spec.key: spec for spec in made}.values())  # one instance listed twice
     if not specs:
         raise _fail(path, "the suite has no instances")
-    return Suite(name=name, path=path, description=description, repeats=repeats,
-                 warmup=warmup, timeout=float(timeout), instances=specs,
-                 reference_paths=ref, **methods)
+    return Suite(
+        name=name,
+        path=path,
+        description=description,
+        repeats=repeats,
+        warmup=warmup,
+        timeout=float(timeout),
+        instances=specs,
+        reference_paths=ref,
+        **methods,
+    )

@@ -26,8 +26,14 @@ __all__ = [
 _ULPS = 8 * np.finfo(float).eps  # a few ulps: the solvers keep within 4, plus rounding
 
 
-def path_problems(instance: Instance, costs: PathCosts, *, rtol: float = 1e-9,
-                  bends_at_vertices: bool = True, pairs=None) -> list[str]:
+def path_problems(
+    instance: Instance,
+    costs: PathCosts,
+    *,
+    rtol: float = 1e-9,
+    bends_at_vertices: bool = True,
+    pairs=None,
+) -> list[str]:
     """Everything wrong with the paths of a PCM, as readable lines (empty when all is well).
 
     Each polyline must start at its robot, end at its task-point, bend only at
@@ -121,13 +127,17 @@ def _dual_problems(cost, chosen_at, cert) -> list[str]:
     bad = allowed & ~(slack >= -tol)  # NaN (an overflow) fails too
     if bad.any():
         i, j = np.argwhere(bad)[0]
-        problems.append(f"dual infeasible at [{i}, {j}]: u + v exceeds the cost by "
-                        f"{-slack[i, j]:.3g} (2**{cert.scale} units)")
+        problems.append(
+            f"dual infeasible at [{i}, {j}]: u + v exceeds the cost by "
+            f"{-slack[i, j]:.3g} (2**{cert.scale} units)"
+        )
     loose = ~(np.abs(slack[chosen_at]) <= tol[chosen_at])
     if loose.any():
         i = int(np.flatnonzero(loose)[0])
-        problems.append(f"chosen entry [{i}, {chosen_at[1][i]}] is not tight "
-                        f"(slack {slack[chosen_at][i]:.3g}, 2**{cert.scale} units)")
+        problems.append(
+            f"chosen entry [{i}, {chosen_at[1][i]}] is not tight "
+            f"(slack {slack[chosen_at][i]:.3g}, 2**{cert.scale} units)"
+        )
     return problems
 
 
@@ -204,8 +214,10 @@ def motion_problems(instance: Instance, sim, *, tol: float = 1e-9) -> list[str]:
         d_obj = shapely.distance(segs, poly)
         bad = np.flatnonzero(d_obj < p.DR - tol)
         if bad.size:
-            problems.append(f"step {t + 1}: robot {bad[0]} comes {d_obj[bad[0]]:.6g} from the "
-                            f"object, less than DR")
+            problems.append(
+                f"step {t + 1}: robot {bad[0]} comes {d_obj[bad[0]]:.6g} from the "
+                f"object, less than DR"
+            )
         if instance.m > 1:
             i, j = np.triu_indices(instance.m, 1)
             r0 = a[i] - a[j]
@@ -215,8 +227,10 @@ def motion_problems(instance: Instance, sim, *, tol: float = 1e-9) -> list[str]:
             closest = np.linalg.norm(r0 + s[:, None] * v, axis=1)
             k = np.flatnonzero(closest < 2 * p.DR - tol)
             if k.size:
-                problems.append(f"step {t + 1}: robots {i[k[0]]} and {j[k[0]]} come "
-                                f"{closest[k[0]]:.6g} apart, less than 2 DR")
+                problems.append(
+                    f"step {t + 1}: robots {i[k[0]]} and {j[k[0]]} come "
+                    f"{closest[k[0]]:.6g} apart, less than 2 DR"
+                )
         if len(problems) > 20:
             break
     arrived = np.asarray(sim.arrival_step) >= 0
@@ -225,8 +239,10 @@ def motion_problems(instance: Instance, sim, *, tol: float = 1e-9) -> list[str]:
     off = np.linalg.norm(final[:, :2] - goal[:, :2], axis=1)
     err = np.abs((final[:, 2] - goal[:, 2] + np.pi) % (2 * np.pi) - np.pi)
     for r in np.flatnonzero(arrived & ((off > 1e-9) | (err > p.delta_theta + 1e-12))):
-        problems.append(f"robot {r} counts as arrived but stands {off[r]:.3g} from its "
-                        f"task-point with heading error {err[r]:.3g}")
+        problems.append(
+            f"robot {r} counts as arrived but stands {off[r]:.3g} from its "
+            f"task-point with heading error {err[r]:.3g}"
+        )
     travelled = np.linalg.norm(np.diff(poses[:, :, :2], axis=0), axis=2).sum(axis=0)
     planned = np.asarray(sim.planned)
     # Each step's length rounds by about an ulp of the coordinates (1e14 is an ulp of 0.016),
@@ -234,8 +250,9 @@ def motion_problems(instance: Instance, sim, *, tol: float = 1e-9) -> list[str]:
     scale = np.maximum(np.abs(poses[:, :, :2]).max(axis=(0, 2)), planned)
     slack = 1e-9 + 8 * np.finfo(float).eps * len(poses) * scale
     for r in np.flatnonzero(arrived & (travelled < planned - slack)):
-        problems.append(f"robot {r} travelled {travelled[r]:.6g}, less than its planned "
-                        f"{sim.planned[r]:.6g}")
+        problems.append(
+            f"robot {r} travelled {travelled[r]:.6g}, less than its planned {sim.planned[r]:.6g}"
+        )
     if sim.status == "formed" and not arrived.all():
         problems.append("status 'formed' but not every robot arrived")
     if sim.status != "formed" and not sim.stalled:

@@ -131,8 +131,9 @@ def visibility_graph(instance: Instance) -> VisibilityGraph:
     rv = point_vertex_visibility(r, v)
     tv = point_vertex_visibility(t, v)
     indptr, indices = visible_pairs(r, t, v)
-    return VisibilityGraph(v, r, t, vv, rv, tv, indptr, indices, time.perf_counter() - start,
-                           digest=instance.digest)
+    return VisibilityGraph(
+        v, r, t, vv, rv, tv, indptr, indices, time.perf_counter() - start, digest=instance.digest
+    )
 
 
 _MATRICES = ("vv", "rv", "tv", "rt")
@@ -154,8 +155,8 @@ def _rt_from_bits(bits: npt.NDArray[np.uint8], m: int) -> tuple[np.ndarray, np.n
     counts = np.zeros(m + 1, dtype=np.int64)
     found = []
     for r0 in range(0, m, rows):
-        seen = np.unpackbits(bits[r0:r0 + rows], axis=1, count=m).astype(bool)
-        counts[r0 + 1:r0 + 1 + len(seen)] = seen.sum(axis=1)
+        seen = np.unpackbits(bits[r0 : r0 + rows], axis=1, count=m).astype(bool)
+        counts[r0 + 1 : r0 + 1 + len(seen)] = seen.sum(axis=1)
         found.append(np.nonzero(seen)[1].astype(np.int32))
     return np.cumsum(counts), (np.concatenate(found) if found else np.zeros(0, np.int32))
 
@@ -167,10 +168,15 @@ def save_graph(graph: VisibilityGraph, path: str | os.PathLike | BinaryIO) -> No
     with the digest of its instance; the lengths are the coordinates' distances,
     recomputed on loading.
     """
-    np.savez(path, build_s=graph.build_s, digest=np.str_(graph.digest),
-             vv=np.packbits(np.isfinite(graph.vv), axis=1),
-             rv=np.packbits(graph.rv_seen, axis=1), tv=np.packbits(graph.tv_seen, axis=1),
-             rt=_rt_bits(graph))
+    np.savez(
+        path,
+        build_s=graph.build_s,
+        digest=np.str_(graph.digest),
+        vv=np.packbits(np.isfinite(graph.vv), axis=1),
+        rv=np.packbits(graph.rv_seen, axis=1),
+        tv=np.packbits(graph.tv_seen, axis=1),
+        rt=_rt_bits(graph),
+    )
 
 
 def load_graph(path: str | os.PathLike | BinaryIO, instance: Instance) -> VisibilityGraph:
@@ -196,21 +202,42 @@ def load_graph(path: str | os.PathLike | BinaryIO, instance: Instance) -> Visibi
             build_s, digest = float(saved["build_s"]), str(saved["digest"])
     # A truncated or foreign file fails in zipfile, numpy's header parser or a lookup.
     except (OSError, EOFError, ValueError, KeyError, TypeError, zipfile.BadZipFile) as exc:
-        raise CacheError(f"not a saved visibility graph ({type(exc).__name__}: {exc})",
-                         field="graph", value=str(source), **where) from None
+        raise CacheError(
+            f"not a saved visibility graph ({type(exc).__name__}: {exc})",
+            field="graph",
+            value=str(source),
+            **where,
+        ) from None
     if digest != instance.digest:
-        raise CacheError(f"saved for another instance (digest {digest[:12]}..., this one's "
-                         f"is {instance.digest[:12]}...)", field="digest", value=digest, **where)
+        raise CacheError(
+            f"saved for another instance (digest {digest[:12]}..., this one's "
+            f"is {instance.digest[:12]}...)",
+            field="digest",
+            value=digest,
+            **where,
+        )
     for k, (a, b) in points.items():
         if bits[k].dtype != np.uint8 or bits[k].shape != (len(a), (len(b) + 7) // 8):
             raise CacheError(
                 f"shape {bits[k].shape} is not that of {len(a)} x {len(b)} visibility bits",
-                field=k, value=bits[k].shape, **where)
-    seen = {k: np.unpackbits(bits[k], axis=1, count=len(v)).astype(bool)
-            for k in ("vv", "rv", "tv")}
-    return VisibilityGraph(v, r, t, _lengths(v, v, seen["vv"]), seen["rv"], seen["tv"],
-                           *_rt_from_bits(bits["rt"], len(t)), build_s=build_s,
-                           digest=instance.digest)
+                field=k,
+                value=bits[k].shape,
+                **where,
+            )
+    seen = {
+        k: np.unpackbits(bits[k], axis=1, count=len(v)).astype(bool) for k in ("vv", "rv", "tv")
+    }
+    return VisibilityGraph(
+        v,
+        r,
+        t,
+        _lengths(v, v, seen["vv"]),
+        seen["rv"],
+        seen["tv"],
+        *_rt_from_bits(bits["rt"], len(t)),
+        build_s=build_s,
+        digest=instance.digest,
+    )
 
 
 def check_graph(graph: VisibilityGraph, instance: Instance) -> None:
@@ -224,4 +251,7 @@ def check_graph(graph: VisibilityGraph, instance: Instance) -> None:
     if graph.digest != instance.digest:
         raise InvalidInstanceError(
             f"was built for another instance (digest {graph.digest[:12] or 'none'}..., this "
-            f"one's is {instance.digest[:12]}...)", field="graph", value=graph.digest)
+            f"one's is {instance.digest[:12]}...)",
+            field="graph",
+            value=graph.digest,
+        )

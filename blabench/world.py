@@ -129,8 +129,14 @@ class World:
         :data:`WORLD_OPTIONS`.
     """
 
-    def __init__(self, instance: Instance, task_of: np.ndarray, planned_lengths: np.ndarray,
-                 max_steps: int, **options: float) -> None:
+    def __init__(
+        self,
+        instance: Instance,
+        task_of: np.ndarray,
+        planned_lengths: np.ndarray,
+        max_steps: int,
+        **options: float,
+    ) -> None:
         self.instance = instance
         self.params = p = instance.params
         self.m = m = instance.m
@@ -149,9 +155,21 @@ class World:
         self.reach_error = np.full(m, np.nan)
         self.routes = DiscRoutes(self.polygon, instance.tasks[:, :2], p.DR)
         self.step_no = 0
-        self.counts = dict.fromkeys(("shortened", "waits", "holds", "turn_steps", "replans",
-                                     "exchanges", "overrides", "no_route", "sealed",
-                                     "go_rounds"), 0)
+        self.counts = dict.fromkeys(
+            (
+                "shortened",
+                "waits",
+                "holds",
+                "turn_steps",
+                "replans",
+                "exchanges",
+                "overrides",
+                "no_route",
+                "sealed",
+                "go_rounds",
+            ),
+            0,
+        )
         self._round_tried: dict[int, set[int]] = {}  # task-points tried round, per robot
         self.no_route = np.zeros(m, bool)  # no disc route from where it was last planned
         self._fine_routes: DiscRoutes | None = None
@@ -197,7 +215,7 @@ class World:
 
     def route_of(self, i: int) -> FloatArray:
         """Robot i's route from its current waypoint to its task-point."""
-        return self._wp[self.cur[i]:self.last[i] + 1]
+        return self._wp[self.cur[i] : self.last[i] + 1]
 
     def route_point(self, index: np.ndarray) -> FloatArray:
         """Route points by their index in the world's route store (``cur``, ``first``, ``last``)."""
@@ -212,22 +230,29 @@ class World:
         """Length of each robot's remaining route, (m,)."""
         return np.linalg.norm(self.waypoint - self.pos, axis=1) + self._after[self.cur]
 
-    def _plan(self, i: int, avoid: FloatArray | None = None, radius: float | None = None,
-              longest: float = np.inf) -> bool:
+    def _plan(
+        self,
+        i: int,
+        avoid: FloatArray | None = None,
+        radius: float | None = None,
+        longest: float = np.inf,
+    ) -> bool:
         """(Re-)plan robot i's disc route from where it stands; False if there is none.
 
         With ``avoid`` (centres of discs) the route keeps ``radius`` from them
         (default 2 DR); when there is no such route, or it is longer than
         ``longest``, the old one is kept.
         """
-        route = self.routes.route(self.pos[i], int(self.task_of[i]), avoid, radius,
-                                  None if np.isinf(longest) else longest)
+        route = self.routes.route(
+            self.pos[i], int(self.task_of[i]), avoid, radius, None if np.isinf(longest) else longest
+        )
         if avoid is not None and (route is None or _length(route) > longest):
             return False
         if route is None:  # a gap the coarse router closes: try the fine one
             if self._fine_routes is None:
-                self._fine_routes = DiscRoutes(self.polygon, self.instance.tasks[:, :2],
-                                               self.params.DR, fine=True)
+                self._fine_routes = DiscRoutes(
+                    self.polygon, self.instance.tasks[:, :2], self.params.DR, fine=True
+                )
             route = self._fine_routes.route(self.pos[i], int(self.task_of[i]))
         self.no_route[i] = route is None
         if route is None:  # boxed in by the grown object: head straight for the goal
@@ -237,7 +262,7 @@ class World:
         # give the controller a direction of rounding noise.
         near = np.linalg.norm(route - self.pos[i], axis=1) <= 1e-3 * self.params.DR
         skip = int(np.argmin(near)) if not near.all() else len(route) - 1
-        route = route[max(skip, 1 if len(route) > 1 else 0):]
+        route = route[max(skip, 1 if len(route) > 1 else 0) :]
         seg = np.linalg.norm(np.diff(route, axis=0), axis=1)
         after = np.concatenate([np.cumsum(seg[::-1])[::-1], [0.0]])
         self.first[i] = len(self._wp)
@@ -251,8 +276,16 @@ class World:
     def _update_routes(self) -> None:
         p = self.params
         moving = ~self.reached
-        advance_waypoints(self.pos, moving, self.cur, self.last, self._wp, self.polygon,
-                          p.DR * (1 + 1e-6), p.SR / 2)
+        advance_waypoints(
+            self.pos,
+            moving,
+            self.cur,
+            self.last,
+            self._wp,
+            self.polygon,
+            p.DR * (1 + 1e-6),
+            p.SR / 2,
+        )
         self._version += 1
         lost = moving & ~in_view(self.pos, self.waypoint, moving, self.polygon, p.DR * (1 - 1e-9))
         for i in np.flatnonzero(lost):
@@ -393,22 +426,32 @@ class World:
         m = self.m
         w = coo_array((np.ones(len(j)), (j, k)), shape=(m, m)).tocsr()
         mutual = w.multiply(w.T).tocoo()
-        pairs = [(a, b, "mutual") for a, b in zip(mutual.row.tolist(), mutual.col.tolist(),
-                                                  strict=True) if a < b]
+        pairs = [
+            (a, b, "mutual")
+            for a, b in zip(mutual.row.tolist(), mutual.col.tolist(), strict=True)
+            if a < b
+        ]
         stuck = self._stuck[k] & ~self.reached[j]
         if stuck.any():
             a, b = j[stuck], k[stuck]
             p = self.params
             near = np.linalg.norm(self.pos[a] - self.pos[b], axis=1) <= 2 * (p.DR + p.SR)
             ahead = np.linalg.norm(self.pos[a] - self.goal[b], axis=1) < self.remaining[b]
-            fresh = np.array([self._key(x, y, "in the way") not in self._exchanged
-                              for x, y in zip(a.tolist(), b.tolist(), strict=True)], bool)
+            fresh = np.array(
+                [
+                    self._key(x, y, "in the way") not in self._exchanged
+                    for x, y in zip(a.tolist(), b.tolist(), strict=True)
+                ],
+                bool,
+            )
             a, b = a[near & ahead & fresh], b[near & ahead & fresh]
             # For each stuck robot, the waiter nearest it.
             by = np.lexsort((np.linalg.norm(self.pos[a] - self.pos[b], axis=1), b))
             first = by[np.r_[True, b[by][1:] != b[by][:-1]]] if len(by) else by
-            pairs += [(x, y, "in the way")
-                      for x, y in zip(a[first].tolist(), b[first].tolist(), strict=True)]
+            pairs += [
+                (x, y, "in the way")
+                for x, y in zip(a[first].tolist(), b[first].tolist(), strict=True)
+            ]
         swapped = False
         busy: set[int] = set()
         for a, b, rule in pairs:
@@ -460,8 +503,10 @@ class World:
         self.waits_for = waits
         self.held = np.array([bool(w) for w in waits]) & ~self.reached
         self._lines = lines
-        self._waiting = (np.array([a for a in range(m) for _ in waits[a]], dtype=np.intp),
-                         np.array([b for a in range(m) for b in waits[a]], dtype=np.intp))
+        self._waiting = (
+            np.array([a for a in range(m) for _ in waits[a]], dtype=np.intp),
+            np.array([b for a in range(m) for b in waits[a]], dtype=np.intp),
+        )
 
     def _hold_moves(self, heading: FloatArray, length: FloatArray) -> np.ndarray:
         """Held robots wait off the others' routes, or step away from them; mask of waiters."""
@@ -509,8 +554,9 @@ class World:
         """The command's arrays, checked (a controller's slip must not reach compiled code)."""
         name = f"controller command (step {self.step_no + 1})"
         if not isinstance(command, Command):
-            raise SolverError(f"{name}: expected a blabench.world.Command, got "
-                              f"{type(command).__name__}")
+            raise SolverError(
+                f"{name}: expected a blabench.world.Command, got {type(command).__name__}"
+            )
         m, out = self.m, []
         for what, value in (("heading", command.heading), ("length", command.length)):
             if value is None and what == "length":
@@ -521,16 +567,21 @@ class World:
             except (TypeError, ValueError) as exc:
                 raise SolverError(f"{name}: {what} is not numbers ({exc})") from None
             if a.shape != (m,) or not np.isfinite(a).all():
-                raise SolverError(f"{name}: {what} must be {m} finite numbers, got shape "
-                                  f"{a.shape}" + ("" if a.shape != (m,) else " with NaN or inf"))
+                raise SolverError(
+                    f"{name}: {what} must be {m} finite numbers, got shape "
+                    f"{a.shape}" + ("" if a.shape != (m,) else " with NaN or inf")
+                )
             if what == "length" and (a < 0).any():
                 raise SolverError(f"{name}: length must be >= 0, got {a.min():g}")
             out.append(np.minimum(a, self.params.SR) if what == "length" else a)
         order = None
         if command.order is not None:
             order = np.asarray(command.order)
-            if (order.shape != (m,) or not np.issubdtype(order.dtype, np.integer)
-                    or not np.array_equal(np.sort(order), np.arange(m))):
+            if (
+                order.shape != (m,)
+                or not np.issubdtype(order.dtype, np.integer)
+                or not np.array_equal(np.sort(order), np.arange(m))
+            ):
                 raise SolverError(f"{name}: order must be a permutation of the {m} robots")
             order = order.astype(np.int64)
         return out[0], out[1], order
@@ -554,9 +605,23 @@ class World:
         # The last resort of a robot on its way: straight along its route (in view).
         to_wp = self.waypoint - self.pos
         fallback = np.where(self.held, heading, np.arctan2(to_wp[:, 1], to_wp[:, 0]))
-        move, code = safety_filter(self.pos, heading, length, goal, ~self.held, moving, order,
-                                   ptr, nbr, self.polygon, p.DR, p.SR, p.delta_theta, max_turns,
-                                   fallback)
+        move, code = safety_filter(
+            self.pos,
+            heading,
+            length,
+            goal,
+            ~self.held,
+            moving,
+            order,
+            ptr,
+            nbr,
+            self.polygon,
+            p.DR,
+            p.SR,
+            p.delta_theta,
+            max_turns,
+            fallback,
+        )
         moved = np.any(move != 0, axis=1)
         self._stuck = moving & (code == WAIT)
         self.pos = self.pos + move
@@ -603,13 +668,17 @@ class World:
         for i in np.flatnonzero(~excused & (self.step_no - self._best_at >= patience)).tolist():
             kind = "livelock" if self._moved_since[i] > 2 * p.SR else "deadlock"
             stalled[i] = kind
-            detail[i] = (f"{kind}: no progress for {self.step_no - self._best_at[i]} steps at "
-                         f"{np.round(self.pos[i], 4).tolist()}, {rem[i]:.4g} from its task-point"
-                         + ("" if kind == "deadlock" else
-                            f", moving {self._moved_since[i]:.4g} meanwhile")
-                         + ("; no disc route from there (routes keep 1.003 DR off the "
-                            "object: a gap under 2.006 DR is closed to them)"
-                            if self.no_route[i] else ""))
+            detail[i] = (
+                f"{kind}: no progress for {self.step_no - self._best_at[i]} steps at "
+                f"{np.round(self.pos[i], 4).tolist()}, {rem[i]:.4g} from its task-point"
+                + ("" if kind == "deadlock" else f", moving {self._moved_since[i]:.4g} meanwhile")
+                + (
+                    "; no disc route from there (routes keep 1.003 DR off the "
+                    "object: a gap under 2.006 DR is closed to them)"
+                    if self.no_route[i]
+                    else ""
+                )
+            )
         for i in np.flatnonzero(self.held & ~self.reached).tolist():
             if self.waits_for[i] and all(k in stalled for k in self.waits_for[i]):
                 stalled[i] = "waits"

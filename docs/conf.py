@@ -80,6 +80,15 @@ html_theme_options = {
 }
 html_context = {"default_mode": "light"}
 # The single pages have no section navigation: no empty left sidebar there.
-html_sidebars = {page: [] for page in ("index", "architecture", "instance-format",
-                                       "solver-interface", "results-store", "cli",
-                                       "guides/*")}
+html_sidebars = {
+    page: []
+    for page in (
+        "index",
+        "architecture",
+        "instance-format",
+        "solver-interface",
+        "results-store",
+        "cli",
+        "guides/*",
+    )
+}

@@ -24,12 +24,21 @@ from solvers import motion as _motion  # noqa: F401 - registers the motion contr
 from solvers import paths as _paths  # noqa: F401 - registers the path solvers
 from solvers.registry import MethodInfo, available, get, parse_method, register
 
-__all__ = ["MethodInfo", "assign", "available", "drive", "get", "parse_method", "path_costs",
-           "register"]
+__all__ = [
+    "MethodInfo",
+    "assign",
+    "available",
+    "drive",
+    "get",
+    "parse_method",
+    "path_costs",
+    "register",
+]
 
 
-def path_costs(instance: Instance, method: str = "two-direction",
-               graph: VisibilityGraph | None = None) -> PathCosts:
+def path_costs(
+    instance: Instance, method: str = "two-direction", graph: VisibilityGraph | None = None
+) -> PathCosts:
     """The path cost matrix of an instance.
 
     Parameters
@@ -80,8 +89,13 @@ def assign(cost: Any, method: str = "bottleneck-linear") -> Assignment:
     return get("assignment", method).run(cost)
 
 
-def drive(instance: Instance, assignment: Assignment, costs: PathCosts,
-          controller: str = "moment", **options: Any):
+def drive(
+    instance: Instance,
+    assignment: Assignment,
+    costs: PathCosts,
+    controller: str = "moment",
+    **options: Any,
+):
     """Drive the robots to their task-points with a motion controller (``moment`` or ``orca``).
 
     Returns

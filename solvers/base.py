@@ -54,7 +54,8 @@ class Solver:
             if self.params[key] == value and missing:
                 raise SolverUnavailableError(
                     f"{self.name}[{key}={value}] needs {', '.join(missing)}; install with: "
-                    'pip install "blabench[peers]"')
+                    'pip install "blabench[peers]"'
+                )
 
     @classmethod
     def check_params(cls, params: dict[str, Any]) -> dict[str, Any]:
@@ -69,24 +70,29 @@ class Solver:
         for key, value in params.items():
             if key not in grids:
                 raise UnknownMethodError(
-                    f"{cls.name!r} has no parameter {key!r} "
-                    f"(parameters: {', '.join(grids)})",
-                    field="method", value=key,
+                    f"{cls.name!r} has no parameter {key!r} (parameters: {', '.join(grids)})",
+                    field="method",
+                    value=key,
                 )
             grid = grids[key]
             if all(isinstance(g, int | float) and not isinstance(g, bool) for g in grid):
                 # A numeric parameter (e.g. a time limit) takes any finite positive number.
-                if (isinstance(value, bool) or not isinstance(value, int | float)
-                        or not math.isfinite(value) or value <= 0):
+                if (
+                    isinstance(value, bool)
+                    or not isinstance(value, int | float)
+                    or not math.isfinite(value)
+                    or value <= 0
+                ):
                     raise UnknownMethodError(
                         f"{cls.name}[{key}] must be a finite positive number, got {value!r}",
-                        field="method", value=value,
+                        field="method",
+                        value=value,
                     )
             elif value not in grid:
                 raise UnknownMethodError(
-                    f"{cls.name}[{key}] must be one of "
-                    f"{', '.join(map(str, grid))}, got {value!r}",
-                    field="method", value=value,
+                    f"{cls.name}[{key}] must be one of {', '.join(map(str, grid))}, got {value!r}",
+                    field="method",
+                    value=value,
                 )
         return {k: params.get(k, grid[0]) for k, grid in grids.items()}
 

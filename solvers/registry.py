@@ -17,8 +17,17 @@ from typing import Any
 from blabench.errors import UnknownMethodError
 from solvers.base import Solver
 
-__all__ = ["MethodInfo", "register", "parse_method", "get", "solver_class", "available",
-           "snapshot", "restore", "ENTRY_POINT_GROUP"]
+__all__ = [
+    "MethodInfo",
+    "register",
+    "parse_method",
+    "get",
+    "solver_class",
+    "available",
+    "snapshot",
+    "restore",
+    "ENTRY_POINT_GROUP",
+]
 
 ENTRY_POINT_GROUP = "blabench.solvers"
 FAMILIES = ("paths", "assignment", "motion")
@@ -105,18 +114,23 @@ def parse_method(text: str) -> tuple[str, dict[str, Any]]:
     """
     match = _METHOD.match(text) if isinstance(text, str) else None
     if not match:
-        raise UnknownMethodError(f"not a method string: {text!r} (expected name or name[k=v])",
-                                 field="method", value=text)
+        raise UnknownMethodError(
+            f"not a method string: {text!r} (expected name or name[k=v])",
+            field="method",
+            value=text,
+        )
     name, inner = match.groups()
     params: dict[str, Any] = {}
     for item in filter(None, (s.strip() for s in (inner or "").split(","))):
         key, sep, raw = item.partition("=")
         if not sep or not key.strip():
-            raise UnknownMethodError(f"parameter {item!r} in {text!r} is not k=v",
-                                     field="method", value=text)
+            raise UnknownMethodError(
+                f"parameter {item!r} in {text!r} is not k=v", field="method", value=text
+            )
         if key.strip() in params:
-            raise UnknownMethodError(f"parameter {key.strip()!r} is given twice in {text!r}",
-                                     field="method", value=text)
+            raise UnknownMethodError(
+                f"parameter {key.strip()!r} is given twice in {text!r}", field="method", value=text
+            )
         params[key.strip()] = _value(raw.strip())
     return name, params
 
@@ -135,8 +149,9 @@ def solver_class(family: str, method: str) -> type[Solver]:
         cls = _REGISTRY[family][name]
     except KeyError:
         known = ", ".join(sorted(_REGISTRY.get(family, {})))
-        raise UnknownMethodError(f"unknown {family} method {name!r} (known: {known})",
-                                 field="method", value=method) from None
+        raise UnknownMethodError(
+            f"unknown {family} method {name!r} (known: {known})", field="method", value=method
+        ) from None
     cls.check_params(params)
     return cls
 
@@ -166,15 +181,37 @@ def available(family: str | None = None) -> list[MethodInfo]:
     """
     _load_plugins()
     if family is not None and family not in _REGISTRY:
-        raise UnknownMethodError(f"unknown family {family!r} (families: {', '.join(FAMILIES)})",
-                                 field="family", value=family)
+        raise UnknownMethodError(
+            f"unknown family {family!r} (families: {', '.join(FAMILIES)})",
+            field="family",
+            value=family,
+        )
     rows = []
     for fam in [family] if family else FAMILIES:
         for name, cls in sorted(_REGISTRY[fam].items()):
             reason = cls.unavailable_reason()
-            rows.append(MethodInfo(name, fam, reason is None, reason or "", dict(cls.parameters),
-                                   cls.exact, cls.summary, getattr(cls, "objective", None)))
+            rows.append(
+                MethodInfo(
+                    name,
+                    fam,
+                    reason is None,
+                    reason or "",
+                    dict(cls.parameters),
+                    cls.exact,
+                    cls.summary,
+                    getattr(cls, "objective", None),
+                )
+            )
     for ep_name, reason in _BROKEN:
-        rows.append(MethodInfo(ep_name, "?", False, f"plugin failed to load: {reason}", {}, False,
-                               "third-party plugin"))
+        rows.append(
+            MethodInfo(
+                ep_name,
+                "?",
+                False,
+                f"plugin failed to load: {reason}",
+                {},
+                False,
+                "third-party plugin",
+            )
+        )
     return rows

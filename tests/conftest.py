@@ -5,9 +5,7 @@ import pytest
 from hypothesis import HealthCheck, settings
 
 # Deadlines are off: the first call of a compiled kernel includes its load time.
-settings.register_profile(
-    "default", deadline=None, suppress_health_check=[HealthCheck.too_slow]
-)
+settings.register_profile("default", deadline=None, suppress_health_check=[HealthCheck.too_slow])
 settings.register_profile(
     "thorough", deadline=None, max_examples=1000, suppress_health_check=[HealthCheck.too_slow]
 )
@@ -27,5 +25,4 @@ def own_registry(monkeypatch):
     """A copy of the solver registry that the test may add to."""
     from solvers import registry
 
-    monkeypatch.setattr(registry, "_REGISTRY", {f: dict(v) for f, v in
-                                                registry._REGISTRY.items()})
+    monkeypatch.setattr(registry, "_REGISTRY", {f: dict(v) for f, v in registry._REGISTRY.items()})

@@ -16,12 +16,26 @@ from blabench.validate import (
     is_valid_assignment,
 )
 
-METHODS = ["linear", "linear[backend=lap]", "linear[backend=ortools]", "bottleneck",
-           "bottleneck-linear", "bottleneck-linear[backend=scipy]", "bottleneck-linear-mip",
-           "bottleneck-linear-mip[backend=scip]", "bottleneck-linear-lp", "elimination"]
-OBJECTIVE = {"linear": "sum", "bottleneck": "max", "bottleneck-linear": "max-sum",
-             "bottleneck-linear-mip": "max-sum", "bottleneck-linear-lp": "max-sum",
-             "elimination": "lex"}
+METHODS = [
+    "linear",
+    "linear[backend=lap]",
+    "linear[backend=ortools]",
+    "bottleneck",
+    "bottleneck-linear",
+    "bottleneck-linear[backend=scipy]",
+    "bottleneck-linear-mip",
+    "bottleneck-linear-mip[backend=scip]",
+    "bottleneck-linear-lp",
+    "elimination",
+]
+OBJECTIVE = {
+    "linear": "sum",
+    "bottleneck": "max",
+    "bottleneck-linear": "max-sum",
+    "bottleneck-linear-mip": "max-sum",
+    "bottleneck-linear-lp": "max-sum",
+    "elimination": "lex",
+}
 CERTIFIED = {"linear", "bottleneck", "bottleneck-linear"}
 MODEL_BASED = {"bottleneck-linear-mip", "bottleneck-linear-lp"}  # a solver's model per call
 
@@ -49,8 +63,7 @@ def brute_force(cost):
     lex = np.sort(c, axis=1)[:, ::-1]
     best_lex = lex[np.lexsort(lex.T[::-1])[0]]
     z = maxes.min()
-    return {"sum": sums.min(), "max": z, "max-sum": (z, sums[maxes == z].min()),
-            "lex": best_lex}
+    return {"sum": sums.min(), "max": z, "max-sum": (z, sums[maxes == z].min()), "lex": best_lex}
 
 
 def random_matrices(count=2000, seed=20261214):
@@ -138,7 +151,7 @@ def test_fixtures(cost, lsap, z, bl, lex):
 def read_orlib(path):
     numbers = path.read_text().split()
     n = int(numbers[0])
-    return np.array(numbers[1:1 + n * n], dtype=float).reshape(n, n)
+    return np.array(numbers[1 : 1 + n * n], dtype=float).reshape(n, n)
 
 
 @pytest.fixture(scope="module")
@@ -164,8 +177,9 @@ def geometric_pcms(count=300):
     shapes = list(blabench.generator.SHAPES)
     for k in range(count):
         m = 2 + (k * 37) % 199  # 2 .. 200
-        inst = blabench.generate(shapes[k % len(shapes)], robots=m, seed=k,
-                                 layout=("around", "side")[k % 2])
+        inst = blabench.generate(
+            shapes[k % len(shapes)], robots=m, seed=k, layout=("around", "side")[k % 2]
+        )
         yield solvers.path_costs(inst, "two-direction").lengths
 
 
@@ -250,12 +264,14 @@ def test_certificate_catches_a_wrong_claim():
     good = solvers.assign(cost, "bottleneck-linear")
     assert check_certificate(cost, good)
     worse = blabench.assignment.Assignment.from_task_of(
-        cost, [2, 0, 3, 1], method="x", certificate=good.certificate)
+        cost, [2, 0, 3, 1], method="x", certificate=good.certificate
+    )
     assert certificate_problems(cost, worse)
     lin = solvers.assign(cost, "linear")
     assert not check_certificate(cost + np.eye(4), lin)  # duals of another matrix
-    assert certificate_problems(cost, blabench.assignment.Assignment.from_task_of(
-        cost, [0, 1, 2, 3], method="x")) == ["the assignment carries no certificate"]
+    assert certificate_problems(
+        cost, blabench.assignment.Assignment.from_task_of(cost, [0, 1, 2, 3], method="x")
+    ) == ["the assignment carries no certificate"]
 
 
 def test_layered_adversarial_graph_is_fast_enough_to_finish():
@@ -267,6 +283,6 @@ def test_layered_adversarial_graph_is_fast_enough_to_finish():
         cost[i, i] = 1.0
         if i + 1 < m:
             cost[i, i + 1] = 1.0
-        cost[i, max(0, i - 3):i] = 2.0
+        cost[i, max(0, i - 3) : i] = 2.0
     a = solvers.assign(cost, "bottleneck-linear")
     assert a.max_cost == 1.0 and a.sum_cost == m and check_certificate(cost, a)

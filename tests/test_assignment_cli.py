@@ -57,8 +57,20 @@ def test_assign_unknown_method_exits_2(tmp_path, capsys):
 def test_solve_with_assignment(tmp_path, capsys):
     inst = blabench.generate("cross", robots=12, seed=3, layout="side")
     path = blabench.save_instance(inst, tmp_path / "x.json")
-    assert main(["solve", str(path), "--paths", "two-direction", "--assign",
-                 "bottleneck-linear", "--json"]) == 0
+    assert (
+        main(
+            [
+                "solve",
+                str(path),
+                "--paths",
+                "two-direction",
+                "--assign",
+                "bottleneck-linear",
+                "--json",
+            ]
+        )
+        == 0
+    )
     out = json.loads(capsys.readouterr().out)
     pcm = np.array(out["pcm"])
     a = solvers.assign(pcm, "bottleneck-linear")
@@ -67,8 +79,10 @@ def test_solve_with_assignment(tmp_path, capsys):
     assert out["paths_s"] > 0 and out["assign_s"] >= 0
 
 
-@pytest.mark.parametrize("method", ["bottleneck-linear-lp", "bottleneck-linear-mip",
-                                    "bottleneck-linear-mip[backend=scip]"])
+@pytest.mark.parametrize(
+    "method",
+    ["bottleneck-linear-lp", "bottleneck-linear-mip", "bottleneck-linear-mip[backend=scip]"],
+)
 def test_json_stdout_stays_clean_of_solver_banners(tmp_path, capfd, method):
     path = tmp_path / "c.npy"
     np.save(path, np.array([[1.0, 5.0], [6.0, 9.0]]))

@@ -28,10 +28,19 @@ from blabench.errors import BlabenchError, InfeasibleError, InvalidMatrixError
 from blabench.validate import check_certificate
 from solvers.assignment._exact import exact_lsap
 
-METHODS = ["linear", "linear[backend=lap]", "linear[backend=ortools]", "bottleneck",
-           "bottleneck-linear", "bottleneck-linear[backend=scipy]",
-           "bottleneck-linear[backend=lap]", "bottleneck-linear-mip",
-           "bottleneck-linear-mip[backend=scip]", "bottleneck-linear-lp", "elimination"]
+METHODS = [
+    "linear",
+    "linear[backend=lap]",
+    "linear[backend=ortools]",
+    "bottleneck",
+    "bottleneck-linear",
+    "bottleneck-linear[backend=scipy]",
+    "bottleneck-linear[backend=lap]",
+    "bottleneck-linear-mip",
+    "bottleneck-linear-mip[backend=scip]",
+    "bottleneck-linear-lp",
+    "elimination",
+]
 SLOW = {"bottleneck-linear-mip", "bottleneck-linear-mip[backend=scip]", "bottleneck-linear-lp"}
 OBJECTIVE = {"linear": "sum", "bottleneck": "max", "elimination": "lex"}
 BIG = np.finfo(float).max
@@ -60,14 +69,20 @@ def score(costs):
 def brute_force(cost):
     """The optimum of each objective over every permutation, or None if none is finite."""
     m = len(cost)
-    scores = [score(cost[np.arange(m), p]) for p in itertools.permutations(range(m))
-              if np.isfinite(cost[np.arange(m), p]).all()]
+    scores = [
+        score(cost[np.arange(m), p])
+        for p in itertools.permutations(range(m))
+        if np.isfinite(cost[np.arange(m), p]).all()
+    ]
     if not scores:
         return None
     z = min(s[0] for s in scores)
-    return {"sum": min(s[1] for s in scores), "max": z,
-            "max-sum": (z, min(s[1] for s in scores if s[0] == z)),
-            "lex": min(s[2] for s in scores)}
+    return {
+        "sum": min(s[1] for s in scores),
+        "max": z,
+        "max-sum": (z, min(s[1] for s in scores if s[0] == z)),
+        "lex": min(s[2] for s in scores),
+    }
 
 
 def range_matrices(count, seed=20260516):
@@ -82,7 +97,7 @@ def range_matrices(count, seed=20260516):
         elif kind == 1:  # one scale
             c = rng.uniform(1, 10, (m, m)) * 10.0 ** rng.integers(-300, 301)
         elif kind == 2:  # ties among extreme values, both signs
-            c = rng.choice(pool[:rng.integers(2, len(pool) + 1)], (m, m))
+            c = rng.choice(pool[: rng.integers(2, len(pool) + 1)], (m, m))
         elif kind == 3:  # small integers at one scale: many ties
             c = rng.integers(0, 4, (m, m)) * 10.0 ** rng.integers(-300, 301)
         elif kind == 4:  # near the largest float
@@ -142,12 +157,18 @@ def test_range_full(method):
 
 # 0, or magnitudes from 1e-300 to the largest float (the smallest normal floats beside
 # the largest are refused: test_extremes_beyond_exact_sums_are_refused).
-finite_floats = st.floats(allow_nan=False, allow_infinity=False, min_value=-BIG,
-                          max_value=BIG).filter(lambda x: x == 0 or abs(x) >= 1e-300)
+finite_floats = st.floats(
+    allow_nan=False, allow_infinity=False, min_value=-BIG, max_value=BIG
+).filter(lambda x: x == 0 or abs(x) >= 1e-300)
 
 
-@given(arrays(float, st.tuples(st.integers(1, 5)).map(lambda t: (t[0], t[0])),
-              elements=finite_floats | st.just(np.inf)))
+@given(
+    arrays(
+        float,
+        st.tuples(st.integers(1, 5)).map(lambda t: (t[0], t[0])),
+        elements=finite_floats | st.just(np.inf),
+    )
+)
 @pytest.mark.parametrize("method", ["linear", "bottleneck-linear", "elimination"])
 def test_range_property(method, cost):
     truth = brute_force(cost)
@@ -157,8 +178,9 @@ def test_range_property(method, cost):
         return
     a = solvers.assign(cost, method)
     mx, total, vec = score(a.costs)
-    assert {"sum": total, "max": mx, "max-sum": (mx, total), "lex": vec}[objective(method)] \
-        == truth[objective(method)]
+    assert {"sum": total, "max": mx, "max-sum": (mx, total), "lex": vec}[
+        objective(method)
+    ] == truth[objective(method)]
     if a.certificate is not None:
         assert check_certificate(cost, a)
 
@@ -176,28 +198,72 @@ CASES = [
 # Two assignments 1-2 ulps of the sum apart: float duals prove either (seed 1 of the full run).
 ULP_TIES = {
     "linear[backend=ortools]": [  # integers rounded (1e187 is no multiple of 2**586)
-        [[1e187, np.inf, 2e187, np.inf, 1e187], [3e187, np.inf, 0.0, 0.0, 1e187],
-         [np.inf, 3e187, np.inf, 1e187, np.inf], [np.inf, 2e187, 3e187, 0.0, np.inf],
-         [np.inf, 1e187, 3e187, np.inf, 1e187]],
-        [[3.0000000000000004e91, 2e91, 1e91, 2e91, np.inf],
-         [3.0000000000000004e91, 2e91, 1e91, 2e91, np.inf],
-         [0.0, 2e91, 3.0000000000000004e91, 0.0, 1e91],
-         [2e91, 3.0000000000000004e91, 3.0000000000000004e91, 3.0000000000000004e91, np.inf],
-         [0.0, 3.0000000000000004e91, 0.0, np.inf, 2e91]],
+        [
+            [1e187, np.inf, 2e187, np.inf, 1e187],
+            [3e187, np.inf, 0.0, 0.0, 1e187],
+            [np.inf, 3e187, np.inf, 1e187, np.inf],
+            [np.inf, 2e187, 3e187, 0.0, np.inf],
+            [np.inf, 1e187, 3e187, np.inf, 1e187],
+        ],
+        [
+            [3.0000000000000004e91, 2e91, 1e91, 2e91, np.inf],
+            [3.0000000000000004e91, 2e91, 1e91, 2e91, np.inf],
+            [0.0, 2e91, 3.0000000000000004e91, 0.0, 1e91],
+            [2e91, 3.0000000000000004e91, 3.0000000000000004e91, 3.0000000000000004e91, np.inf],
+            [0.0, 3.0000000000000004e91, 0.0, np.inf, 2e91],
+        ],
     ],
     "bottleneck-linear-lp": [  # HiGHS' tolerance
-        [[3.867773988052822e176, 5.31290160736574e-214, 1.0684584993662659e24,
-          2.1029424288759537e-228, 2.682088939021595e146, 1.1442180803854007e-105],
-         [4.172623896432344e-86, 2.001871526242387e-238, 5.219572485144856e170,
-          1.0680533254923453e215, 2.309258844848544e194, 3.6834888944300976e220],
-         [7.419751786045687e103, 3.0833636293224066e-175, 6.135431377157739e-292,
-          1.8022574686196318e211, 1.3858267955327803e110, 4.675291039417191e-102],
-         [4.644847667465555e276, 5.327354300976227e-168, 6.6493646971458065e-133,
-          1.0405188890676132e-101, 1.3143861466269415e-61, 2.2510428031862933e142],
-         [1.0666855818321084e-137, 6.625143308246867e-138, 3.705142396421034e161,
-          4.611329325855908e-179, 1.251116847820212e-153, 2.745850014003186e275],
-         [6.080012922639947e253, 1.324364353184209e-274, 3.143910634999481e-266,
-          3.5234859854436535e22, 4.165941944321946e252, 2.000954471536781e296]],
+        [
+            [
+                3.867773988052822e176,
+                5.31290160736574e-214,
+                1.0684584993662659e24,
+                2.1029424288759537e-228,
+                2.682088939021595e146,
+                1.1442180803854007e-105,
+            ],
+            [
+                4.172623896432344e-86,
+                2.001871526242387e-238,
+                5.219572485144856e170,
+                1.0680533254923453e215,
+                2.309258844848544e194,
+                3.6834888944300976e220,
+            ],
+            [
+                7.419751786045687e103,
+                3.0833636293224066e-175,
+                6.135431377157739e-292,
+                1.8022574686196318e211,
+                1.3858267955327803e110,
+                4.675291039417191e-102,
+            ],
+            [
+                4.644847667465555e276,
+                5.327354300976227e-168,
+                6.6493646971458065e-133,
+                1.0405188890676132e-101,
+                1.3143861466269415e-61,
+                2.2510428031862933e142,
+            ],
+            [
+                1.0666855818321084e-137,
+                6.625143308246867e-138,
+                3.705142396421034e161,
+                4.611329325855908e-179,
+                1.251116847820212e-153,
+                2.745850014003186e275,
+            ],
+            [
+                6.080012922639947e253,
+                1.324364353184209e-274,
+                3.143910634999481e-266,
+                3.5234859854436535e22,
+                4.165941944321946e252,
+                2.000954471536781e296,
+            ],
+        ],
     ],
 }
 CASES += [case for cases in ULP_TIES.values() for case in cases]
@@ -214,8 +280,9 @@ def test_reported_cases(method, cost):
         assert check_certificate(cost, a)
 
 
-@pytest.mark.parametrize(("method", "cost"),
-                         [(method, c) for method, cases in ULP_TIES.items() for c in cases])
+@pytest.mark.parametrize(
+    ("method", "cost"), [(method, c) for method, cases in ULP_TIES.items() for c in cases]
+)
 def test_ulp_ties_are_repaired_exactly(method, cost):
     _runnable(method)
     cost = np.array(cost)
@@ -240,8 +307,7 @@ def test_geometric_pcms_are_exactly_optimal(seed):
         assert _exact_sum(cost, solvers.assign(cost, method).task_of) == best, method
     z = solvers.assign(cost, "bottleneck").max_cost
     best = _exact_sum(cost, exact_lsap(np.where(cost <= z, cost, np.inf))[0])
-    for method in ("bottleneck-linear", "bottleneck-linear[backend=scipy]",
-                   "bottleneck-linear-lp"):
+    for method in ("bottleneck-linear", "bottleneck-linear[backend=scipy]", "bottleneck-linear-lp"):
         _runnable(method)
         assert _exact_sum(cost, solvers.assign(cost, method).task_of) == best, method
 
@@ -261,5 +327,6 @@ def test_extremes_beyond_exact_sums_are_refused():
 
 if __name__ == "__main__":  # the full count, method by method
     for name in sys.argv[1:] or METHODS:
-        print(name, "wrong, checked:", wrong_answers(name, range_matrices(5000, seed=1)),
-              flush=True)
+        print(
+            name, "wrong, checked:", wrong_answers(name, range_matrices(5000, seed=1)), flush=True
+        )

@@ -109,8 +109,7 @@ def test_kernel_empty_and_structural_gaps():
     with pytest.raises(SolverError, match="no perfect matching"):  # a row without an entry
         sparse_lsap(*csr(np.array([[1.0, 2.0], [np.inf, np.inf]])))
     with pytest.raises(SolverError, match="no perfect matching"):  # Hall's condition fails
-        sparse_lsap(*csr(np.array([[1.0, np.inf, np.inf], [2.0, np.inf, np.inf],
-                                   [3.0, 4.0, 5.0]])))
+        sparse_lsap(*csr(np.array([[1.0, np.inf, np.inf], [2.0, np.inf, np.inf], [3.0, 4.0, 5.0]])))
     with pytest.raises(SolverError, match="finite"):
         sparse_lsap(np.array([0, 1]), np.array([0]), np.array([np.inf]))
 

@@ -16,8 +16,9 @@ FORGED = np.array([[0, 500, 1e12], [500, 0, 1e12], [1e12, 1e12, 0]])
 
 def test_forged_duals_do_not_prove_a_worse_sum():
     # sum 1000 where the optimum is 0: zero duals are feasible, but not tight
-    worse = Assignment.from_task_of(FORGED, [1, 0, 2], method="x",
-                                    certificate=Certificate(u=np.zeros(3), v=np.zeros(3)))
+    worse = Assignment.from_task_of(
+        FORGED, [1, 0, 2], method="x", certificate=Certificate(u=np.zeros(3), v=np.zeros(3))
+    )
     assert any("not tight" in p for p in certificate_problems(FORGED, worse))
     good = solvers.assign(FORGED, "linear")
     assert good.sum_cost == 0 and check_certificate(FORGED, good)
@@ -29,12 +30,14 @@ def test_forged_cover_does_not_prove_a_bottleneck():
     assert check_certificate(cost, a)
     worse = Assignment.from_task_of(cost, [0, 1], method="x", certificate=a.certificate)
     assert any("not the claimed bottleneck" in p for p in certificate_problems(cost, worse))
-    cheat = Certificate(bottleneck=9.0, cover_rows=np.array([True, False]),
-                        cover_cols=np.array([False, False]))
+    cheat = Certificate(
+        bottleneck=9.0, cover_rows=np.array([True, False]), cover_cols=np.array([False, False])
+    )
     lie = Assignment.from_task_of(cost, [0, 1], method="x", certificate=cheat)
     assert any("is not covered" in p for p in certificate_problems(cost, lie))
-    full = Certificate(bottleneck=9.0, cover_rows=np.array([True, True]),
-                       cover_cols=np.array([False, False]))
+    full = Certificate(
+        bottleneck=9.0, cover_rows=np.array([True, True]), cover_cols=np.array([False, False])
+    )
     lie = Assignment.from_task_of(cost, [0, 1], method="x", certificate=full)
     assert any("not fewer than 2" in p for p in certificate_problems(cost, lie))
 
@@ -107,8 +110,12 @@ ANSWERS = [  # matrix, method, max, sum (a sum beyond the float range prints as 
     ([[2e6, 1.0], [1.0, 2e6]], "linear[backend=lap]", 1.0, 2.0),
     ([[3e-300, 1e-300], [1e-300, 3e-300]], "linear[backend=ortools]", 1e-300, 2e-300),
     ([[1e308, 1.7e308], [1.7976931348623157e308, 1e308]], "linear", 1e308, None),
-    ([[1e308, 1.7e308], [1.7976931348623157e308, 1e308]], "bottleneck-linear-mip[backend=scip]",
-     1e308, None),
+    (
+        [[1e308, 1.7e308], [1.7976931348623157e308, 1e308]],
+        "bottleneck-linear-mip[backend=scip]",
+        1e308,
+        None,
+    ),
     ([[1e308, 1.7e308], [1.7976931348623157e308, 1e308]], "bottleneck-linear-lp", 1e308, None),
 ]
 

@@ -40,16 +40,17 @@ def check(cost):
     size, b_rows, _, (b_ptr, b_cols) = below
     assert size < m and size == (b_rows >= 0).sum()
     assert size == max_matching(cost, z, strict=True)[0]
-    for got, ref in ((at_most, csr_at_most(cost, z, False)), ((b_ptr, b_cols),
-                                                              csr_at_most(cost, z, True))):
+    for got, ref in (
+        (at_most, csr_at_most(cost, z, False)),
+        ((b_ptr, b_cols), csr_at_most(cost, z, True)),
+    ):
         assert (got[0] == ref[0]).all() and (got[1] == ref[1]).all()
 
 
 @st.composite
 def matrices(draw):
     m = draw(st.integers(1, 8))
-    ints = draw(st.lists(st.integers(0, draw(st.integers(0, 30))), min_size=m * m,
-                         max_size=m * m))
+    ints = draw(st.lists(st.integers(0, draw(st.integers(0, 30))), min_size=m * m, max_size=m * m))
     c = np.array(ints, float).reshape(m, m)
     c -= draw(st.sampled_from([0, 5]))  # negative entries too
     if draw(st.booleans()):  # an outlier: lb + the first gallop step skips far ahead
@@ -86,8 +87,7 @@ def test_threshold_matches_a_scan(batch, entries, cost):
 @pytest.mark.parametrize("kind", ["geometric", "uniform", "rounded"])
 def test_threshold_on_larger_matrices(batch, entries, kind):
     m = 120
-    cost = _geometric(m, 4) if kind != "uniform" else np.random.default_rng(4).uniform(0, 1,
-                                                                                       (m, m))
+    cost = _geometric(m, 4) if kind != "uniform" else np.random.default_rng(4).uniform(0, 1, (m, m))
     with batches_of(batch, entries):
         check(np.round(cost, 1) if kind == "rounded" else cost)
 
@@ -102,6 +102,7 @@ def test_a_batch_stops_short_of_a_threshold_holding_too_many_entries():
         out = real(c, ts, most)
         calls.append(out[1].size)
         return out
+
     _matching.csr_values_at_most = spy
     try:
         check(cost)

@@ -23,12 +23,14 @@ class Clock:
     def work(self, seconds):
         def run():
             self.now += seconds
+
         return run
 
 
 def _pair(clock, name="fake/pair", method_s=0.003, yardstick_s=0.001, parallel=False):
-    return benchcheck.Pair(name, "a synthetic pair",
-                           lambda: (clock.work(method_s), clock.work(yardstick_s)), parallel)
+    return benchcheck.Pair(
+        name, "a synthetic pair", lambda: (clock.work(method_s), clock.work(yardstick_s)), parallel
+    )
 
 
 def test_the_ratio_is_the_median_of_alternating_batched_rounds():
@@ -38,6 +40,7 @@ def test_the_ratio_is_the_median_of_alternating_batched_rounds():
         def run():
             order.append(name)
             clock.now += seconds
+
         return run
 
     m = benchcheck.measure_pair(side("a", 0.004), side("b", 0.001), rounds=4, clock=clock)
@@ -60,15 +63,20 @@ def test_stalls_of_a_busy_machine_leave_the_median_ratio_where_it_was():
     def work(seconds):
         def run():
             clock.now += seconds + 0.004 * rng.poisson(seconds * 0.5 / 0.004)
+
         return run
 
     m = benchcheck.measure_pair(work(0.003), work(0.0005), rounds=15, clock=clock)
     assert m.ratio == pytest.approx(6.0, rel=0.1)
 
 
-@pytest.mark.parametrize(("side", "factor", "phrase"), [
-    ("method", 2, "the method got slower"), ("yardstick", 2, "the yardstick got slower"),
-])
+@pytest.mark.parametrize(
+    ("side", "factor", "phrase"),
+    [
+        ("method", 2, "the method got slower"),
+        ("yardstick", 2, "the yardstick got slower"),
+    ],
+)
 def test_a_2x_slow_down_of_either_side_fails_the_check(monkeypatch, side, factor, phrase):
     clock = Clock()
     monkeypatch.setattr(benchcheck, "CLOCK", clock)
@@ -124,14 +132,35 @@ def test_cli_exits_1_on_an_injected_slow_down_and_0_without(monkeypatch, capsys,
     assert main(["bench-check", "--rounds", "3", "--baseline", str(path)]) == 0
     assert "no regression" in capsys.readouterr().out
     for side in ("method", "yardstick"):
-        assert main(["bench-check", "--rounds", "3", "--baseline", str(path),
-                     "--slow-down", f"fake/pair:{side}:2"]) == 1
+        assert (
+            main(
+                [
+                    "bench-check",
+                    "--rounds",
+                    "3",
+                    "--baseline",
+                    str(path),
+                    "--slow-down",
+                    f"fake/pair:{side}:2",
+                ]
+            )
+            == 1
+        )
         assert "regression: fake/pair" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("spec", ["nope:method:2", "fake/pair:both:2", "fake/pair:method:0",
-                                  "fake/pair:method:1", "fake/pair:method:1.5",
-                                  "fake/pair:method:101", "fake/pair"])
+@pytest.mark.parametrize(
+    "spec",
+    [
+        "nope:method:2",
+        "fake/pair:both:2",
+        "fake/pair:method:0",
+        "fake/pair:method:1",
+        "fake/pair:method:1.5",
+        "fake/pair:method:101",
+        "fake/pair",
+    ],
+)
 def test_a_bad_slow_down_exits_2(monkeypatch, capsys, tmp_path, spec):
     clock = Clock()
     monkeypatch.setattr(benchcheck, "PAIRS", [_pair(clock)])
@@ -146,8 +175,9 @@ def test_update_keeps_the_old_ratio_of_a_pair_measured_on_busy_cores(tmp_path):
     busy = benchcheck.Measured(1.0, 0.1, 0.1, [1.0], others_cores=1.5, judged=False)
     quiet = benchcheck.Measured(2.0, 0.2, 0.1, [2.0], others_cores=0.0)
     path = tmp_path / "base.json"
-    assert benchcheck.save_baseline({"p/par": busy, "p/one": quiet}, path,
-                                    old={"p/par": 0.5}) == ["p/par"]
+    assert benchcheck.save_baseline({"p/par": busy, "p/one": quiet}, path, old={"p/par": 0.5}) == [
+        "p/par"
+    ]
     assert benchcheck.load_baseline(path)[0] == {"p/par": 0.5, "p/one": 2.0}
     # a new baseline records no ratio for it (null): measured, never judged, until one is
     benchcheck.save_baseline({"p/par": busy, "p/one": quiet}, path)
@@ -160,8 +190,19 @@ def test_update_keeps_the_old_ratio_of_a_pair_measured_on_busy_cores(tmp_path):
 def test_update_and_slow_down_do_not_mix(monkeypatch, capsys, tmp_path):
     monkeypatch.setattr(benchcheck, "PAIRS", [_pair(Clock())])
     monkeypatch.setattr(benchcheck, "measure", _no_timing)
-    assert main(["bench-check", "--update", "--baseline", str(tmp_path / "b.json"),
-                 "--slow-down", "fake/pair:method:2"]) == 2
+    assert (
+        main(
+            [
+                "bench-check",
+                "--update",
+                "--baseline",
+                str(tmp_path / "b.json"),
+                "--slow-down",
+                "fake/pair:method:2",
+            ]
+        )
+        == 2
+    )
     assert "--update with --slow-down" in capsys.readouterr().err
 
 
@@ -170,8 +211,9 @@ def _no_timing(**kwargs):
 
 
 @pytest.mark.parametrize("target", ["link", "fifo", "folder", "missing/base.json"])
-def test_update_refuses_a_target_it_must_not_write_before_timing(monkeypatch, capsys, tmp_path,
-                                                                 target):
+def test_update_refuses_a_target_it_must_not_write_before_timing(
+    monkeypatch, capsys, tmp_path, target
+):
     import os
 
     (tmp_path / "real.json").write_text("{}")
@@ -186,7 +228,8 @@ def test_update_refuses_a_target_it_must_not_write_before_timing(monkeypatch, ca
 
 
 def test_a_baseline_without_a_pair_exits_2_before_timing_and_an_extra_one_is_named(
-        monkeypatch, capsys, tmp_path):
+    monkeypatch, capsys, tmp_path
+):
     monkeypatch.setattr(benchcheck, "PAIRS", [_pair(Clock()), _pair(Clock(), "fake/two")])
     monkeypatch.setattr(benchcheck, "measure", _no_timing)
     path = tmp_path / "base.json"
@@ -201,17 +244,23 @@ def test_a_baseline_without_a_pair_exits_2_before_timing_and_an_extra_one_is_nam
     assert "old/pair is no pair of this blabench" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize(("text", "phrase"), [
-    (None, "no baseline file"), ("{", "not a baseline of ratios"),
-    ("[1.5]", "a JSON object, got list"), ('{"a/b": 1.0}', "no 'ratios' object"),
-    ('{"ratios": {"a/b": "x"}}', "a/b: a ratio must be"),
-    ('{"ratios": {"a/b": 0}}', "a/b: a ratio must be"),
-    ('{"ratios": {"a/b": Infinity}}', "a/b: a ratio must be a positive finite"),
-    ('{"ratios": {}, "machine": "x"}', "'machine' must be an object"),
-    ("[" * 100_000 + "]" * 100_000, "not a baseline of ratios"),
-])
-def test_a_missing_or_bad_baseline_exits_2_before_timing(tmp_path, monkeypatch, capsys, text,
-                                                         phrase):
+@pytest.mark.parametrize(
+    ("text", "phrase"),
+    [
+        (None, "no baseline file"),
+        ("{", "not a baseline of ratios"),
+        ("[1.5]", "a JSON object, got list"),
+        ('{"a/b": 1.0}', "no 'ratios' object"),
+        ('{"ratios": {"a/b": "x"}}', "a/b: a ratio must be"),
+        ('{"ratios": {"a/b": 0}}', "a/b: a ratio must be"),
+        ('{"ratios": {"a/b": Infinity}}', "a/b: a ratio must be a positive finite"),
+        ('{"ratios": {}, "machine": "x"}', "'machine' must be an object"),
+        ("[" * 100_000 + "]" * 100_000, "not a baseline of ratios"),
+    ],
+)
+def test_a_missing_or_bad_baseline_exits_2_before_timing(
+    tmp_path, monkeypatch, capsys, text, phrase
+):
     def no_timing(**kwargs):
         raise AssertionError("measured before the baseline was checked")
 
@@ -225,18 +274,33 @@ def test_a_missing_or_bad_baseline_exits_2_before_timing(tmp_path, monkeypatch, 
 
 
 def _saved_run(stats):
-    return {"datetime": stats["dt"], "benchmarks": [
-        {"fullname": f"tests/benchmarks/test_x.py::{n}", "group": "g", "name": n,
-         "stats": {"median": m}} for n, m in stats["medians"].items()]}
+    return {
+        "datetime": stats["dt"],
+        "benchmarks": [
+            {
+                "fullname": f"tests/benchmarks/test_x.py::{n}",
+                "group": "g",
+                "name": n,
+                "stats": {"median": m},
+            }
+            for n, m in stats["medians"].items()
+        ],
+    }
 
 
 def test_history_report_from_two_saved_runs(tmp_path, capsys):
     folder = tmp_path / ".benchmarks" / "Linux-CPython-3.11-64bit"
     folder.mkdir(parents=True)
-    (folder / "0001_a.json").write_text(json.dumps(_saved_run(
-        {"dt": "2026-12-01T00:00:00", "medians": {"test_a": 1.0, "test_b": 2.0}})))
-    (folder / "0002_b.json").write_text(json.dumps(_saved_run(
-        {"dt": "2026-12-02T00:00:00", "medians": {"test_a": 1.5, "test_b": 1.0}})))
+    (folder / "0001_a.json").write_text(
+        json.dumps(
+            _saved_run({"dt": "2026-12-01T00:00:00", "medians": {"test_a": 1.0, "test_b": 2.0}})
+        )
+    )
+    (folder / "0002_b.json").write_text(
+        json.dumps(
+            _saved_run({"dt": "2026-12-02T00:00:00", "medians": {"test_a": 1.5, "test_b": 1.0}})
+        )
+    )
     md, html = build_benchmark_report(tmp_path / ".benchmarks")
     text = md.read_text()
     assert "+50.0 %" in text and "-50.0 %" in text

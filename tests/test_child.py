@@ -198,7 +198,7 @@ def test_a_result_that_does_not_pickle_is_an_error_here_and_the_child_lives_on()
         assert child.call(_pid_plus, 0, deadline=30) == pid
 
 
-_HOLDS_A_SEMAPHORE = '''
+_HOLDS_A_SEMAPHORE = """
 from blabench.child import Child
 
 _KEEP = []
@@ -214,7 +214,7 @@ def make_lock():
 if __name__ == "__main__":
     with Child() as child:
         print(child.call(make_lock, deadline=300))
-'''
+"""
 
 
 def test_a_closed_child_leaves_no_semaphore_behind(tmp_path):
@@ -225,8 +225,9 @@ def test_a_closed_child_leaves_no_semaphore_behind(tmp_path):
 
     script = tmp_path / "holds.py"
     script.write_text(_HOLDS_A_SEMAPHORE)
-    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
-                          timeout=600)
+    proc = subprocess.run(
+        [sys.executable, str(script)], capture_output=True, text=True, timeout=600
+    )
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "made"
     assert "leaked" not in proc.stderr, proc.stderr

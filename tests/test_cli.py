@@ -28,8 +28,9 @@ def assert_one_error_line(err, *phrases):
 
 def test_generate_validate_show(tmp_path, capsys):
     path = tmp_path / "comb.json"
-    code, out, _ = run(capsys, "generate", "--shape", "comb", "--robots", "32", "--seed", "7",
-                       "-o", str(path))
+    code, out, _ = run(
+        capsys, "generate", "--shape", "comb", "--robots", "32", "--seed", "7", "-o", str(path)
+    )
     assert code == 0 and "comb-m32-s7" in out
     assert load_instance(path).m == 32
     code, out, _ = run(capsys, "validate", str(path))
@@ -41,8 +42,22 @@ def test_generate_validate_show(tmp_path, capsys):
 
 
 def test_generate_to_stdout_with_options(capsys):
-    code, out, _ = run(capsys, "generate", "--shape", "random", "--robots", "5", "--seed", "1",
-                       "--option", "vertices=30", "--layout", "side", "--heading", "normal")
+    code, out, _ = run(
+        capsys,
+        "generate",
+        "--shape",
+        "random",
+        "--robots",
+        "5",
+        "--seed",
+        "1",
+        "--option",
+        "vertices=30",
+        "--layout",
+        "side",
+        "--heading",
+        "normal",
+    )
     assert code == 0
     d = json.loads(out)
     assert d["name"] == "random-m5-s1-side" and d["meta"]["options"]["vertices"] == 30
@@ -52,16 +67,33 @@ def test_generate_is_byte_identical_across_processes(tmp_path):
     files = []
     for k in range(2):
         path = tmp_path / f"{k}.json"
-        subprocess.run([sys.executable, "-m", "blabench.cli", "generate", "--shape", "spiral",
-                        "--robots", "43", "--seed", "9", "-o", str(path)], check=True)
+        subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "blabench.cli",
+                "generate",
+                "--shape",
+                "spiral",
+                "--robots",
+                "43",
+                "--seed",
+                "9",
+                "-o",
+                str(path),
+            ],
+            check=True,
+        )
         files.append(path.read_bytes())
     assert files[0] == files[1]
 
 
-@pytest.mark.parametrize(("change", "field", "phrase"), MALFORMED,
-                         ids=[f"{c[0][-1]}-{p}" for c, _, p in MALFORMED])
-def test_malformed_file_exits_2_with_one_line_and_no_output(tmp_path, capsys, change, field,
-                                                            phrase):
+@pytest.mark.parametrize(
+    ("change", "field", "phrase"), MALFORMED, ids=[f"{c[0][-1]}-{p}" for c, _, p in MALFORMED]
+)
+def test_malformed_file_exits_2_with_one_line_and_no_output(
+    tmp_path, capsys, change, field, phrase
+):
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps(with_change(*change)))
     code, out, err = run(capsys, "validate", str(bad))
@@ -83,8 +115,7 @@ def test_malformed_file_exits_2_with_one_line_and_no_output(tmp_path, capsys, ch
         (["generate", "--shape", "comb"], "--robots"),
         (["generate", "--shape", "comb", "--robots", "3", "--option", "teeth"], "KEY=VALUE"),
         (["generate", "--shape", "comb", "--robots", "3", "--option", "colour=1"], "colour"),
-        (["generate", "--shape", "cross", "--robots", "900", "--option", "scale=1"],
-         "too small"),
+        (["generate", "--shape", "cross", "--robots", "900", "--option", "scale=1"], "too small"),
         (["validate", "/no/such/file.json"], "cannot read"),
         (["show", "x.json", "-o", "/no/such/dir/x.png"], "does not exist"),
         (["frobnicate"], "frobnicate"),
@@ -92,8 +123,9 @@ def test_malformed_file_exits_2_with_one_line_and_no_output(tmp_path, capsys, ch
 )
 def test_usage_and_input_errors_exit_2(tmp_path, capsys, argv, phrase):
     argv = [a if a != "x.json" else str(tmp_path / "x.json") for a in argv]
-    code, _, err = run(capsys, *argv, *(["-o", str(tmp_path / "o.json")]
-                                         if argv[0] == "generate" else []))
+    code, _, err = run(
+        capsys, *argv, *(["-o", str(tmp_path / "o.json")] if argv[0] == "generate" else [])
+    )
     assert code == 2
     assert_one_error_line(err, phrase)
     assert not (tmp_path / "o.json").exists()
@@ -122,10 +154,11 @@ def test_generate_help_names_every_choice():
 
 def test_help_loads_no_numerical_stack():
     """``--help`` must not wait for numba and scipy (about 0.8 s on a 2-core machine)."""
-    code = ("import sys; from blabench.cli import main; main(['generate', '--help']); "
-            "print(sorted({'numba', 'scipy', 'numpy'} & set(sys.modules)))")
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          check=True)
+    code = (
+        "import sys; from blabench.cli import main; main(['generate', '--help']); "
+        "print(sorted({'numba', 'scipy', 'numpy'} & set(sys.modules)))"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert proc.stdout.strip().splitlines()[-1] == "[]", proc.stdout
 
 
@@ -141,31 +174,47 @@ def test_package_api_loads_on_first_use():
 def test_console_script_exit_status(tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text("{}")
-    proc = subprocess.run([sys.executable, "-m", "blabench.cli", "validate", str(bad)],
-                          capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "blabench.cli", "validate", str(bad)], capture_output=True, text=True
+    )
     assert proc.returncode == 2
     assert proc.stderr.startswith("error: ") and proc.stderr.count("\n") == 1
 
 
 CLI = [sys.executable, "-c", "import sys; from blabench.cli import main; sys.exit(main())"]
-COMMANDS = ["generate", "validate", "show", "solve", "assign", "simulate", "run", "report",
-            "bench-check", "solvers"]
+COMMANDS = [
+    "generate",
+    "validate",
+    "show",
+    "solve",
+    "assign",
+    "simulate",
+    "run",
+    "report",
+    "bench-check",
+    "solvers",
+]
 
 
 def test_help_names_no_bool_type():
     # A flag takes no value: typer's rich help labelled each "<bool>".
     for command in [None, *COMMANDS]:
         argv = [*CLI, *([command] if command else []), "--help"]
-        proc = subprocess.run(argv, capture_output=True, text=True, env={
-            "COLUMNS": "80", "PATH": "/usr/bin:/bin"})
+        proc = subprocess.run(
+            argv, capture_output=True, text=True, env={"COLUMNS": "80", "PATH": "/usr/bin:/bin"}
+        )
         assert proc.returncode == 0, (command, proc.stderr)
         assert "Usage:" in proc.stdout
         assert "<bool>" not in proc.stdout, command
 
 
 def test_solvers_fits_80_columns_when_piped():
-    proc = subprocess.run([*CLI, "solvers"], capture_output=True,
-                          text=True, env={"COLUMNS": "80", "PATH": "/usr/bin:/bin"})
+    proc = subprocess.run(
+        [*CLI, "solvers"],
+        capture_output=True,
+        text=True,
+        env={"COLUMNS": "80", "PATH": "/usr/bin:/bin"},
+    )
     assert proc.returncode == 0, proc.stderr
     lines = proc.stdout.splitlines()
     assert max(len(line) for line in lines) <= 80
@@ -173,5 +222,6 @@ def test_solvers_fits_80_columns_when_piped():
     import solvers
 
     for row in solvers.available():
-        assert any(line.strip().startswith(row.name + " ") or line.strip() == row.name
-                   for line in lines), row.name
+        assert any(
+            line.strip().startswith(row.name + " ") or line.strip() == row.name for line in lines
+        ), row.name

@@ -168,8 +168,9 @@ def test_default_slot_is_the_narrowest_the_real_check_lets_task_points_line():
     assert w0 == 0.725001  # 4 DR + 2.5 task_margin and a hair, for the paper's DR
     refused = {}
     for width in (w0, w0 * (1 - 1e-3)):
-        poly = shapely.Polygon(SHAPES["slot"](None, _Fit(1.0, params.DR, margin), slots=3,
-                                              width=width))
+        poly = shapely.Polygon(
+            SHAPES["slot"](None, _Fit(1.0, params.DR, margin), slots=3, width=width)
+        )
         refused[width] = []
         for m in range(8, 50):
             try:
@@ -253,9 +254,17 @@ def test_points_along_are_shapelys_interpolation(shape):
         d = np.diff(xy, axis=0)
         cum = np.cumsum(np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]))
         m = int(rng.integers(1, 3000))
-        s = np.r_[(np.arange(m) + 0.5) * ring.length / m, 0.0, -0.0, ring.length,
-                  2 * ring.length, rng.uniform(0, ring.length, 50),
-                  cum, np.nextafter(cum, 0), np.nextafter(cum, np.inf)]
+        s = np.r_[
+            (np.arange(m) + 0.5) * ring.length / m,
+            0.0,
+            -0.0,
+            ring.length,
+            2 * ring.length,
+            rng.uniform(0, ring.length, 50),
+            cum,
+            np.nextafter(cum, 0),
+            np.nextafter(cum, np.inf),
+        ]
         want = shapely.get_coordinates(shapely.line_interpolate_point(ring, s))
         np.testing.assert_array_equal(generator._points_along(ring, s), want)
 

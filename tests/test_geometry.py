@@ -26,15 +26,18 @@ def blocked_reference(a, b, polygon):
     out = []
     for p, q in zip(np.asarray(a, float), np.asarray(b, float), strict=True):
         out.append(
-            bool(not np.array_equal(p, q)
-                 and shapely.LineString([p, q]).relate_pattern(poly, "T********"))
+            bool(
+                not np.array_equal(p, q)
+                and shapely.LineString([p, q]).relate_pattern(poly, "T********")
+            )
         )
     return np.array(out, dtype=bool)
 
 
 L_SHAPE = normalize_polygon([(0, 0), (2, 0), (2, 1), (1, 1), (1, 2), (0, 2)])
-COMB = normalize_polygon([(0, 0), (5, 0), (5, 2), (4, 2), (4, 1), (3, 1), (3, 2), (2, 2),
-                          (2, 1), (1, 1), (1, 2), (0, 2)])
+COMB = normalize_polygon(
+    [(0, 0), (5, 0), (5, 2), (4, 2), (4, 1), (3, 1), (3, 2), (2, 2), (2, 1), (1, 1), (1, 2), (0, 2)]
+)
 
 
 # ------------------------------------------------------------------ fixtures
@@ -128,8 +131,13 @@ def test_zero_length_segment_is_not_blocked():
 def polyomino(draw):
     """An orthogonal polygon on an integer grid: many collinear and grazing cases."""
     size = draw(st.integers(2, 5))
-    cells = draw(st.sets(st.tuples(st.integers(0, size - 1), st.integers(0, size - 1)),
-                         min_size=1, max_size=size * size))
+    cells = draw(
+        st.sets(
+            st.tuples(st.integers(0, size - 1), st.integers(0, size - 1)),
+            min_size=1,
+            max_size=size * size,
+        )
+    )
     union = shapely.union_all([shapely.box(x, y, x + 1, y + 1) for x, y in cells])
     parts = getattr(union, "geoms", [union])
     biggest = max(parts, key=lambda g: g.area)
@@ -140,8 +148,11 @@ def polyomino(draw):
 def lattice_star(draw):
     """A star-shaped polygon with vertices on a half-integer lattice: slanted collinearities."""
     k = draw(st.integers(3, 10))
-    angles = np.sort(draw(st.lists(st.floats(0, 2 * np.pi, exclude_max=True), min_size=k,
-                                   max_size=k, unique=True)))
+    angles = np.sort(
+        draw(
+            st.lists(st.floats(0, 2 * np.pi, exclude_max=True), min_size=k, max_size=k, unique=True)
+        )
+    )
     radii = np.array(draw(st.lists(st.integers(1, 6), min_size=k, max_size=k)), float)
     v = np.round(2 * np.c_[radii * np.cos(angles), radii * np.sin(angles)]) / 2
     try:
@@ -163,12 +174,16 @@ def _outside_lattice_points(polygon, step=0.5, pad=1.0):
 @given(poly=st.one_of(polyomino(), lattice_star()), data=st.data())
 def test_blocked_matches_shapely_on_lattice(poly, data):
     pts = np.vstack([poly, _outside_lattice_points(poly)])
-    idx = data.draw(st.lists(st.tuples(st.integers(0, len(pts) - 1), st.integers(0, len(pts) - 1)),
-                             min_size=1, max_size=60))
+    idx = data.draw(
+        st.lists(
+            st.tuples(st.integers(0, len(pts) - 1), st.integers(0, len(pts) - 1)),
+            min_size=1,
+            max_size=60,
+        )
+    )
     a = pts[[i for i, _ in idx]]
     b = pts[[j for _, j in idx]]
-    start = data.draw(st.lists(st.integers(0, 3 * len(poly)), min_size=len(idx),
-                               max_size=len(idx)))
+    start = data.draw(st.lists(st.integers(0, 3 * len(poly)), min_size=len(idx), max_size=len(idx)))
     expected = blocked_reference(a, b, poly)
     np.testing.assert_array_equal(segments_blocked(a, b, poly), expected)
     # where the scan of the edges starts changes only the speed
@@ -200,8 +215,9 @@ def test_blocked_matches_shapely_on_random_polygons(seed, n):
     pts = np.vstack([poly, cand])
     i = rng.integers(0, len(pts), 100)
     j = rng.integers(0, len(pts), 100)
-    np.testing.assert_array_equal(segments_blocked(pts[i], pts[j], poly),
-                                  blocked_reference(pts[i], pts[j], poly))
+    np.testing.assert_array_equal(
+        segments_blocked(pts[i], pts[j], poly), blocked_reference(pts[i], pts[j], poly)
+    )
 
 
 @given(poly=polyomino())
@@ -259,7 +275,15 @@ def test_boundary_order_square():
     coords, kind, index = boundary_order(square, pts)
     # vertex 0, the corner point (parameter 0, after the vertex), then by parameter
     assert list(zip(kind.tolist(), index.tolist(), strict=True)) == [
-        (0, 0), (1, 4), (1, 0), (0, 1), (1, 1), (0, 2), (1, 3), (0, 3), (1, 2)
+        (0, 0),
+        (1, 4),
+        (1, 0),
+        (0, 1),
+        (1, 1),
+        (0, 2),
+        (1, 3),
+        (0, 3),
+        (1, 2),
     ]
     np.testing.assert_array_equal(coords[1], pts[4, :2])
 
@@ -278,8 +302,13 @@ def test_polyline_length():
 def big_polyomino(draw):
     """An orthogonal polygon of up to 10 x 10 cells: dozens of edges, all the grazing cases."""
     size = draw(st.integers(4, 10))
-    cells = draw(st.sets(st.tuples(st.integers(0, size - 1), st.integers(0, size - 1)),
-                         min_size=size, max_size=size * size))
+    cells = draw(
+        st.sets(
+            st.tuples(st.integers(0, size - 1), st.integers(0, size - 1)),
+            min_size=size,
+            max_size=size * size,
+        )
+    )
     union = shapely.union_all([shapely.box(x, y, x + 1, y + 1) for x, y in cells])
     parts = getattr(union, "geoms", [union])
     return normalize_polygon(np.asarray(max(parts, key=lambda g: g.area).exterior.coords))
@@ -291,12 +320,16 @@ def assert_tree_is_scan(a, b, poly):
     np.testing.assert_array_equal(_grid_blocked(a, b, poly), _grid_blocked(a, b, poly, scan=True))
     i = np.arange(len(a)).repeat(len(b))
     j = np.tile(np.arange(len(b)), len(a))
-    np.testing.assert_array_equal(segments_blocked(a[i], b[j], poly),
-                                  segments_blocked(a[i], b[j], poly, _scan=True))
+    np.testing.assert_array_equal(
+        segments_blocked(a[i], b[j], poly), segments_blocked(a[i], b[j], poly, _scan=True)
+    )
 
 
-@given(poly=st.one_of(big_polyomino(), lattice_star()),
-       s=st.sampled_from([1.0, 1e6, 1e-3]), shift=st.sampled_from([0.0, 1e5]))
+@given(
+    poly=st.one_of(big_polyomino(), lattice_star()),
+    s=st.sampled_from([1.0, 1e6, 1e-3]),
+    shift=st.sampled_from([0.0, 1e5]),
+)
 def test_edge_tree_answers_as_every_edge_on_lattices(poly, s, shift):
     pts = np.vstack([poly, _outside_lattice_points(poly)])
     if len(pts) > 250:
@@ -319,8 +352,10 @@ def test_edge_tree_answers_as_every_edge_on_generated_instances(shape, s):
     for a, b in ((r, t), (r, v), (t, v), (v, v), (t, t)):
         np.testing.assert_array_equal(_grid_blocked(a, b, v), _grid_blocked(a, b, v, scan=True))
     i, j = np.triu_indices(len(v), 1)
-    np.testing.assert_array_equal(segments_blocked(v[i], v[j], v, start=i),
-                                  segments_blocked(v[i], v[j], v, start=i, _scan=True))
+    np.testing.assert_array_equal(
+        segments_blocked(v[i], v[j], v, start=i),
+        segments_blocked(v[i], v[j], v, start=i, _scan=True),
+    )
 
 
 def test_visible_pairs_are_the_dense_matrix_in_rows(monkeypatch):

@@ -26,18 +26,59 @@ from blabench.instance import Instance, save_instance
 
 def examples(n):
     """Settings for a test that draws ``n`` examples and uses (module-scoped) fixtures."""
-    return settings(max_examples=n, deadline=None, suppress_health_check=[
-        HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+    return settings(
+        max_examples=n,
+        deadline=None,
+        suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+    )
 
-WORDS = st.sampled_from(["", " ", "-", "--", "..", "../../x", "/dev/full", "/", "nan", "inf",
-                         "-inf", "1e308", "-1e308", "1e-308", "0", "-1", "-5", "2.5", "true",
-                         "null", "[]", "[1]", "[0.5, 2]", "{}", '"abc"', "10" * 40,
-                         "\u00e9\u4e2d\U0001f600", "<script>", "a\nb", "x" * 300, "%s%n",
-                         "1000000", "2**63"])
-TEXT = st.text(alphabet=st.characters(blacklist_categories=("Cs",), blacklist_characters="\x00"),
-               max_size=40)
-HOSTILE = st.one_of(WORDS, TEXT, st.integers(-10**20, 10**20).map(str),
-                    st.floats(allow_nan=True, allow_infinity=True).map(repr))
+
+WORDS = st.sampled_from(
+    [
+        "",
+        " ",
+        "-",
+        "--",
+        "..",
+        "../../x",
+        "/dev/full",
+        "/",
+        "nan",
+        "inf",
+        "-inf",
+        "1e308",
+        "-1e308",
+        "1e-308",
+        "0",
+        "-1",
+        "-5",
+        "2.5",
+        "true",
+        "null",
+        "[]",
+        "[1]",
+        "[0.5, 2]",
+        "{}",
+        '"abc"',
+        "10" * 40,
+        "\u00e9\u4e2d\U0001f600",
+        "<script>",
+        "a\nb",
+        "x" * 300,
+        "%s%n",
+        "1000000",
+        "2**63",
+    ]
+)
+TEXT = st.text(
+    alphabet=st.characters(blacklist_categories=("Cs",), blacklist_characters="\x00"), max_size=40
+)
+HOSTILE = st.one_of(
+    WORDS,
+    TEXT,
+    st.integers(-(10**20), 10**20).map(str),
+    st.floats(allow_nan=True, allow_infinity=True).map(repr),
+)
 
 
 def outcome(capsys, argv):
@@ -67,15 +108,37 @@ def small_instance(folder):
 
 
 @examples(150)
-@given(shape=st.one_of(st.sampled_from(["convex", "star", "comb", "spiral", "hook", "cross",
-                                        "random"]), HOSTILE),
-       robots=st.one_of(st.integers(-3, 40), st.sampled_from([10**6, 10**12, 2**63]), HOSTILE),
-       seed=st.one_of(st.integers(-2, 2**64), HOSTILE),
-       layout=st.one_of(st.sampled_from(["around", "side"]), HOSTILE),
-       options=st.lists(st.tuples(
-           st.one_of(st.sampled_from(["vertices", "sides", "teeth", "turns", "arm", "scale",
-                                      "band", "task_margin", "params", "DR"]), TEXT),
-           HOSTILE), max_size=3))
+@given(
+    shape=st.one_of(
+        st.sampled_from(["convex", "star", "comb", "spiral", "hook", "cross", "random"]), HOSTILE
+    ),
+    robots=st.one_of(st.integers(-3, 40), st.sampled_from([10**6, 10**12, 2**63]), HOSTILE),
+    seed=st.one_of(st.integers(-2, 2**64), HOSTILE),
+    layout=st.one_of(st.sampled_from(["around", "side"]), HOSTILE),
+    options=st.lists(
+        st.tuples(
+            st.one_of(
+                st.sampled_from(
+                    [
+                        "vertices",
+                        "sides",
+                        "teeth",
+                        "turns",
+                        "arm",
+                        "scale",
+                        "band",
+                        "task_margin",
+                        "params",
+                        "DR",
+                    ]
+                ),
+                TEXT,
+            ),
+            HOSTILE,
+        ),
+        max_size=3,
+    ),
+)
 def test_generate(capsys, shape, robots, seed, layout, options):
     argv = ["generate", "--shape", shape, "--robots", robots, "--seed", seed, "--layout", layout]
     for key, value in options:
@@ -88,9 +151,12 @@ def test_generate(capsys, shape, robots, seed, layout, options):
 
 # ----------------------------------------------------------------------------- validate
 
-NUMBER = st.one_of(st.floats(allow_nan=True, allow_infinity=True),
-                   st.sampled_from([1e308, -1.7e308, 1e-308, 5e-324, 10**400, -(10**30), 0, True,
-                                    None, "1", [], {}]))
+NUMBER = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from(
+        [1e308, -1.7e308, 1e-308, 5e-324, 10**400, -(10**30), 0, True, None, "1", [], {}]
+    ),
+)
 
 
 def _mutate(data, path, value):
@@ -101,16 +167,36 @@ def _mutate(data, path, value):
 
 
 @examples(150)
-@given(where=st.sampled_from([("object", 0, 0), ("object", 1), ("robots", 0, 1),
-                              ("robots", 1, 2), ("tasks", 0, 0), ("tasks", 2),
-                              ("params", "DR"), ("params", "SR"), ("params", "DS"),
-                              ("params", "delta_theta"), ("name",), ("schema",), ("meta",),
-                              ("object",), ("robots",), ("extra",)]),
-       value=st.one_of(NUMBER, HOSTILE, st.lists(NUMBER, max_size=4)),
-       scale=st.sampled_from([1.0, 1e6, 1e-6, 1e15, 1e-300, 1e300]),
-       raw=st.one_of(st.none(), st.binary(max_size=60),
-                     st.integers(1, 3000).map(lambda d: "[" * d + "]" * d),
-                     st.sampled_from(["{", "", "null", "[]", '{"schema": 1}', "\ufeff{}"])))
+@given(
+    where=st.sampled_from(
+        [
+            ("object", 0, 0),
+            ("object", 1),
+            ("robots", 0, 1),
+            ("robots", 1, 2),
+            ("tasks", 0, 0),
+            ("tasks", 2),
+            ("params", "DR"),
+            ("params", "SR"),
+            ("params", "DS"),
+            ("params", "delta_theta"),
+            ("name",),
+            ("schema",),
+            ("meta",),
+            ("object",),
+            ("robots",),
+            ("extra",),
+        ]
+    ),
+    value=st.one_of(NUMBER, HOSTILE, st.lists(NUMBER, max_size=4)),
+    scale=st.sampled_from([1.0, 1e6, 1e-6, 1e15, 1e-300, 1e300]),
+    raw=st.one_of(
+        st.none(),
+        st.binary(max_size=60),
+        st.integers(1, 3000).map(lambda d: "[" * d + "]" * d),
+        st.sampled_from(["{", "", "null", "[]", '{"schema": 1}', "\ufeff{}"]),
+    ),
+)
 def test_validate(capsys, folder, where, value, scale, raw):
     path = folder / "v.json"
     if raw is not None:
@@ -118,10 +204,12 @@ def test_validate(capsys, folder, where, value, scale, raw):
     else:
         data = blabench.generate("comb", robots=3, seed=2).to_dict()
         for key in ("object", "robots", "tasks"):  # the same instance at another scale
-            data[key] = [[c * scale if k < 2 else c for k, c in enumerate(row)]
-                         for row in data[key]]
-        data["params"] = {k: v * scale if k in ("DR", "SR", "DS") else v
-                          for k, v in data["params"].items()}
+            data[key] = [
+                [c * scale if k < 2 else c for k, c in enumerate(row)] for row in data[key]
+            ]
+        data["params"] = {
+            k: v * scale if k in ("DR", "SR", "DS") else v for k, v in data["params"].items()
+        }
         _mutate(data, where, value)
         try:
             text = json.dumps(data)
@@ -135,13 +223,37 @@ def test_validate(capsys, folder, where, value, scale, raw):
 
 # ----------------------------------------------------------------------------- assign
 
-ENTRY = st.one_of(st.floats(min_value=-1e300, max_value=1e300),
-                  st.floats(min_value=1e-300, max_value=1e300),
-                  st.sampled_from([0.0, 1.0, 1.0, 2.0, math.inf, math.inf, -math.inf, math.nan,
-                                   5e-324, 1.7976931348623157e308, -0.0]))
-METHODS = ["linear", "bottleneck", "bottleneck-linear", "elimination", "linear[backend=lap]",
-           "linear[backend=ortools]", "bottleneck-linear[backend=scipy]",
-           "bottleneck-linear[backend=lap]", "bottleneck-linear-lp", "bottleneck-linear-mip"]
+ENTRY = st.one_of(
+    st.floats(min_value=-1e300, max_value=1e300),
+    st.floats(min_value=1e-300, max_value=1e300),
+    st.sampled_from(
+        [
+            0.0,
+            1.0,
+            1.0,
+            2.0,
+            math.inf,
+            math.inf,
+            -math.inf,
+            math.nan,
+            5e-324,
+            1.7976931348623157e308,
+            -0.0,
+        ]
+    ),
+)
+METHODS = [
+    "linear",
+    "bottleneck",
+    "bottleneck-linear",
+    "elimination",
+    "linear[backend=lap]",
+    "linear[backend=ortools]",
+    "bottleneck-linear[backend=scipy]",
+    "bottleneck-linear[backend=lap]",
+    "bottleneck-linear-lp",
+    "bottleneck-linear-mip",
+]
 
 
 def exact_sum(values):
@@ -158,18 +270,23 @@ def _brute(cost, method):
         if not all(math.isfinite(x) for x in c):
             continue
         name = method.split("[")[0]
-        key = {"linear": lambda c: (exact_sum(c),), "bottleneck": lambda c: (max(c),),
-               "elimination": lambda c: tuple(sorted(c, reverse=True))}.get(
-            name, lambda c: (max(c), exact_sum(c)))(c)
+        key = {
+            "linear": lambda c: (exact_sum(c),),
+            "bottleneck": lambda c: (max(c),),
+            "elimination": lambda c: tuple(sorted(c, reverse=True)),
+        }.get(name, lambda c: (max(c), exact_sum(c)))(c)
         best = key if best is None or key < best else best
     return best
 
 
 @examples(150)
-@given(matrix=st.integers(0, 4).flatmap(lambda m: st.lists(
-           st.lists(ENTRY, min_size=m, max_size=m), min_size=m, max_size=m)),
-       method=st.sampled_from(METHODS),
-       form=st.sampled_from(["npy", "csv", "csv-junk", "ragged"]))
+@given(
+    matrix=st.integers(0, 4).flatmap(
+        lambda m: st.lists(st.lists(ENTRY, min_size=m, max_size=m), min_size=m, max_size=m)
+    ),
+    method=st.sampled_from(METHODS),
+    form=st.sampled_from(["npy", "csv", "csv-junk", "ragged"]),
+)
 def test_assign(capsys, folder, matrix, method, form):
     cost = np.array(matrix, dtype=float).reshape(len(matrix), len(matrix))
     path = folder / f"a.{form[:3]}"
@@ -207,23 +324,48 @@ def test_assign(capsys, folder, matrix, method, form):
 
 
 @examples(60)
-@given(command=st.sampled_from(["solve", "simulate"]),
-       paths=st.one_of(st.sampled_from(["two-direction", "csgraph-dijkstra",
-                                        "two-direction[variant=x]", "two-direction[]",
-                                        "csgraph-dijkstra[variant=literal]", "linear"]),
-                       HOSTILE),
-       assign=st.one_of(st.sampled_from(METHODS[:4] + ["two-direction", "linear[backend=x]",
-                                                       "linear[backend=lap,backend=scipy]"]),
-                        HOSTILE),
-       extra=st.sampled_from([[], ["--json"], ["--max-steps", "-5"], ["--max-steps", "0"],
-                              ["--max-steps", "abc"], ["--controller", "nope"],
-                              ["--plot", "/nonexistent/x.png"], ["--plot", "x.jpg"],
-                              ["--trajectory", "/dev/full"]]))
+@given(
+    command=st.sampled_from(["solve", "simulate"]),
+    paths=st.one_of(
+        st.sampled_from(
+            [
+                "two-direction",
+                "csgraph-dijkstra",
+                "two-direction[variant=x]",
+                "two-direction[]",
+                "csgraph-dijkstra[variant=literal]",
+                "linear",
+            ]
+        ),
+        HOSTILE,
+    ),
+    assign=st.one_of(
+        st.sampled_from(
+            METHODS[:4]
+            + ["two-direction", "linear[backend=x]", "linear[backend=lap,backend=scipy]"]
+        ),
+        HOSTILE,
+    ),
+    extra=st.sampled_from(
+        [
+            [],
+            ["--json"],
+            ["--max-steps", "-5"],
+            ["--max-steps", "0"],
+            ["--max-steps", "abc"],
+            ["--controller", "nope"],
+            ["--plot", "/nonexistent/x.png"],
+            ["--plot", "x.jpg"],
+            ["--trajectory", "/dev/full"],
+        ]
+    ),
+)
 def test_solve_and_simulate(capsys, small_instance, command, paths, assign, extra):
     if command == "solve":
         extra = [e for e in extra if e == "--json"]
-    code, out = outcome(capsys, [command, small_instance, "--paths", paths, "--assign", assign,
-                                 *extra])
+    code, out = outcome(
+        capsys, [command, small_instance, "--paths", paths, "--assign", assign, *extra]
+    )
     if code == 0 and "--json" in extra:
         got = json.loads(out)
         if command == "solve":
@@ -234,17 +376,37 @@ def test_solve_and_simulate(capsys, small_instance, command, paths, assign, extr
 
 # ----------------------------------------------------------------------------- run, report
 
-SUITE_VALUE = st.one_of(st.sampled_from(['"x"', "5", "true", "-1", "0", "nan", "inf", "[]",
-                                         "{}", '"../../x"', '"/abs"', "1e308", '"paper"']),
-                        st.integers(-3, 3).map(str))
+SUITE_VALUE = st.one_of(
+    st.sampled_from(
+        [
+            '"x"',
+            "5",
+            "true",
+            "-1",
+            "0",
+            "nan",
+            "inf",
+            "[]",
+            "{}",
+            '"../../x"',
+            '"/abs"',
+            "1e308",
+            '"paper"',
+        ]
+    ),
+    st.integers(-3, 3).map(str),
+)
 
 
 @examples(60)
-@given(field=st.sampled_from(["name", "repeats", "warmup", "timeout", "description",
-                              "instances", "solvers", "extra"]),
-       value=SUITE_VALUE,
-       jobs=st.sampled_from([None, "0", "-1", "abc", "1e3"]),
-       raw=st.one_of(st.none(), st.binary(max_size=40), HOSTILE))
+@given(
+    field=st.sampled_from(
+        ["name", "repeats", "warmup", "timeout", "description", "instances", "solvers", "extra"]
+    ),
+    value=SUITE_VALUE,
+    jobs=st.sampled_from([None, "0", "-1", "abc", "1e3"]),
+    raw=st.one_of(st.none(), st.binary(max_size=40), HOSTILE),
+)
 def test_run(capsys, folder, small_instance, field, value, jobs, raw):
     lines = {"name": '"fuzz"', "repeats": "1", "warmup": "0", "timeout": "60"}
     if field in lines or field in ("description", "extra"):
@@ -253,8 +415,10 @@ def test_run(capsys, folder, small_instance, field, value, jobs, raw):
     if field in ("instances", "solvers"):
         body += f"{field} = {value}\n"
     else:
-        body += (f'[[instances]]\nfile = "{small_instance}"\n'
-                 '[solvers]\nassignment = ["linear"]\nreference_paths = "csgraph-dijkstra"\n')
+        body += (
+            f'[[instances]]\nfile = "{small_instance}"\n'
+            '[solvers]\nassignment = ["linear"]\nreference_paths = "csgraph-dijkstra"\n'
+        )
     suite = folder / "fuzz.toml"
     if raw is not None:
         suite.write_bytes(raw if isinstance(raw, bytes) else raw.encode(errors="replace"))
@@ -269,8 +433,7 @@ def test_run(capsys, folder, small_instance, field, value, jobs, raw):
 
 
 @examples(40)
-@given(what=st.sampled_from(["missing", "file", "empty", "garbage store", "hostile"]),
-       name=HOSTILE)
+@given(what=st.sampled_from(["missing", "file", "empty", "garbage store", "hostile"]), name=HOSTILE)
 def test_report_and_show(capsys, folder, small_instance, what, name):
     safe = "".join(c for c in name if c in string.ascii_letters + string.digits) or "x"
     target = folder / f"rep-{what}-{safe[:20]}"

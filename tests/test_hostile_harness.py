@@ -36,10 +36,20 @@ simulate = [{simulate}]
 """
 
 
-def suite_file(tmp_path, instances, name="hostile", assignment='"linear"', simulate="",
-               file="suite.toml", extra=""):
-    body = HEAD.format(name=name) + extra + "".join(
-        f'[[instances]]\nfile = "{f}"\n' for f in instances)
+def suite_file(
+    tmp_path,
+    instances,
+    name="hostile",
+    assignment='"linear"',
+    simulate="",
+    file="suite.toml",
+    extra="",
+):
+    body = (
+        HEAD.format(name=name)
+        + extra
+        + "".join(f'[[instances]]\nfile = "{f}"\n' for f in instances)
+    )
     path = tmp_path / file
     path.write_text(body + SOLVERS.format(assignment=assignment, simulate=simulate))
     return path
@@ -77,8 +87,7 @@ def test_two_files_of_one_name_are_two_instances(tmp_path, capsys):
     assert "4/4" in err and "remaining 0" in err  # the bar counts two instances' cells
     df = rows(out)
     assert len(df) == 4 and set(df["status"]) == {"ok"}
-    by_instance = {k: {json.loads(m)["m"] for m in g["metrics"]}
-                   for k, g in df.groupby("instance")}
+    by_instance = {k: {json.loads(m)["m"] for m in g["metrics"]} for k, g in df.groupby("instance")}
     assert sorted(by_instance.values(), key=min) == [{4}, {6}]
     build_report(out)  # the names clash: the report shows the tags
     html = (out / "report.html").read_text()
@@ -130,9 +139,14 @@ def two_runs(tmp_path_factory):
     """
     base = tmp_path_factory.mktemp("two-runs")
     instance_file(base / "inst.json", robots=4)
-    suite = load_suite(suite_file(base, ["inst.json"], simulate='"linear", '
-                                  '"bottleneck-linear"', assignment='"linear", '
-                                  '"bottleneck-linear"'))
+    suite = load_suite(
+        suite_file(
+            base,
+            ["inst.json"],
+            simulate='"linear", "bottleneck-linear"',
+            assignment='"linear", "bottleneck-linear"',
+        )
+    )
     assert run_suite(suite, base / "out")["ok"] == 5
     instance_file(base / "o" / "inst.json", robots=4, seed=3, shape="comb")
     run_suite(load_suite(suite_file(base / "o", ["inst.json"])), base / "other")
@@ -156,8 +170,11 @@ def test_damaged_or_foreign_caches_are_made_again(tmp_path, damage, two_runs):
     counts = run_suite(suite, out, force=True)
     assert counts["ok"] == counts["total"] == 5, rows(out)["message"].tolist()
     first = rows(out)
-    err = [json.loads(m)["max_abs_error"] for m, k in zip(first["metrics"], first["kind"],
-                                                         strict=True) if k == "paths"]
+    err = [
+        json.loads(m)["max_abs_error"]
+        for m, k in zip(first["metrics"], first["kind"], strict=True)
+        if k == "paths"
+    ]
     assert err == [0.0]
     traj = next((out / "trajectories").iterdir())
     traj.write_bytes(b"PK\x03\x04 broken")
@@ -167,7 +184,7 @@ def test_damaged_or_foreign_caches_are_made_again(tmp_path, damage, two_runs):
 
 # ----------------------------------------------------------------------------- escaping
 
-HOSTILE = '<script>alert(1)</script><img src=x onerror=alert(2)>|`x`[l](javascript:y)'
+HOSTILE = "<script>alert(1)</script><img src=x onerror=alert(2)>|`x`[l](javascript:y)"
 
 
 class _Shouts(AssignmentSolver):
@@ -185,8 +202,14 @@ def test_every_field_that_reaches_a_report_is_escaped(tmp_path, own_registry):
     registry.register(_Shouts)
     stem = "<b onclick=x>bold&amp;"  # a file name a user may give
     instance_file(tmp_path / f"{stem}.json", robots=4)
-    suite = load_suite(suite_file(tmp_path, [f"{stem}.json"], assignment='"test-shouts"',
-                                  extra=f'description = "{HOSTILE}"\n'))
+    suite = load_suite(
+        suite_file(
+            tmp_path,
+            [f"{stem}.json"],
+            assignment='"test-shouts"',
+            extra=f'description = "{HOSTILE}"\n',
+        )
+    )
     run_suite(suite, tmp_path / "out")
     md, html = build_report(tmp_path / "out")
     for text in (md.read_text(), html.read_text()):
@@ -198,9 +221,12 @@ def test_every_field_that_reaches_a_report_is_escaped(tmp_path, own_registry):
 
 
 def test_benchmark_names_are_escaped(tmp_path):
-    run = {"datetime": "2026-01-01T00:00:00", "benchmarks": [
-        {"fullname": f"tests/x.py::test[{HOSTILE}]", "group": HOSTILE,
-         "stats": {"median": 0.1}}]}
+    run = {
+        "datetime": "2026-01-01T00:00:00",
+        "benchmarks": [
+            {"fullname": f"tests/x.py::test[{HOSTILE}]", "group": HOSTILE, "stats": {"median": 0.1}}
+        ],
+    }
     (tmp_path / "0001_x.json").write_text(json.dumps(run))
     md, html = build_benchmark_report(tmp_path)
     for text in (md.read_text(), html.read_text()):
@@ -236,15 +262,25 @@ def test_outputs_are_never_written_over_what_is_not_a_regular_file(tmp_path, cap
     png.write_bytes(b"not an instance")
     assert main(["show", str(png), "-o", str(png)]) == 2
     one_error_line(capsys, "is the input file")
-    assert main(["simulate", str(inst), "--plot", str(tmp_path / "a.png"), "--gif",
-                 str(tmp_path / "a.png")]) == 2
+    assert (
+        main(
+            [
+                "simulate",
+                str(inst),
+                "--plot",
+                str(tmp_path / "a.png"),
+                "--gif",
+                str(tmp_path / "a.png"),
+            ]
+        )
+        == 2
+    )
     one_error_line(capsys)
     assert main(["generate", "--shape", "hook", "--robots", "3", "-o", str(fifo)]) == 2
     one_error_line(capsys, "is a FIFO, not a regular file")
 
 
-@pytest.mark.parametrize("name", ["figures", "trajectories", "pcm", "report.md",
-                                  "results.csv"])
+@pytest.mark.parametrize("name", ["figures", "trajectories", "pcm", "report.md", "results.csv"])
 def test_nothing_is_written_through_a_link_out_of_the_results_folder(tmp_path, capsys, name):
     instance_file(tmp_path / "inst.json")
     suite = suite_file(tmp_path, ["inst.json"])
@@ -257,8 +293,11 @@ def test_nothing_is_written_through_a_link_out_of_the_results_folder(tmp_path, c
         shutil.rmtree(out / name)
     (out / name).unlink(missing_ok=True)
     (out / name).symlink_to(outside if "." not in name else outside / name)
-    argv = ["report", str(out)] if name == "figures" else ["run", "--suite", str(suite),
-                                                           "--out", str(out), "--force"]
+    argv = (
+        ["report", str(out)]
+        if name == "figures"
+        else ["run", "--suite", str(suite), "--out", str(out), "--force"]
+    )
     assert main(argv) == 2  # before any work: one line, no progress bar
     one_error_line(capsys, "a link or not a folder" if "." not in name else "symbolic link")
     assert not list(outside.iterdir())
@@ -279,9 +318,16 @@ def test_a_second_run_on_a_folder_exits_2_naming_the_first(tmp_path, capsys):
     out = tmp_path / "out"
     # the holder keeps the folder until it is killed (a timed hold would race a busy machine)
     holder = subprocess.Popen(
-        [sys.executable, "-c", "import sys; from blabench.store import FolderLock\n"
-         f"with FolderLock({str(out)!r}):\n    print('held', flush=True); sys.stdin.read()"],
-        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        [
+            sys.executable,
+            "-c",
+            "import sys; from blabench.store import FolderLock\n"
+            f"with FolderLock({str(out)!r}):\n    print('held', flush=True); sys.stdin.read()",
+        ],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert holder.stdout.readline() == "held\n"
         assert main(["run", "--suite", str(suite), "--out", str(out)]) == 2
@@ -317,10 +363,12 @@ def test_exports_and_reports_leave_no_temporary_files_and_honour_the_umask(tmp_p
 
 @pytest.mark.parametrize("jobs", [None, 1], ids=["serial", "dask"])
 def test_a_failed_set_up_fails_its_cells_alike_serial_and_on_dask(tmp_path, jobs):
-    text = (HEAD.format(name="crowded") + '[[instances]]\ngenerate = { shape = "cross", '
-            'robots = 80, seed = 3, layout = "side", band = [0.5, 1.0] }\n'
-            '[[instances]]\ngenerate = { shape = "hook", robots = 4, seed = 1 }\n'
-            + SOLVERS.format(assignment='"linear"', simulate='"linear"'))
+    text = (
+        HEAD.format(name="crowded") + '[[instances]]\ngenerate = { shape = "cross", '
+        'robots = 80, seed = 3, layout = "side", band = [0.5, 1.0] }\n'
+        '[[instances]]\ngenerate = { shape = "hook", robots = 4, seed = 1 }\n'
+        + SOLVERS.format(assignment='"linear"', simulate='"linear"')
+    )
     (tmp_path / "s.toml").write_text(text)
     suite = load_suite(tmp_path / "s.toml")
     counts = run_suite(suite, tmp_path / "out", jobs=jobs)
@@ -342,13 +390,20 @@ def test_each_run_records_its_environment_and_rows_keep_theirs(tmp_path):
         runs = store.runs()
         df = store.frame()
     assert [r["execution"] for r in runs.values()] == [
-        "serially, one cell at a time", "on a local Dask cluster of 1 single-threaded worker"]
+        "serially, one cell at a time",
+        "on a local Dask cluster of 1 single-threaded worker",
+    ]
     first, second = runs
     assert dict(zip(df["method"], df["run"], strict=True)) == {
-        "csgraph-dijkstra": first, "linear": first, "bottleneck": second}
+        "csgraph-dijkstra": first,
+        "linear": first,
+        "bottleneck": second,
+    }
     build_report(out)
-    assert ("cells ran on a local Dask cluster of 1 single-threaded worker or serially, one "
-            "cell at a time") in (out / "report.md").read_text()
+    assert (
+        "cells ran on a local Dask cluster of 1 single-threaded worker or serially, one "
+        "cell at a time"
+    ) in (out / "report.md").read_text()
 
 
 class _FailsOnce(AssignmentSolver):
@@ -365,8 +420,9 @@ def test_retry_failed_runs_only_the_failed_cells(tmp_path, own_registry, monkeyp
     monkeypatch.setenv("BLABENCH_TEST_FLAG", str(flag))
     registry.register(_FailsOnce)
     instance_file(tmp_path / "inst.json")
-    suite = load_suite(suite_file(tmp_path, ["inst.json"],
-                                  assignment='"linear", "test-fails-once"'))
+    suite = load_suite(
+        suite_file(tmp_path, ["inst.json"], assignment='"linear", "test-fails-once"')
+    )
     out = tmp_path / "out"
     assert run_suite(suite, out)["failed"] == 1
     before = rows(out).set_index("method")
@@ -376,8 +432,10 @@ def test_retry_failed_runs_only_the_failed_cells(tmp_path, own_registry, monkeyp
     assert counts["skipped"] == 2 and counts["ok"] == 1
     after = rows(out).set_index("method")
     assert set(after["status"]) == {"ok"}
-    assert (after.loc[["linear", "csgraph-dijkstra"], "run"]
-            == before.loc[["linear", "csgraph-dijkstra"], "run"]).all()
+    assert (
+        after.loc[["linear", "csgraph-dijkstra"], "run"]
+        == before.loc[["linear", "csgraph-dijkstra"], "run"]
+    ).all()
 
 
 @pytest.mark.parametrize("jobs", [None, 1], ids=["serial", "dask"])
@@ -385,14 +443,17 @@ def test_a_script_without_a_main_guard_gets_an_error_that_says_so(tmp_path, jobs
     instance_file(tmp_path / "inst.json")
     suite = suite_file(tmp_path, ["inst.json"])
     script = tmp_path / "unguarded.py"
-    script.write_text(textwrap.dedent(f"""
+    script.write_text(
+        textwrap.dedent(f"""
         from blabench.runner import run_suite
         from blabench.suite import load_suite
         run_suite(load_suite({str(suite)!r}), {str(tmp_path / "out")!r}, jobs={jobs})
         print("finished")
-    """))
-    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
-                          timeout=300, cwd=tmp_path)
+    """)
+    )
+    done = subprocess.run(
+        [sys.executable, str(script)], capture_output=True, text=True, timeout=300, cwd=tmp_path
+    )
     assert done.returncode != 0 and "finished" not in done.stdout
     assert 'if __name__ == "__main__":' in done.stderr.splitlines()[-1], done.stderr[-2000:]
     assert not len(rows(tmp_path / "out"))  # nothing stored as a failed cell
@@ -405,9 +466,14 @@ def test_robots_already_on_their_task_points_are_reported(tmp_path):
     inst = blabench.generate("hook", robots=4, seed=1)
     standing = blabench.Instance(inst.object, inst.tasks, inst.tasks, inst.params)
     save_instance(standing, tmp_path / "there.json")
-    suite = load_suite(suite_file(tmp_path, ["there.json"], assignment='"linear", '
-                                  '"bottleneck-linear"', simulate='"linear", '
-                                  '"bottleneck-linear"'))
+    suite = load_suite(
+        suite_file(
+            tmp_path,
+            ["there.json"],
+            assignment='"linear", "bottleneck-linear"',
+            simulate='"linear", "bottleneck-linear"',
+        )
+    )
     counts = run_suite(suite, tmp_path / "out")
     assert counts["ok"] == counts["total"], rows(tmp_path / "out")["message"].tolist()
     md, _ = build_report(tmp_path / "out")
@@ -417,27 +483,49 @@ def test_robots_already_on_their_task_points_are_reported(tmp_path):
 # ----------------------------------------------------------------------------- suite fields
 
 
-@pytest.mark.parametrize(("change", "phrase"), [
-    (lambda t: t.replace('file = "inst.json"', "file = 5"), "instances[0].file must be"),
-    (lambda t: t.replace('name = "hostile"', 'name = "hostile"\nsolvers = 5').split(
-        "[solvers]")[0], "solvers must be a table"),
-    (lambda t: t.replace("repeats = 1", "repeats = true"), "repeats must be an integer"),
-    (lambda t: t.replace('assignment = ["linear"]',
-                         'assignment = [{ method = "linear", repeats = 0 }]'),
-     "solvers.assignment[0].repeats must be an integer from 1"),
-    (lambda t: t.replace('assignment = ["linear"]',
-                         'assignment = [{ method = "linear", warmup = -1 }]'),
-     "solvers.assignment[0].warmup must be an integer from 0"),
-    (lambda t: t.replace("timeout = 60", "timeout = inf"), "timeout must be a finite"),
-    (lambda t: t.replace("timeout = 60", "timeout = nan"), "timeout must be a finite"),
-    (lambda t: t.replace('name = "hostile"', "description = 5"), "description must be"),
-    (lambda t: t.replace('file = "inst.json"', 'generate = { shape = "random", robots = 5, '
-                         'vertices = "abc" }'), "instances[0]"),
-    (lambda t: t.replace('paths = ["csgraph-dijkstra"]', 'paths = "csgraph-dijkstra"'),
-     "solvers.paths must be a list"),
-    (lambda t: t.replace("[solvers]", "[solvers]\nreference_paths = 5"),
-     "reference_paths must be a method string"),
-])
+@pytest.mark.parametrize(
+    ("change", "phrase"),
+    [
+        (lambda t: t.replace('file = "inst.json"', "file = 5"), "instances[0].file must be"),
+        (
+            lambda t: t.replace('name = "hostile"', 'name = "hostile"\nsolvers = 5').split(
+                "[solvers]"
+            )[0],
+            "solvers must be a table",
+        ),
+        (lambda t: t.replace("repeats = 1", "repeats = true"), "repeats must be an integer"),
+        (
+            lambda t: t.replace(
+                'assignment = ["linear"]', 'assignment = [{ method = "linear", repeats = 0 }]'
+            ),
+            "solvers.assignment[0].repeats must be an integer from 1",
+        ),
+        (
+            lambda t: t.replace(
+                'assignment = ["linear"]', 'assignment = [{ method = "linear", warmup = -1 }]'
+            ),
+            "solvers.assignment[0].warmup must be an integer from 0",
+        ),
+        (lambda t: t.replace("timeout = 60", "timeout = inf"), "timeout must be a finite"),
+        (lambda t: t.replace("timeout = 60", "timeout = nan"), "timeout must be a finite"),
+        (lambda t: t.replace('name = "hostile"', "description = 5"), "description must be"),
+        (
+            lambda t: t.replace(
+                'file = "inst.json"',
+                'generate = { shape = "random", robots = 5, vertices = "abc" }',
+            ),
+            "instances[0]",
+        ),
+        (
+            lambda t: t.replace('paths = ["csgraph-dijkstra"]', 'paths = "csgraph-dijkstra"'),
+            "solvers.paths must be a list",
+        ),
+        (
+            lambda t: t.replace("[solvers]", "[solvers]\nreference_paths = 5"),
+            "reference_paths must be a method string",
+        ),
+    ],
+)
 def test_suite_fields_of_the_wrong_type_exit_2(tmp_path, capsys, change, phrase):
     instance_file(tmp_path / "inst.json")
     path = suite_file(tmp_path, ["inst.json"])
@@ -475,8 +563,7 @@ def test_a_csv_value_beyond_the_float_range_is_not_read_as_forbidden(tmp_path, c
 
 def test_submodules_load_on_first_use_as_attributes():
     code = "import blabench; print(blabench.generator.DECIMALS, blabench.store.STORE_NAME)"
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          check=True)
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert done.stdout.split() == ["9", "results.sqlite"]
 
 
@@ -501,8 +588,10 @@ def test_a_store_that_is_a_link_or_a_folder_is_refused(tmp_path, capsys):
     (folder / "results.sqlite").mkdir(parents=True)
     capsys.readouterr()
     for out in (linked, folder):
-        for argv in (["run", "--suite", str(suite), "--out", str(out), "--force"],
-                     ["report", str(out)]):
+        for argv in (
+            ["run", "--suite", str(suite), "--out", str(out), "--force"],
+            ["report", str(out)],
+        ):
             assert main(argv) == 2
             one_error_line(capsys, "a link or not a regular file")
     assert (other / "results.sqlite").read_bytes() == before
@@ -519,10 +608,17 @@ def test_two_files_of_one_name_resume_as_done(tmp_path):
 
 def test_equivalent_method_strings_are_one_method(tmp_path):
     instance_file(tmp_path / "inst.json")
-    path = suite_file(tmp_path, ["inst.json"], assignment='"linear", "linear", '
-                      '"linear[backend=scipy]", "linear[ backend = lap ]"')
-    path.write_text(path.read_text().replace('paths = ["csgraph-dijkstra"]', 'paths = '
-                    '["two-direction", "two-direction[variant=exact]", "two-direction"]'))
+    path = suite_file(
+        tmp_path,
+        ["inst.json"],
+        assignment='"linear", "linear", "linear[backend=scipy]", "linear[ backend = lap ]"',
+    )
+    path.write_text(
+        path.read_text().replace(
+            'paths = ["csgraph-dijkstra"]',
+            'paths = ["two-direction", "two-direction[variant=exact]", "two-direction"]',
+        )
+    )
     suite = load_suite(path)
     assert [m.method for m in suite.assignment] == ["linear", "linear[backend=lap]"]
     assert [m.method for m in suite.paths] == ["two-direction"]
@@ -537,8 +633,11 @@ def test_absurd_repeats_are_refused_when_the_suite_loads(tmp_path, capsys, value
     path.write_text(path.read_text().replace("repeats = 1", f"repeats = {value}"))
     assert main(["run", "--suite", str(path), "--out", str(tmp_path / "out")]) == 2
     one_error_line(capsys, "repeats must be an integer from 1 to 10000")
-    path.write_text(path.read_text().replace(f"repeats = {value}", "repeats = 1").replace(
-        "timeout = 60", "timeout = 1e300"))
+    path.write_text(
+        path.read_text()
+        .replace(f"repeats = {value}", "repeats = 1")
+        .replace("timeout = 60", "timeout = 1e300")
+    )
     assert main(["run", "--suite", str(path), "--out", str(tmp_path / "out")]) == 2
     one_error_line(capsys, "timeout must be")
 
@@ -589,9 +688,14 @@ def test_markdown_emphasis_in_names_is_plain(tmp_path):
 
 def test_a_lost_trajectory_is_made_again_and_a_linked_one_fails_its_cell(tmp_path):
     instance_file(tmp_path / "inst.json")
-    suite = load_suite(suite_file(tmp_path, ["inst.json"], simulate='"linear", '
-                                  '"bottleneck-linear"', assignment='"linear", '
-                                  '"bottleneck-linear"'))
+    suite = load_suite(
+        suite_file(
+            tmp_path,
+            ["inst.json"],
+            simulate='"linear", "bottleneck-linear"',
+            assignment='"linear", "bottleneck-linear"',
+        )
+    )
     out = tmp_path / "out"
     run_suite(suite, out)
     gl, bt = sorted((out / "trajectories").iterdir())
@@ -616,8 +720,7 @@ def test_peers_are_not_listed_exact_and_fail_with_a_message(capsys, shared_data)
     listed = {r["name"]: r["exact"] for r in json.loads(capsys.readouterr().out)}
     assert listed["pyvisgraph"] is listed["extremitypathfinder"] is False
     assert listed["two-direction"] is True
-    code = main(["solve", str(shared_data / "hostile" / "notch_1e6.json"), "--paths",
-                 "pyvisgraph"])
+    code = main(["solve", str(shared_data / "hostile" / "notch_1e6.json"), "--paths", "pyvisgraph"])
     if code == 2:  # pyvisgraph rounds the points it is given, then cannot find them
         one_error_line(capsys, "pyvisgraph failed on robot")
     else:
@@ -638,11 +741,24 @@ def test_rounding_at_1e14_is_no_safety_violation(shared_data):
 def test_a_foreign_or_fifo_trajectory_neither_breaks_the_report_nor_hangs(tmp_path, capsys):
     for sub, robots in (("a", 4), ("b", 6)):
         instance_file(tmp_path / sub / "inst.json", robots=robots)
-    paths = {sub: suite_file(tmp_path / sub, ["inst.json"], simulate='"linear", '
-                             '"bottleneck-linear"') for sub in ("a", "b")}
+    paths = {
+        sub: suite_file(tmp_path / sub, ["inst.json"], simulate='"linear", "bottleneck-linear"')
+        for sub in ("a", "b")
+    }
     for sub in ("a", "b"):
-        assert main(["run", "--suite", str(paths[sub]), "--out", str(tmp_path / sub / "out"),
-                     "--no-report"]) == 0
+        assert (
+            main(
+                [
+                    "run",
+                    "--suite",
+                    str(paths[sub]),
+                    "--out",
+                    str(tmp_path / sub / "out"),
+                    "--no-report",
+                ]
+            )
+            == 0
+        )
     mine = sorted((tmp_path / "a" / "out" / "trajectories").iterdir())
     theirs = sorted((tmp_path / "b" / "out" / "trajectories").iterdir())
     mine[0].write_bytes(theirs[0].read_bytes())  # another instance's, m = 6
@@ -677,8 +793,9 @@ def test_the_store_and_the_lock_honour_the_umask_and_a_fifo_lock_is_named(tmp_pa
     suite = suite_file(tmp_path, ["inst.json"])
     old = os.umask(0o002)
     try:
-        assert main(["run", "--suite", str(suite), "--out", str(tmp_path / "o"),
-                     "--no-report"]) == 0
+        assert (
+            main(["run", "--suite", str(suite), "--out", str(tmp_path / "o"), "--no-report"]) == 0
+        )
     finally:
         os.umask(old)
     for name in ("results.sqlite", ".blabench-run.lock"):
@@ -713,8 +830,10 @@ def test_suite_errors_name_the_key_at_fault(tmp_path):
 
 
 def test_a_malformed_benchmark_file_is_passed_over(tmp_path):
-    good = {"datetime": "2026-01-01T00:00:00", "benchmarks": [
-        {"fullname": "t.py::a", "group": "g", "stats": {"median": 0.1}}]}
+    good = {
+        "datetime": "2026-01-01T00:00:00",
+        "benchmarks": [{"fullname": "t.py::a", "group": "g", "stats": {"median": 0.1}}],
+    }
     (tmp_path / "0001_good.json").write_text(json.dumps(good))
     (tmp_path / "0002_bad.json").write_text('{"benchmarks": [{"name": 5}], "datetime": 7}')
     md, _ = build_benchmark_report(tmp_path)
@@ -723,8 +842,9 @@ def test_a_malformed_benchmark_file_is_passed_over(tmp_path):
 
 def test_control_characters_in_names_are_not_sent_to_the_terminal(tmp_path, capsys):
     inst = blabench.generate("hook", robots=3, seed=1)
-    named = blabench.Instance(inst.object, inst.robots, inst.tasks, inst.params,
-                              name="\x1b[2J\x1b]0;PWNED\x07[red]x")
+    named = blabench.Instance(
+        inst.object, inst.robots, inst.tasks, inst.params, name="\x1b[2J\x1b]0;PWNED\x07[red]x"
+    )
     save_instance(named, tmp_path / "n.json")
     assert main(["validate", str(tmp_path / "n.json")]) == 0
     out = capsys.readouterr().out

@@ -79,20 +79,31 @@ def test_robots_are_an_integer_up_to_the_cap(robots):
 def test_valid_options_keep_their_bytes():
     # numpy scalars are accepted as the plain numbers they are; meta stays JSON
     a = blabench.generate("comb", robots=7, seed=3, teeth=5, scale=2.0, band=[0.5, 2.0])
-    b = blabench.generate("comb", robots=np.int64(7), seed=3, teeth=np.int64(5),
-                          scale=np.float64(2.0), band=(0.5, 2.0))
+    b = blabench.generate(
+        "comb",
+        robots=np.int64(7),
+        seed=3,
+        teeth=np.int64(5),
+        scale=np.float64(2.0),
+        band=(0.5, 2.0),
+    )
     assert a.to_json() == b.to_json()
 
 
 @pytest.mark.parametrize(
     ("option", "message"),
-    [("scale=nan", "scale: must be a number in"), ("teeth=1000000", "teeth: must be an integer"),
-     ("band=[1]", "band: must be two distances"), ("colour=3", "unknown option 'colour'")],
+    [
+        ("scale=nan", "scale: must be a number in"),
+        ("teeth=1000000", "teeth: must be an integer"),
+        ("band=[1]", "band: must be two distances"),
+        ("colour=3", "unknown option 'colour'"),
+    ],
 )
 def test_cli_generate_bad_option_is_exit_2_one_line(tmp_path, capsys, option, message):
     out = tmp_path / "x.json"
-    code = main(["generate", "--shape", "comb", "--robots", "5", "--option", option,
-                 "-o", str(out)])
+    code = main(
+        ["generate", "--shape", "comb", "--robots", "5", "--option", option, "-o", str(out)]
+    )
     err = capsys.readouterr().err
     assert code == 2
     assert err.count("\n") == 1 and err.startswith("error: ") and message in err
@@ -142,23 +153,32 @@ def test_instance_numbers_are_range_checked(valid, path, value, message):
 
 def test_a_scene_far_from_the_origin_must_be_resolvable(valid):
     # 1e12 away, DR = 0.15 is 1.5e-13 of the coordinates: float spacing is 1.2e-4
-    far = {k: [[x + 1e12 if i < 2 else x for i, x in enumerate(row)] for row in valid[k]]
-           for k in ("object", "robots", "tasks")}
-    with pytest.raises(InvalidInstanceError, match=r"params.DR: 0.15 is below 1e-06 x the "
-                                                   r"largest coordinate 1e\+12"):
+    far = {
+        k: [[x + 1e12 if i < 2 else x for i, x in enumerate(row)] for row in valid[k]]
+        for k in ("object", "robots", "tasks")
+    }
+    with pytest.raises(
+        InvalidInstanceError,
+        match=r"params.DR: 0.15 is below 1e-06 x the "
+        r"largest coordinate 1e\+12",
+    ):
         Instance.from_dict({**valid, **far})
     # the same scene scaled up with it is fine
     s = 1e7
-    scaled = {k: [[x * s if i < 2 else x for i, x in enumerate(row)] for row in valid[k]]
-              for k in ("object", "robots", "tasks")}
+    scaled = {
+        k: [[x * s if i < 2 else x for i, x in enumerate(row)] for row in valid[k]]
+        for k in ("object", "robots", "tasks")
+    }
     params = {k: v * s if k in ("DR", "SR", "DS") else v for k, v in valid["params"].items()}
     Instance.from_dict({**valid, **scaled, "params": params})
 
 
 def test_a_tiny_scene_is_refused(valid):
     s = 1e-300
-    tiny = {k: [[x * s if i < 2 else x for i, x in enumerate(row)] for row in valid[k]]
-            for k in ("object", "robots", "tasks")}
+    tiny = {
+        k: [[x * s if i < 2 else x for i, x in enumerate(row)] for row in valid[k]]
+        for k in ("object", "robots", "tasks")
+    }
     with pytest.raises(InvalidInstanceError):
         Instance.from_dict({**valid, **tiny, "params": {"DR": 1.5e-301}})
     with pytest.raises(InvalidInstanceError, match=r"object: its extent .* is below 1e-06"):
@@ -173,15 +193,22 @@ def deep(depth):
     ("content", "message"),
     [
         (deep(100_000).encode(), "nested too deep"),
-        (('{"schema": "blabench.instance/1", "object": ' + deep(100_000) + "}").encode(),
-         "nested too deep"),
+        (
+            ('{"schema": "blabench.instance/1", "object": ' + deep(100_000) + "}").encode(),
+            "nested too deep",
+        ),
         (b'{"x": ' + b"1" * 5000 + b"}", "not usable JSON"),
         (b"\xff\xfe{\x00}", "cannot read: UnicodeDecodeError"),
-        (b'{"schema": "blabench.instance/1", "object": [[1e308, 0], [-1.7e308, 0], [0, 1e308]],'
-         b' "robots": [[5, 5, 0]], "tasks": [[6, 6, 0]]}', r"object\[0\]\[0\]: must be at most"),
-        (b'{"schema": "blabench.instance/1", "object": [[0, 0], [1, 0], [0, 1]], '
-         b'"robots": [[' + str(10**400).encode() + b', 5, 0]], "tasks": [[6, 6, 0]]}',
-         r"robots\[0\]\[0\]: must be at most"),
+        (
+            b'{"schema": "blabench.instance/1", "object": [[1e308, 0], [-1.7e308, 0], [0, 1e308]],'
+            b' "robots": [[5, 5, 0]], "tasks": [[6, 6, 0]]}',
+            r"object\[0\]\[0\]: must be at most",
+        ),
+        (
+            b'{"schema": "blabench.instance/1", "object": [[0, 0], [1, 0], [0, 1]], '
+            b'"robots": [[' + str(10**400).encode() + b', 5, 0]], "tasks": [[6, 6, 0]]}',
+            r"robots\[0\]\[0\]: must be at most",
+        ),
     ],
 )
 def test_validate_hostile_files_exit_2_one_line(tmp_path, capsys, content, message):
@@ -204,25 +231,34 @@ def test_validate_a_fifo_does_not_block(tmp_path, capsys):
 @st.composite
 def hostile(draw):
     """A value of a wrong type, a non-finite or huge or tiny number, or deep nesting."""
-    return draw(st.one_of(
-        st.none(), st.booleans(), st.text(max_size=4),
-        st.integers(min_value=-(10**400), max_value=10**400),
-        st.floats(allow_nan=True, allow_infinity=True),
-        st.sampled_from([1e308, -1.7e308, 1e-308, 5e-324, 0, -1, 10**400, 1e15, 1e16, 2.5]),
-        st.lists(st.floats(), max_size=3),
-        st.builds(lambda d: json.loads(deep(d)), st.integers(1, 200)),
-        st.dictionaries(st.text(max_size=3), st.integers(), max_size=2),
-    ))
+    return draw(
+        st.one_of(
+            st.none(),
+            st.booleans(),
+            st.text(max_size=4),
+            st.integers(min_value=-(10**400), max_value=10**400),
+            st.floats(allow_nan=True, allow_infinity=True),
+            st.sampled_from([1e308, -1.7e308, 1e-308, 5e-324, 0, -1, 10**400, 1e15, 1e16, 2.5]),
+            st.lists(st.floats(), max_size=3),
+            st.builds(lambda d: json.loads(deep(d)), st.integers(1, 200)),
+            st.dictionaries(st.text(max_size=3), st.integers(), max_size=2),
+        )
+    )
 
 
-OPTION_NAMES = sorted({k for opts in generator.SHAPE_OPTIONS.values() for k in opts}
-                      | set(generator.OPTION_LIMITS) | {"params", "layout", "heading", "bogus"})
+OPTION_NAMES = sorted(
+    {k for opts in generator.SHAPE_OPTIONS.values() for k in opts}
+    | set(generator.OPTION_LIMITS)
+    | {"params", "layout", "heading", "bogus"}
+)
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(shape=st.sampled_from(sorted(generator.SHAPES)),
-       robots=st.one_of(st.integers(1, 8), hostile()),
-       options=st.dictionaries(st.sampled_from(OPTION_NAMES), hostile(), max_size=3))
+@given(
+    shape=st.sampled_from(sorted(generator.SHAPES)),
+    robots=st.one_of(st.integers(1, 8), hostile()),
+    options=st.dictionaries(st.sampled_from(OPTION_NAMES), hostile(), max_size=3),
+)
 def test_generator_property_typed_error_or_valid(shape, robots, options):
     try:
         inst = blabench.generate(shape, robots=robots, seed=1, **options)
@@ -231,10 +267,24 @@ def test_generator_property_typed_error_or_valid(shape, robots, options):
     assert isinstance(inst, Instance) and inst.m == robots
 
 
-FIELD_PATHS = [("object",), ("robots",), ("tasks",), ("object", 0), ("robots", 1),
-               ("object", 1, 0), ("robots", 0, 1), ("tasks", 2, 2), ("params",), ("params", "DR"),
-               ("params", "SR"), ("params", "delta_theta"), ("name",), ("meta",), ("schema",),
-               ("extra",)]
+FIELD_PATHS = [
+    ("object",),
+    ("robots",),
+    ("tasks",),
+    ("object", 0),
+    ("robots", 1),
+    ("object", 1, 0),
+    ("robots", 0, 1),
+    ("tasks", 2, 2),
+    ("params",),
+    ("params", "DR"),
+    ("params", "SR"),
+    ("params", "delta_theta"),
+    ("name",),
+    ("meta",),
+    ("schema",),
+    ("extra",),
+]
 
 
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -261,8 +311,11 @@ def test_path_costs_of_another_instance_are_refused(pair):
     a, b = pair
     pb = solvers.path_costs(b)
     ab = solvers.assign(pb.lengths)
-    with pytest.raises(InvalidInstanceError, match=r"path_costs: were computed for another "
-                                                   r"instance \(digest"):
+    with pytest.raises(
+        InvalidInstanceError,
+        match=r"path_costs: were computed for another "
+        r"instance \(digest",
+    ):
         blabench.simulate(a, ab, pb)
     with pytest.raises(InvalidInstanceError, match=r"path_costs: were computed for another"):
         solvers.drive(a, ab, pb, "moment")
@@ -272,23 +325,29 @@ def test_an_assignment_of_other_costs_is_refused(pair):
     a, b = pair
     pa = solvers.path_costs(a)
     other = solvers.assign(solvers.path_costs(b).lengths)  # same m, other matrix
-    with pytest.raises(InvalidInstanceError, match=r"assignment\[\d\]: was not computed on "
-                                                   r"these path costs"):
+    with pytest.raises(
+        InvalidInstanceError,
+        match=r"assignment\[\d\]: was not computed on "
+        r"these path costs",
+    ):
         blabench.simulate(a, other, pa)
     hand = Assignment(task_of=np.arange(6), costs=np.zeros(3), method="x")
     with pytest.raises(InvalidInstanceError, match=r"assignment\[0\]: was not computed"):
         blabench.simulate(a, hand, pa)
 
 
-@pytest.mark.parametrize(("options", "message"), [
-    ({"max_steps": 0}, "max_steps: must be an integer >= 1"),
-    ({"max_steps": 2.5}, "max_steps: must be an integer >= 1"),
-    ({"max_turn": 1e308}, r"max_turn: must be a number in \[1e-09, 3.14"),
-    ({"patience": math.nan}, r"patience: must be an integer in \[1, 1e\+06\]"),
-    ({"patience": 1.5}, r"patience: must be an integer in \[1, 1e\+06\], got 1.5"),
-    ({"align": 0.5}, r"align: must be an integer in \[0, 1\]"),
-    ({"k_attract": "1"}, "k_attract: must be a number"),
-])
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        ({"max_steps": 0}, "max_steps: must be an integer >= 1"),
+        ({"max_steps": 2.5}, "max_steps: must be an integer >= 1"),
+        ({"max_turn": 1e308}, r"max_turn: must be a number in \[1e-09, 3.14"),
+        ({"patience": math.nan}, r"patience: must be an integer in \[1, 1e\+06\]"),
+        ({"patience": 1.5}, r"patience: must be an integer in \[1, 1e\+06\], got 1.5"),
+        ({"align": 0.5}, r"align: must be an integer in \[0, 1\]"),
+        ({"k_attract": "1"}, "k_attract: must be a number"),
+    ],
+)
 def test_simulator_options_are_checked(pair, options, message):
     a, _ = pair
     pa = solvers.path_costs(a)

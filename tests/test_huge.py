@@ -84,9 +84,14 @@ def test_a_saved_pcm_is_compared_a_block_of_rows_at_a_time(tmp_path, monkeypatch
 def shrunk_huge_suite(tmp_path):
     """The huge suite with its sizes cut to m = 20, 40, 80 and a 60-vertex object."""
     text = HUGE.read_text()
-    for big, small in (("robots = 2500,", "robots = 20,"), ("robots = 5000,", "robots = 30,"),
-                       ("robots = 10000,", "robots = 40,"), ("robots = 20000,", "robots = 60,"),
-                       ("robots = 40000,", "robots = 80,"), ("vertices = 1000", "vertices = 60")):
+    for big, small in (
+        ("robots = 2500,", "robots = 20,"),
+        ("robots = 5000,", "robots = 30,"),
+        ("robots = 10000,", "robots = 40,"),
+        ("robots = 20000,", "robots = 60,"),
+        ("robots = 40000,", "robots = 80,"),
+        ("vertices = 1000", "vertices = 60"),
+    ):
         assert big in text
         text = text.replace(big, small)
     path = tmp_path / "huge.toml"

@@ -23,8 +23,7 @@ def valid_dict():
         "object": [[0, 0], [0, 2], [2, 2], [2, 0], [0, 0]],
         "robots": [[-1.0, 1.0, 0.0], [3.0, 1.0, 3.14]],
         "tasks": [[1.0, -0.3, 1.5707963], [1.0, 2.3, -1.5707963]],
-        "params": {"DR": 0.15, "SR": 0.24, "DS": 1.2, "lambda_a": 0.8,
-                   "delta_theta": 0.0349066},
+        "params": {"DR": 0.15, "SR": 0.24, "DS": 1.2, "lambda_a": 0.8, "delta_theta": 0.0349066},
         "meta": {"generator": "hand", "seed": 7},
     }
 
@@ -57,8 +56,13 @@ def test_generated_example_has_the_design_keys_and_name():
     assert list(d) == ["schema", "name", "object", "robots", "tasks", "params", "meta"]
     assert d["schema"] == SCHEMA
     assert d["name"] == "comb-m32-s7"
-    assert d["params"] == {"DR": 0.15, "SR": 0.24, "DS": 1.2, "lambda_a": 0.8,
-                           "delta_theta": 0.0349066}
+    assert d["params"] == {
+        "DR": 0.15,
+        "SR": 0.24,
+        "DS": 1.2,
+        "lambda_a": 0.8,
+        "delta_theta": 0.0349066,
+    }
     assert d["meta"]["seed"] == 7
 
 
@@ -121,16 +125,35 @@ MALFORMED = [
     ((("tasks",), [[1.0, -0.3, 0.0], [1.2, -0.3, 0.0]]), "tasks[1]", "too close"),
     ((("tasks",), [[1.0, -0.3, True], [1.0, 2.3, 0.0]]), "tasks[0][2]", "number"),
     # a C round robots[1] whose mouth (0.2) is narrower than 2 DR: closed off
-    ((("object",), [[2, 0], [4, 0], [4, 0.9], [3.5, 0.9], [3.5, 0.5], [2.5, 0.5], [2.5, 1.5],
-                    [3.5, 1.5], [3.5, 1.1], [4, 1.1], [4, 2], [2, 2]]),
-     "robots[1]", "cannot reach it from outside"),
+    (
+        (
+            ("object",),
+            [
+                [2, 0],
+                [4, 0],
+                [4, 0.9],
+                [3.5, 0.9],
+                [3.5, 0.5],
+                [2.5, 0.5],
+                [2.5, 1.5],
+                [3.5, 1.5],
+                [3.5, 1.1],
+                [4, 1.1],
+                [4, 2],
+                [2, 2],
+            ],
+        ),
+        "robots[1]",
+        "cannot reach it from outside",
+    ),
     ((("name",), 5), "name", "string"),
     ((("meta",), [1, 2]), "meta", "object"),
 ]
 
 
-@pytest.mark.parametrize(("change", "field", "phrase"), MALFORMED,
-                         ids=[f"{c[0][-1]}-{p}" for c, _, p in MALFORMED])
+@pytest.mark.parametrize(
+    ("change", "field", "phrase"), MALFORMED, ids=[f"{c[0][-1]}-{p}" for c, _, p in MALFORMED]
+)
 def test_malformed_instance_is_rejected(change, field, phrase):
     d = with_change(*change)
     with pytest.raises(InvalidInstanceError, match=phrase) as info:
@@ -150,7 +173,7 @@ def test_error_carries_field_index_value():
 
 def test_not_json(tmp_path):
     path = tmp_path / "bad.json"
-    path.write_text("{\"schema\": ")
+    path.write_text('{"schema": ')
     with pytest.raises(InvalidInstanceError, match=r"bad.json: not valid JSON.*line 1"):
         load_instance(path)
     path.write_text(json.dumps(valid_dict()).replace("3.14", "NaN"))
@@ -172,12 +195,18 @@ def test_file_errors_name_the_file(tmp_path):
 
 def test_construction_from_arrays_is_validated_too():
     good = valid_dict()
-    inst = Instance(object=np.array(SQUARE, float), robots=np.array(good["robots"]),
-                    tasks=np.array(good["tasks"]))
+    inst = Instance(
+        object=np.array(SQUARE, float),
+        robots=np.array(good["robots"]),
+        tasks=np.array(good["tasks"]),
+    )
     assert inst.m == 2
     with pytest.raises(InvalidInstanceError, match="inside the object"):
-        Instance(object=np.array(SQUARE, float), robots=np.array([[1.0, 1.0, 0.0]]),
-                 tasks=np.array([[1.0, -0.3, 0.0]]))
+        Instance(
+            object=np.array(SQUARE, float),
+            robots=np.array([[1.0, 1.0, 0.0]]),
+            tasks=np.array([[1.0, -0.3, 0.0]]),
+        )
 
 
 def test_valid_dict_is_not_mutated():
@@ -227,12 +256,27 @@ def ring_instance(mouth, scale=1.0, tasks=((20, 20), (-6, 20)), robots=((-6, 30)
     Every length, DR, SR and DS included, is multiplied by ``scale``.
     """
     lo, hi = 20 - mouth / 2, 20 + mouth / 2
-    ring = [(0, 0), (40, 0), (40, lo), (32, lo), (32, 8), (8, 8), (8, 32), (32, 32), (32, hi),
-            (40, hi), (40, 40), (0, 40)]
-    return {"schema": SCHEMA, "object": (np.array(ring) * scale).tolist(),
-            "robots": [[x * scale, y * scale, 0.0] for x, y in robots],
-            "tasks": [[x * scale, y * scale, 0.0] for x, y in tasks],
-            "params": {"DR": 2 * scale, "SR": 3 * scale, "DS": 16 * scale}}
+    ring = [
+        (0, 0),
+        (40, 0),
+        (40, lo),
+        (32, lo),
+        (32, 8),
+        (8, 8),
+        (8, 32),
+        (32, 32),
+        (32, hi),
+        (40, hi),
+        (40, 40),
+        (0, 40),
+    ]
+    return {
+        "schema": SCHEMA,
+        "object": (np.array(ring) * scale).tolist(),
+        "robots": [[x * scale, y * scale, 0.0] for x, y in robots],
+        "tasks": [[x * scale, y * scale, 0.0] for x, y in tasks],
+        "params": {"DR": 2 * scale, "SR": 3 * scale, "DS": 16 * scale},
+    }
 
 
 @pytest.mark.parametrize("scale", [1e-6, 1.0, 1e6])
@@ -300,15 +344,17 @@ def test_every_motion_fixture_loads_and_is_valid(path):
 def test_motion_fixtures_are_complete_and_made_again_by_their_script():
     built = motion_fixtures().build()
     objects = ("slot", "fork", "teeth", "ring", "castle")
-    assert sorted(built) == sorted(f"{o}-{v}" for o in objects
-                                   for v in ("around", "side", "side-x0.01", "side-x10000"))
+    assert sorted(built) == sorted(
+        f"{o}-{v}" for o in objects for v in ("around", "side", "side-x0.01", "side-x10000")
+    )
     assert sorted(p.stem for p in MOTION.glob("*.json")) == sorted(built)
     for name, inst in built.items():
         kept = load_instance(MOTION / f"{name}.json")
         assert (kept.name, kept.meta, kept.params) == (inst.name, inst.meta, inst.params)
         for field in ("object", "robots", "tasks"):  # to the last bits GEOS may change
-            np.testing.assert_allclose(getattr(kept, field), getattr(inst, field), rtol=1e-9,
-                                       atol=1e-9 * inst.params.DR)
+            np.testing.assert_allclose(
+                getattr(kept, field), getattr(inst, field), rtol=1e-9, atol=1e-9 * inst.params.DR
+            )
 
 
 def test_motion_fixtures_hold_the_hard_arrangements():

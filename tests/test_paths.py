@@ -21,15 +21,27 @@ from blabench.visgraph import load_graph, save_graph, visibility_graph
 EXACT = ["two-direction", "visibility-dijkstra"]
 REFERENCE = "csgraph-dijkstra"
 
-C1 = {"V": [(0.81, 0.10), (0.06, 0.85), (-0.93, -0.03), (-0.44, -0.06), (0.79, -0.20)],
-      "R": (0.23, -0.50), "wrong": 2.5762, "right": 1.9966}
-C2 = {"V": [(-0.77, 0.32), (-0.27, -0.44), (0.16, -0.65), (0.15, -0.50), (0.81, -0.52)],
-      "R": (0.73, -0.36), "wrong": 2.5567, "right": 1.3203}
+C1 = {
+    "V": [(0.81, 0.10), (0.06, 0.85), (-0.93, -0.03), (-0.44, -0.06), (0.79, -0.20)],
+    "R": (0.23, -0.50),
+    "wrong": 2.5762,
+    "right": 1.9966,
+}
+C2 = {
+    "V": [(-0.77, 0.32), (-0.27, -0.44), (0.16, -0.65), (0.15, -0.50), (0.81, -0.52)],
+    "R": (0.73, -0.36),
+    "wrong": 2.5567,
+    "right": 1.3203,
+}
 
 
 def fixture_instance(case, task):
-    return blabench.Instance(object=np.array(case["V"]), robots=np.array([[*case["R"], 0.0]]),
-                             tasks=np.array([[*task, 0.0]]), params=blabench.Params(DR=0.01))
+    return blabench.Instance(
+        object=np.array(case["V"]),
+        robots=np.array([[*case["R"], 0.0]]),
+        tasks=np.array([[*task, 0.0]]),
+        params=blabench.Params(DR=0.01),
+    )
 
 
 def vertex_lengths_reference(inst):
@@ -102,9 +114,11 @@ def scaled(inst, s):
     """The same instance with every length times ``s``."""
     p = inst.params
     return blabench.Instance(
-        object=inst.object * s, robots=np.c_[inst.robots[:, :2] * s, inst.robots[:, 2]],
+        object=inst.object * s,
+        robots=np.c_[inst.robots[:, :2] * s, inst.robots[:, 2]],
         tasks=np.c_[inst.tasks[:, :2] * s, inst.tasks[:, 2]],
-        params=dataclasses.replace(p, DR=p.DR * s, SR=p.SR * s, DS=p.DS * s))
+        params=dataclasses.replace(p, DR=p.DR * s, SR=p.SR * s, DS=p.DS * s),
+    )
 
 
 def all_vertex_lengths_reference(graph):
@@ -142,14 +156,18 @@ def assert_gap_search_exact(inst, rtol=1e-12, check_paths=True):
 @pytest.mark.parametrize("layout", LAYOUTS)
 @pytest.mark.parametrize("vertices", [200, 1000])
 def test_gap_search_on_large_random_objects(vertices, layout, s):
-    inst = blabench.generate("random", robots=30, seed=vertices, layout=layout,
-                             vertices=vertices)
+    inst = blabench.generate("random", robots=30, seed=vertices, layout=layout, vertices=vertices)
     assert_gap_search_exact(scaled(inst, s), check_paths=s == 1)
 
 
 @settings(max_examples=60)
-@given(shape=st.sampled_from(sorted(SHAPES)), layout=st.sampled_from(LAYOUTS),
-       m=st.integers(1, 30), seed=st.integers(0, 2**16), s=st.sampled_from([1.0, 1e6, 1e-3]))
+@given(
+    shape=st.sampled_from(sorted(SHAPES)),
+    layout=st.sampled_from(LAYOUTS),
+    m=st.integers(1, 30),
+    seed=st.integers(0, 2**16),
+    s=st.sampled_from([1.0, 1e6, 1e-3]),
+)
 def test_gap_search_on_generated_instances(shape, layout, m, seed, s):
     inst = blabench.generate(shape, robots=m, seed=seed, layout=layout)
     assert_gap_search_exact(scaled(inst, s), check_paths=s == 1)
@@ -164,7 +182,8 @@ def _outside_points(poly, rng, k, dr, near):
     if near:
         ring = shapely.buffer(shape, dr * rng.uniform(1.05, 2.0), quad_segs=4).exterior
         cand = shapely.get_coordinates(
-            shapely.line_interpolate_point(ring, rng.uniform(0, ring.length, 4 * k)))
+            shapely.line_interpolate_point(ring, rng.uniform(0, ring.length, 4 * k))
+        )
     else:
         lo, hi = poly.min(axis=0) - 1.5, poly.max(axis=0) + 1.5
         cand = rng.uniform(lo, hi, (20 * k, 2))
@@ -181,8 +200,13 @@ def _outside_points(poly, rng, k, dr, near):
 def _lattice_points(poly, rng, k, dr):
     """Points on the 0.5-lattice outside the polygon: collinear with edges, grazing vertices."""
     lo, hi = np.floor(poly.min(axis=0)) - 1, np.ceil(poly.max(axis=0)) + 1
-    g = np.array([(x, y) for x in np.arange(lo[0], hi[0] + 0.25, 0.5)
-                  for y in np.arange(lo[1], hi[1] + 0.25, 0.5)])
+    g = np.array(
+        [
+            (x, y)
+            for x in np.arange(lo[0], hi[0] + 0.25, 0.5)
+            for y in np.arange(lo[1], hi[1] + 0.25, 0.5)
+        ]
+    )
     g = g[shapely.distance(shapely.Polygon(poly), shapely.points(g)) >= dr]
     return g[rng.permutation(len(g))[:k]]
 
@@ -206,8 +230,7 @@ def random_instances(draw):
     try:
         poly = blabench.geometry.normalize_polygon(poly)
     except InvalidInstanceError:
-        poly = blabench.geometry.normalize_polygon([(0, 0), (2, 0), (2, 1), (1, 1), (1, 2),
-                                                    (0, 2)])
+        poly = blabench.geometry.normalize_polygon([(0, 0), (2, 0), (2, 1), (1, 1), (1, 2), (0, 2)])
     m = draw(st.integers(1, 6))
     if kind == "polyomino":
         robots = _lattice_points(poly, rng, m, dr)
@@ -268,8 +291,13 @@ def test_a_saved_graph_of_the_wrong_shape_is_refused(tmp_path):
     inst = blabench.generate("hook", robots=5, seed=1)
     g = visibility_graph(inst)
     path = tmp_path / "g.npz"
-    np.savez(path, build_s=0.0, digest=np.str_(inst.digest), vv=np.zeros((2, 1), np.uint8),
-             **{k: np.packbits(np.isfinite(getattr(g, k)), axis=1) for k in ("rv", "tv", "rt")})
+    np.savez(
+        path,
+        build_s=0.0,
+        digest=np.str_(inst.digest),
+        vv=np.zeros((2, 1), np.uint8),
+        **{k: np.packbits(np.isfinite(getattr(g, k)), axis=1) for k in ("rv", "tv", "rt")},
+    )
     with pytest.raises(CacheError, match=r"vv: shape \(2, 1\) is not that of"):
         load_graph(path, inst)
 

@@ -9,25 +9,65 @@ from blabench.instance import save_instance
 from blabench.report import _scenario_keys, build_report
 from blabench.store import Store, instance_file
 
-BASE = {"suite": "motion", "kind": "simulate", "repeats": 1, "median_s": 0.5, "spread_s": 0.0,
-        "status": "ok", "message": "", "finished_at": "2026-12-15T00:00:00"}
+BASE = {
+    "suite": "motion",
+    "kind": "simulate",
+    "repeats": 1,
+    "median_s": 0.5,
+    "spread_s": 0.0,
+    "status": "ok",
+    "message": "",
+    "finished_at": "2026-12-15T00:00:00",
+}
 
 
-def _metrics(status="formed", steps=50, bound=40, errors=(0.01, 0.02), detours=(1.0, 1.2),
-             planned=(10.0, 20.0), travelled=(11.0, 22.0), **extra):
-    m = {"m": len(detours), "n": 8, "status": status, "steps": steps,
-         "stalled": 0 if status == "formed" else 1,
-         "stall_reasons": [] if status == "formed" else ["deadlock"],
-         "stalled_robots": [] if status == "formed" else [1],
-         "violations": 0, "first_violation": "", "min_clearance": 0.01,
-         "max_heading_error": 0.0, "travelled_sum": sum(travelled), "planned_sum": sum(planned),
-         "travelled_max": max(travelled), "planned_max": max(planned), "detour_max": max(detours),
-         "shortened": 0, "waits": 0, "holds": 3, "free_motion_bound": bound,
-         "detours": list(detours), "arrival_heading_errors": list(errors), "stall_detail": {},
-         "exchanges": 0, "overrides": 0, "replans": 1, "sealed": 0, "turn_steps": 4,
-         "no_route": 0, "planned_max_before": max(planned), "planned_max_after": max(planned),
-         "planned_sum_before": sum(planned), "planned_sum_after": sum(planned),
-         "task_of_planned": [0, 1], "task_of": [0, 1]}
+def _metrics(
+    status="formed",
+    steps=50,
+    bound=40,
+    errors=(0.01, 0.02),
+    detours=(1.0, 1.2),
+    planned=(10.0, 20.0),
+    travelled=(11.0, 22.0),
+    **extra,
+):
+    m = {
+        "m": len(detours),
+        "n": 8,
+        "status": status,
+        "steps": steps,
+        "stalled": 0 if status == "formed" else 1,
+        "stall_reasons": [] if status == "formed" else ["deadlock"],
+        "stalled_robots": [] if status == "formed" else [1],
+        "violations": 0,
+        "first_violation": "",
+        "min_clearance": 0.01,
+        "max_heading_error": 0.0,
+        "travelled_sum": sum(travelled),
+        "planned_sum": sum(planned),
+        "travelled_max": max(travelled),
+        "planned_max": max(planned),
+        "detour_max": max(detours),
+        "shortened": 0,
+        "waits": 0,
+        "holds": 3,
+        "free_motion_bound": bound,
+        "detours": list(detours),
+        "arrival_heading_errors": list(errors),
+        "stall_detail": {},
+        "exchanges": 0,
+        "overrides": 0,
+        "replans": 1,
+        "sealed": 0,
+        "turn_steps": 4,
+        "no_route": 0,
+        "planned_max_before": max(planned),
+        "planned_max_after": max(planned),
+        "planned_sum_before": sum(planned),
+        "planned_sum_after": sum(planned),
+        "task_of_planned": [0, 1],
+        "task_of": [0, 1],
+    }
     return m | extra
 
 
@@ -56,30 +96,53 @@ def test_claims_are_judged_on_the_new_fields_with_the_instances_delta_theta(tmp_
     key = "comb-m2-s1@00000000000000aa"
     _save(inst, tmp_path, key)
     side = "hook-m2-s1[layout=side]@00000000000000bb"  # no file: shape and layout by name
-    _store(tmp_path, [
-        (key, "linear+moment", _metrics(steps=60, errors=(0.05, 0.09))),
-        (key, "bottleneck-linear+moment", _metrics(
-            steps=50, errors=(0.0, 0.08), exchanges=1, planned_max_after=21.0,
-            planned_sum_after=31.0)),
-        (key, "linear+orca", _metrics(status="stalled", errors=(0.01, None))),
-        (side, "linear+moment", _metrics(status="stalled", errors=(0.5, None), stall_detail={
-            "1": "deadlock: no progress for 150 steps at [0, 0], 3 from its task-point"})),
-        (side, "bottleneck-linear+moment", _metrics(steps=45)),
-    ])
+    _store(
+        tmp_path,
+        [
+            (key, "linear+moment", _metrics(steps=60, errors=(0.05, 0.09))),
+            (
+                key,
+                "bottleneck-linear+moment",
+                _metrics(
+                    steps=50,
+                    errors=(0.0, 0.08),
+                    exchanges=1,
+                    planned_max_after=21.0,
+                    planned_sum_after=31.0,
+                ),
+            ),
+            (key, "linear+orca", _metrics(status="stalled", errors=(0.01, None))),
+            (
+                side,
+                "linear+moment",
+                _metrics(
+                    status="stalled",
+                    errors=(0.5, None),
+                    stall_detail={
+                        "1": "deadlock: no progress for 150 steps at [0, 0], 3 from its task-point"
+                    },
+                ),
+            ),
+            (side, "bottleneck-linear+moment", _metrics(steps=45)),
+        ],
+    )
     md = build_report(tmp_path)[0].read_text()
     claims = _claims(md)
     verdict, evidence = claims[SAFE]
     assert verdict == "does not hold"
-    assert "3 of 4 runs formed (75.0 %); 1 stalled, 1 robots in all (runs with deadlock: 1)" \
+    assert (
+        "3 of 4 runs formed (75.0 %); 1 stalled, 1 robots in all (runs with deadlock: 1)"
         in evidence
+    )
     assert "robot 1 deadlock: no progress for 150 steps" in evidence
     assert "1 exchanges" in evidence and "0 overrides" in evidence
     assert "orca beside it: 0 of 1 formed" in evidence
     verdict, evidence = claims[HEADING]
     assert verdict == "holds", evidence  # the hook's 0.5 has no delta_theta: left out, said so
     assert "4 robots of 2 runs" in evidence and "within delta\\_theta = 0.1 rad" in evidence
-    assert "largest 0.09 rad" in evidence and "2 runs whose instance file cannot be read" \
-        in evidence
+    assert (
+        "largest 0.09 rad" in evidence and "2 runs whose instance file cannot be read" in evidence
+    )
     verdict, evidence = claims[TRAVEL]
     assert verdict == "holds" and "median 1.100, worst 1.100" in evidence
     assert "threshold for 'slightly': median ≤ 1.10" in evidence
@@ -89,8 +152,16 @@ def test_claims_are_judged_on_the_new_fields_with_the_instances_delta_theta(tmp_
     assert "- BT (bottleneck-linear): task-points exchanged in 1 of 2 runs (1 exchanges)" in md
     assert "max 20 → 21, sum 30 → 31" in md
     moment = {(r[0], r[1]): r for r in _table(md, "Motion by shape and layout (moment)")}
-    assert moment[("comb", "around")][2:] == ["2", "2 (100.0 %)", "1.1", "1.2", "1.38", "1",
-                                               "0", "0"]
+    assert moment[("comb", "around")][2:] == [
+        "2",
+        "2 (100.0 %)",
+        "1.1",
+        "1.2",
+        "1.38",
+        "1",
+        "0",
+        "0",
+    ]
     assert moment[("hook", "side")][2:4] == ["2", "1 (50.0 %)"]
     assert "Motion by shape and layout (orca)" in md
     assert (tmp_path / "figures" / "motion-by-shape.png").is_file()
@@ -107,12 +178,40 @@ def test_a_heading_off_on_arrival_fails_though_the_final_heading_is_exact(tmp_pa
 
 
 def test_rows_of_the_older_simulator_still_make_a_report(tmp_path):
-    old = {k: v for k, v in _metrics().items() if k in (
-        "m", "n", "status", "steps", "stalled", "stall_reasons", "stalled_robots", "violations",
-        "first_violation", "min_clearance", "max_heading_error", "travelled_sum", "planned_sum",
-        "travelled_max", "planned_max", "detour_max", "shortened", "waits", "holds", "task_of")}
-    _store(tmp_path, [("hook-m2-s1@00000000000000dd", "linear+moment", old),
-                      ("hook-m2-s1@00000000000000dd", "bottleneck-linear+moment", old)])
+    old = {
+        k: v
+        for k, v in _metrics().items()
+        if k
+        in (
+            "m",
+            "n",
+            "status",
+            "steps",
+            "stalled",
+            "stall_reasons",
+            "stalled_robots",
+            "violations",
+            "first_violation",
+            "min_clearance",
+            "max_heading_error",
+            "travelled_sum",
+            "planned_sum",
+            "travelled_max",
+            "planned_max",
+            "detour_max",
+            "shortened",
+            "waits",
+            "holds",
+            "task_of",
+        )
+    }
+    _store(
+        tmp_path,
+        [
+            ("hook-m2-s1@00000000000000dd", "linear+moment", old),
+            ("hook-m2-s1@00000000000000dd", "bottleneck-linear+moment", old),
+        ],
+    )
     md = build_report(tmp_path)[0].read_text()
     claims = _claims(md)
     assert claims[HEADING][0] == "not measured"
@@ -124,8 +223,18 @@ def test_rows_of_the_older_simulator_still_make_a_report(tmp_path):
 
 def test_stall_details_and_names_are_escaped(tmp_path):
     key = "x|<b>*y*-m2-s1@00000000000000ee"
-    _store(tmp_path, [(key, "linear+moment", _metrics(status="stalled", stall_detail={
-        "0": "<script>alert(1)</script> | `code`"}))])
+    _store(
+        tmp_path,
+        [
+            (
+                key,
+                "linear+moment",
+                _metrics(
+                    status="stalled", stall_detail={"0": "<script>alert(1)</script> | `code`"}
+                ),
+            )
+        ],
+    )
     md, html = build_report(tmp_path)
     text = md.read_text()
     assert "<script>" not in text and "<script>" not in html.read_text()
@@ -140,8 +249,15 @@ def test_past_the_cap_the_scenarios_put_failures_first_and_take_shapes_in_turn()
             key = f"{shape}-m{k + 2}-s1@{k:016x}"
             for method in ("linear+moment", "bottleneck-linear+moment"):
                 status = "stalled" if (shape, k, method[0]) == ("ring", 7, "l") else "formed"
-                rows.append({"key": key, "method": method, "metrics": {"status": status},
-                             "shape": shape, "layout": "around"})
+                rows.append(
+                    {
+                        "key": key,
+                        "method": method,
+                        "metrics": {"status": status},
+                        "shape": shape,
+                        "layout": "around",
+                    }
+                )
     from blabench.report import Report
 
     report = Report(suite="s", cells=0, status_counts={})
@@ -166,9 +282,16 @@ def test_a_store_whose_every_moment_run_failed_still_reports(tmp_path):
     # moment run was ok, it selected no columns, and the report died of KeyError 'metrics'.
     with Store(tmp_path) as store:
         for method in ("linear+moment", "bottleneck-linear+moment"):
-            store.write(BASE | {"instance": "comb-m2-s1@00000000000000aa", "method": method,
-                                "metrics": {}, "status": "failed",
-                                "message": "set-up: AttributeError: no such thing"})
+            store.write(
+                BASE
+                | {
+                    "instance": "comb-m2-s1@00000000000000aa",
+                    "method": method,
+                    "metrics": {},
+                    "status": "failed",
+                    "message": "set-up: AttributeError: no such thing",
+                }
+            )
     md, _ = build_report(tmp_path)
     claims = _claims(md.read_text())
     assert claims[SAFE][0] == "does not hold", claims[SAFE]

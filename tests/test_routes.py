@@ -26,8 +26,12 @@ def _clearance(route, polygon):
 
 
 @settings(max_examples=40)
-@given(shape=st.sampled_from(sorted(SHAPES)), m=st.integers(2, 12), seed=st.integers(0, 50),
-       side=st.booleans())
+@given(
+    shape=st.sampled_from(sorted(SHAPES)),
+    m=st.integers(2, 12),
+    seed=st.integers(0, 50),
+    side=st.booleans(),
+)
 def test_routes_keep_a_disc_clear_and_are_no_shorter_than_point_paths(shape, m, seed, side):
     inst = blabench.generate(shape, robots=m, seed=seed, layout="side" if side else "around")
     dr = inst.params.DR
@@ -99,18 +103,29 @@ def test_attractive_points_are_in_view_and_on_the_route_side(shape, seed, steps)
     for i in range(inst.m):
         world._plan(i)
     before = world.pos.copy()
-    at = attractive_points(world.pos, before, np.ascontiguousarray(world.waypoint),
-                           np.ascontiguousarray(world.next_waypoint()),
-                           world.cur == world.last, p.lambda_a * p.DS, p.delta_theta,
-                           world.polygon, p.DR * (1 + 1e-6))
+    at = attractive_points(
+        world.pos,
+        before,
+        np.ascontiguousarray(world.waypoint),
+        np.ascontiguousarray(world.next_waypoint()),
+        world.cur == world.last,
+        p.lambda_a * p.DS,
+        p.delta_theta,
+        world.polygon,
+        p.DR * (1 + 1e-6),
+    )
     poly = shapely.Polygon(inst.object)
     for i in range(inst.m):
-        for a_, b_ in ((world.pos[i], at[i]), (world.waypoint[i], at[i]),
-                       (at[i], world.next_waypoint()[i])):
+        for a_, b_ in (
+            (world.pos[i], at[i]),
+            (world.waypoint[i], at[i]),
+            (at[i], world.next_waypoint()[i]),
+        ):
             if np.array_equal(a_, b_):
                 continue
             seg = shapely.LineString([a_, b_])
             assert shapely.distance(seg, poly) >= p.DR * (1 - 1e-6) or np.array_equal(
-                at[i], world.waypoint[i])
+                at[i], world.waypoint[i]
+            )
         assert np.linalg.norm(at[i] - world.waypoint[i]) <= p.lambda_a * p.DS * (1 + 1e-12)
     assert math.isfinite(float(at.sum()))

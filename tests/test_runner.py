@@ -43,8 +43,7 @@ simulate = ["linear", "bottleneck-linear"]
 """
 
 
-def write_suite(tmp_path, assignment='"linear", "bottleneck-linear"', name="tiny.toml",
-                text=None):
+def write_suite(tmp_path, assignment='"linear", "bottleneck-linear"', name="tiny.toml", text=None):
     path = tmp_path / name
     path.write_text(text or TINY.format(assignment=assignment))
     return path
@@ -82,26 +81,48 @@ def test_end_to_end_through_the_cli(tmp_path, capsys, tiny_run):
     assert len(images) >= 2  # the GL/BT trajectories of both scenarios
     for img in images:
         assert base64.b64decode(img)[:8] == b"\x89PNG\r\n\x1a\n"
-    assert "src=\"http" not in html  # self-contained
+    assert 'src="http' not in html  # self-contained
     out = copied(out, tmp_path)
     assert main(["run", "--suite", str(suite), "--out", str(out)]) == 0  # resumes
     assert f"{cells} already done" in capsys.readouterr().out
     assert main(["report", str(out)]) == 0
 
 
-@pytest.mark.skipif(shutil.which("chromium") is None,
-                    reason="Debian's chromium is not installed (.ci/run installs it)")
+@pytest.mark.skipif(
+    shutil.which("chromium") is None,
+    reason="Debian's chromium is not installed (.ci/run installs it)",
+)
 def test_report_opens_in_headless_chromium(tmp_path, tiny_run):
     _, out = tiny_run
     shot = tmp_path / "shot.png"
-    flags = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-             "--disable-component-update", "--disable-sync", "--no-first-run",
-             f"--user-data-dir={tmp_path / 'profile'}"]
-    dom = subprocess.run(["chromium", *flags, "--dump-dom", (out / "report.html").as_uri()],
-                         capture_output=True, text=True, timeout=120).stdout
+    flags = [
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--no-first-run",
+        f"--user-data-dir={tmp_path / 'profile'}",
+    ]
+    dom = subprocess.run(
+        ["chromium", *flags, "--dump-dom", (out / "report.html").as_uri()],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    ).stdout
     assert dom.count("<img") >= 2 and "The paper's claims" in dom
-    subprocess.run(["chromium", *flags, f"--screenshot={shot}", "--window-size=1200,1600",
-                    (out / "report.html").as_uri()], capture_output=True, timeout=120)
+    subprocess.run(
+        [
+            "chromium",
+            *flags,
+            f"--screenshot={shot}",
+            "--window-size=1200,1600",
+            (out / "report.html").as_uri(),
+        ],
+        capture_output=True,
+        timeout=120,
+    )
     import matplotlib.image as mpimg
 
     pixels = mpimg.imread(shot)
@@ -155,8 +176,17 @@ class _Gated:
         self.reached, self.open = tmp_path / "gate-reached", tmp_path / "gate-open"
         script = tmp_path / "gated_run.py"
         script.write_text(GATED_RUN.format(reached=str(self.reached), open=str(self.open)))
-        self.cmd = [sys.executable, str(script), "run", "--suite", str(suite), "--out",
-                    str(out), "--no-report", *flags]
+        self.cmd = [
+            sys.executable,
+            str(script),
+            "run",
+            "--suite",
+            str(suite),
+            "--out",
+            str(out),
+            "--no-report",
+            *flags,
+        ]
         # its cells' count, from the same suite with a solver registered here
         self.total = len(cells_of(load_suite(write_suite(tmp_path, name="ungated.toml"))))
 
@@ -169,18 +199,24 @@ def _stored(db) -> list[tuple]:
         return []
 
 
-def _start_and_wait_at_the_gate(run: _Gated, db, rows: int
-                                ) -> tuple[subprocess.Popen, list[tuple]]:
+def _start_and_wait_at_the_gate(run: _Gated, db, rows: int) -> tuple[subprocess.Popen, list[tuple]]:
     """Start a gated run; return it once a cell waits at the gate and ``rows`` are stored."""
     # Python only turns SIGINT into KeyboardInterrupt if it is not ignored (as it is for
     # the background jobs of a non-interactive shell, and so maybe for this test run).
-    proc = subprocess.Popen(run.cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    proc = subprocess.Popen(
+        run.cmd,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     give_up = time.monotonic() + 600  # (bounds a failing test only: the run waits at the gate)
     before = []
-    while time.monotonic() < give_up and proc.poll() is None and not (
-            run.reached.exists() and len(before) >= rows):
+    while (
+        time.monotonic() < give_up
+        and proc.poll() is None
+        and not (run.reached.exists() and len(before) >= rows)
+    ):
         time.sleep(0.05)
         before = _stored(db) if db.exists() else []
     return proc, before
@@ -219,8 +255,10 @@ def test_ctrl_c_says_what_is_kept_and_the_rerun_resumes(tmp_path, jobs):
     kept = _stored(out / "results.sqlite")
     assert proc.returncode == 130, err
     assert 3 <= len(kept) < total, "the run was not interrupted mid-suite"
-    assert err.splitlines()[-1] == (f"error: interrupted: {len(kept)} of {total} cells are "
-                                    f"stored in {out}; the same command resumes the run")
+    assert err.splitlines()[-1] == (
+        f"error: interrupted: {len(kept)} of {total} cells are "
+        f"stored in {out}; the same command resumes the run"
+    )
     assert not re.search(r'File "[^"]*/blabench/', err)  # no traceback through blabench
     if not jobs:  # (a Dask worker may still log its own at shutdown, rarely)
         assert "Traceback" not in err
@@ -266,20 +304,28 @@ def _only_this_deadline(monkeypatch, job_key):
     from blabench import runner
 
     rule = runner._deadline
-    monkeypatch.setattr(runner, "_deadline", lambda job, suite: (
-        rule(job, suite) if getattr(job, "key", None) == job_key else 3 * _HANG_S))
+    monkeypatch.setattr(
+        runner,
+        "_deadline",
+        lambda job, suite: (
+            rule(job, suite) if getattr(job, "key", None) == job_key else 3 * _HANG_S
+        ),
+    )
 
 
 def _not_ok(out) -> list[tuple]:
     with sqlite3.connect(out / "results.sqlite") as con:
-        return con.execute("SELECT instance, status, message FROM cells WHERE status != 'ok'"
-                           ).fetchall()
+        return con.execute(
+            "SELECT instance, status, message FROM cells WHERE status != 'ok'"
+        ).fetchall()
 
 
-_DIED = {None: "its process died (killed by SIGKILL: a crash, or the out-of-memory killer); "
-              "not tried again (--force tries every cell again)",
-         2: "the worker died 2 times while running this (a crash, or out of memory); "
-            "not tried again (--force tries every cell again)"}
+_DIED = {
+    None: "its process died (killed by SIGKILL: a crash, or the out-of-memory killer); "
+    "not tried again (--force tries every cell again)",
+    2: "the worker died 2 times while running this (a crash, or out of memory); "
+    "not tried again (--force tries every cell again)",
+}
 _STOPPED = {None: "", 2: "; its worker was restarted"}
 
 
@@ -287,6 +333,7 @@ _STOPPED = {None: "", 2: "; its worker was restarted"}
 def test_a_cell_that_kills_its_process_fails_alone(tmp_path, own_registry, jobs):
     import dask
     import dask.distributed  # its defaults into dask.config first: else leaving the
+
     # config.set below would drop the whole "distributed" section it did not see
     registry.register(_Crash)  # here only: the run gives its child or workers this registry
     suite = load_suite(write_suite(tmp_path, assignment='"linear", "test-crash"'))
@@ -300,15 +347,19 @@ def test_a_cell_that_kills_its_process_fails_alone(tmp_path, own_registry, jobs)
 
 
 @pytest.mark.parametrize("jobs", [None, 2], ids=["serial", "dask"])
-def test_a_cell_past_its_deadline_is_stopped_and_the_suite_completes(tmp_path, own_registry,
-                                                                     monkeypatch, jobs):
+def test_a_cell_past_its_deadline_is_stopped_and_the_suite_completes(
+    tmp_path, own_registry, monkeypatch, jobs
+):
     registry.register(_Hang)
     # the hanging cell's deadline: 10 s (the least deadline, for cold imports); the real
     # cells' medians stay far below the timeout of 5 s
     text = TINY.format(assignment='"linear", "test-hang"').replace("timeout = 60", "timeout = 5")
     suite = load_suite(write_suite(tmp_path, text=text))
-    (hanging,) = [c for c in cells_of(suite) if c.method == "test-hang" and c.instance.key
-                  .startswith("hook-m5")]
+    (hanging,) = [
+        c
+        for c in cells_of(suite)
+        if c.method == "test-hang" and c.instance.key.startswith("hook-m5")
+    ]
     _only_this_deadline(monkeypatch, hanging.key)
     t = time.monotonic()
     counts = run_suite(suite, tmp_path / "out", jobs=jobs)
@@ -316,12 +367,13 @@ def test_a_cell_past_its_deadline_is_stopped_and_the_suite_completes(tmp_path, o
     assert counts["timeout"] == 1 and counts["ok"] == counts["total"] - 1
     ((instance, status, message),) = _not_ok(tmp_path / "out")
     assert instance.startswith("hook-m5") and status == "timeout"
-    assert message == ("still running after 10 s (the deadline is (warmup + repeats + 1) x "
-                       f"the suite's timeout, at least 10 s): stopped{_STOPPED[jobs]}")
+    assert message == (
+        "still running after 10 s (the deadline is (warmup + repeats + 1) x "
+        f"the suite's timeout, at least 10 s): stopped{_STOPPED[jobs]}"
+    )
 
 
-def test_a_child_that_cannot_set_up_fails_each_cell_and_the_suite_completes(tmp_path,
-                                                                         monkeypatch):
+def test_a_child_that_cannot_set_up_fails_each_cell_and_the_suite_completes(tmp_path, monkeypatch):
     from blabench import runner
 
     def broken():
@@ -332,8 +384,9 @@ def test_a_child_that_cannot_set_up_fails_each_cell_and_the_suite_completes(tmp_
     counts = run_suite(suite, tmp_path / "out")
     rows = _not_ok(tmp_path / "out")
     assert counts["failed"] == counts["total"] == len(rows) == len(cells_of(suite))
-    assert all("the child's set-up failed: LookupError('no registry here')" in m
-               for _, _, m in rows), rows
+    assert all(
+        "the child's set-up failed: LookupError('no registry here')" in m for _, _, m in rows
+    ), rows
 
 
 class _PathsDie(PathSolver):
@@ -353,16 +406,26 @@ class _PathsDie(PathSolver):
         return self.costs.lengths, self.costs.tree
 
 
-@pytest.mark.parametrize(("method", "why"), [
-    ("test-paths-die", "set-up: its process died (killed by SIGKILL"),
-    ("test-paths-die[hang=1]", "set-up: still running after 10 s (the deadline is 2 x the "
-                               "suite's timeout, for a set-up, at least 10 s): stopped"),
-])
-def test_a_serial_set_up_that_dies_or_hangs_fails_its_instance_only(tmp_path, own_registry,
-                                                                     monkeypatch, method, why):
+@pytest.mark.parametrize(
+    ("method", "why"),
+    [
+        ("test-paths-die", "set-up: its process died (killed by SIGKILL"),
+        (
+            "test-paths-die[hang=1]",
+            "set-up: still running after 10 s (the deadline is 2 x the "
+            "suite's timeout, for a set-up, at least 10 s): stopped",
+        ),
+    ],
+)
+def test_a_serial_set_up_that_dies_or_hangs_fails_its_instance_only(
+    tmp_path, own_registry, monkeypatch, method, why
+):
     registry.register(_PathsDie)
-    text = TINY.format(assignment='"linear"').replace("timeout = 60", "timeout = 5").replace(
-        "[solvers]", f'[solvers]\nreference_paths = "{method}"')
+    text = (
+        TINY.format(assignment='"linear"')
+        .replace("timeout = 60", "timeout = 5")
+        .replace("[solvers]", f'[solvers]\nreference_paths = "{method}"')
+    )
     suite = load_suite(write_suite(tmp_path, text=text))
     (hanging,) = [s for s in suite.instances if s.key.startswith("hook-m5")]
     _only_this_deadline(monkeypatch, hanging.key)  # (10 s by the rule, 2 x the timeout)
@@ -385,11 +448,17 @@ def test_a_solver_registered_at_run_time_runs_where_the_cells_run(tmp_path, own_
     counts = run_suite(suite, tmp_path / "out", jobs=jobs)
     assert counts["ok"] == counts["total"], _not_ok(tmp_path / "out")
     with sqlite3.connect(tmp_path / "out" / "results.sqlite") as con:
-        metrics = [json.loads(m) for (m,) in con.execute(
-            "SELECT metrics FROM cells WHERE method = 'test-reversed' AND kind = 'assign'")]
+        metrics = [
+            json.loads(m)
+            for (m,) in con.execute(
+                "SELECT metrics FROM cells WHERE method = 'test-reversed' AND kind = 'assign'"
+            )
+        ]
     assert len(metrics) == 2
-    assert all(m["task_of"] == list(range(m["m"]))[::-1] and m["info"]["pid"] != os.getpid()
-               for m in metrics)
+    assert all(
+        m["task_of"] == list(range(m["m"]))[::-1] and m["info"]["pid"] != os.getpid()
+        for m in metrics
+    )
 
 
 class _Raises(AssignmentSolver):
@@ -458,12 +527,14 @@ def extra_solvers(own_registry):
 
 def test_a_failed_set_up_fails_only_the_cells_that_need_it(tmp_path, extra_solvers):
     text = TINY.format(assignment='"linear"').replace(
-        "[solvers]", '[solvers]\nreference_paths = "test-paths-raise"')
+        "[solvers]", '[solvers]\nreference_paths = "test-paths-raise"'
+    )
     suite = load_suite(write_suite(tmp_path, text=text))
     assert "no paths today" in prepare(suite.instances[0], tmp_path / "alone", "test-paths-raise")
     counts = run_suite(suite, tmp_path / "out")
-    df = pd.read_sql_query("SELECT * FROM cells", sqlite3.connect(tmp_path / "out" /
-                                                                 "results.sqlite"))
+    df = pd.read_sql_query(
+        "SELECT * FROM cells", sqlite3.connect(tmp_path / "out" / "results.sqlite")
+    )
     assert len(df) == counts["total"] == len(cells_of(suite))
     assert set(df["status"]) == {"failed"}  # every cell needs the reference paths here
     assert df["message"].str.contains("no paths today").all()
@@ -480,8 +551,11 @@ def test_cells_reuse_the_visibility_graph_saved_by_prepare(tmp_path, monkeypatch
         raise AssertionError("the visibility graph was built again")
 
     monkeypatch.setattr(blabench.visgraph, "visibility_graph", built_again)
-    cells = [c for c in cells_of(suite, tmp_path)
-             if c.instance.key == spec.key and c.kind in ("paths", "simulate")]
+    cells = [
+        c
+        for c in cells_of(suite, tmp_path)
+        if c.instance.key == spec.key and c.kind in ("paths", "simulate")
+    ]
     assert len(cells) == 4
     for cell in cells:
         row = run_cell(cell)
@@ -492,15 +566,18 @@ def test_a_path_method_without_a_visibility_graph_runs_as_a_cell(tmp_path, extra
     text = TINY.format(assignment='"linear"').replace('"csgraph-dijkstra"', '"test-graphless"')
     suite = load_suite(write_suite(tmp_path, text=text))
     run_suite(suite, tmp_path / "out")
-    df = pd.read_sql_query("SELECT * FROM cells WHERE method = 'test-graphless'",
-                           sqlite3.connect(tmp_path / "out" / "results.sqlite"))
+    df = pd.read_sql_query(
+        "SELECT * FROM cells WHERE method = 'test-graphless'",
+        sqlite3.connect(tmp_path / "out" / "results.sqlite"),
+    )
     assert len(df) == 2 and set(df["status"]) == {"ok"}, df["message"].tolist()
     metrics = df["metrics"].map(json.loads)
     assert all(m["visibility_s"] == 0 and m["wrong_entries"] == 0 for m in metrics)
 
 
-def test_failing_and_slow_cells_are_recorded_and_the_suite_completes(tmp_path, extra_solvers,
-                                                                     monkeypatch):
+def test_failing_and_slow_cells_are_recorded_and_the_suite_completes(
+    tmp_path, extra_solvers, monkeypatch
+):
     # The suite's timeout stays 60 s, which no real tiny cell approaches on a busy machine;
     # test-slow's median is an hour by construction (a synthetic clock), and its deadline
     # (120 s) is never in play: it returns at once.
@@ -508,8 +585,9 @@ def test_failing_and_slow_cells_are_recorded_and_the_suite_completes(tmp_path, e
     text = TINY.format(assignment='"test-raises", "test-slow", "linear"')
     suite = load_suite(write_suite(tmp_path, text=text))
     counts = run_suite(suite, tmp_path / "out")
-    df = pd.read_sql_query("SELECT * FROM cells", sqlite3.connect(tmp_path / "out" /
-                                                                 "results.sqlite"))
+    df = pd.read_sql_query(
+        "SELECT * FROM cells", sqlite3.connect(tmp_path / "out" / "results.sqlite")
+    )
     assert len(df) == counts["total"] == len(cells_of(suite))
     raised = df[df["method"] == "test-raises"]
     assert set(raised["status"]) == {"failed"} and raised["message"].str.contains("boom").all()
@@ -520,38 +598,48 @@ def test_failing_and_slow_cells_are_recorded_and_the_suite_completes(tmp_path, e
 
 
 def test_an_instance_that_cannot_be_made_fails_only_its_cells(tmp_path):
-    text = TINY.format(assignment='"linear"').replace("[solvers]", (
-        '[[instances]]\ngenerate = { shape = "cross", robots = 80, seed = 3, layout = "side", '
-        "band = [0.5, 1.0] }\n[solvers]"))
+    text = TINY.format(assignment='"linear"').replace(
+        "[solvers]",
+        (
+            '[[instances]]\ngenerate = { shape = "cross", robots = 80, seed = 3, layout = "side", '
+            "band = [0.5, 1.0] }\n[solvers]"
+        ),
+    )
     suite = load_suite(write_suite(tmp_path, text=text))
-    assert main(["run", "--suite", str(tmp_path / "tiny.toml"), "--out", str(tmp_path / "out")]
-                ) == 0
+    assert (
+        main(["run", "--suite", str(tmp_path / "tiny.toml"), "--out", str(tmp_path / "out")]) == 0
+    )
     df = pd.read_parquet(tmp_path / "out" / "results.parquet")
     assert len(df) == len(cells_of(suite))
     bad = df["instance"].str.startswith("cross-m80")
-    assert set(df[bad]["status"]) == {"failed"} and df[bad]["message"].str.contains(
-        "no room for m=80 robots").all()
+    assert (
+        set(df[bad]["status"]) == {"failed"}
+        and df[bad]["message"].str.contains("no room for m=80 robots").all()
+    )
     assert set(df[~bad]["status"]) == {"ok"}
     assert (tmp_path / "out" / "report.html").is_file()
 
 
 def _comparable(folder):
     df = pd.read_parquet(folder / "results.parquet")
-    df["metrics"] = df["metrics"].map(lambda s: {k: v for k, v in json.loads(s).items()
-                                                 if not k.endswith(("_s", "_mb"))})  # timings,
+    df["metrics"] = df["metrics"].map(
+        lambda s: {k: v for k, v in json.loads(s).items() if not k.endswith(("_s", "_mb"))}
+    )  # timings,
     # memory
     return df.sort_values(["instance", "kind", "method"])[
-        ["instance", "kind", "method", "status", "metrics"]].reset_index(drop=True)
+        ["instance", "kind", "method", "status", "metrics"]
+    ].reset_index(drop=True)
 
 
 def test_dask_jobs_give_the_same_results_as_serial(tmp_path, tiny_run):
     suite, a = tiny_run
     a, b = copied(a, tmp_path), tmp_path / "dask"
-    assert main(["run", "--suite", str(suite), "--out", str(b), "--no-report", "--jobs", "2"]
-                ) == 0
+    assert main(["run", "--suite", str(suite), "--out", str(b), "--no-report", "--jobs", "2"]) == 0
     pd.testing.assert_frame_equal(_comparable(a), _comparable(b))
-    for folder, execution in ((a, "serially, one cell at a time"),
-                              (b, "on a local Dask cluster of 2 single-threaded workers")):
+    for folder, execution in (
+        (a, "serially, one cell at a time"),
+        (b, "on a local Dask cluster of 2 single-threaded workers"),
+    ):
         with Store(folder) as store:
             assert store.environment()["execution"] == execution
 
@@ -564,14 +652,18 @@ def test_more_jobs_than_cpus_are_warned_of(tmp_path, capsys, monkeypatch, tiny_r
     monkeypatch.setattr(cli, "_cpus", lambda: 2)
     capsys.readouterr()
     # every cell is stored, so these runs start no cluster
-    assert main(["run", "--suite", str(suite), "--out", str(out), "--no-report", "--jobs", "2"]
-                ) == 0
+    assert (
+        main(["run", "--suite", str(suite), "--out", str(out), "--no-report", "--jobs", "2"]) == 0
+    )
     assert "warning" not in capsys.readouterr().err
-    assert main(["run", "--suite", str(suite), "--out", str(out), "--no-report", "--jobs", "3"]
-                ) == 0
+    assert (
+        main(["run", "--suite", str(suite), "--out", str(out), "--no-report", "--jobs", "3"]) == 0
+    )
     err = capsys.readouterr().err
-    assert err.startswith("warning: --jobs 3 exceeds the 2 CPUs here: cells will share cores, "
-                          "so their times will be longer than on their own\n")
+    assert err.startswith(
+        "warning: --jobs 3 exceeds the 2 CPUs here: cells will share cores, "
+        "so their times will be longer than on their own\n"
+    )
 
 
 def test_dask_gets_one_task_per_worker_thread_set_ups_first(tmp_path, monkeypatch):
@@ -585,8 +677,12 @@ def test_dask_gets_one_task_per_worker_thread_set_ups_first(tmp_path, monkeypatc
     suite = load_suite(write_suite(tmp_path))
     todo = cells_of(suite, str(tmp_path))
     sent, jobs, rows = [], [], []
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
-                      dashboard_address=None) as cluster, Client(cluster) as client:
+    with (
+        LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None
+        ) as cluster,
+        Client(cluster) as client,
+    ):
         submit = client.submit
 
         def counting_submit(fn, job, *args, **kwargs):
@@ -604,7 +700,8 @@ def test_dask_gets_one_task_per_worker_thread_set_ups_first(tmp_path, monkeypatc
     order = sorted(todo, key=runner._schedule_order)
     for spec in suite.instances:  # each instance's cells go in the schedule's order
         assert [j for j in jobs[n:] if j.instance == spec] == [
-            c for c in order if c.instance == spec]
+            c for c in order if c.instance == spec
+        ]
 
 
 def _callback_ms(server) -> dict[str, float]:
@@ -622,21 +719,21 @@ def test_local_workers_are_set_up_not_to_disturb_the_cells_they_time(monkeypatch
     with _local_cluster(1) as cluster, Client(cluster) as client:
         (env,) = client.run(lambda: {k: os.environ.get(k) for k in names}).values()
         client.submit(time.sleep, 1.2).result()  # a profiler would sample it (~20 times)
-        (profiled,) = client.run(lambda dask_worker: dask_worker.profile_recent["count"]
-                                 ).values()
+        (profiled,) = client.run(lambda dask_worker: dask_worker.profile_recent["count"]).values()
         (worker,) = client.run(lambda dask_worker: _callback_ms(dask_worker)).values()
         scheduler = client.run_on_scheduler(lambda dask_scheduler: _callback_ms(dask_scheduler))
         (nanny,) = [_callback_ms(n) for n in cluster.workers.values()]
-    assert env == {"MALLOC_TRIM_THRESHOLD_": None, "OMP_NUM_THREADS": "1",
-                   "NUMBA_NUM_THREADS": "1"}
+    assert env == {"MALLOC_TRIM_THRESHOLD_": None, "OMP_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
     assert profiled == 0  # Dask's sampling profiler interrupts no timed code
     # nor does its housekeeping wake more than once a second (20 ms ticks by default),
     # but for heartbeats (0.5-1 s, the scheduler's choice) and two cheap checks of the
     # scheduler's that have no setting
     assert {k for k, ms in worker.items() if ms < 1000} <= {"heartbeat"}, worker
     assert min(nanny.values()) >= 1000, nanny
-    assert {k for k, ms in scheduler.items() if ms < 1000} <= {"idle-timeout",
-                                                              "no-workers-timeout"}, scheduler
+    assert {k for k, ms in scheduler.items() if ms < 1000} <= {
+        "idle-timeout",
+        "no-workers-timeout",
+    }, scheduler
     assert "stealing" not in scheduler  # _dispatch sends a task only to a free thread
 
 
@@ -646,19 +743,26 @@ def test_local_workers_are_set_up_not_to_disturb_the_cells_they_time(monkeypatch
         (lambda t: t.replace('"two-direction"', '"two-directions"'), "unknown paths method"),
         (lambda t: t.replace("repeats = 1", "repeat = 1"), "unknown key 'repeat'"),
         (lambda t: t.replace("timeout = 60", "timeout = -1"), "timeout must be a finite number"),
-        (lambda t: t.replace('paths = [', 'pathz = ['), "unknown key solvers.pathz"),
+        (lambda t: t.replace("paths = [", "pathz = ["), "unknown key solvers.pathz"),
         (lambda t: t + '[[instances]]\nfile = "missing.json"\n', "no such instance file"),
         (lambda t: t.replace("[solvers]", "[solvers"), "not valid TOML"),
-        (lambda t: t.replace('"linear", "bottleneck-linear"]\nsimulate',
-                             '"linear[backend=foo]"]\nsimulate'), "must be one of"),
+        (
+            lambda t: t.replace(
+                '"linear", "bottleneck-linear"]\nsimulate', '"linear[backend=foo]"]\nsimulate'
+            ),
+            "must be one of",
+        ),
     ],
 )
 def test_bad_suite_file_exits_2(tmp_path, capsys, change, phrase):
     text = change(TINY.format(assignment='"linear", "bottleneck-linear"'))
     if "missing.json" in text:  # an instance table must come before [solvers]
         head, _, tail = text.partition("[solvers]")
-        text = head + '[[instances]]\nfile = "missing.json"\n[solvers]' + tail.replace(
-            '[[instances]]\nfile = "missing.json"\n', "")
+        text = (
+            head
+            + '[[instances]]\nfile = "missing.json"\n[solvers]'
+            + tail.replace('[[instances]]\nfile = "missing.json"\n', "")
+        )
     suite = write_suite(tmp_path, text=text)
     with pytest.raises(InvalidSuiteError, match=re.escape(phrase) if "[" in phrase else phrase):
         load_suite(suite)
@@ -680,8 +784,10 @@ def test_a_folder_with_an_unusable_store_exits_2_and_keeps_the_file(tmp_path, ca
         with sqlite3.connect(store) as con:
             con.execute("CREATE TABLE cells (run, value)")
     before = store.read_bytes()
-    for argv in (["run", "--suite", str(write_suite(tmp_path)), "--out", str(out)],
-                 ["report", str(out)]):
+    for argv in (
+        ["run", "--suite", str(write_suite(tmp_path)), "--out", str(out)],
+        ["report", str(out)],
+    ):
         assert main(argv) == 2
         err = capsys.readouterr().err
         assert err.startswith(f"error: {store}: ") and err.count("\n") == 1, err
@@ -703,13 +809,17 @@ def test_an_older_store_is_used_and_its_serial_run_marks_dropped(tmp_path):
 
 def test_an_older_store_keeps_its_rows_and_environment_as_run_0(tmp_path):
     (tmp_path / "out").mkdir()
-    columns = ("suite, instance, kind, method, status, message, repeats, median_s, spread_s, "
-               "metrics, finished_at")
+    columns = (
+        "suite, instance, kind, method, status, message, repeats, median_s, spread_s, "
+        "metrics, finished_at"
+    )
     with sqlite3.connect(tmp_path / "out" / "results.sqlite") as con:
         con.execute(f"CREATE TABLE cells ({columns}, PRIMARY KEY (suite, instance, kind, method))")
         con.execute("CREATE TABLE environment (key TEXT PRIMARY KEY, value TEXT NOT NULL)")
-        con.execute("INSERT INTO cells VALUES ('tiny', 'hook', 'assign', 'linear', 'ok', '', 1, "
-                    "0.1, 0.0, '{}', '2026-01-01')")
+        con.execute(
+            "INSERT INTO cells VALUES ('tiny', 'hook', 'assign', 'linear', 'ok', '', 1, "
+            "0.1, 0.0, '{}', '2026-01-01')"
+        )
         con.execute("INSERT INTO environment VALUES ('python', '3.11.7')")
     with Store(tmp_path / "out") as store:
         assert store.done("tiny") == {("hook", "assign", "linear"): "ok"}
@@ -753,8 +863,20 @@ def test_existing_dask_scheduler(tmp_path):
 
 def test_a_malformed_scheduler_address_exits_2_before_writing(tmp_path, capsys):
     out = tmp_path / "out"
-    assert main(["run", "--suite", str(write_suite(tmp_path)), "--out", str(out),
-                 "--scheduler", "nonsense"]) == 2
+    assert (
+        main(
+            [
+                "run",
+                "--suite",
+                str(write_suite(tmp_path)),
+                "--out",
+                str(out),
+                "--scheduler",
+                "nonsense",
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err
     assert err.startswith("error: scheduler address 'nonsense': ") and err.count("\n") == 1
     assert not out.exists()
@@ -769,8 +891,20 @@ def test_a_scheduler_that_does_not_answer_exits_2(tmp_path, capsys):
         sock.bind(("127.0.0.1", 0))
         address = f"tcp://127.0.0.1:{sock.getsockname()[1]}"
     with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
-        assert main(["run", "--suite", str(write_suite(tmp_path)), "--out",
-                     str(tmp_path / "out"), "--scheduler", address]) == 2
+        assert (
+            main(
+                [
+                    "run",
+                    "--suite",
+                    str(write_suite(tmp_path)),
+                    "--out",
+                    str(tmp_path / "out"),
+                    "--scheduler",
+                    address,
+                ]
+            )
+            == 2
+        )
     err = capsys.readouterr().err
     assert err.splitlines()[-1].startswith(f"error: no Dask scheduler answers at {address}: ")
     assert "Traceback" not in err
@@ -791,20 +925,62 @@ def test_report_fits_each_size_with_the_other_held(tmp_path):
     sizes = [(m, 50) for m in (10, 20, 40, 80)] + [(10, n) for n in (100, 200)]
     with Store(tmp_path) as store:
         for m, n in sizes:
-            base = {"suite": "laws", "instance": f"i-m{m}-n{n}", "repeats": 3, "spread_s": 0.0,
-                    "status": "ok", "message": "", "finished_at": "2026-12-15T00:00:00"}
-            store.write(base | {"kind": "paths", "method": "p", "median_s": 1.0, "metrics": {
-                "m": m, "n": n, "search_s": 1e-6 * m**2 * n**1.5, "visibility_s": 0.0,
-                "prepare_s": 0.0, "max_abs_error": 0.0, "wrong_entries": 0, "entries": m * m}})
-            store.write(base | {"kind": "assign", "method": "a", "median_s": 1e-7 * m**3,
-                                "metrics": {"m": m, "n": n, "max_cost": 1.0, "sum_cost": m,
-                                            "certified": False}})
+            base = {
+                "suite": "laws",
+                "instance": f"i-m{m}-n{n}",
+                "repeats": 3,
+                "spread_s": 0.0,
+                "status": "ok",
+                "message": "",
+                "finished_at": "2026-12-15T00:00:00",
+            }
+            store.write(
+                base
+                | {
+                    "kind": "paths",
+                    "method": "p",
+                    "median_s": 1.0,
+                    "metrics": {
+                        "m": m,
+                        "n": n,
+                        "search_s": 1e-6 * m**2 * n**1.5,
+                        "visibility_s": 0.0,
+                        "prepare_s": 0.0,
+                        "max_abs_error": 0.0,
+                        "wrong_entries": 0,
+                        "entries": m * m,
+                    },
+                }
+            )
+            store.write(
+                base
+                | {
+                    "kind": "assign",
+                    "method": "a",
+                    "median_s": 1e-7 * m**3,
+                    "metrics": {"m": m, "n": n, "max_cost": 1.0, "sum_cost": m, "certified": False},
+                }
+            )
         for m in (20, 30, 40):  # spans 2x only: too short a series to fit
-            store.write(base | {"kind": "paths", "method": "q", "instance": f"i-m{m}-n50",
-                                "median_s": 1.0, "metrics": {
-                                    "m": m, "n": 50, "search_s": 1e-3 * m, "visibility_s": 0.0,
-                                    "prepare_s": 0.0, "max_abs_error": 0.0, "wrong_entries": 0,
-                                    "entries": m * m}})
+            store.write(
+                base
+                | {
+                    "kind": "paths",
+                    "method": "q",
+                    "instance": f"i-m{m}-n50",
+                    "median_s": 1.0,
+                    "metrics": {
+                        "m": m,
+                        "n": 50,
+                        "search_s": 1e-3 * m,
+                        "visibility_s": 0.0,
+                        "prepare_s": 0.0,
+                        "max_abs_error": 0.0,
+                        "wrong_entries": 0,
+                        "entries": m * m,
+                    },
+                }
+            )
     md = build_report(tmp_path)[0].read_text()
     fit = "Fitted exponents ({}): time ~ {}^k"
     assert "q" not in _report_table(md, fit.format("paths", "m"))
@@ -813,4 +989,5 @@ def test_report_fits_each_size_with_the_other_held(tmp_path):
     assert _report_table(md, fit.format("assign", "m"))["a"] == ["n = 50", "3.00", "4"]
     assert "(assign): time ~ n^k" not in md  # an assignment never sees the object
     assert {"scaling-paths-m.png", "scaling-paths-n.png", "scaling-assign-m.png"} <= {
-        p.name for p in (tmp_path / "figures").iterdir()}
+        p.name for p in (tmp_path / "figures").iterdir()
+    }

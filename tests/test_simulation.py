@@ -41,7 +41,11 @@ def test_invariants_on_120_random_instances(chunk):
         assert not problems, (inst.name, problems[:3])
         assert sim.status in ("formed", "stalled")
         assert sim.status == "formed" or set(sim.stalled.values()) <= {
-            "deadlock", "livelock", "waits", "step cap"}
+            "deadlock",
+            "livelock",
+            "waits",
+            "step cap",
+        }
         assert set(sim.stall_detail) <= set(sim.stalled)
         arrived = sim.arrival_step >= 0
         assert (sim.travelled >= sim.planned - 1e-9)[arrived].all()
@@ -140,9 +144,26 @@ def test_cli_simulate(tmp_path, capsys):
     inst = blabench.generate("hook", robots=8, seed=5)
     path = blabench.save_instance(inst, tmp_path / "h.json")
     png, npz, gif = tmp_path / "h.png", tmp_path / "h.npz", tmp_path / "h.gif"
-    assert main(["simulate", str(path), "--paths", "two-direction", "--assign",
-                 "bottleneck-linear", "--json", "--plot", str(png), "--trajectory", str(npz),
-                 "--gif", str(gif)]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                str(path),
+                "--paths",
+                "two-direction",
+                "--assign",
+                "bottleneck-linear",
+                "--json",
+                "--plot",
+                str(png),
+                "--trajectory",
+                str(npz),
+                "--gif",
+                str(gif),
+            ]
+        )
+        == 0
+    )
     out = json.loads(capsys.readouterr().out)
     # the contract's keys (docs/cli.rst), and fields added beside them
     assert {"status", "steps", "collisions", "min_clearance", "travelled", "planned"} <= set(out)
@@ -153,8 +174,9 @@ def test_cli_simulate(tmp_path, capsys):
     assert png.read_bytes()[:4] == b"\x89PNG" and gif.read_bytes()[:3] == b"GIF"
 
 
-@pytest.mark.parametrize("argv", [["--plot", "x.jpg"], ["--controller", "teleport"],
-                                  ["--trajectory", "t.npy"]])
+@pytest.mark.parametrize(
+    "argv", [["--plot", "x.jpg"], ["--controller", "teleport"], ["--trajectory", "t.npy"]]
+)
 def test_cli_simulate_bad_options(tmp_path, capsys, argv):
     inst = blabench.generate("hook", robots=3, seed=5)
     path = blabench.save_instance(inst, tmp_path / "h.json")
@@ -236,8 +258,12 @@ def test_mutual_blocks_are_resolved_by_an_exchange_that_is_reported():
 # against the wall at a corner (convex, star); inside a slot two task-points wide, where a
 # stale wait of an exchanged pair also let the wrong robot in first; and in a queue along a
 # castle's post, where a pair must exchange again once their task-points have changed.
-IN_THE_WAY = [("convex", "side", 1, "linear"), ("star", "side", 1, "bottleneck-linear"),
-              ("slot", "around", 2, "bottleneck-linear"), ("castle", "side", 3, "linear")]
+IN_THE_WAY = [
+    ("convex", "side", 1, "linear"),
+    ("star", "side", 1, "bottleneck-linear"),
+    ("slot", "around", 2, "bottleneck-linear"),
+    ("castle", "side", 3, "linear"),
+]
 
 
 @pytest.mark.parametrize(("shape", "layout", "seed", "method"), IN_THE_WAY)
@@ -254,17 +280,32 @@ def test_a_waiter_in_the_way_exchanges_with_the_robot_it_waits_for(shape, layout
 def _u_slot(width, scale):
     """A block cut by one slot ``width`` DR wide, a task-point deep in it and one at its mouth."""
     dr, w = 0.15, width * 0.15 / 2
-    obj = np.array([[-1.5, -1], [1.5, -1], [1.5, 1], [w, 1], [w, -0.5], [-w, -0.5], [-w, 1],
-                    [-1.5, 1]])
-    tasks = np.array([[0.0, -0.5 + dr + 0.01, np.pi / 2], [0.0, 0.3, np.pi / 2],
-                      [1.0, 1 + dr + 0.05, 0.0], [-1.0, 1 + dr + 0.05, 0.0]])
+    obj = np.array(
+        [[-1.5, -1], [1.5, -1], [1.5, 1], [w, 1], [w, -0.5], [-w, -0.5], [-w, 1], [-1.5, 1]]
+    )
+    tasks = np.array(
+        [
+            [0.0, -0.5 + dr + 0.01, np.pi / 2],
+            [0.0, 0.3, np.pi / 2],
+            [1.0, 1 + dr + 0.05, 0.0],
+            [-1.0, 1 + dr + 0.05, 0.0],
+        ]
+    )
     robots = np.array([[-1.0, 2.5, 0.0], [0.0, 2.5, 0.0], [1.0, 2.5, 0.0], [2.0, 2.0, 0.0]])
     p = blabench.Params()
     return blabench.Instance(
-        object=obj * scale, robots=robots * [scale, scale, 1], tasks=tasks * [scale, scale, 1],
-        params=blabench.Params(DR=dr * scale, SR=p.SR / p.DR * dr * scale,
-                               DS=p.DS / p.DR * dr * scale, lambda_a=p.lambda_a,
-                               delta_theta=p.delta_theta), name=f"u{width}")
+        object=obj * scale,
+        robots=robots * [scale, scale, 1],
+        tasks=tasks * [scale, scale, 1],
+        params=blabench.Params(
+            DR=dr * scale,
+            SR=p.SR / p.DR * dr * scale,
+            DS=p.DS / p.DR * dr * scale,
+            lambda_a=p.lambda_a,
+            delta_theta=p.delta_theta,
+        ),
+        name=f"u{width}",
+    )
 
 
 @pytest.mark.parametrize("scale", [1e-3, 1.0, 1e4])
@@ -283,8 +324,7 @@ def test_robots_enter_a_slot_a_hair_wider_than_their_disc(width, scale):
 
 def test_arrival_order_holds_the_robot_whose_point_would_seal_a_pocket():
     # a notch one disc deep beyond another: the robot for the mouth waits
-    obj = [[-3, -1], [3, -1], [3, 1], [0.35, 1], [0.35, -0.2], [-0.35, -0.2], [-0.35, 1],
-           [-3, 1]]
+    obj = [[-3, -1], [3, -1], [3, 1], [0.35, 1], [0.35, -0.2], [-0.35, -0.2], [-0.35, 1], [-3, 1]]
     tasks = [[0.0, 0.05, 0.0], [0.0, 0.6, 0.0]]  # deep, then at the mouth
     robots = [[0.0, 2.6, 0.0], [0.6, 1.6, 0.0]]  # the mouth's robot is the nearer
     inst = blabench.Instance(object=obj, robots=robots, tasks=tasks, name="notch")
@@ -362,9 +402,18 @@ def test_runs_do_not_depend_on_units():
     for s in (1e-2, 1.0, 1e4):
         p = inst.params
         scaled = blabench.Instance(
-            object=inst.object * s, robots=inst.robots * [s, s, 1], tasks=inst.tasks * [s, s, 1],
-            params=blabench.Params(DR=p.DR * s, SR=p.SR * s, DS=p.DS * s, lambda_a=p.lambda_a,
-                                   delta_theta=p.delta_theta), name=f"x{s:g}")
+            object=inst.object * s,
+            robots=inst.robots * [s, s, 1],
+            tasks=inst.tasks * [s, s, 1],
+            params=blabench.Params(
+                DR=p.DR * s,
+                SR=p.SR * s,
+                DS=p.DS * s,
+                lambda_a=p.lambda_a,
+                delta_theta=p.delta_theta,
+            ),
+            name=f"x{s:g}",
+        )
         pc, a = plan(scaled)
         sim = blabench.simulate(scaled, a, pc)
         assert sim.status == "formed", (s, sim.stall_detail)
@@ -425,15 +474,18 @@ def _cmd(**kw):
     return Command(**kw)
 
 
-@pytest.mark.parametrize(("make", "message"), [
-    (lambda w: _cmd(heading=np.full(w.m, np.nan)), "heading must be 3 finite numbers"),
-    (lambda w: _cmd(heading=np.zeros(w.m + 1)), r"heading must be 3 finite numbers, got shape"),
-    (lambda w: _cmd(heading=np.zeros(w.m), length=-np.ones(w.m)), "length must be >= 0"),
-    (lambda w: _cmd(heading=np.zeros(w.m), order=np.arange(w.m) + 10**9), "permutation"),
-    (lambda w: _cmd(heading=np.zeros(w.m), order=np.zeros(w.m, int)), "permutation"),
-    (lambda w: np.zeros(w.m), "expected a blabench.world.Command, got ndarray"),
-    (lambda w: _cmd(heading="north"), "heading is not numbers"),
-])
+@pytest.mark.parametrize(
+    ("make", "message"),
+    [
+        (lambda w: _cmd(heading=np.full(w.m, np.nan)), "heading must be 3 finite numbers"),
+        (lambda w: _cmd(heading=np.zeros(w.m + 1)), r"heading must be 3 finite numbers, got shape"),
+        (lambda w: _cmd(heading=np.zeros(w.m), length=-np.ones(w.m)), "length must be >= 0"),
+        (lambda w: _cmd(heading=np.zeros(w.m), order=np.arange(w.m) + 10**9), "permutation"),
+        (lambda w: _cmd(heading=np.zeros(w.m), order=np.zeros(w.m, int)), "permutation"),
+        (lambda w: np.zeros(w.m), "expected a blabench.world.Command, got ndarray"),
+        (lambda w: _cmd(heading="north"), "heading is not numbers"),
+    ],
+)
 def test_a_controllers_bad_command_is_a_clear_error(make, message):
     from blabench.errors import SolverError
 
@@ -455,10 +507,8 @@ def test_a_gap_just_wider_than_a_disc_is_routed_and_driven():
 
     dr = 0.15
     half = 1.025 * dr  # a notch 2.05 DR wide: the coarse router closes it, the fine one not
-    obj = [[-2, -1], [2, -1], [2, 1], [half, 1], [half, -0.5], [-half, -0.5], [-half, 1],
-           [-2, 1]]
-    inst = blabench.Instance(object=obj, robots=[[0, 2.5, 0]], tasks=[[0, -0.3, 0]],
-                             name="gap")
+    obj = [[-2, -1], [2, -1], [2, 1], [half, 1], [half, -0.5], [-half, -0.5], [-half, 1], [-2, 1]]
+    inst = blabench.Instance(object=obj, robots=[[0, 2.5, 0]], tasks=[[0, -0.3, 0]], name="gap")
     assert DiscRoutes(inst.object, inst.tasks, dr).route([0, 2.5], 0) is None
     route = DiscRoutes(inst.object, inst.tasks, dr, fine=True).route([0, 2.5], 0)
     assert route is not None

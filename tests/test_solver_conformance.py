@@ -130,8 +130,7 @@ class _Plugin(PathSolver):
 
 @pytest.fixture
 def isolated_registry(monkeypatch):
-    monkeypatch.setattr(registry, "_REGISTRY", {f: dict(v) for f, v in
-                                                registry._REGISTRY.items()})
+    monkeypatch.setattr(registry, "_REGISTRY", {f: dict(v) for f, v in registry._REGISTRY.items()})
     monkeypatch.setattr(registry, "_BROKEN", [])
     monkeypatch.setattr(registry, "_plugins_loaded", False)
     return monkeypatch
@@ -250,6 +249,9 @@ def test_every_assignment_method_declares_its_objective():
 
 def test_bottleneck_family_shares_z_on_a_pcm(pcm):
     # chosen by declared objective: a third-party method is held to its own kind only
-    z = {m: solvers.assign(pcm, m).max_cost for m in ASSIGN_METHODS
-         if _objective(m) in BOTTLENECK_OBJECTIVES}
+    z = {
+        m: solvers.assign(pcm, m).max_cost
+        for m in ASSIGN_METHODS
+        if _objective(m) in BOTTLENECK_OBJECTIVES
+    }
     assert len(z) >= 4 and len(set(z.values())) == 1, z

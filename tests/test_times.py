@@ -24,15 +24,19 @@ from solvers.paths.base import PathSolver
 
 def _cell(kind, method, repeats=4, folder=""):
     spec = InstanceSpec(generate={"shape": "hook", "robots": 5, "seed": 1})
-    return Cell("times", spec, kind, method, repeats, 0, 60.0, "csgraph-dijkstra",
-                folder=str(folder))
+    return Cell(
+        "times", spec, kind, method, repeats, 0, 60.0, "csgraph-dijkstra", folder=str(folder)
+    )
 
 
-@pytest.mark.parametrize(("kind", "method", "phases"), [
-    ("paths", "two-direction", {"visibility", "prepare", "search"}),
-    ("paths", "csgraph-dijkstra[threads=1]", {"visibility", "prepare", "search"}),
-    ("assign", "bottleneck-linear", {"prepare", "solve", "certificate"}),
-])
+@pytest.mark.parametrize(
+    ("kind", "method", "phases"),
+    [
+        ("paths", "two-direction", {"visibility", "prepare", "search"}),
+        ("paths", "csgraph-dijkstra[threads=1]", {"visibility", "prepare", "search"}),
+        ("assign", "bottleneck-linear", {"prepare", "solve", "certificate"}),
+    ],
+)
 def test_a_cell_keeps_every_repeat_of_every_phase(tmp_path, kind, method, phases):
     row = run_cell(_cell(kind, method, folder=tmp_path))
     assert row["status"] == "ok", row["message"]
@@ -60,12 +64,28 @@ def test_a_failed_cell_has_no_samples():
     assert row["status"] == "failed" and row["times"] == {} and row["median_s"] is None
 
 
-ROW = {"suite": "s", "instance": "i@0", "kind": "paths", "method": "two-direction",
-       "status": "ok", "message": "", "repeats": 3, "median_s": 0.002, "spread_s": 0.001,
-       "metrics": {"m": 2, "n": 8, "max_abs_error": 0.0, "wrong_entries": 0, "entries": 4,
-                   "pcm_max": 1.0, "reference": "csgraph-dijkstra"},
-       "finished_at": "2026-12-17T00:00:00",
-       "times": {"total": [0.001, 0.002, 0.003], "search": [0.0005, 0.001, 0.0015]}}
+ROW = {
+    "suite": "s",
+    "instance": "i@0",
+    "kind": "paths",
+    "method": "two-direction",
+    "status": "ok",
+    "message": "",
+    "repeats": 3,
+    "median_s": 0.002,
+    "spread_s": 0.001,
+    "metrics": {
+        "m": 2,
+        "n": 8,
+        "max_abs_error": 0.0,
+        "wrong_entries": 0,
+        "entries": 4,
+        "pcm_max": 1.0,
+        "reference": "csgraph-dijkstra",
+    },
+    "finished_at": "2026-12-17T00:00:00",
+    "times": {"total": [0.001, 0.002, 0.003], "search": [0.0005, 0.001, 0.0015]},
+}
 
 
 def test_the_store_and_its_exports_keep_the_samples(tmp_path):
@@ -100,16 +120,23 @@ def test_a_store_of_before_the_samples_is_upgraded_and_its_rows_have_none(tmp_pa
 def _timing_table(md):
     block = md.split("## Path methods: time of the whole PCM and its parts (ms)\n", 1)[1]
     lines = block.strip().split("\n\n")[0].splitlines()[2:]
-    return {r[1].replace("\\", ""): r for r in
-            ([c.strip() for c in line.strip("|").split(" | ")] for line in lines)}
+    return {
+        r[1].replace("\\", ""): r
+        for r in ([c.strip() for c in line.strip("|").split(" | ")] for line in lines)
+    }
 
 
 def test_the_report_prints_the_median_and_iqr_of_the_samples_in_ms(tmp_path):
     total = [0.001, 0.002, 0.003, 0.004, 0.100]  # one slow repeat: the median is 3 ms
-    rows = [ROW | {"times": {"total": total, "visibility": total, "search": [0.0] * 5},
-                   "repeats": 5},
-            ROW | {"method": "csgraph-dijkstra", "repeats": 1,
-                   "times": {"total": [0.007], "visibility": [0.006], "search": [0.001]}}]
+    rows = [
+        ROW | {"times": {"total": total, "visibility": total, "search": [0.0] * 5}, "repeats": 5},
+        ROW
+        | {
+            "method": "csgraph-dijkstra",
+            "repeats": 1,
+            "times": {"total": [0.007], "visibility": [0.006], "search": [0.001]},
+        },
+    ]
     with Store(tmp_path) as store:
         for r in rows:
             store.write(r)
@@ -153,11 +180,16 @@ def test_a_method_listed_twice_with_other_repeats_is_refused(tmp_path):
     from blabench.suite import InvalidSuiteError, load_suite
 
     path = tmp_path / "twice.toml"
-    path.write_text('name = "twice"\n[[instances]]\n'
-                    'generate = { shape = "hook", robots = 5, seed = 1 }\n[solvers]\n'
-                    'paths = ["two-direction", { method = "two-direction", repeats = 7 }]\n')
+    path.write_text(
+        'name = "twice"\n[[instances]]\n'
+        'generate = { shape = "hook", robots = 5, seed = 1 }\n[solvers]\n'
+        'paths = ["two-direction", { method = "two-direction", repeats = 7 }]\n'
+    )
     with pytest.raises(InvalidSuiteError, match=r"is 'two-direction' again, with repeats 7"):
         load_suite(path)
-    path.write_text(path.read_text().replace('{ method = "two-direction", repeats = 7 }',
-                                             '"two-direction[threads=all]"'))
+    path.write_text(
+        path.read_text().replace(
+            '{ method = "two-direction", repeats = 7 }', '"two-direction[threads=all]"'
+        )
+    )
     assert [m.method for m in load_suite(path).paths] == ["two-direction"]  # alike: once

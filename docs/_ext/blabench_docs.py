@@ -104,11 +104,13 @@ def _help(args: list[str]) -> str:
 
     from blabench.cli import app
 
-    result = CliRunner().invoke(app, [*args, "--help"],
-                                env={"COLUMNS": "80", "NO_COLOR": "1", "TERM": "dumb"})
+    result = CliRunner().invoke(
+        app, [*args, "--help"], env={"COLUMNS": "80", "NO_COLOR": "1", "TERM": "dumb"}
+    )
     if result.exit_code != 0:
-        raise RuntimeError(f"blabench {' '.join(args)} --help exited {result.exit_code}: "
-                           f"{result.output}")
+        raise RuntimeError(
+            f"blabench {' '.join(args)} --help exited {result.exit_code}: {result.output}"
+        )
     return result.output.rstrip()
 
 
@@ -119,8 +121,11 @@ def _commands() -> list[str]:
     from blabench.cli import app
 
     group = typer.main.get_command(app)
-    return [name for name in group.list_commands(None)
-            if not getattr(group.commands[name], "hidden", False)]
+    return [
+        name
+        for name in group.list_commands(None)
+        if not getattr(group.commands[name], "hidden", False)
+    ]
 
 
 def _literal(text: str) -> list[str]:
@@ -167,13 +172,17 @@ class MethodsDirective(_ReSTDirective):
             params = "; ".join(f"``{k}``: {_grid(v)}" for k, v in r.parameters.items())
             exact = "" if r.family == "motion" else ("yes" if r.exact else "no")
             needs = ", ".join(f"``{p}``" for p in cls.requirements)
-            rows.append([r.family, f"``{r.name}``", params, exact, needs,
-                         _escape(cls.summary)])
-        out = _table(["family", "method", "parameters (first: default)", "exact",
-                      "needs", "what"], rows, "10 20 22 7 11 30")
+            rows.append([r.family, f"``{r.name}``", params, exact, needs, _escape(cls.summary)])
+        out = _table(
+            ["family", "method", "parameters (first: default)", "exact", "needs", "what"],
+            rows,
+            "10 20 22 7 11 30",
+        )
         run = "; ".join(f"``{k}``: {_grid(v)}" for k, v in RUN_PARAMETERS.items())
-        out += [f"Every method also takes the run parameters {run} "
-                "(``two-direction[threads=1]``).", ""]
+        out += [
+            f"Every method also takes the run parameters {run} (``two-direction[threads=1]``).",
+            "",
+        ]
         return out
 
 
@@ -188,8 +197,14 @@ class OptionsDirective(_ReSTDirective):
 
         def rows(options):
             # an integer default marks a count or a switch: only whole values are taken
-            return [[f"``{k}``", f"``{d:g}``", ("an integer in " if isinstance(d, int) else "")
-                     + f"[{lo:g}, {hi:g}]"] for k, (d, lo, hi) in options.items()]
+            return [
+                [
+                    f"``{k}``",
+                    f"``{d:g}``",
+                    ("an integer in " if isinstance(d, int) else "") + f"[{lo:g}, {hi:g}]",
+                ]
+                for k, (d, lo, hi) in options.items()
+            ]
 
         out = ["**World** (every controller)", ""]
         out += _table(["option", "default", "range"], rows(WORLD_OPTIONS), "30 20 50")
@@ -204,10 +219,10 @@ class OptionsDirective(_ReSTDirective):
 STORE_COLUMNS = {
     "suite": "the suite's name (``name`` in its TOML file)",
     "instance": "``name@tag``: the instance's name and the first 16 hex digits of its "
-                "content digest",
+    "content digest",
     "kind": "``paths``, ``assign`` or ``simulate``",
     "method": "the canonical method string; a simulate row's is ``assignment+controller`` "
-              "(``bottleneck-linear+moment``)",
+    "(``bottleneck-linear+moment``)",
     "status": "``ok``, ``failed``, ``timeout`` or ``unavailable``",
     "message": "why a row is not ``ok`` (empty when it is)",
     "repeats": "timed repeats of the cell",
@@ -216,7 +231,7 @@ STORE_COLUMNS = {
     "metrics": "JSON object of what the cell measured (see below)",
     "finished_at": "UTC time the cell finished, ISO 8601",
     "run": "id of the run that wrote the row (table ``runs``)",
-    "times": "JSON ``{\"total\": [...], \"<phase>\": [...]}``: seconds of every timed repeat",
+    "times": 'JSON ``{"total": [...], "<phase>": [...]}``: seconds of every timed repeat',
 }
 
 
@@ -244,21 +259,29 @@ class StoreColumnsDirective(_ReSTDirective):
         columns = _store_columns()
         for c in columns:
             if c not in STORE_COLUMNS:
-                logger.warning("the results store has a column %r that the docs do not "
-                               "describe (docs/_ext/blabench_docs.py, STORE_COLUMNS)", c,
-                               location=(self.env.docname, self.lineno))
+                logger.warning(
+                    "the results store has a column %r that the docs do not "
+                    "describe (docs/_ext/blabench_docs.py, STORE_COLUMNS)",
+                    c,
+                    location=(self.env.docname, self.lineno),
+                )
         for c in STORE_COLUMNS:
             if c not in columns:
-                logger.warning("the docs describe a store column %r that the store does not "
-                               "have", c, location=(self.env.docname, self.lineno))
-        return _table(["column", "what"], [[f"``{c}``", STORE_COLUMNS.get(c, "")]
-                                           for c in columns], "20 80")
+                logger.warning(
+                    "the docs describe a store column %r that the store does not have",
+                    c,
+                    location=(self.env.docname, self.lineno),
+                )
+        return _table(
+            ["column", "what"], [[f"``{c}``", STORE_COLUMNS.get(c, "")] for c in columns], "20 80"
+        )
 
 
 # ----------------------------------------------------------------------------- file checks
 
-_TOP = sorted(p.name for p in REPO.iterdir() if not p.name.startswith(".")
-              or p.name in (".ci", ".gitignore"))
+_TOP = sorted(
+    p.name for p in REPO.iterdir() if not p.name.startswith(".") or p.name in (".ci", ".gitignore")
+)
 _PATHLIKE = re.compile(r"^[A-Za-z0-9_.\-/]+$")
 _PLACEHOLDER = re.compile(r"^[A-Z][A-Z_]*[A-Z](\.[a-z]+)?$")  # NAME, TAG.json, PAIR_NAME
 _REAL_CAPS = {"README", "LICENSE", "CHANGELOG", "DESIGN", "ALGORITHMS", "STYLE"}
@@ -285,8 +308,9 @@ def _tracked() -> set[str] | None:
     import subprocess
 
     try:
-        out = subprocess.run(["git", "ls-files", "-z"], cwd=REPO, capture_output=True,
-                             check=True).stdout.decode()
+        out = subprocess.run(
+            ["git", "ls-files", "-z"], cwd=REPO, capture_output=True, check=True
+        ).stdout.decode()
     except (OSError, subprocess.CalledProcessError):
         return None
     files = {f for f in out.split("\0") if f}
@@ -332,8 +356,9 @@ def repo_role(name, rawtext, text, lineno, inliner, options=None, content=None):
     """``:repo:`path``` — a repository path, checked to exist."""
     node = nodes.literal(rawtext, text, repo_checked=True)
     if not in_repository(text):
-        msg = inliner.reporter.warning(f"the repository has no {text!r} (or git does not track "
-                                       "it)", line=lineno)
+        msg = inliner.reporter.warning(
+            f"the repository has no {text!r} (or git does not track it)", line=lineno
+        )
         return [node], [msg]
     return [node], []
 
@@ -346,8 +371,11 @@ def check_paths(app, doctree, docname) -> None:
         if _is_page(source) and not node.get("repo_checked"):
             path = _repo_path(text)
             if path is not None and not in_repository(str(path.relative_to(REPO))):
-                logger.warning("the page names %r, which the repository does not hold (or "
-                               "git does not track)", text, location=node)
+                logger.warning(
+                    "the page names %r, which the repository does not hold (or git does not track)",
+                    text,
+                    location=node,
+                )
         if _OUTSIDE.search(text):
             app.env.blabench_outside.add((docname, text, source or ""))
     for node in doctree.findall(nodes.Text):
@@ -357,8 +385,9 @@ def check_paths(app, doctree, docname) -> None:
         source = _source(parent, doctree)
         found = _OUTSIDE.search(node.astext())
         if found and _is_page(source):
-            logger.warning("the page cites %r, a file outside the repository",
-                           found.group(0), location=parent)
+            logger.warning(
+                "the page cites %r, a file outside the repository", found.group(0), location=parent
+            )
         elif found:
             app.env.blabench_outside.add((docname, found.group(0), source or ""))
 
@@ -394,8 +423,9 @@ def escape_bars(app, what, name, obj, options, lines) -> None:
     """
     for k, line in enumerate(lines):
         parts = _LITERAL.split(line)
-        lines[k] = "".join(part if part.startswith("``") else _BARS.sub(r"\\|\1\\|", part)
-                           for part in parts)
+        lines[k] = "".join(
+            part if part.startswith("``") else _BARS.sub(r"\\|\1\\|", part) for part in parts
+        )
 
 
 def _import(dotted: str):
@@ -470,8 +500,7 @@ def resolve_alias(app, env, node, contnode):
     if name is None:
         return None
     entry = domain.objects[name]
-    return make_refnode(app.builder, node["refdoc"], entry.docname, entry.node_id, contnode,
-                        name)
+    return make_refnode(app.builder, node["refdoc"], entry.docname, entry.node_id, contnode, name)
 
 
 def init_env(app, env, docnames) -> None:
@@ -488,8 +517,7 @@ def setup(app):
     app.add_role("repo", repo_role)
     app.connect("builder-inited", check_examples)
     app.connect("env-before-read-docs", init_env)
-    app.connect("doctree-read", lambda app, doctree: check_paths(
-        app, doctree, app.env.docname))
+    app.connect("doctree-read", lambda app, doctree: check_paths(app, doctree, app.env.docname))
     app.connect("build-finished", report_outside)
     app.connect("autodoc-process-docstring", escape_bars, priority=400)
     app.connect("missing-reference", resolve_alias)

@@ -19,8 +19,7 @@ import blabench
 import solvers
 from blabench.visgraph import visibility_graph
 
-VARIANTS = ("two-direction", "two-direction[variant=literal]",
-            "two-direction[variant=paper-order]")
+VARIANTS = ("two-direction", "two-direction[variant=literal]", "two-direction[variant=paper-order]")
 
 
 def main() -> None:
@@ -40,8 +39,11 @@ def main() -> None:
             t[0], t[1], t[2] = t[0] + wrong, t[1] + err.size, max(t[2], worst)
             cells.append(f"{wrong}, {worst:.3g}")
         print(f"| {path.stem} | {inst.m} | {inst.n_vertices} | " + " | ".join(cells) + " |")
-    print("| all | | | " + " | ".join(f"{w} of {n}, {worst:.3g}" for w, n, worst in
-                                       totals.values()) + " |")
+    print(
+        "| all | | | "
+        + " | ".join(f"{w} of {n}, {worst:.3g}" for w, n, worst in totals.values())
+        + " |"
+    )
 
 
 if __name__ == "__main__":

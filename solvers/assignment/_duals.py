@@ -122,8 +122,9 @@ def _cancel(cost, task_of, pred, k):
 
 def _permutation(task_of, m: int) -> np.ndarray:
     t = np.asarray(task_of, np.int64)
-    if t.shape != (m,) or (m and (t.min() < 0 or t.max() >= m
-                                  or (np.bincount(t, minlength=m) != 1).any())):
+    if t.shape != (m,) or (
+        m and (t.min() < 0 or t.max() >= m or (np.bincount(t, minlength=m) != 1).any())
+    ):
         raise SolverError("not a permutation of allowed entries")
     return t
 
@@ -155,15 +156,22 @@ def _cancel_cycles(cost, vals, indptr, cols, task_of, tol, max_tol, search=_colu
         elif tol < max_tol:
             tol *= 2  # a cycle of rounding only: allow the inequalities a little more
         else:
-            raise SolverError("the duals cannot be found: rounding makes a cycle of zero cost "
-                              "look negative")
+            raise SolverError(
+                "the duals cannot be found: rounding makes a cycle of zero cost look negative"
+            )
 
 
 def _float_duals(cost, indptr, cols, task_of):
     """:func:`lsap_duals` to float tolerances: ``(task_of, (u, v), cycles cancelled)``."""
     task_of, delta, cancelled = _cancel_cycles(
-        cost, cost[np.repeat(np.arange(len(cost)), np.diff(indptr)), cols], indptr, cols,
-        task_of, ULPS, MAX_ULPS)
+        cost,
+        cost[np.repeat(np.arange(len(cost)), np.diff(indptr)), cols],
+        indptr,
+        cols,
+        task_of,
+        ULPS,
+        MAX_ULPS,
+    )
     return task_of, (cost[np.arange(len(cost)), task_of] - delta[task_of], delta), cancelled
 
 
@@ -192,8 +200,9 @@ def _integers(values: np.ndarray) -> list[int]:
     with np.errstate(over="ignore"):
         scaled = np.ldexp(values, -k)
     if np.isinf(scaled).any():  # beyond the float range there: Python integers do it
-        return [n << (1075 - d.bit_length()) for n, d in map(float.as_integer_ratio,
-                                                            values.tolist())]
+        return [
+            n << (1075 - d.bit_length()) for n, d in map(float.as_integer_ratio, values.tolist())
+        ]
     return list(map(int, scaled.tolist()))
 
 
@@ -227,11 +236,13 @@ def _exact_repair(cost, rows, cols, task_of, v, top: float):
     x = np.array([w >> ((bits & -bits).bit_length() - 1) for w in x], dtype=object)
     indptr = np.searchsorted(rows, np.arange(m + 1)).astype(np.int64)
     if max(map(abs, x)) * (2 * m + 2) < 2**52:
-        task_of, _, cancelled = _cancel_cycles(cost, x.astype(float), indptr, cols, task_of,
-                                               0.0, 0.0)
+        task_of, _, cancelled = _cancel_cycles(
+            cost, x.astype(float), indptr, cols, task_of, 0.0, 0.0
+        )
     else:
-        task_of, _, cancelled = _cancel_cycles(cost, x, indptr, cols, task_of, 0, 0,
-                                               _column_potentials.py_func)
+        task_of, _, cancelled = _cancel_cycles(
+            cost, x, indptr, cols, task_of, 0, 0, _column_potentials.py_func
+        )
     return task_of, cancelled
 
 
@@ -239,8 +250,10 @@ def _notes(cancelled: int, repaired: int) -> dict:
     """What the duals changed, for ``info``."""
     notes = {"cycles_cancelled": cancelled + repaired} if cancelled + repaired else {}
     if repaired:
-        notes["repaired"] = (f"exact: {repaired} cycle{'s' if repaired > 1 else ''} "
-                             "cancelled that float duals could not see")
+        notes["repaired"] = (
+            f"exact: {repaired} cycle{'s' if repaired > 1 else ''} "
+            "cancelled that float duals could not see"
+        )
     return notes
 
 

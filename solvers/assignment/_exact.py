@@ -70,7 +70,10 @@ def safe_scaled(cost: np.ndarray, allowed: np.ndarray) -> tuple[np.ndarray, int]
         raise InvalidMatrixError(
             f"entries from {values.max()!r} down to {values.min()!r} span more than float "
             "sums can hold exactly (entries this close to the largest float cannot sit beside "
-            "subnormal ones)", field="cost", value=float(values.min()))
+            "subnormal ones)",
+            field="cost",
+            value=float(values.min()),
+        )
     return out, k
 
 
@@ -123,9 +126,15 @@ def scipy_lsap(cost: np.ndarray) -> np.ndarray:
     return cols[np.argsort(rows)]
 
 
-def checked(name: str, limit: str, solve: Callable[[], np.ndarray],
-            duals: Callable[[np.ndarray], tuple], fallback: Callable[[], np.ndarray],
-            info: dict, exact: Callable[[], tuple] | None = None) -> tuple[np.ndarray, tuple]:
+def checked(
+    name: str,
+    limit: str,
+    solve: Callable[[], np.ndarray],
+    duals: Callable[[np.ndarray], tuple],
+    fallback: Callable[[], np.ndarray],
+    info: dict,
+    exact: Callable[[], tuple] | None = None,
+) -> tuple[np.ndarray, tuple]:
     """A backend's answer, made optimal and proved by its duals, or scipy's and a note why.
 
     Parameters
@@ -154,8 +163,10 @@ def checked(name: str, limit: str, solve: Callable[[], np.ndarray],
     task_of, (u, v)
     """
     if exact is not None:
-        info["fallback"] = ("exact integer arithmetic: float sums of these entries (both "
-                            "signs, beyond 2**53 in range) can cancel")
+        info["fallback"] = (
+            "exact integer arithmetic: float sums of these entries (both "
+            "signs, beyond 2**53 in range) can cancel"
+        )
         return exact()
     try:
         task_of, uv, notes = duals(solve())
@@ -194,8 +205,9 @@ def exact_lsap(cost: np.ndarray) -> tuple[np.ndarray, tuple]:
     """
     m = len(cost)
     one = 1 << 1074
-    c = [[None if not np.isfinite(x) else x.as_integer_ratio() for x in row]
-         for row in cost.tolist()]
+    c = [
+        [None if not np.isfinite(x) else x.as_integer_ratio() for x in row] for row in cost.tolist()
+    ]
     c = [[None if x is None else x[0] * (one // x[1]) for x in row] for row in c]
     u, v = [0] * (m + 1), [0] * (m + 1)  # index 0: the row being added / the virtual column
     row_of, way = [0] * (m + 1), [0] * (m + 1)

@@ -64,7 +64,7 @@ def csr_values_at_most(cost, ts, most):  # pragma: no cover - compiled
     t = ts[level]
     indptr = np.zeros(m + 1, dtype=np.int64)
     for i in range(m):
-        indptr[i + 1] = indptr[i] + per_row[i, :level + 1].sum()
+        indptr[i + 1] = indptr[i] + per_row[i, : level + 1].sum()
     cols = np.empty(indptr[m], dtype=np.int64)
     vals = np.empty(indptr[m])
     for i in range(m):
@@ -215,7 +215,7 @@ def csr_filter(indptr, cols, vals, t, strict):  # pragma: no cover - compiled
         keep[e] = vals[e] < t or (not strict and vals[e] == t)
     out_ptr = np.zeros(m + 1, dtype=np.int64)
     for i in range(m):
-        out_ptr[i + 1] = out_ptr[i] + keep[indptr[i]:indptr[i + 1]].sum()
+        out_ptr[i + 1] = out_ptr[i] + keep[indptr[i] : indptr[i + 1]].sum()
     return out_ptr, cols[keep], vals[keep]
 
 
@@ -300,9 +300,10 @@ def bottleneck_threshold(cost: np.ndarray):
     feasible = None
     first = 0
     while first < len(points):
-        *dense, last = csr_values_at_most(cost, np.array(points[first:first + GALLOP_BATCH]),
-                                          GALLOP_ENTRIES * m)
-        batch = points[first:first + last + 1]
+        *dense, last = csr_values_at_most(
+            cost, np.array(points[first : first + GALLOP_BATCH]), GALLOP_ENTRIES * m
+        )
+        batch = points[first : first + last + 1]
         first += len(batch)
         for t in batch:
             indptr, cols, vals = dense if t == batch[-1] else csr_filter(*dense, t, False)

@@ -75,7 +75,9 @@ class AssignmentSolver(Solver):
         if size < m:
             raise InfeasibleError(
                 f"no assignment avoids the forbidden (inf) entries: at most {size} of {m} "
-                "robots can be matched", field="cost", value=size,
+                "robots can be matched",
+                field="cost",
+                value=size,
             )
         self.prepare(cost)
         t1 = time.perf_counter()
@@ -87,6 +89,13 @@ class AssignmentSolver(Solver):
         certificate = self.certify(task_of)
         t3 = time.perf_counter()
         return Assignment.from_task_of(
-            cost, task_of, method=self.method, status=status, certificate=certificate,
-            seconds=t2 - t1, prepare_s=t1 - t0, certificate_s=t3 - t2, info=info,
+            cost,
+            task_of,
+            method=self.method,
+            status=status,
+            certificate=certificate,
+            seconds=t2 - t1,
+            prepare_s=t1 - t0,
+            certificate_s=t3 - t2,
+            info=info,
         )

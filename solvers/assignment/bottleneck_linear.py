@@ -82,16 +82,24 @@ class BottleneckLinear(AssignmentSolver):
         backend = self.params["backend"]
         if backend == "auto":  # the kernel: faster than lapmod where both run
             backend = "scipy"
-        info = {"bottleneck": self._z, "lsap_backend": backend,
-                "restricted_entries": int(graph[1].size)}
+        info = {
+            "bottleneck": self._z,
+            "lsap_backend": backend,
+            "restricted_entries": int(graph[1].size),
+        }
         task_of, self._duals, self._scale = restricted_lsap(
-            self.cost, self._z, graph, backend, info)
+            self.cost, self._z, graph, backend, info
+        )
         return task_of, "optimal", info
 
     def certify(self, task_of):
         cover = bottleneck_certificate(self._z, self._below)
-        return dataclasses.replace(sum_certificate(self, task_of), bottleneck=self._z,
-                                   cover_rows=cover.cover_rows, cover_cols=cover.cover_cols)
+        return dataclasses.replace(
+            sum_certificate(self, task_of),
+            bottleneck=self._z,
+            cover_rows=cover.cover_rows,
+            cover_cols=cover.cover_cols,
+        )
 
 
 def sum_certificate(self, task_of) -> Certificate:
@@ -100,8 +108,7 @@ def sum_certificate(self, task_of) -> Certificate:
     return Certificate(u=u, v=v, allowed_max=self._z, scale=self._scale)
 
 
-def restricted_lsap(cost: np.ndarray, z: float, graph, backend: str, info: dict,
-                    solve=None):
+def restricted_lsap(cost: np.ndarray, z: float, graph, backend: str, info: dict, solve=None):
     """The minimum-sum assignment of the entries <= z (CSR ``graph``), proved by its duals.
 
     Parameters
@@ -130,8 +137,11 @@ def restricted_lsap(cost: np.ndarray, z: float, graph, backend: str, info: dict,
     elif backend == "lap":
         solve, limit, solver = (lambda c: lap_sparse(c, graph)), LAP_LIMIT, "lap.lapmod"
     else:
-        name, limit, solver = "the kernel", "the sparse LSAP kernel works in floats", \
-            "sparse shortest augmenting paths (numba)"
+        name, limit, solver = (
+            "the kernel",
+            "the sparse LSAP kernel works in floats",
+            "sparse shortest augmenting paths (numba)",
+        )
 
         def solve(c):
             return sparse_lsap(indptr, cols, c[rows, cols])
@@ -140,9 +150,15 @@ def restricted_lsap(cost: np.ndarray, z: float, graph, backend: str, info: dict,
         return np.where(cost <= z, scaled, np.inf)
 
     exact = (lambda: exact_lsap(restricted())) if may_cancel(values, len(cost)) else None
-    task_of, duals = checked(name, limit, lambda: solve(scaled),
-                             lambda t: lsap_duals(scaled, indptr, cols, t),
-                             lambda: scipy_lsap(restricted()), info, exact)
+    task_of, duals = checked(
+        name,
+        limit,
+        lambda: solve(scaled),
+        lambda t: lsap_duals(scaled, indptr, cols, t),
+        lambda: scipy_lsap(restricted()),
+        info,
+        exact,
+    )
     if solver and "fallback" not in info:
         info["restricted_lsap"] = solver
     return task_of, duals, scale

@@ -55,7 +55,8 @@ class BottleneckLinearLp(AssignmentSolver):
         self._z, _, _, graph = bottleneck_threshold(cost)
         info = {"bottleneck": self._z}
         task_of, self._duals, self._scale = restricted_lsap(
-            cost, self._z, graph, "HiGHS", info, lambda scaled: self._lp(scaled, graph, info))
+            cost, self._z, graph, "HiGHS", info, lambda scaled: self._lp(scaled, graph, info)
+        )
         return task_of, "optimal", info
 
     certify = sum_certificate

@@ -35,8 +35,10 @@ def _cp_sat_stage(allowed, objective, time_limit, hint=None, minimize_max=False)
     m = allowed.shape[0]
     model = cp_model.CpModel()
     ii, jj = np.nonzero(allowed)
-    x = {(i, j): model.new_bool_var(f"x{i}_{j}") for i, j in zip(ii.tolist(), jj.tolist(),
-                                                                    strict=True)}
+    x = {
+        (i, j): model.new_bool_var(f"x{i}_{j}")
+        for i, j in zip(ii.tolist(), jj.tolist(), strict=True)
+    }
     for i in range(m):
         model.add_exactly_one(x[i, j] for j in jj[ii == i].tolist())
     for j in range(m):
@@ -73,8 +75,7 @@ def _scip_sum_stage(cost, allowed, time_limit, hint):
     solver = pywraplp.Solver.CreateSolver("SCIP")
     m = len(cost)
     ii, jj = np.nonzero(allowed)
-    x = {(i, j): solver.BoolVar(f"x{i}_{j}") for i, j in zip(ii.tolist(), jj.tolist(),
-                                                              strict=True)}
+    x = {(i, j): solver.BoolVar(f"x{i}_{j}") for i, j in zip(ii.tolist(), jj.tolist(), strict=True)}
     for i in range(m):
         solver.Add(sum(x[i, j] for j in jj[ii == i].tolist()) == 1)
     for j in range(m):
@@ -122,15 +123,17 @@ class BottleneckLinearMip(AssignmentSolver):
             if self.params["backend"] == "scip":
                 task_of, status = _scip_sum_stage(scaled, allowed, limit / 2, first)
             else:
-                ints, k, exact = integer_costs(np.where(allowed, scaled, np.inf),
-                                               _CP_SAT_BITS - len(cost).bit_length())
+                ints, k, exact = integer_costs(
+                    np.where(allowed, scaled, np.inf), _CP_SAT_BITS - len(cost).bit_length()
+                )
                 info.update(integer_unit=f"2**{k}", integers_exact=exact)
                 task_of, status = _cp_sat_stage(allowed, ints, limit / 2, hint=first)
             statuses.append(status)
             return task_of
 
         task_of, self._duals, self._scale = restricted_lsap(
-            cost, z, csr_at_most(cost, z, False), self.params["backend"], info, stage2)
+            cost, z, csr_at_most(cost, z, False), self.params["backend"], info, stage2
+        )
         info["stage2_status"] = statuses[0] if statuses else "not run"
         self._z = z
         proven = status1 == "OPTIMAL" and (not statuses or statuses[0] == "OPTIMAL")

@@ -34,8 +34,7 @@ from solvers.registry import register
 
 _ORTOOLS_BITS = 40  # scaled sums stay far below int64 overflow inside OR-Tools' cost scaling
 
-LIMITS = {"lap": LAP_LIMIT,
-          "ortools": "OR-Tools' LinearSumAssignment takes integer costs"}
+LIMITS = {"lap": LAP_LIMIT, "ortools": "OR-Tools' LinearSumAssignment takes integer costs"}
 
 
 def lap_dense(cost: np.ndarray) -> np.ndarray:
@@ -97,9 +96,15 @@ class Linear(AssignmentSolver):
             return scipy_lsap(cost)
 
         exact = (lambda: exact_lsap(cost)) if may_cancel(cost, len(cost)) else None
-        task_of, self._duals = checked(backend, LIMITS.get(backend, ""), solve,
-                                       lambda t: lsap_duals_dense(cost, t),
-                                       lambda: scipy_lsap(cost), info, exact)
+        task_of, self._duals = checked(
+            backend,
+            LIMITS.get(backend, ""),
+            solve,
+            lambda t: lsap_duals_dense(cost, t),
+            lambda: scipy_lsap(cost),
+            info,
+            exact,
+        )
         return task_of, "optimal", info
 
     def certify(self, task_of):

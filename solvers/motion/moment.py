@@ -52,8 +52,9 @@ from solvers.registry import register
 
 
 @numba.njit(cache=True)
-def attractive_points(pos, before, a_st, after, is_last, lam_ds, dtheta, poly,
-                      clearance):  # pragma: no cover - compiled
+def attractive_points(
+    pos, before, a_st, after, is_last, lam_ds, dtheta, poly, clearance
+):  # pragma: no cover - compiled
     """The attractive point of each robot on its attractive segment (Algorithm 3).
 
     ``before``, ``a_st``, ``after``: the route points before, at and after A_st;
@@ -87,12 +88,13 @@ def attractive_points(pos, before, a_st, after, is_last, lam_ds, dtheta, poly,
         for _ in range(4):
             px = a_st[i, 0] + t * (ex - a_st[i, 0])
             py = a_st[i, 1] + t * (ey - a_st[i, 1])
-            if (segment_object_distance(pos[i, 0], pos[i, 1], px, py, poly,
-                                        clearance) >= clearance
-                    and segment_object_distance(a_st[i, 0], a_st[i, 1], px, py, poly,
-                                                clearance) >= clearance
-                    and segment_object_distance(px, py, after[i, 0], after[i, 1], poly,
-                                                clearance) >= clearance):
+            if (
+                segment_object_distance(pos[i, 0], pos[i, 1], px, py, poly, clearance) >= clearance
+                and segment_object_distance(a_st[i, 0], a_st[i, 1], px, py, poly, clearance)
+                >= clearance
+                and segment_object_distance(px, py, after[i, 0], after[i, 1], poly, clearance)
+                >= clearance
+            ):
                 out[i, 0], out[i, 1] = px, py
                 break
             t /= 2
@@ -119,13 +121,18 @@ class Moment(MotionSolver):
         # Coordination is between robots on their way; one standing or held back by
         # the arrival order is an obstacle, left to the safety filter.
         active = ~world.reached & ~world.held
-        before = np.where((world.cur > world.first)[:, None],
-                          world.route_point(world.cur - 1), pos)
-        at = attractive_points(pos, np.ascontiguousarray(before),
-                               np.ascontiguousarray(world.waypoint),
-                               np.ascontiguousarray(world.next_waypoint()),
-                               world.cur == world.last, p.lambda_a * p.DS, p.delta_theta,
-                               world.polygon, p.DR * (1 + 1e-6))
+        before = np.where((world.cur > world.first)[:, None], world.route_point(world.cur - 1), pos)
+        at = attractive_points(
+            pos,
+            np.ascontiguousarray(before),
+            np.ascontiguousarray(world.waypoint),
+            np.ascontiguousarray(world.next_waypoint()),
+            world.cur == world.last,
+            p.lambda_a * p.DS,
+            p.delta_theta,
+            world.polygon,
+            p.DR * (1 + 1e-6),
+        )
         if o["align"]:
             at = self._approach(world, at)
         to = at - pos
@@ -158,21 +165,31 @@ class Moment(MotionSolver):
         pos, goal = world.pos, world.goal
         u = np.c_[np.cos(world.goal_heading), np.sin(world.goal_heading)]
         behind = np.einsum("ij,ij->i", goal - pos, u)
-        near = ((world.cur == world.last) & ~world.reached
-                & (np.linalg.norm(goal - pos, axis=1) < p.DS) & (behind > 0))
+        near = (
+            (world.cur == world.last)
+            & ~world.reached
+            & (np.linalg.norm(goal - pos, axis=1) < p.DS)
+            & (behind > 0)
+        )
         out = at.copy()
         idx = np.flatnonzero(near)
         if not len(idx):
             return out
         q = goal[idx] - 0.5 * behind[idx, None] * u[idx]
         ok = world.routes.clear(pos[idx], q) & world.routes.clear(q, goal[idx])
-        others = np.delete(world.instance.tasks[:, :2], world.task_of[idx], axis=0) \
-            if len(idx) == 1 else None
+        others = (
+            np.delete(world.instance.tasks[:, :2], world.task_of[idx], axis=0)
+            if len(idx) == 1
+            else None
+        )
         for n, i in enumerate(idx.tolist()):
             if not ok[n]:
                 continue
-            rest = others if others is not None else np.delete(
-                world.instance.tasks[:, :2], world.task_of[i], axis=0)
+            rest = (
+                others
+                if others is not None
+                else np.delete(world.instance.tasks[:, :2], world.task_of[i], axis=0)
+            )
             if len(rest) and _segment_point_distance(q[n], goal[i], rest) < 2 * p.DR:
                 continue
             out[i] = q[n]

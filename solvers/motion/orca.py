@@ -56,6 +56,7 @@ class Orca(MotionSolver):
         new = np.array([sim.get_agent_position(i).to_tuple() for i in range(world.m)])
         move = new - pos
         length = np.linalg.norm(move, axis=1)
-        heading = np.where(length > 0, np.arctan2(move[:, 1], move[:, 0]),
-                           np.arctan2(to[:, 1], to[:, 0]))
+        heading = np.where(
+            length > 0, np.arctan2(move[:, 1], move[:, 0]), np.arctan2(to[:, 1], to[:, 0])
+        )
         return Command(heading=heading, length=length)

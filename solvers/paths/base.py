@@ -48,8 +48,9 @@ class PathSolver(Solver):
         """
         reason = self.skip(instance)
         if reason:
-            raise SolverUnavailableError(f"{self.method} skips {instance.name or 'this instance'}: "
-                                         f"{reason}")
+            raise SolverUnavailableError(
+                f"{self.method} skips {instance.name or 'this instance'}: {reason}"
+            )
         with limited_threads(self.params["threads"]):
             return self._run(instance, graph)
 
@@ -73,8 +74,10 @@ class PathSolver(Solver):
         memory["search"] = peak.stop()
         lengths = np.asarray(lengths, dtype=float)
         if lengths.shape != (instance.m, instance.m) or _has_nan(lengths):
-            raise SolverError(f"{self.method} returned lengths of shape {lengths.shape} "
-                              f"(expected {(instance.m, instance.m)}) or NaN")
+            raise SolverError(
+                f"{self.method} returned lengths of shape {lengths.shape} "
+                f"(expected {(instance.m, instance.m)}) or NaN"
+            )
         tree = paths if isinstance(paths, PathTree) else None
         return PathCosts(
             lengths=lengths,
@@ -92,7 +95,7 @@ class PathSolver(Solver):
 def _has_nan(a: np.ndarray, rows: int = 1 << 24) -> bool:
     """Whether a 2-d float array holds a NaN, a few rows at a time (not an m x m bool copy)."""
     step = max(1, rows // max(1, a.shape[1]))
-    return any(np.isnan(a[r:r + step]).any() for r in range(0, len(a), step))
+    return any(np.isnan(a[r : r + step]).any() for r in range(0, len(a), step))
 
 
 class PerPairPeer(PathSolver):
@@ -130,8 +133,9 @@ class PerPairPeer(PathSolver):
                 try:
                     line = np.asarray(self.query(start, goal), dtype=float).reshape(-1, 2)
                 except Exception as exc:  # noqa: BLE001 - a peer's own failure, named
-                    raise SolverError(f"{self.name} failed on robot {i}, task {j}: "
-                                      f"{type(exc).__name__}: {exc}") from None
+                    raise SolverError(
+                        f"{self.name} failed on robot {i}, task {j}: {type(exc).__name__}: {exc}"
+                    ) from None
                 if len(line) < 2 and start == goal:  # a robot already on its task-point
                     line = np.array([start, goal])
                 if len(line) >= 2:

@@ -23,8 +23,9 @@ def tree_from_predecessors(graph: VisibilityGraph, pred: np.ndarray) -> PathTree
     def code(p: np.ndarray) -> np.ndarray:
         return np.where(p < 0, UNREACHED, np.where(p < n, p, DIRECT)).astype(np.intp)
 
-    return PathTree(graph.vertices, graph.robots, graph.tasks, code(pred[:, :n]),
-                    code(pred[:, n + m:]))
+    return PathTree(
+        graph.vertices, graph.robots, graph.tasks, code(pred[:, :n]), code(pred[:, n + m :])
+    )
 
 
 @register
@@ -37,7 +38,10 @@ class CsgraphDijkstra(PathSolver):
     def prepare(self, instance, graph):
         n, m = graph.n, graph.m
         blocks = [  # (lengths, row offset, column offset): vertex, robot and task nodes
-            (graph.vv, 0, 0), (graph.rv, n, 0), (graph.rt, n, n + m), (graph.tv.T, 0, n + m),
+            (graph.vv, 0, 0),
+            (graph.rv, n, 0),
+            (graph.rt, n, n + m),
+            (graph.tv.T, 0, n + m),
         ]
         rows, cols, vals = [], [], []
         for w, r0, c0 in blocks:
@@ -54,10 +58,11 @@ class CsgraphDijkstra(PathSolver):
 
     def solve(self):
         g = self._graph
-        dist, pred = dijkstra(self._csr, directed=True, indices=np.arange(g.n, g.n + g.m),
-                              return_predecessors=True)
+        dist, pred = dijkstra(
+            self._csr, directed=True, indices=np.arange(g.n, g.n + g.m), return_predecessors=True
+        )
         tree = tree_from_predecessors(g, pred)
-        lengths = dist[:, g.n + g.m:]
+        lengths = dist[:, g.n + g.m :]
         # A sparse matrix cannot hold a zero-length edge (a robot standing on its task-point).
         direct = g.rt <= lengths
         tree.task_last[direct] = DIRECT

@@ -22,8 +22,11 @@ class ExtremityPathfinder(PerPairPeer):
         from extremitypathfinder import PolygonEnvironment
 
         env = PolygonEnvironment()
-        env.store([tuple(p) for p in frame(instance)],
-                  [[tuple(p) for p in instance.object[::-1]]], validate=False)
+        env.store(
+            [tuple(p) for p in frame(instance)],
+            [[tuple(p) for p in instance.object[::-1]]],
+            validate=False,
+        )
         env.prepare()
         self._env, self._instance = env, instance
 

@@ -21,8 +21,9 @@ class PyVisGraph(PerPairPeer):
 
         self._vg = vg
         g = vg.VisGraph()
-        g.build([[vg.Point(float(x), float(y)) for x, y in instance.object]], workers=1,
-                status=False)
+        g.build(
+            [[vg.Point(float(x), float(y)) for x, y in instance.object]], workers=1, status=False
+        )
         self._g, self._instance = g, instance
 
     def query(self, start, goal):

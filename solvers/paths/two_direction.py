@@ -296,8 +296,9 @@ def _distance(ax, ay, bx, by):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, parallel=True)
-def _all_robots(o, indptr, nbr, wgt, robots, nodes, sees, bends,
-                search):  # pragma: no cover - compiled
+def _all_robots(
+    o, indptr, nbr, wgt, robots, nodes, sees, bends, search
+):  # pragma: no cover - compiled
     """Every robot's search; its lengths to the nodes are made a row at a time."""
     m, n = sees.shape
     dist = np.empty((m, n))
@@ -316,8 +317,9 @@ def _all_robots(o, indptr, nbr, wgt, robots, nodes, sees, bends,
 
 
 @numba.njit(cache=True, parallel=True)
-def _via_last_vertex(dist, indptr, nbr, wgt, rt_indptr, rt_indices, robots,
-                     tasks):  # pragma: no cover - compiled
+def _via_last_vertex(
+    dist, indptr, nbr, wgt, rt_indptr, rt_indices, robots, tasks
+):  # pragma: no cover - compiled
     """Task lengths: the direct segment if robot i sees task j, else the best last vertex.
 
     ``indptr, nbr, wgt`` list the vertices each task-point sees (CSR), or the
@@ -338,8 +340,9 @@ def _via_last_vertex(dist, indptr, nbr, wgt, rt_indptr, rt_indices, robots,
                 p, end = at[i - i0], rt_indptr[i + 1]
                 for j in range(j0, j1):
                     if p < end and rt_indices[p] == j:
-                        lengths[i, j] = _distance(robots[i, 0], robots[i, 1], tasks[j, 0],
-                                                  tasks[j, 1])
+                        lengths[i, j] = _distance(
+                            robots[i, 0], robots[i, 1], tasks[j, 0], tasks[j, 1]
+                        )
                         p += 1
                         continue
                     best = np.inf
@@ -461,13 +464,17 @@ class TwoDirection(PathSolver):
         coords, kind, index = boundary_order(graph.vertices, graph.tasks)
         n = graph.n
         node = np.where(kind == 0, index, n + index)  # position in [vertices, tasks]
-        tt = np.where(point_point_visibility(graph.tasks, graph.tasks, graph.vertices),
-                      _euclidean(graph.tasks, graph.tasks), np.inf)
+        tt = np.where(
+            point_point_visibility(graph.tasks, graph.tasks, graph.vertices),
+            _euclidean(graph.tasks, graph.tasks),
+            np.inf,
+        )
         full = np.block([[graph.vv, graph.tv.T], [graph.tv, tt]])
         self._nodes = coords
         self._o = np.ascontiguousarray(full[np.ix_(node, node)])
-        self._sees = np.ascontiguousarray(np.hstack([graph.rv_seen, graph.rt_rows(0, graph.m)])
-                                          [:, node])
+        self._sees = np.ascontiguousarray(
+            np.hstack([graph.rv_seen, graph.rt_rows(0, graph.m)])[:, node]
+        )
         self._task_pos = np.argsort(node)[n:]  # where task j sits in V
         self._adjacency = _sparse(self._o)
 
@@ -483,8 +490,15 @@ class TwoDirection(PathSolver):
     def _boundary_lengths(self, bends):
         search = {"exact": EXACT, "literal": LITERAL, "paper-order": PHASES}
         with threads_for(self._sees.size):
-            return _all_robots(self._o, *self._adjacency, self._graph.robots, self._nodes,
-                               self._sees, bends, search[self.params["variant"]])
+            return _all_robots(
+                self._o,
+                *self._adjacency,
+                self._graph.robots,
+                self._nodes,
+                self._sees,
+                bends,
+                search[self.params["variant"]],
+            )
 
     def solve(self):
         g = self._graph
@@ -495,8 +509,9 @@ class TwoDirection(PathSolver):
             if self.exact:  # a shortest path's last bend is a convex vertex
                 tasks_see = _only(*tasks_see, bends)
             with threads_for(g.m * g.m):
-                lengths = _via_last_vertex(dist, *tasks_see, g.rt_indptr, g.rt_indices,
-                                           g.robots, g.tasks)
+                lengths = _via_last_vertex(
+                    dist, *tasks_see, g.rt_indptr, g.rt_indices, g.robots, g.tasks
+                )
             last = LastVertices(dist, *tasks_see, g.rt_indptr, g.rt_indices)
             return lengths, PathTree(g.vertices, g.robots, g.tasks, prev, last)
         pos = self._task_pos

@@ -27,11 +27,15 @@ class VisibilityDijkstra(PathSolver):
         g.add_nodes_from(("v", k) for k in range(graph.n))
         g.add_nodes_from(("t", j) for j in range(graph.m))
         i, j = np.nonzero(np.isfinite(graph.vv) & (graph.vv > 0))
-        g.add_weighted_edges_from((("v", a), ("v", b), w) for a, b, w in
-                                  zip(i.tolist(), j.tolist(), graph.vv[i, j].tolist(), strict=True))
+        g.add_weighted_edges_from(
+            (("v", a), ("v", b), w)
+            for a, b, w in zip(i.tolist(), j.tolist(), graph.vv[i, j].tolist(), strict=True)
+        )
         t, k = np.nonzero(np.isfinite(graph.tv))
-        g.add_weighted_edges_from((("v", b), ("t", a), w) for a, b, w in
-                                  zip(t.tolist(), k.tolist(), graph.tv[t, k].tolist(), strict=True))
+        g.add_weighted_edges_from(
+            (("v", b), ("t", a), w)
+            for a, b, w in zip(t.tolist(), k.tolist(), graph.tv[t, k].tolist(), strict=True)
+        )
         self._g, self._graph = g, graph
 
     def solve(self):
@@ -44,8 +48,10 @@ class VisibilityDijkstra(PathSolver):
             src = ("r", i)
             k = np.flatnonzero(np.isfinite(graph.rv[i]))
             t = np.flatnonzero(np.isfinite(graph.rt[i]))
-            g.add_weighted_edges_from([(src, ("v", int(a)), graph.rv[i, a]) for a in k]
-                                      + [(src, ("t", int(b)), graph.rt[i, b]) for b in t])
+            g.add_weighted_edges_from(
+                [(src, ("v", int(a)), graph.rv[i, a]) for a in k]
+                + [(src, ("t", int(b)), graph.rt[i, b]) for b in t]
+            )
             pred, dist = nx.dijkstra_predecessor_and_distance(g, src)
             g.remove_node(src)
             for (kind, idx), d in dist.items():

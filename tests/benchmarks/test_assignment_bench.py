@@ -18,8 +18,16 @@ from blabench.threads import limited_threads
 from blabench.validate import check_certificate
 
 SIZES = [100, 500, 2000]
-METHODS = ["scipy-lsap", "linear", "linear[backend=lap]", "bottleneck", "bottleneck-linear",
-           "bottleneck-linear[backend=scipy]", "bottleneck-linear-lp", "elimination"]
+METHODS = [
+    "scipy-lsap",
+    "linear",
+    "linear[backend=lap]",
+    "bottleneck",
+    "bottleneck-linear",
+    "bottleneck-linear[backend=scipy]",
+    "bottleneck-linear-lp",
+    "elimination",
+]
 LIMITS = {"bottleneck-linear-lp": 500, "elimination": 500}  # largest m run per method
 
 
@@ -61,8 +69,9 @@ def test_assign(benchmark, matrices, kind, m, method):
         rows, cols = benchmark(linear_sum_assignment, cost)
         benchmark.extra_info.update(sum=float(cost[rows, cols].sum()))
         return
-    a = benchmark.pedantic(solvers.assign, args=(cost, method), rounds=3 if m >= 2000 else 5,
-                           iterations=1)
+    a = benchmark.pedantic(
+        solvers.assign, args=(cost, method), rounds=3 if m >= 2000 else 5, iterations=1
+    )
     benchmark.extra_info.update(max=a.max_cost, sum=a.sum_cost, solve_s=a.seconds)
     if a.certificate is not None:
         assert check_certificate(cost, a)
@@ -86,8 +95,12 @@ def test_bottleneck_linear_backends_one_thread(benchmark, matrices, method):
             benchmark.pedantic(linear_sum_assignment, args=(cost,), rounds=3, iterations=1)
             return
         a = benchmark.pedantic(solvers.assign, args=(cost, method), rounds=3, iterations=1)
-    benchmark.extra_info.update(max=a.max_cost, sum=a.sum_cost, solve_s=a.seconds,
-                                restricted_lsap=a.info.get("restricted_lsap"))
+    benchmark.extra_info.update(
+        max=a.max_cost,
+        sum=a.sum_cost,
+        solve_s=a.seconds,
+        restricted_lsap=a.info.get("restricted_lsap"),
+    )
     assert check_certificate(cost, a)
 
 

@@ -66,7 +66,8 @@ def test_huge_robot_task_visibility(benchmark, m):
 
     inst = blabench.generate("random", robots=m, seed=1, vertices=1000)
     benchmark.group = f"huge robot-task visibility m={m} n=1000"
-    indptr, _ = benchmark.pedantic(visible_pairs, (inst.robots, inst.tasks, inst.object),
-                                   rounds=1, iterations=1)
+    indptr, _ = benchmark.pedantic(
+        visible_pairs, (inst.robots, inst.tasks, inst.object), rounds=1, iterations=1
+    )
     benchmark.extra_info.update(m=m, n=inst.n_vertices, visible_pairs=int(indptr[-1]))
     assert len(indptr) == m + 1

@@ -99,8 +99,9 @@ def test_end_to_end_m1000(benchmark):
     inst = _instance("random", 1000, 200)
     benchmark.group = f"end-to-end random m=1000 n={inst.n_vertices}"
     benchmark.extra_info.update(m=inst.m, n=inst.n_vertices)
-    pc = benchmark.pedantic(lambda: solvers.path_costs(inst, "two-direction"), rounds=3,
-                            iterations=1)
+    pc = benchmark.pedantic(
+        lambda: solvers.path_costs(inst, "two-direction"), rounds=3, iterations=1
+    )
     assert pc.lengths.shape == (1000, 1000)
 
 
@@ -111,8 +112,9 @@ def test_end_to_end_m1000(benchmark):
 # them with --benchmark-enable -k huge; the ordinary test run skips them, untimed or not).
 
 HUGE = os.environ.get("BLABENCH_HUGE", "") not in ("", "0")
-huge = pytest.mark.skipif(not HUGE, reason="huge m: set BLABENCH_HUGE=1 (minutes, ~14 GB "
-                                           "at m = 40000)")
+huge = pytest.mark.skipif(
+    not HUGE, reason="huge m: set BLABENCH_HUGE=1 (minutes, ~14 GB at m = 40000)"
+)
 HUGE_M = [10_000, 40_000]
 
 
@@ -139,8 +141,9 @@ def _marks(benchmark, memory, phases):
 def test_huge_generate(benchmark, m):
     benchmark.group = f"huge generate random m={m} n=1000"
     peak = PeakMemory().start()
-    inst = benchmark.pedantic(lambda: blabench.generate("random", robots=m, seed=1,
-                                                        vertices=1000), rounds=1, iterations=1)
+    inst = benchmark.pedantic(
+        lambda: blabench.generate("random", robots=m, seed=1, vertices=1000), rounds=1, iterations=1
+    )
     _marks(benchmark, peak.stop(), {"m": inst.m, "n": inst.n_vertices})
 
 
@@ -151,12 +154,21 @@ def test_huge_pcm(benchmark, huge_instances, m):
     inst = huge_instances(m)
     benchmark.group = f"huge PCM random m={m} n=1000"
     peak = PeakMemory().start()
-    pc = benchmark.pedantic(lambda: solvers.path_costs(inst, "two-direction"), rounds=1,
-                            iterations=1)
-    _marks(benchmark, peak.stop(), {
-        "m": m, "n": inst.n_vertices, "visibility_s": pc.visibility_s,
-        "prepare_s": pc.prepare_s, "search_s": pc.search_s,
-        **{f"{ph}_peak_mb": mark["peak_mb"] for ph, mark in pc.memory.items()}})
+    pc = benchmark.pedantic(
+        lambda: solvers.path_costs(inst, "two-direction"), rounds=1, iterations=1
+    )
+    _marks(
+        benchmark,
+        peak.stop(),
+        {
+            "m": m,
+            "n": inst.n_vertices,
+            "visibility_s": pc.visibility_s,
+            "prepare_s": pc.prepare_s,
+            "search_s": pc.search_s,
+            **{f"{ph}_peak_mb": mark["peak_mb"] for ph, mark in pc.memory.items()},
+        },
+    )
     assert pc.lengths.shape == (m, m)
 
 
@@ -171,12 +183,12 @@ def test_huge_pcm_and_assignment(benchmark, huge_instances, m):
     def run():
         pc = solvers.path_costs(inst, "two-direction")
         lengths = pc.lengths
-        phases.update(visibility_s=pc.visibility_s, prepare_s=pc.prepare_s,
-                      search_s=pc.search_s)
+        phases.update(visibility_s=pc.visibility_s, prepare_s=pc.prepare_s, search_s=pc.search_s)
         del pc  # its paths: not needed by the assignment
         a = solvers.assign(lengths, "bottleneck-linear")
-        phases.update(assign_prepare_s=a.prepare_s, assign_solve_s=a.seconds,
-                      certificate_s=a.certificate_s)
+        phases.update(
+            assign_prepare_s=a.prepare_s, assign_solve_s=a.seconds, certificate_s=a.certificate_s
+        )
         return a
 
     peak = PeakMemory().start()

@@ -30,11 +30,22 @@ def test_motion_suite_run_43_robots(benchmark, shape):
     """A whole run of the motion suite at m = 43: clustered robots, csgraph paths, moment."""
     inst, pc, a = _planned(shape, 43, layout="side", paths="csgraph-dijkstra")
     benchmark.group = "simulate 43 robots, side layout (motion suite; target <= 3 s)"
-    sim = benchmark.pedantic(blabench.simulate, args=(inst, a, pc),
-                             kwargs={"controller": "moment"}, rounds=3, iterations=1)
-    benchmark.extra_info.update(shape=shape, m=43, layout="side", steps=sim.steps,
-                                status=sim.status, free_motion_bound=sim.free_motion_bound,
-                                **sim.counts)
+    sim = benchmark.pedantic(
+        blabench.simulate,
+        args=(inst, a, pc),
+        kwargs={"controller": "moment"},
+        rounds=3,
+        iterations=1,
+    )
+    benchmark.extra_info.update(
+        shape=shape,
+        m=43,
+        layout="side",
+        steps=sim.steps,
+        status=sim.status,
+        free_motion_bound=sim.free_motion_bound,
+        **sim.counts,
+    )
     assert sim.steps >= 1
 
 
@@ -65,8 +76,9 @@ def test_one_world_step_m500(benchmark, shape):
         one_step()
     benchmark.group = "one world step at m = 500 (target <= 50 ms)"
     benchmark.pedantic(one_step, rounds=STEP_ROUNDS, iterations=1)
-    benchmark.extra_info.update(shape=shape, m=500, steps=world.step_no,
-                                arrived=int(world.aligned.sum()), **world.counts)
+    benchmark.extra_info.update(
+        shape=shape, m=500, steps=world.step_no, arrived=int(world.aligned.sum()), **world.counts
+    )
     assert world.step_no > WARM_STEPS  # one round when benchmarks are disabled
 
 
@@ -77,8 +89,9 @@ STEPS = 30
 def test_cost_per_step(benchmark, m):
     inst, pc, a = _planned("convex", m, layout="side")
     benchmark.group = f"simulate {STEPS} steps (per-step cost vs m)"
-    sim = benchmark.pedantic(blabench.simulate, args=(inst, a, pc),
-                             kwargs={"max_steps": STEPS}, rounds=3, iterations=1)
+    sim = benchmark.pedantic(
+        blabench.simulate, args=(inst, a, pc), kwargs={"max_steps": STEPS}, rounds=3, iterations=1
+    )
     benchmark.extra_info.update(m=m, steps=sim.steps, per_step_ms=1e3 * sim.seconds / sim.steps)
     assert sim.steps <= STEPS
 

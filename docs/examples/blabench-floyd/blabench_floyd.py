@@ -29,8 +29,9 @@ class FloydWarshall(PathSolver):
         g = self.graph
         n = g.n
         vv = np.where(np.isfinite(g.vv), g.vv, 0.0)  # csgraph: 0 is "no edge"
-        d, pred = floyd_warshall(vv, directed=self.params["directed"] == "yes",
-                                 return_predecessors=True)
+        d, pred = floyd_warshall(
+            vv, directed=self.params["directed"] == "yes", return_predecessors=True
+        )
         # robot i -> vertex k: through the best vertex h the robot sees first
         through = g.rv[:, :, None] + d[None, :, :]  # (m, h, k)
         first = through.argmin(axis=1)  # (m, n)

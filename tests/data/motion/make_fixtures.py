@@ -82,8 +82,20 @@ def slot():
     degrees, just wide enough (narrowest_slot) for task-points level on both walls."""
     w = narrowest_slot(DR, MARGIN)  # 0.725001: level pairs 0.325001 apart
     a, b = 1.6, 1.6 + w
-    poly = [(0, 0), (4, 0), (4, 1.0), (3.2, 1.0), (3.2, 1.8), (4, 1.8), (4, 2.4), (b, 2.4),
-            (b, 0.6), (a, 0.6), (a, 2.4), (0, 2.4)]
+    poly = [
+        (0, 0),
+        (4, 0),
+        (4, 1.0),
+        (3.2, 1.0),
+        (3.2, 1.8),
+        (4, 1.8),
+        (4, 2.4),
+        (b, 2.4),
+        (b, 0.6),
+        (a, 0.6),
+        (a, 2.4),
+        (0, 2.4),
+    ]
     hand = [(x, y) for y in np.arange(0.6 + OFF, 2.4 - 0.1, SPACING) for x in (a + OFF, b - OFF)]
     return _rotated(poly, 20), _rotated(hand, 20), 24, -math.pi / 2
 
@@ -92,18 +104,52 @@ def fork():
     """A handle off the centre under a crossbar with three prongs of unequal length,
     1.0 and 1.4 apart, all tilted 15 degrees: the generator's fork has equal prongs
     and gaps."""
-    poly = [(1.4, -1.8), (2.0, -1.8), (2.0, 0), (3.9, 0), (3.9, 2.2), (3.4, 2.2), (3.4, 0.6),
-            (2.0, 0.6), (2.0, 2.8), (1.5, 2.8), (1.5, 0.6), (0.5, 0.6), (0.5, 1.8), (0, 1.8),
-            (0, 0), (1.4, 0)]
+    poly = [
+        (1.4, -1.8),
+        (2.0, -1.8),
+        (2.0, 0),
+        (3.9, 0),
+        (3.9, 2.2),
+        (3.4, 2.2),
+        (3.4, 0.6),
+        (2.0, 0.6),
+        (2.0, 2.8),
+        (1.5, 2.8),
+        (1.5, 0.6),
+        (0.5, 0.6),
+        (0.5, 1.8),
+        (0, 1.8),
+        (0, 0),
+        (1.4, 0),
+    ]
     return _rotated(poly, -15), [], 20, math.pi
 
 
 def teeth():
     """Five teeth of unequal height (1.4-2.6) and width, one with a slanted top, over
     gaps 0.9-1.5 wide (the generator's teeth are equal in width, their gaps 1.2)."""
-    poly = [(0, 0), (7.8, 0), (7.8, 2.0), (7.3, 2.0), (7.3, 0.8), (6.1, 0.8), (6.1, 1.7),
-            (5.3, 1.2), (5.3, 0.8), (4.3, 0.8), (4.3, 2.6), (3.8, 2.6), (3.8, 0.8), (2.3, 0.8),
-            (2.3, 1.4), (1.5, 1.4), (1.5, 0.8), (0.6, 0.8), (0.6, 2.3), (0, 2.3)]
+    poly = [
+        (0, 0),
+        (7.8, 0),
+        (7.8, 2.0),
+        (7.3, 2.0),
+        (7.3, 0.8),
+        (6.1, 0.8),
+        (6.1, 1.7),
+        (5.3, 1.2),
+        (5.3, 0.8),
+        (4.3, 0.8),
+        (4.3, 2.6),
+        (3.8, 2.6),
+        (3.8, 0.8),
+        (2.3, 0.8),
+        (2.3, 1.4),
+        (1.5, 1.4),
+        (1.5, 0.8),
+        (0.6, 0.8),
+        (0.6, 2.3),
+        (0, 2.3),
+    ]
     return np.asarray(poly, float) - [3.9, 1.3], [], 26, math.pi / 2
 
 
@@ -112,8 +158,20 @@ def ring():
     line: a disc passes, task-points line the mouth and the inside (the generator's
     ring is round, its mouth centred)."""
     lo, hi = 2.2, 3.0  # the mouth, in the right wall of [0, 4.2]^2
-    poly = [(0, 0), (4.2, 0), (4.2, lo), (3.3, lo), (3.3, 0.9), (0.9, 0.9), (0.9, 3.3),
-            (3.3, 3.3), (3.3, hi), (4.2, hi), (4.2, 4.2), (0, 4.2)]
+    poly = [
+        (0, 0),
+        (4.2, 0),
+        (4.2, lo),
+        (3.3, lo),
+        (3.3, 0.9),
+        (0.9, 0.9),
+        (0.9, 3.3),
+        (3.3, 3.3),
+        (3.3, hi),
+        (4.2, hi),
+        (4.2, 4.2),
+        (0, 4.2),
+    ]
     return np.asarray(poly, float) - 2.1, [], 22, math.pi
 
 
@@ -138,8 +196,12 @@ def castle():
     for x0 in xs[:2]:
         left, right = x0 + post, x0 + post + notch
         hand += [((left + right) / 2, y), (left + OFF, y - drop), (right - OFF, y - drop)]
-    hand += [(over - OFF, y), (over - OFF - SPACING, y), (total - over + OFF, y),
-             (total - over + OFF + SPACING, y)]
+    hand += [
+        (over - OFF, y),
+        (over - OFF - SPACING, y),
+        (total - over + OFF, y),
+        (total - over + OFF + SPACING, y),
+    ]
     shift = np.array([total / 2, (length + bar) / 2])
     return np.asarray(poly, float) - shift, np.asarray(hand) - shift, 28, -math.pi / 2
 
@@ -155,8 +217,14 @@ def _scaled(inst: Instance, factor: float, name: str) -> Instance:
         return np.c_[sc(a[:, :2]), a[:, 2]]
 
     params = Params(**{k: float(f"{getattr(PARAMS, k) * factor:.12g}") for k in ("DR", "SR", "DS")})
-    return Instance(sc(inst.object), poses(inst.robots), poses(inst.tasks), params, name,
-                    {**inst.meta, "scale": factor})
+    return Instance(
+        sc(inst.object),
+        poses(inst.robots),
+        poses(inst.tasks),
+        params,
+        name,
+        {**inst.meta, "scale": factor},
+    )
 
 
 def build() -> dict[str, Instance]:
@@ -170,11 +238,23 @@ def build() -> dict[str, Instance]:
             rng = np.random.default_rng(seed)
             robots = _place_robots(poly, m, PARAMS, (0.5, 3.0), layout, side, rng)
             name = f"{key}-{layout}"
-            meta = {"generator": "tests/data/motion/make_fixtures.py", "object": key,
-                    "layout": layout, "side": side, "seed": seed, "scale": 1,
-                    "hand_placed_tasks": len(hand)}
-            out[name] = Instance(np.asarray(poly.exterior.coords)[:-1], np.round(robots, 9),
-                                 np.c_[tasks, np.zeros(m)], PARAMS, f"motion/{name}", meta)
+            meta = {
+                "generator": "tests/data/motion/make_fixtures.py",
+                "object": key,
+                "layout": layout,
+                "side": side,
+                "seed": seed,
+                "scale": 1,
+                "hand_placed_tasks": len(hand),
+            }
+            out[name] = Instance(
+                np.asarray(poly.exterior.coords)[:-1],
+                np.round(robots, 9),
+                np.c_[tasks, np.zeros(m)],
+                PARAMS,
+                f"motion/{name}",
+                meta,
+            )
         for factor in SCALES:
             name = f"{key}-side-x{factor:g}"
             out[name] = _scaled(out[f"{key}-side"], factor, f"motion/{name}")
