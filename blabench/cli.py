@@ -11,6 +11,7 @@ import json
 import math
 import os
 import sys
+import tempfile
 import textwrap
 import warnings
 from pathlib import Path
@@ -75,6 +76,13 @@ def _output_path(path: Path, *inputs: Path | None) -> Path:
             f"cannot write {str(path)!r}: folder {str(path.parent)!r} does not exist"
         )
     check_output(path)
+    try:  # the folder exists, but may not take files (read-only, /proc): find out now
+        tempfile.TemporaryFile(dir=path.parent).close()
+    except OSError as exc:
+        raise UsageFailure(
+            f"cannot write {str(path)!r}: folder {str(path.parent)!r} does not take new files "
+            f"({exc.strerror or exc})"
+        ) from None
     for source in inputs:
         if source is not None and source.exists() and path.exists() and path.samefile(source):
             raise UsageFailure(f"cannot write {str(path)!r}: it is the input file {str(source)!r}")

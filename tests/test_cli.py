@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from test_instance import MALFORMED, with_change
@@ -137,6 +138,18 @@ def test_show_rejects_non_png_before_writing(tmp_path, capsys):
     code, _, err = run(capsys, "show", str(good), "-o", str(tmp_path / "g.jpg"))
     assert code == 2
     assert_one_error_line(err, ".png")
+
+
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs Linux's /proc")
+@pytest.mark.parametrize("option", ["--plot", "--trajectory", "--gif"])
+def test_simulate_refuses_a_folder_that_takes_no_files_before_the_run(tmp_path, capsys, option):
+    # /proc exists but takes no new files (even for root): found before any work, not after
+    good = tmp_path / "g.json"
+    run(capsys, "generate", "--shape", "hook", "--robots", "3", "-o", str(good))
+    suffix = {"--plot": ".png", "--trajectory": ".npz", "--gif": ".gif"}[option]
+    code, out, err = run(capsys, "simulate", str(good), option, f"/proc/blabench{suffix}")
+    assert code == 2 and out == ""
+    assert_one_error_line(err, "/proc", "does not take new files")
 
 
 @pytest.mark.parametrize("command", [[], ["generate"], ["validate"], ["show"]])
