@@ -6,6 +6,10 @@ world takes each as the proposed step, so routes, arrival order, the swept
 safety check, arrival and turning in place are the same as for every other
 controller.  The run is scored by blabench's own metrics from the poses, never
 by the peer's word.
+
+RVO2 works in single precision with an absolute epsilon (``RVO_EPSILON`` = 1e-5),
+so it is given every length in units of DR (and back): a run is then the same in
+any unit of length, as the world's is.
 """
 
 from __future__ import annotations
@@ -33,10 +37,11 @@ class Orca(MotionSolver):
 
         super().start(world, **options)
         p, h = world.params, self.opt["time_horizon"]
-        self._sim = pyrvo.RVOSimulator(1.0, p.DS, 10, h, h, p.DR, p.SR)
-        self._sim.add_obstacle([tuple(v) for v in world.polygon.tolist()])
+        unit = self._unit = p.DR
+        self._sim = pyrvo.RVOSimulator(1.0, p.DS / unit, 10, h, h, 1.0, p.SR / unit)
+        self._sim.add_obstacle([tuple(v) for v in (world.polygon / unit).tolist()])
         self._sim.process_obstacles()
-        for xy in world.pos.tolist():
+        for xy in (world.pos / unit).tolist():
             self._sim.add_agent(tuple(xy))
         self._last = world.pos.copy()
 
@@ -48,12 +53,20 @@ class Orca(MotionSolver):
         dist = np.linalg.norm(to, axis=1)
         pref = to * (np.minimum(dist, p.SR) / np.maximum(dist, 1e-300))[:, None]
         pref[world.reached] = 0.0
-        for i in range(world.m):
-            sim.set_agent_position(i, tuple(pos[i]))
-            sim.set_agent_velocity(i, tuple(velocity[i]))
-            sim.set_agent_pref_velocity(i, tuple(pref[i]))
+        unit = self._unit
+        for i, (xy, v, want) in enumerate(
+            zip(
+                (pos / unit).tolist(),
+                (velocity / unit).tolist(),
+                (pref / unit).tolist(),
+                strict=True,
+            )
+        ):
+            sim.set_agent_position(i, tuple(xy))
+            sim.set_agent_velocity(i, tuple(v))
+            sim.set_agent_pref_velocity(i, tuple(want))
         sim.do_step()
-        new = np.array([sim.get_agent_position(i).to_tuple() for i in range(world.m)])
+        new = unit * np.array([sim.get_agent_position(i).to_tuple() for i in range(world.m)])
         move = new - pos
         length = np.linalg.norm(move, axis=1)
         heading = np.where(
