@@ -667,6 +667,10 @@ def generate(
 ) -> Instance:
     """Generate a formation instance.
 
+    Every option is checked before any work against the limits in
+    :data:`SHAPE_OPTIONS` and :data:`OPTION_LIMITS` (sizes capped at what builds
+    in a few seconds; see the comment there for the measurements).
+
     Parameters
     ----------
     shape : {'convex', 'star', 'comb', 'spiral', 'hook', 'cross', 'random', \
@@ -712,10 +716,6 @@ def generate(
         task_margin apart along the offset curve.
     params : Params or dict, optional
         Robot parameters (the paper's by default).
-
-    Every option is checked before any work against the limits in
-    :data:`SHAPE_OPTIONS` and :data:`OPTION_LIMITS` (sizes capped at what builds
-    in a few seconds; see the comment there for the measurements).
 
     Returns
     -------

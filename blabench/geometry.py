@@ -1,6 +1,6 @@
 """Polygon geometry: normalisation, the cyclic boundary order and visibility.
 
-The *blocked* rule (``ALGORITHMS.md`` §0): a segment is blocked when some of its
+The *blocked* rule (docs/algorithms/blocked.rst): a segment is blocked when some of its
 points lie in the interior of the object.  Grazing an edge, running along an
 edge or passing through a vertex from outside is allowed, because shortest paths
 hug the boundary.

@@ -67,7 +67,7 @@ Far below float overflow: differences and products of coordinates stay finite.
 RESOLUTION = 1e-6
 """DR, SR, DS and the object's extent must be at least this times max(1, R).
 
-R is the largest |coordinate| of the instance.  Below it, float spacing and the
+R is the largest ``|coordinate|`` of the instance.  Below it, float spacing and the
 geometry's tolerance (1e-9 of the scene, ``blabench.geometry.EPS_REL``) are no
 longer small against a robot, and a step SR that small would make a simulation
 run ~1e6 * R / SR steps.  The floor max(1, R) keeps lengths above 1e-6, where

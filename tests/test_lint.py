@@ -2,6 +2,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -43,3 +45,22 @@ def test_ruff_formatted():
         cwd=ROOT,
     )
     assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_no_file_cites_the_background_notes_outside_the_repository():
+    # The design, algorithm and style notes the project began from were never in the
+    # repository: a user who clones it must find what the code cites (docs/ holds it now).
+    import re
+
+    cite = re.compile(r"\b(DESIGN|ALGORITHMS|STYLE)\.md\b")
+    proc = subprocess.run(["git", "-C", str(ROOT), "ls-files"], capture_output=True, text=True)
+    if proc.returncode != 0:
+        pytest.skip("not a git checkout: the tracked files are unknown")
+    checker = "docs/_ext/blabench_docs.py"  # holds the pattern itself, to warn in the docs build
+    found = []
+    for name in proc.stdout.split():
+        if name == checker or not (ROOT / name).is_file():
+            continue
+        text = (ROOT / name).read_bytes().decode("utf-8", "replace")
+        found += [f"{name}:{n}" for n, line in enumerate(text.splitlines(), 1) if cite.search(line)]
+    assert not found, found

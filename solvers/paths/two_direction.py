@@ -8,12 +8,12 @@ What is whose:
   gap possibly settled in one phase; the claim that this is exact and faster
   than Dijkstra.
 * **[reconstruction] the project's** (the algorithm was lost): the exact gap
-  algorithm of ``ALGORITHMS.md`` §1 -- label setting inside each gap, with a
+  algorithm of docs/algorithms/two-direction.rst -- label setting inside each gap, with a
   lower bound valid for that gap alone.  It runs over the polygon vertices only
   (they lie on the boundary in true cyclic order); each task-point then takes
   its direct segment if unblocked, else its best last visible vertex.  Both
   rest on a shortest path to a gap point bending only at that gap's points or
-  on settled paths (the reasoning is in ``ALGORITHMS.md``).
+  on settled paths (the reasoning is in docs/algorithms/two-direction.rst).
 * **This implementation's choices** (``exact``): each gap is label-set to the
   end on its own, with a small heap of its points (Dijkstra restricted to the
   gap, seeded by the settled points' edges), instead of phase by phase over
