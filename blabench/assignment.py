@@ -7,12 +7,13 @@ import numbers
 from dataclasses import dataclass, field
 from typing import Any
 
+import numba
 import numpy as np
 import numpy.typing as npt
 
 from blabench.errors import InvalidMatrixError
 
-__all__ = ["Certificate", "Assignment", "as_cost_matrix", "rounded_sum"]
+__all__ = ["Certificate", "Assignment", "all_finite", "as_cost_matrix", "rounded_sum"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -53,6 +54,64 @@ def _real_entries(a: np.ndarray, field: str) -> np.ndarray:
     return out
 
 
+@numba.njit(cache=True, nogil=True)
+def _nonfinite_at(a):  # pragma: no cover - compiled
+    """The first flat (row-major) positions of a NaN, a -inf and a +inf, each -1 if none.
+
+    One pass and no temporary (``np.isnan(a).any()`` would hold m**2 booleans).
+    """
+    nan = neg = pos = -1
+    m, n = a.shape
+    for i in range(m):
+        for j in range(n):
+            x = a[i, j]
+            if not np.isfinite(x):
+                k = i * n + j
+                if x != x:
+                    if nan < 0:
+                        nan = k
+                elif x < 0:
+                    if neg < 0:
+                        neg = k
+                elif pos < 0:
+                    pos = k
+        if nan >= 0 and neg >= 0 and pos >= 0:
+            break
+    return nan, neg, pos
+
+
+def all_finite(a: FloatArray) -> bool:
+    """Whether a float64 matrix from :func:`as_cost_matrix` holds no ``inf`` (one pass, no copy)."""
+    return a.size == 0 or max(_nonfinite_at(a)) < 0
+
+
+def _converted(raw: np.ndarray, field: str) -> FloatArray:
+    """The float64 values of an integer or float matrix, refused where they are not exact."""
+    with np.errstate(over="ignore"):
+        a = raw.astype(float)
+    beyond = np.isinf(a) & np.isfinite(raw)  # e.g. a long double above 1.8e308
+    if raw.dtype.kind in "iu":  # an integer the float rounds would change the answer
+        inexact = a.astype(raw.dtype, casting="unsafe") != raw
+        inexact |= np.abs(a) > 2.0**63  # (the cast back is undefined past int64)
+        if inexact.any():
+            idx = _first(inexact)
+            raise InvalidMatrixError(
+                f"{raw[idx]!r} has no exact float (integers are exact up to 2**53)",
+                field=field,
+                index=idx,
+                value=int(raw[idx]),
+            )
+    if beyond.any():
+        idx = _first(beyond)
+        raise InvalidMatrixError(
+            f"{raw[idx]!r} is beyond the float range (largest {np.finfo(float).max!r})",
+            field=field,
+            index=idx,
+            value=raw[idx],
+        )
+    return a
+
+
 def as_cost_matrix(cost: Any, field: str = "cost") -> FloatArray:
     """Check and convert a cost matrix: square, real, no NaN, no -inf (``inf`` = forbidden).
 
@@ -63,7 +122,8 @@ def as_cost_matrix(cost: Any, field: str = "cost") -> FloatArray:
     Returns
     -------
     ndarray, shape (m, m), float64
-        A read-only copy.
+        Read-only, C-contiguous: a view of ``cost`` itself when it is one already
+        (a float64 PCM of m = 40000 is 12.8 GB, not to be held twice), else a copy.
 
     Raises
     ------
@@ -80,31 +140,12 @@ def as_cost_matrix(cost: Any, field: str = "cost") -> FloatArray:
         raise InvalidMatrixError(
             f"must be square, got shape {raw.shape}", field=field, value=raw.shape
         )
-    if raw.dtype.kind == "O":
+    if raw.dtype == np.float64:
+        a = np.ascontiguousarray(raw).view()  # a view: read-only below, the caller's not
+    elif raw.dtype.kind == "O":
         a = _real_entries(raw, field)
     elif raw.dtype.kind in "iuf":
-        with np.errstate(over="ignore"):
-            a = raw.astype(float)
-        beyond = np.isinf(a) & np.isfinite(raw)  # e.g. a long double above 1.8e308
-        if raw.dtype.kind in "iu":  # an integer the float rounds would change the answer
-            inexact = a.astype(raw.dtype, casting="unsafe") != raw
-            inexact |= np.abs(a) > 2.0**63  # (the cast back is undefined past int64)
-            if inexact.any():
-                idx = _first(inexact)
-                raise InvalidMatrixError(
-                    f"{raw[idx]!r} has no exact float (integers are exact up to 2**53)",
-                    field=field,
-                    index=idx,
-                    value=int(raw[idx]),
-                )
-        if beyond.any():
-            idx = _first(beyond)
-            raise InvalidMatrixError(
-                f"{raw[idx]!r} is beyond the float range (largest {np.finfo(float).max!r})",
-                field=field,
-                index=idx,
-                value=raw[idx],
-            )
+        a = _converted(raw, field)
     else:
         what = {"b": "booleans", "c": "complex numbers", "M": "dates", "m": "durations"}
         raise InvalidMatrixError(
@@ -113,15 +154,17 @@ def as_cost_matrix(cost: Any, field: str = "cost") -> FloatArray:
             field=field,
             value=str(raw.dtype),
         )
-    for bad, what in ((np.isnan(a), "NaN"), (np.isneginf(a), "-inf")):
-        if bad.any():
-            idx = _first(bad)
-            raise InvalidMatrixError(
-                f"entries must not be {what}, got {a[idx]!r}",
-                field=field,
-                index=idx,
-                value=float(a[idx]),
-            )
+    if a.size:
+        nan, neg, _ = _nonfinite_at(a)
+        for at, what in ((nan, "NaN"), (neg, "-inf")):
+            if at >= 0:
+                idx = tuple(int(x) for x in np.unravel_index(at, a.shape))
+                raise InvalidMatrixError(
+                    f"entries must not be {what}, got {a[idx]!r}",
+                    field=field,
+                    index=idx,
+                    value=float(a[idx]),
+                )
     a.setflags(write=False)
     return a
 

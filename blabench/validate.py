@@ -105,38 +105,76 @@ def assignment_cost(cost, task_of) -> tuple[float, float, np.ndarray]:
     return (float(c.max()) if len(c) else 0.0), rounded_sum(c), np.sort(c)[::-1]
 
 
+_BLOCK_ENTRIES = 1 << 21
+"""Entries per block of rows in the O(m**2) checks: their temporaries stay ~16 MB each
+(at m = 40000 a whole-matrix temporary would be 12.8 GB)."""
+
+
+def _row_blocks(m: int):
+    """Slices of consecutive rows of an m x m matrix, about :data:`_BLOCK_ENTRIES` a block."""
+    step = max(1, _BLOCK_ENTRIES // max(m, 1))
+    for lo in range(0, m, step):
+        yield slice(lo, min(m, lo + step))
+
+
+def _first_in_blocks(m: int, bad_rows) -> tuple[int, int] | None:
+    """The first (row-major) ``(i, j)`` where ``bad_rows(rows)`` (a block's bool mask) holds."""
+    for rows in _row_blocks(m):
+        bad = bad_rows(rows)
+        if bad.any():
+            i, j = np.argwhere(bad)[0]
+            return int(i) + rows.start, int(j)
+    return None
+
+
 def _dual_problems(cost, chosen_at, cert) -> list[str]:
     """What the duals of a certificate fail to prove (see :func:`certificate_problems`)."""
     m = len(cost)
-    c = np.ldexp(cost, -int(cert.scale))  # the units the duals are in
-    if not np.array_equal(np.ldexp(c, int(cert.scale)), cost):
+    k = int(cert.scale)
+
+    def units(rows):  # the units the duals are in
+        return np.ldexp(cost[rows], -k)
+
+    if _first_in_blocks(m, lambda r: ~(np.ldexp(units(r), k) == cost[r])) is not None:
         return [f"the scale 2**{cert.scale} does not divide the matrix exactly"]
     u, v = np.asarray(cert.u, float), np.asarray(cert.v, float)
     if u.shape != (m,) or v.shape != (m,) or not (np.isfinite(u).all() and np.isfinite(v).all()):
         return [f"the duals must be {m} finite numbers each"]
-    allowed = np.isfinite(c)
-    if cert.allowed_max is not None:
-        allowed &= cost <= cert.allowed_max
-        if m and cost[chosen_at].max() > cert.allowed_max:
-            return ["a chosen entry exceeds the allowed maximum"]
-    with np.errstate(invalid="ignore", over="ignore"):
-        slack = c - u[:, None] - v[None, :]
-    # Rounding is allowed for per inequality, relative to the numbers it involves.
-    tol = _ULPS * np.maximum(np.abs(c), np.maximum(np.abs(u)[:, None], np.abs(v)[None, :]))
+    if cert.allowed_max is not None and m and cost[chosen_at].max() > cert.allowed_max:
+        return ["a chosen entry exceeds the allowed maximum"]
+
+    def slack_tol(c, ur, vc):  # c in the duals' units, broadcast against u and v
+        with np.errstate(invalid="ignore", over="ignore"):
+            slack = c - ur - vc
+        # Rounding is allowed for per inequality, relative to the numbers it involves.
+        return slack, _ULPS * np.maximum(np.abs(c), np.maximum(np.abs(ur), np.abs(vc)))
+
+    def infeasible(rows):
+        allowed = np.isfinite(cost[rows])
+        if cert.allowed_max is not None:
+            allowed &= cost[rows] <= cert.allowed_max
+        slack, tol = slack_tol(units(rows), u[rows, None], v[None, :])
+        return allowed & ~(slack >= -tol)  # NaN (an overflow) fails too
+
+    def entries(i, j):  # slack and tolerance of the entries [i, j] (index arrays)
+        return slack_tol(np.ldexp(cost[i, j], -k), u[i], v[j])
+
     problems = []
-    bad = allowed & ~(slack >= -tol)  # NaN (an overflow) fails too
-    if bad.any():
-        i, j = np.argwhere(bad)[0]
+    at = _first_in_blocks(m, infeasible)
+    if at is not None:
+        i, j = at
+        slack = entries(i, j)[0]
         problems.append(
             f"dual infeasible at [{i}, {j}]: u + v exceeds the cost by "
-            f"{-slack[i, j]:.3g} (2**{cert.scale} units)"
+            f"{-slack:.3g} (2**{cert.scale} units)"
         )
-    loose = ~(np.abs(slack[chosen_at]) <= tol[chosen_at])
+    slack, tol = entries(*chosen_at)
+    loose = ~(np.abs(slack) <= tol)
     if loose.any():
         i = int(np.flatnonzero(loose)[0])
         problems.append(
             f"chosen entry [{i}, {chosen_at[1][i]}] is not tight "
-            f"(slack {slack[chosen_at][i]:.3g}, 2**{cert.scale} units)"
+            f"(slack {slack[i]:.3g}, 2**{cert.scale} units)"
         )
     return problems
 
@@ -149,7 +187,8 @@ def certificate_problems(cost, assignment: Assignment) -> list[str]:
     sum part holds when the duals, in units of ``2**scale``, satisfy
     ``u[i] + v[j] <= cost[i, j]`` on every allowed entry, with equality on the
     chosen ones, each to a few ulps of ``max(|u[i]|, |v[j]|, |cost[i, j]|)``.
-    Each check is O(m**2).
+    Each check is O(m**2) in time, done a block of rows at a time so that its
+    temporaries stay small (no copy of a float64 matrix either).
     """
     cost = np.asarray(cost, dtype=float)
     cert = assignment.certificate
@@ -173,9 +212,9 @@ def certificate_problems(cost, assignment: Assignment) -> list[str]:
             if rows.sum() + cols.sum() >= m:
                 lines = int(rows.sum() + cols.sum())
                 problems.append(f"the cover has {lines} lines, not fewer than {m}")
-            loose = (cost < z) & ~rows[:, None] & ~cols[None, :]
-            if loose.any():
-                i, j = np.argwhere(loose)[0]
+            at = _first_in_blocks(m, lambda r: (cost[r] < z) & ~rows[r, None] & ~cols[None, :])
+            if at is not None:
+                i, j = at
                 problems.append(f"entry [{i}, {j}] = {cost[i, j]!r} < z* is not covered")
     if cert.u is not None:
         problems += _dual_problems(cost, chosen_at, cert)

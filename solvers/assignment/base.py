@@ -7,11 +7,11 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from blabench.assignment import Assignment, Certificate, as_cost_matrix
+from blabench.assignment import Assignment, Certificate, all_finite, as_cost_matrix
 from blabench.errors import InfeasibleError, SolverError
 from blabench.threads import limited_threads
 from blabench.validate import is_valid_assignment
-from solvers.assignment._matching import max_matching
+from solvers.assignment._matching import max_matching, threshold_bounds
 from solvers.base import Solver
 
 __all__ = ["AssignmentSolver"]
@@ -69,9 +69,9 @@ class AssignmentSolver(Solver):
         if m == 0:
             return Assignment.from_task_of(cost, [], method=self.method)
         size = m  # every entry finite: the complete bipartite graph has a perfect matching
-        if not np.isfinite(cost).all():
-            finite = cost[np.isfinite(cost)]
-            size = max_matching(cost, float(finite.max()))[0] if finite.size else 0
+        if not all_finite(cost):  # one pass: no m**2 temporary
+            top = float(threshold_bounds(cost)[0])  # the largest finite entry, or -inf
+            size = max_matching(cost, top)[0] if top > -np.inf else 0
         if size < m:
             raise InfeasibleError(
                 f"no assignment avoids the forbidden (inf) entries: at most {size} of {m} "
