@@ -20,6 +20,7 @@ __all__ = [
     "draw_simulation",
     "save_simulation_plot",
     "save_simulation_gif",
+    "simulation_legend_handles",
 ]
 
 
@@ -41,11 +42,12 @@ def _pmd_segments(poses: np.ndarray, length: float) -> np.ndarray:
     return np.stack([poses[:, :2], tip], axis=1)
 
 
-def draw_instance(instance: Instance, ax) -> None:
+def draw_instance(instance: Instance, ax, robots: bool = True) -> None:
     """Draw the object, the task-points and the robots, each with its PMDline.
 
     Task-points are hollow discs of radius DR with PMDlines of length 2 SR;
     robots are filled discs with PMDlines of length SR (``docs/algorithms/motion.rst``).
+    ``robots=False`` leaves the robots out (an animation draws them frame by frame).
     """
     from matplotlib.collections import LineCollection, PatchCollection
     from matplotlib.patches import Circle, Polygon
@@ -63,32 +65,39 @@ def draw_instance(instance: Instance, ax) -> None:
         linewidth=0.8,
         zorder=2,
     )
-    robots = PatchCollection(
-        [Circle(xy, p.DR) for xy in instance.robots[:, :2]],
-        facecolor="tab:blue",
-        edgecolor="navy",
-        alpha=0.8,
-        linewidth=0.5,
-        zorder=3,
-    )
     ax.add_collection(tasks)
-    ax.add_collection(robots)
     ax.add_collection(
         LineCollection(
             _pmd_segments(instance.tasks, 2 * p.SR), colors="tab:green", linewidths=0.8, zorder=2
         )
     )
-    ax.add_collection(
-        LineCollection(
-            _pmd_segments(instance.robots, p.SR), colors="navy", linewidths=0.8, zorder=4
-        )
-    )
+    if robots:
+        _draw_robots(ax, instance.robots, p)
     ax.set_aspect("equal")
     ax.autoscale_view()
     ax.set_title(f"{instance.name or 'instance'}: m = {instance.m}, {instance.n_vertices} vertices")
     ax.plot([], [], "o", color="tab:blue", label="robot")
     ax.plot([], [], "o", mfc="none", color="tab:green", label="task-point")
     ax.legend(loc="upper right", fontsize="small")
+
+
+def _draw_robots(ax, poses: np.ndarray, p):
+    """Filled discs at ``poses`` with their PMDlines (length SR): (discs, heading lines)."""
+    from matplotlib.collections import LineCollection, PatchCollection
+    from matplotlib.patches import Circle
+
+    discs = PatchCollection(
+        [Circle(xy, p.DR) for xy in poses[:, :2]],
+        facecolor="tab:blue",
+        edgecolor="navy",
+        alpha=0.8,
+        linewidth=0.5,
+        zorder=3,
+    )
+    lines = LineCollection(_pmd_segments(poses, p.SR), colors="navy", linewidths=0.8, zorder=4)
+    ax.add_collection(discs)
+    ax.add_collection(lines)
+    return discs, lines
 
 
 def save_instance_plot(instance: Instance, path: str | os.PathLike[str], dpi: int = 150) -> Path:
@@ -185,6 +194,22 @@ def draw_simulation(instance: Instance, sim, ax) -> None:
     )
 
 
+def simulation_legend_handles() -> list:
+    """Legend entries of :func:`draw_simulation`'s marks, for an axes' or a figure's legend."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    disc = {"marker": "o", "markersize": 8, "linestyle": "none"}
+    return [
+        Patch(facecolor="0.75", edgecolor="0.2", label="object"),
+        Line2D([], [], color="tab:green", mfc="none", label="task-point and heading", **disc),
+        Line2D([], [], color="0.4", mfc="none", label="start", **disc),
+        Line2D([], [], color="tab:purple", label="trajectory (a colour a robot)"),
+        Line2D([], [], color="k", mfc="tab:orange", label="final pose and heading", **disc),
+        Line2D([], [], color="k", mfc=(0.85, 0.1, 0.1), label="stuck robot", **disc),
+    ]
+
+
 def save_simulation_plot(
     instance: Instance, sim, path: str | os.PathLike[str], dpi: int = 150
 ) -> Path:
@@ -197,6 +222,7 @@ def save_simulation_plot(
     path = Path(path)
     fig, ax = plt.subplots(figsize=(8, 8))
     draw_simulation(instance, sim, ax)
+    ax.legend(handles=simulation_legend_handles(), loc="upper right", fontsize="small")
     return _save_png(fig, path, dpi)
 
 
@@ -209,7 +235,6 @@ def save_simulation_gif(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.animation import FuncAnimation, PillowWriter
-    from matplotlib.collections import PatchCollection
     from matplotlib.patches import Circle
 
     path = Path(path)
@@ -218,21 +243,17 @@ def save_simulation_gif(
     )
     fig, ax = plt.subplots(figsize=(6, 6))
     try:
-        draw_instance(instance, ax)
-        ax.collections[1].remove()  # the robots' starting discs are redrawn per frame
-        dr = instance.params.DR
-        discs = PatchCollection(
-            [Circle(xy, dr) for xy in sim.poses[0, :, :2]],
-            facecolor="tab:blue",
-            edgecolor="navy",
-            zorder=4,
-        )
-        ax.add_collection(discs)
+        draw_instance(instance, ax, robots=False)
+        p = instance.params
+        discs, headings = _draw_robots(ax, sim.poses[0], p)
+        ax.autoscale_view()
 
         def show(k):
-            discs.set_paths([Circle(xy, dr) for xy in sim.poses[k, :, :2]])
+            # each robot's pose at step k: its disc and its current heading (PMDline)
+            discs.set_paths([Circle(xy, p.DR) for xy in sim.poses[k, :, :2]])
+            headings.set_segments(_pmd_segments(sim.poses[k], p.SR))
             ax.set_title(f"{instance.name or 'instance'}: step {k} of {sim.steps}")
-            return (discs,)
+            return discs, headings
 
         anim = FuncAnimation(fig, show, frames=frames, blit=False)
         # A unique temporary file, removed on any exception (Ctrl-C included).

@@ -1,17 +1,24 @@
 """Reports of a results folder: ``report.md`` and a self-contained ``report.html``.
 
 Everything is computed from the store (and the instance and trajectory files the
-runner keeps beside it), so ``blabench report DIR`` rebuilds the same report.
-Each of the paper's claims is stated with the measured figure and a verdict.
+runner keeps beside it), so ``blabench report DIR`` rebuilds the same report.  The
+store's rows are read as typed records (:mod:`blabench.records`).  Each of the
+paper's claims is stated with the measured figure and a verdict, first in a summary
+(claim, verdict, numbers), then with its full evidence; per-instance and per-run
+tables are folded (HTML) or cut short with the whole table as a CSV beside the report
+(Markdown).  Assignment methods are judged by the objective each declares, not by
+their names.
 """
 
 from __future__ import annotations
 
 import base64
+import csv
 import io
 import math
 import os
 import re
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -19,21 +26,36 @@ from typing import Any
 import numpy as np
 
 from blabench.instance import load_instance, write_atomic
+from blabench.records import (
+    AssignRecord,
+    CellRecord,
+    PathsRecord,
+    SimulationRecord,
+    record_of,
+)
 from blabench.store import STORE_NAME, Store, instance_file, read_trajectory, subfolder
 
 __all__ = ["build_report", "build_benchmark_report", "Claim"]
 
 TEMPLATES = Path(__file__).with_name("templates")
+# The paper's two assignment methods, compared by name in its claims (and only there).
 GL, BT = "linear", "bottleneck-linear"
+LENGTH = "length units"  # the instance's own unit of length (docs/instance-format.rst)
+_MD_ROWS = 12  # a folded table's rows shown in Markdown; the whole table is a CSV
 
 
 @dataclass
 class Claim:
-    """One claim of the paper with what was measured."""
+    """One claim of the paper with what was measured.
+
+    ``figure`` is the few numbers the verdict rests on (the summary's column);
+    ``evidence`` the whole account.
+    """
 
     claim: str
-    verdict: str  # "holds", "does not hold", "not measured"
+    verdict: str  # "holds", "partly holds", "does not hold", "not measured"
     evidence: str
+    figure: str = ""
 
 
 @dataclass
@@ -52,12 +74,23 @@ class Figure:
 
 @dataclass
 class Table:
-    """A table: a title, column names and rows of strings."""
+    """A table: a title, column names and rows of strings.
+
+    A ``fold`` table is detail (a row per instance or run): folded in HTML, cut to
+    its first rows in Markdown, and written whole to ``csv`` beside the report.
+    """
 
     title: str
     columns: list[str]
     rows: list[list[str]]
     note: str = ""
+    fold: bool = False
+    csv: str = ""  # the CSV's path relative to the report (set when written)
+
+    @property
+    def shown(self) -> list[list[str]]:
+        """The rows the Markdown report shows."""
+        return self.rows[:_MD_ROWS] if self.fold else self.rows
 
 
 @dataclass
@@ -94,8 +127,22 @@ def _png(fig, tight: bool = True) -> bytes:
     return buf.getvalue()
 
 
-def _rows(df, kind):
-    return df[(df["kind"] == kind) & (df["status"] == "ok")]
+def _ok(records: Iterable[CellRecord], kind: str) -> list:
+    """The records of a kind whose cell produced a result."""
+    return [r for r in records if r.kind == kind and r.ok]
+
+
+def _group(items: Iterable, key: Callable) -> dict:
+    """Items by ``key(item)``, in the order keys first appear."""
+    out: dict = {}
+    for item in items:
+        out.setdefault(key(item), []).append(item)
+    return out
+
+
+def _natural(text: Any) -> list:
+    """Sort key of names with numbers in them: m100 after m23, not before."""
+    return [(0, int(t), "") if t.isdigit() else (1, 0, t) for t in re.split(r"(\d+)", str(text))]
 
 
 # ----------------------------------------------------------------------------- sections
@@ -149,16 +196,6 @@ def _shape_order(shape: str) -> tuple[int, str]:
     return (names.index(shape) if shape in names else len(names), shape)
 
 
-def _controller(method: str) -> str:
-    return method.rpartition("+")[2] if "+" in method else "moment"
-
-
-def _get(m: dict, key: str) -> Any:
-    """A metric of a row, None when the row predates it (or it was not measured)."""
-    value = m.get(key) if isinstance(m, dict) else None
-    return None if isinstance(value, float) and math.isnan(value) else value
-
-
 def _percentile(values, q: float) -> float | None:
     return float(np.percentile(values, q)) if len(values) else None
 
@@ -167,130 +204,131 @@ def _median(values) -> float | None:
     return float(np.median(values)) if len(values) else None
 
 
-def _reached_detours(m: dict) -> list[float]:
-    """Per-robot travelled/planned of the robots that reached their point (all, in old rows)."""
-    detours = _get(m, "detours") or []
-    errors = _get(m, "arrival_heading_errors")
-    if errors is not None and len(errors) >= len(detours):  # a row may keep the first robots'
-        detours = [d for d, e in zip(detours, errors[: len(detours)], strict=True) if e is not None]
-    return [float(d) for d in detours if d is not None]
+def _moment(records: Iterable[SimulationRecord]) -> list[SimulationRecord]:
+    """The runs of the paper's controller (the others are shown beside the claims)."""
+    return [r for r in records if r.controller == "moment"]
 
 
-def _detours_cut(m: dict) -> bool:
-    """Whether a row kept the detours of only its first robots (long lists are cut)."""
-    detours = _get(m, "detours")
-    return detours is not None and isinstance(m.get("m"), int) and len(detours) < m["m"]
-
-
-def _steps_over_bound(m: dict) -> float | None:
-    """Steps to formation over the free-motion bound (formed runs with a bound > 0 only)."""
-    bound = _get(m, "free_motion_bound")
-    if m.get("status") != "formed" or not bound:
-        return None
-    return m["steps"] / bound
-
-
-def _total_ratio(m: dict) -> float | None:
-    if m.get("status") != "formed" or not m.get("planned_sum"):
-        return None
-    return m["travelled_sum"] / m["planned_sum"]
-
-
-def _scenario_figures(folder: Path, df, report: Report, plt) -> None:
-    from blabench.plotting import draw_simulation
-
-    sims = _rows(df, "simulate")
+def _scenario_figures(folder: Path, records: list[CellRecord], report: Report, plt) -> None:
+    sims = _moment(_ok(records, "simulate"))
+    by_key = _group(sims, lambda r: r.key)
     for key in _scenario_keys(sims, report):
-        grp = sims[sims["key"] == key]
-        shown = grp["instance"].iloc[0]
-        rows = {
-            r["method"].split("+")[0]: r
-            for _, r in grp.iterrows()
-            if r["method"].endswith("+moment")
-        }
-        if GL not in rows or BT not in rows:
-            continue
+        runs = {r.assignment: r for r in by_key[key]}
+        shown = runs[GL].instance
         try:
             inst = load_instance(instance_file(folder, key))
             trajectories = {
-                name: read_trajectory(folder, key, f"{name}+moment", inst.m) for name in (GL, BT)
+                name: read_trajectory(folder, key, runs[name].method, inst.m) for name in (GL, BT)
             }
         except Exception as exc:  # noqa: BLE001 - a damaged file loses its figure, no more
             report.failures.append(
                 [
                     shown,
                     "simulate",
-                    "linear, bottleneck-linear",
+                    f"{GL}, {BT}",
                     "no figure",
                     f"a file of the results folder cannot be read: {exc}",
                 ]
             )
             continue
-        fig, axes = plt.subplots(1, 2, figsize=(12, 5.5))
-        runs = {}
-        panels = ((axes[0], GL, "GL (linear)"), (axes[1], BT, "BT (bottleneck-linear)"))
-        for ax, name, label in panels:
-            poses, task_of = trajectories[name]
-            metrics = rows[name]["metrics"]
-            draw_simulation(inst, _SimView(poses, task_of, metrics), ax)
-            ax.set_title(f"{label}: {metrics['status']} in {metrics['steps']} steps")
-            runs[name] = (metrics, task_of)
-        fig.suptitle(shown)
+        panels = [
+            (f"GL ({GL})", runs[GL], trajectories[GL]),
+            (f"BT ({BT})", runs[BT], trajectories[BT]),
+        ]
         report.figures.append(
-            Figure(f"trajectories-{key.rpartition('@')[2]}", f"{shown}: GL and BT", _png(fig))
+            Figure(
+                f"trajectories-{key.rpartition('@')[2]}",
+                f"{shown}: the trajectories of GL and BT",
+                _png(_pair_figure(inst, panels, plt)),
+            )
         )
-        plt.close(fig)
-        (gl, gl_task), (bt, bt_task) = runs[GL], runs[BT]
+        plt.close("all")
         report.scenarios.append(
             {
                 "instance": shown,
                 "figure": report.figures[-1],
                 "summary": [
                     [
-                        label,
-                        _fmt(m["steps"]),
-                        m["status"],
-                        _fmt(m["planned_max"]),
-                        _fmt(m["planned_sum"]),
-                        _fmt(m["travelled_max"]),
-                        _fmt(m["travelled_sum"]),
+                        label.split()[0],
+                        r.outcome,
+                        _fmt(r.steps),
+                        _fmt(r.planned_max),
+                        _fmt(r.planned_sum),
+                        _fmt(r.travelled_max),
+                        _fmt(r.travelled_sum),
                     ]
-                    for label, m in (("GL", gl), ("BT", bt))
+                    for label, r, _ in panels
                 ],
                 "tasks": [
                     [str(i), str(int(g)), str(int(b))]
-                    for i, (g, b) in enumerate(zip(gl_task, bt_task, strict=True))
+                    for i, (g, b) in enumerate(
+                        zip(trajectories[GL][1], trajectories[BT][1], strict=True)
+                    )
                 ],
             }
         )
 
 
+_SCENARIO_COLUMNS = [
+    "",
+    "outcome",
+    "steps",
+    f"longest planned path ({LENGTH})",
+    f"planned total ({LENGTH})",
+    f"longest travelled ({LENGTH})",
+    f"travelled total ({LENGTH})",
+]
+
+
+def _pair_figure(inst, panels, plt):
+    """Two runs side by side, sized to the instance's shape (no band between title and axes).
+
+    One legend for both, under them.
+    """
+    from blabench.plotting import draw_simulation, simulation_legend_handles
+
+    pts = np.vstack([inst.object, inst.robots[:, :2], inst.tasks[:, :2]])
+    span = np.ptp(pts, axis=0) + 4 * inst.params.DR
+    aspect = float(np.clip(span[1] / max(span[0], 1e-9), 0.3, 2.5))
+    width = 5.6  # inches a panel
+    fig, axes = plt.subplots(1, 2, figsize=(2 * width, width * aspect + 1.1), layout="constrained")
+    for ax, (label, r, (poses, task_of)) in zip(axes, panels, strict=True):
+        draw_simulation(inst, _SimView(poses, task_of, r), ax)
+        ax.set_title(f"{label}: {r.outcome} in {r.steps} steps", fontsize="medium")
+        ax.set_xlabel(f"x ({LENGTH})")
+    axes[0].set_ylabel(f"y ({LENGTH})")
+    fig.legend(
+        handles=simulation_legend_handles(), loc="outside lower center", ncol=6, fontsize="small"
+    )
+    return fig
+
+
 _MOST_SCENARIOS = 24  # a scenario section per instance up to here; past it, a choice
 
 
-def _scenario_keys(sims, report: Report) -> list[str]:
+def _scenario_keys(sims: list[SimulationRecord], report: Report) -> list[str]:
     """The instances that get a scenario section (GL and BT trajectories side by side).
 
     All of them up to :data:`_MOST_SCENARIOS`; past it (the motion suite has 288), the
     instances where a moment run did not form first, then the rest, taking the shapes
     and layouts in turn, so that the figures do not all show one shape.
     """
-    moment = sims[sims["method"].str.endswith("+moment")]
-    both = [
-        key
-        for key, grp in moment.groupby("key")
-        if {GL, BT} <= {m.split("+")[0] for m in grp["method"]}
-    ]
-    keys = sorted(both)
+    moment = _moment(sims)
+    keys = sorted(
+        (
+            key
+            for key, grp in _group(moment, lambda r: r.key).items()
+            if {GL, BT} <= {r.assignment for r in grp}
+        ),
+        key=_natural,
+    )
     if len(keys) <= _MOST_SCENARIOS:
         return keys
-    failed = set(moment[[m.get("status") != "formed" for m in moment["metrics"]]]["key"])
-    group_of = dict(zip(sims["key"], zip(sims["shape"], sims["layout"], strict=True), strict=True))
+    failed = {r.key for r in moment if not r.formed}
+    group_of = {r.key: (r.shape, r.layout) for r in sims}
 
     def round_robin(pool: list[str]) -> list[str]:
-        queues: dict[tuple, list[str]] = {}
-        for key in pool:
-            queues.setdefault(group_of[key], []).append(key)
+        queues = _group(pool, group_of.__getitem__)
         order = sorted(queues, key=lambda g: (_shape_order(g[0]), g[1]))
         out = []
         while any(queues.values()):
@@ -310,7 +348,8 @@ def _scenario_keys(sims, report: Report) -> list[str]:
         "in the tables below."
     )
     return sorted(
-        chosen, key=lambda k: (k not in failed, _shape_order(group_of[k][0]), group_of[k][1], k)
+        chosen,
+        key=lambda k: (k not in failed, _shape_order(group_of[k][0]), group_of[k][1], _natural(k)),
     )
 
 
@@ -335,7 +374,7 @@ class _SimView:
 
     poses: np.ndarray
     task_of: np.ndarray
-    metrics: dict
+    record: SimulationRecord
 
     @property
     def m(self) -> int:
@@ -343,65 +382,60 @@ class _SimView:
 
     @property
     def stalled(self) -> dict:
-        return dict.fromkeys(self.metrics.get("stalled_robots", []), "stalled")
+        return dict.fromkeys(self.record.stalled_robots, "stalled")
 
     @property
     def status(self) -> str:
-        return self.metrics["status"]
+        return self.record.outcome
 
     @property
     def steps(self) -> int:
-        return self.metrics["steps"]
+        return self.record.steps
 
 
-def _claims(df, report: Report) -> None:
-    sims = _rows(df, "simulate")
-    moment = sims[sims["method"].str.endswith("+moment")]
-    lost = df[
-        (df["kind"] == "simulate") & (df["status"] != "ok") & df["method"].str.endswith("+moment")
-    ]
-    if len(moment) or len(lost):
-        others = sims[~sims["method"].str.endswith("+moment")]
-        _claim_safety(moment, others, report, lost["status"].value_counts().to_dict())
+def _claims(records: list[CellRecord], report: Report) -> None:
+    sims = _ok(records, "simulate")
+    moment = _moment(sims)
+    lost = [r for r in records if r.kind == "simulate" and not r.ok and r.controller == "moment"]
+    if moment or lost:
+        others = [r for r in sims if r.controller != "moment"]
+        _claim_safety(moment, others, report, dict(_count(r.status for r in lost)))
         _claim_heading(moment, report)
         _claim_travel(moment, report)
         _claim_bt_steps(moment, report)
         _note_exchanges(moment, report)
-    paths = _rows(df, "paths")
-    if len(paths):
+    paths = _ok(records, "paths")
+    if paths:
         _claim_efficiency(paths, report)
-        if "two-direction" in set(paths["method"]):
+        if any(r.method == "two-direction" for r in paths):
             _claim_optimal_paths(paths, report)
         else:
-            report.claims.append(
-                Claim(
-                    OPTIMAL_PATHS,
-                    "not measured",
-                    "no two-direction row (the exact method, all cores)",
-                )
-            )
+            why = "no two-direction row (the exact method, all cores)"
+            report.claims.append(Claim(OPTIMAL_PATHS, "not measured", why, why))
 
 
-def _claim_optimal_paths(paths, report: Report) -> None:
+def _count(values: Iterable[str]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for v in values:
+        out[v] = out.get(v, 0) + 1
+    return out
+
+
+def _claim_optimal_paths(paths: list[PathsRecord], report: Report) -> None:
     """Two-direction's PCM against the reference's, where the reference is another method.
 
     Against itself (a suite whose ``reference_paths`` is two-direction) it is equal
     by construction: said so, and not counted as a result.
     """
-    exact = paths[paths["method"] == "two-direction"]
-    refs = [m.get("reference", "") for m in exact["metrics"]]  # "": a row of before
-    judged = [
-        m
-        for m, ref in zip(exact["metrics"], refs, strict=True)
-        if not ref.startswith("two-direction")
-    ]
+    exact = [r for r in paths if r.method == "two-direction"]
+    judged = [r for r in exact if not r.reference.startswith("two-direction")]
     variants = ("two-direction[variant=literal]", "two-direction[variant=paper-order]")
     wrong = {
-        v: sum(m["wrong_entries"] for m in paths[paths["method"] == v]["metrics"])
+        v: sum(r.wrong_entries or 0 for r in paths if r.method == v)
         for v in variants
-        if v in set(paths["method"])
+        if any(r.method == v for r in paths)
     }
-    named = sorted({r for r in refs if r}) or ["the suite's reference"]
+    named = sorted({r.reference for r in exact if r.reference}) or ["the suite's reference"]
     if not judged:
         report.claims.append(
             Claim(
@@ -409,37 +443,29 @@ def _claim_optimal_paths(paths, report: Report) -> None:
                 "not measured",
                 f"the reference PCM is two-direction's own ({', '.join(named)}): equal to it by "
                 "construction, not a result; compare with csgraph-dijkstra (reference_paths)",
+                "compared with itself: no result",
             )
         )
         return
-    worst = max(m["max_abs_error"] for m in judged)
+    worst = max(r.max_abs_error for r in judged)
     report.claims.append(
         Claim(
             OPTIMAL_PATHS,
             "holds" if worst <= 1e-9 else "does not hold",
             f"exact reconstruction: largest difference from the reference PCM ({', '.join(named)}) "
-            f"{worst:.3g} over {len(judged)} instances (holds up to 1e-9, rounding)"
-            + "".join(f"; {v}: {n} entries too long" for v, n in wrong.items()),
+            f"{worst:.3g} over {len(judged)} instances (holds up to 1e-9, rounding; "
+            f"{LENGTH})" + "".join(f"; {v}: {n} entries too long" for v, n in wrong.items()),
+            f"largest difference from {', '.join(named)}: {worst:.3g} {LENGTH} "
+            f"({len(judged)} instances)",
         )
     )
 
 
 _RIVALS = {"csgraph-dijkstra": "scipy csgraph Dijkstra", "visibility-dijkstra": "networkx Dijkstra"}
+_SHORT_RIVALS = {"csgraph-dijkstra": "csgraph", "visibility-dijkstra": "networkx"}
 _THREADS = {"all": "all cores", 1: "one thread"}
 OPTIMAL_PATHS = "The two-direction algorithm always yields the optimal paths."
 EFFICIENCY = "The two-direction path algorithm is more efficient than Dijkstra's algorithm."
-
-
-def _samples(row, phase: str = "total") -> list[float]:
-    """The seconds of every timed repeat of a row's ``phase`` (``total``: its whole time).
-
-    A row of before repeats were kept has only its median (``median_s``, ``<phase>_s``).
-    """
-    times = row["times"] if isinstance(row.get("times"), dict) else {}
-    if phase in times:
-        return list(times[phase])
-    one = row["median_s"] if phase == "total" else row["metrics"].get(f"{phase}_s")
-    return [] if one is None or (isinstance(one, float) and math.isnan(one)) else [one]
 
 
 def _median_iqr(samples: list[float], scale: float = 1e3) -> str:
@@ -463,12 +489,7 @@ def _ratio(rival: list[float], ours: list[float]) -> float:
     return float(np.median(rival) / np.median(ours))
 
 
-def _natural(text: str) -> list:
-    """Sort key of names with numbers in them: m100 after m23, not before."""
-    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", str(text))]
-
-
-def _claim_efficiency(paths, report: Report) -> None:
+def _claim_efficiency(paths: list[PathsRecord], report: Report) -> None:
     """Two-direction against Dijkstra over the whole PCM (visibility graph + set-up + search).
 
     Per instance and thread setting, a rival's median time over two-direction's
@@ -480,17 +501,17 @@ def _claim_efficiency(paths, report: Report) -> None:
     """
     from solvers.registry import parse_method
 
-    by: dict[tuple[str, Any], dict[str, Any]] = {}
-    for _, r in paths.iterrows():
-        name, params = parse_method(r["method"])
+    by: dict[tuple[str, Any], dict[str, PathsRecord]] = {}
+    for r in paths:
+        name, params = parse_method(r.method)
         # the exact methods, on all cores or one thread; rows of before the repeats were
         # kept timed the search alone, not the whole PCM
-        if not set(params) - {"threads"} and (r.get("times") or {}).get("visibility"):
-            by.setdefault((r["instance"], params.get("threads", "all")), {})[name] = r
+        if not set(params) - {"threads"} and r.times.get("visibility"):
+            by.setdefault((r.instance, params.get("threads", "all")), {})[name] = r
 
-    def whole_pcm(row, graph_s: float) -> list[float]:
-        search = _samples(row, "search")
-        prepare = _samples(row, "prepare") or [0.0] * len(search)
+    def whole_pcm(row: PathsRecord, graph_s: float) -> list[float]:
+        search = row.samples("search")
+        prepare = row.samples("prepare") or [0.0] * len(search)
         return [graph_s + p + q for p, q in zip(prepare, search, strict=True)]
 
     found: dict[tuple[str, Any], list[tuple[str, int, int, float, float]]] = {}
@@ -501,36 +522,29 @@ def _claim_efficiency(paths, report: Report) -> None:
         td = methods.get("two-direction")
         if td is None or not any(r in methods for r in _RIVALS):
             continue
-        graph_s = float(np.median([x for r in methods.values() for x in _samples(r, "visibility")]))
+        graph_s = float(np.median([x for r in methods.values() for x in r.samples("visibility")]))
         cells = []
         for rival in _RIVALS:
             if rival not in methods:
                 cells += ["–", "–"]
                 continue
             full = _ratio(whole_pcm(methods[rival], graph_s), whole_pcm(td, graph_s))
-            search = _ratio(_samples(methods[rival], "search"), _samples(td, "search"))
+            search = _ratio(methods[rival].samples("search"), td.samples("search"))
             if not math.isfinite(full):
                 cells += ["–", "–"]
                 continue
-            found.setdefault((rival, threads), []).append(
-                (inst, td["metrics"]["m"], td["metrics"]["n"], full, search)
-            )
+            found.setdefault((rival, threads), []).append((inst, td.m, td.n, full, search))
             cells += [_fmt(full, 3), _fmt(search, 3)]
-        table.append(
-            [inst, str(td["metrics"]["m"]), str(td["metrics"]["n"]), _THREADS[threads], *cells]
-        )
+        table.append([inst, str(td.m), str(td.n), _THREADS[threads], *cells])
     if not found:
-        report.claims.append(
-            Claim(
-                EFFICIENCY,
-                "not measured",
-                "no instance has two-direction and csgraph-dijkstra or "
-                "visibility-dijkstra on the same thread setting (threads=1 or all cores) with "
-                "their timed repeats",
-            )
+        why = (
+            "no instance has two-direction and csgraph-dijkstra or "
+            "visibility-dijkstra on the same thread setting (threads=1 or all cores) with "
+            "their timed repeats"
         )
+        report.claims.append(Claim(EFFICIENCY, "not measured", why, "no timed pair"))
         return
-    parts, wins, total = [], 0, 0
+    parts, figures, wins, total = [], [], 0, 0
     for (rival, threads), rows in sorted(
         found.items(), key=lambda kv: (kv[0][0], kv[0][1] != "all")
     ):
@@ -551,6 +565,10 @@ def _claim_efficiency(paths, report: Report) -> None:
                 else ""
             )
         )
+        figures.append(
+            f"{_SHORT_RIVALS[rival]}, {_THREADS[threads]}: {np.median(whole):.3g}x "
+            f"(faster on {(whole > 1).sum()} of {len(rows)})"
+        )
     verdict = "holds" if wins == total else "does not hold" if wins == 0 else "partly holds"
     report.claims.append(
         Claim(
@@ -562,6 +580,7 @@ def _claim_efficiency(paths, report: Report) -> None:
             "and search), medians of the timed repeats: holds if two-direction "
             "is faster on every instance against every rival on every thread "
             "setting, partly holds if on some, does not hold if on none.",
+            "rival's time over two-direction's, whole PCM, median: " + "; ".join(figures),
         )
     )
     report.tables.append(
@@ -583,6 +602,7 @@ def _claim_efficiency(paths, report: Report) -> None:
             "same graph with the same code, so its time is the median over all their repeats at "
             "that thread setting. one thread: numba and BLAS limited to one thread "
             "(method[threads=1]).",
+            fold=True,
         )
     )
 
@@ -594,30 +614,35 @@ def _pct(k: int, n: int) -> str:
     return f"{100 * k / n:.1f} %" if n else "–"
 
 
-def _claim_safety(moment, others, report: Report, lost: dict[str, int]) -> None:
+def _total(records: Iterable[SimulationRecord], name: str) -> int:
+    """The sum of an integer metric over records (a missing one counts 0)."""
+    return sum(int(getattr(r, name) or 0) for r in records)
+
+
+def _claim_safety(
+    moment: list[SimulationRecord],
+    others: list[SimulationRecord],
+    report: Report,
+    lost: dict[str, int],
+) -> None:
     """(a) Every formation is achieved safely: all formed and no violation of the swept check.
 
     ``lost`` counts the moment runs with no result by status (timed out, failed): a run
     that did not finish formed nothing, so the claim cannot hold beside one.
     """
-    ms = list(moment["metrics"])
-    n = len(ms)
-    formed = sum(m.get("status") == "formed" for m in ms)
-    viol = sum(int(_get(m, "violations") or 0) for m in ms)
-    clear = [c for c in (_get(m, "min_clearance") for m in ms) if c is not None]
-    robots = sum(int(_get(m, "stalled") or 0) for m in ms if m.get("status") != "formed")
-    reasons: dict[str, int] = {}
-    for m in ms:
-        for reason in sorted(set(_get(m, "stall_reasons") or [])):
-            reasons[reason] = reasons.get(reason, 0) + 1
+    n = len(moment)
+    formed = sum(r.formed for r in moment)
+    viol = _total(moment, "violations")
+    clear = [r.min_clearance for r in moment if r.min_clearance is not None]
+    robots = _total((r for r in moment if not r.formed), "stalled")
+    reasons = _count(reason for r in moment for reason in sorted(set(r.stall_reasons)))
     example = ""
-    for (_, r), m in zip(moment.iterrows(), ms, strict=True):
-        detail = _get(m, "stall_detail")
-        if m.get("status") != "formed" and isinstance(detail, dict) and detail:
+    for r in moment:
+        if not r.formed and r.stall_detail:
             robot, what = sorted(
-                detail.items(), key=lambda kv: int(kv[0]) if str(kv[0]).isdigit() else 0
+                r.stall_detail.items(), key=lambda kv: int(kv[0]) if str(kv[0]).isdigit() else 0
             )[0]
-            example = f"; e.g. {r['instance']}, {r['method'].split('+')[0]}: robot {robot} {what}"
+            example = f"; e.g. {r.instance}, {r.assignment}: robot {robot} {what}"
             break
     evidence = (
         f"{formed} of {n} runs formed ({_pct(formed, n)}); {n - formed} stalled"
@@ -630,26 +655,24 @@ def _claim_safety(moment, others, report: Report, lost: dict[str, int]) -> None:
         )
         + example
         + f"; {viol} safety violations found by the independent swept check"
-        + (
-            f"; smallest clearance {min(clear):.3g} (a length in the instance's units)"
-            if clear
-            else ""
-        )
+        + (f"; smallest clearance {min(clear):.3g} {LENGTH}" if clear else "")
+    )
+    figure = f"{formed} of {n} runs formed; {viol} violations" + (
+        f"; smallest clearance {min(clear):.3g} {LENGTH}" if clear else ""
     )
     if lost:
+        unfinished = ", ".join(
+            f"{k} {'timed out' if s == 'timeout' else s}" for s, k in sorted(lost.items())
+        )
         evidence = (
-            ", ".join(
-                f"{k} {'timed out' if s == 'timeout' else s}" for s, k in sorted(lost.items())
-            )
+            unfinished
             + f" of {n + sum(lost.values())} runs, with no result; of the others, "
             + evidence
         )
-    counted = [m for m in ms if _get(m, "exchanges") is not None]
+        figure = f"{unfinished}; " + figure
+    counted = [r for r in moment if r.exchanges is not None]
     if counted:
-        total = {
-            k: sum(int(_get(m, k) or 0) for m in counted)
-            for k in ("exchanges", "overrides", "sealed", "no_route")
-        }
+        total = {k: _total(counted, k) for k in ("exchanges", "overrides", "sealed", "no_route")}
         evidence += (
             f"; the world's rules: {total['exchanges']} exchanges of task-points "
             f"(mutual waiters or a waiter in the way), {total['overrides']} overrides "
@@ -661,29 +684,23 @@ def _claim_safety(moment, others, report: Report, lost: dict[str, int]) -> None:
             evidence += (
                 f" (in {len(counted)} runs; {n - len(counted)} older rows do not count them)"
             )
-    holds = sum(int(_get(m, "holds") or 0) for m in ms)
-    evidence += f"; robot-steps held back by the arrival order: {holds}"
-    for ctrl in sorted({_controller(x) for x in others["method"]}):
-        os_ = [
-            m
-            for x, m in zip(others["method"], others["metrics"], strict=True)
-            if _controller(x) == ctrl
-        ]
+    evidence += f"; robot-steps held back by the arrival order: {_total(moment, 'holds')}"
+    for ctrl, runs in sorted(_group(others, lambda r: r.controller).items()):
         evidence += (
-            f"; {ctrl} beside it: {sum(m.get('status') == 'formed' for m in os_)} of "
-            f"{len(os_)} formed, "
-            f"{sum(int(_get(m, 'violations') or 0) for m in os_)} violations"
+            f"; {ctrl} beside it: {sum(r.formed for r in runs)} of {len(runs)} formed, "
+            f"{_total(runs, 'violations')} violations"
         )
     report.claims.append(
         Claim(
             "Every formation is achieved safely (no collision, no deadlock or livelock).",
             "holds" if formed == n and viol == 0 and not lost else "does not hold",
             evidence,
+            figure,
         )
     )
 
 
-def _claim_heading(moment, report: Report) -> None:
+def _claim_heading(moment: list[SimulationRecord], report: Report) -> None:
     """(b) Each robot arrives with its heading: the error when it reached its point, <= delta_theta.
 
     Judged on ``arrival_heading_errors`` (before any turn in place), against the
@@ -692,19 +709,18 @@ def _claim_heading(moment, report: Report) -> None:
     errs: list[float] = []
     within = runs = older = unknown = 0
     deltas: set[float] = set()
-    for delta, m in zip(moment["delta_theta"], moment["metrics"], strict=True):
-        arrival = _get(m, "arrival_heading_errors")
-        if arrival is None:
+    for r in moment:
+        if r.arrival_heading_errors is None:
             older += 1
             continue
-        if delta is None or math.isnan(delta):
+        if r.delta_theta is None or math.isnan(r.delta_theta):
             unknown += 1
             continue
-        got = [float(e) for e in arrival if e is not None]
+        got = [float(e) for e in r.arrival_heading_errors if e is not None]
         runs += 1
         errs += got
-        within += sum(e <= delta + 1e-12 for e in got)
-        deltas.add(delta)
+        within += sum(e <= r.delta_theta + 1e-12 for e in got)
+        deltas.add(r.delta_theta)
     left = "".join(
         [
             f"; {older} runs recorded before the arrival heading was kept are left out"
@@ -717,26 +733,22 @@ def _claim_heading(moment, report: Report) -> None:
     )
     claim = "Each robot arrives with its task-point's heading."
     if not errs:
-        report.claims.append(
-            Claim(
-                claim,
-                "not measured",
-                (
-                    "no robot reached its task-point"
-                    if runs
-                    else "no run recorded the heading on arrival"
-                )
-                + left,
-            )
+        why = (
+            "no robot reached its task-point"
+            if runs
+            else "no run's instance file can be read (its delta_theta)"
+            if unknown
+            else "no run recorded the heading on arrival"
         )
+        report.claims.append(Claim(claim, "not measured", why + left, why))
         return
     bound = (
         f"delta_theta = {min(deltas):.4g} rad"
         if len(deltas) == 1
         else f"its instance's delta_theta ({min(deltas):.4g} to {max(deltas):.4g} rad)"
     )
-    finals = [f for f in (_get(m, "max_heading_error") for m in moment["metrics"]) if f is not None]
-    turns = sum(int(_get(m, "turn_steps") or 0) for m in moment["metrics"])
+    finals = [r.max_heading_error for r in moment if r.max_heading_error is not None]
+    turns = _total(moment, "turn_steps")
     evidence = (
         f"heading error at the moment each robot reached its task-point, before any "
         f"turn in place ({len(errs)} robots of {runs} runs): median {_median(errs):.3g} "
@@ -751,36 +763,34 @@ def _claim_heading(moment, report: Report) -> None:
         + left
     )
     report.claims.append(
-        Claim(claim, "holds" if within == len(errs) else "does not hold", evidence)
+        Claim(
+            claim,
+            "holds" if within == len(errs) else "does not hold",
+            evidence,
+            f"{within} of {len(errs)} robots within {bound}; largest error {max(errs):.3g} rad",
+        )
     )
 
 
-def _claim_travel(moment, report: Report) -> None:
+TRAVEL = "The travelled paths differ only slightly from the planned optimal ones."
+
+
+def _claim_travel(moment: list[SimulationRecord], report: Report) -> None:
     """(c) Travelled paths differ only slightly from the planned: median run total <= 1.10."""
-    ratios, where, robots = [], [], []
-    for (_, r), m in zip(moment.iterrows(), moment["metrics"], strict=True):
-        ratio = _total_ratio(m)
-        if ratio is None:
-            continue
-        ratios.append(ratio)
-        where.append(f"{r['instance']}, {r['method'].split('+')[0]}")
-        robots += _reached_detours(m)
-    if not ratios:
-        report.claims.append(
-            Claim(
-                "The travelled paths differ only slightly from the planned optimal ones.",
-                "not measured",
-                "no run formed",
-            )
-        )
+    formed = [r for r in moment if r.total_ratio is not None]
+    if not formed:
+        report.claims.append(Claim(TRAVEL, "not measured", "no run formed", "no run formed"))
         return
+    ratios = [r.total_ratio for r in formed]
+    robots = [d for r in formed for d in r.reached_detours()]
     med, worst = float(np.median(ratios)), int(np.argmax(ratios))
     evidence = (
         f"total travelled / total planned length per formed run ({len(ratios)} runs): "
-        f"median {med:.3f}, worst {ratios[worst]:.3f} ({where[worst]})"
+        f"median {med:.3f}, worst {ratios[worst]:.3f} "
+        f"({formed[worst].instance}, {formed[worst].assignment})"
     )
     if robots:
-        cut = sum(_detours_cut(m) for m in moment["metrics"] if _total_ratio(m) is not None)
+        cut = sum(r.detours_cut for r in formed)
         evidence += (
             f"; per robot (travelled / planned length to its final task-point, "
             f"{len(robots)} robots): 95th percentile {_percentile(robots, 95):.3f}, "
@@ -790,39 +800,41 @@ def _claim_travel(moment, report: Report) -> None:
     evidence += f" (threshold for 'slightly': median ≤ {_THRESHOLD_DETOUR:.2f})"
     report.claims.append(
         Claim(
-            "The travelled paths differ only slightly from the planned optimal ones.",
+            TRAVEL,
             "holds" if med <= _THRESHOLD_DETOUR else "does not hold",
             evidence,
+            f"travelled / planned, median run: {med:.3f} (threshold {_THRESHOLD_DETOUR:.2f}); "
+            f"worst run {ratios[worst]:.3f}",
         )
     )
 
 
-def _claim_bt_steps(moment, report: Report) -> None:
+def _claim_bt_steps(moment: list[SimulationRecord], report: Report) -> None:
     """(d) BT forms the formation in fewer steps than GL, on every instance where both formed."""
     pairs = []
-    for inst_key, grp in moment.groupby("instance"):
-        by = {r["method"].split("+")[0]: r["metrics"] for _, r in grp.iterrows()}
+    for runs in _group(moment, lambda r: r.key).values():
+        by = {r.assignment: r for r in runs}
         if GL in by and BT in by:
-            pairs.append((inst_key, by[GL], by[BT]))
+            pairs.append((by[GL], by[BT]))
     if not pairs:
         return
-    both = [(k, g, b) for k, g, b in pairs if g["status"] == b["status"] == "formed"]
-    fewer = sum(b["steps"] < g["steps"] for _, g, b in both)
-    equal = sum(b["steps"] == g["steps"] for _, g, b in both)
+    both = [(g, b) for g, b in pairs if g.formed and b.formed]
+    fewer = sum(b.steps < g.steps for g, b in both)
+    equal = sum(b.steps == g.steps for g, b in both)
     # one formed, the other did not: the one that formed took fewer steps
-    bt_only = sum(b["status"] == "formed" != g["status"] for _, g, b in pairs)
-    gl_only = sum(g["status"] == "formed" != b["status"] for _, g, b in pairs)
+    bt_only = sum(b.formed and not g.formed for g, b in pairs)
+    gl_only = sum(g.formed and not b.formed for g, b in pairs)
     judged = len(both) + bt_only + gl_only
-    shorter_max = sum(b["planned_max"] <= g["planned_max"] + 1e-9 for _, g, b in pairs)
+    shorter_max = sum(b.planned_max <= g.planned_max + 1e-9 for g, b in pairs)
     evidence = (
         f"BT took fewer steps in {fewer}, as many in {equal}, more in "
         f"{len(both) - fewer - equal} of {len(both)} scenarios where both formed"
     )
+    ratio = _median([b.steps / g.steps for g, b in both if g.steps])
     if both:
-        ratio = _median([b["steps"] / g["steps"] for _, g, b in both if g["steps"]])
         evidence += (
-            f" (median steps GL {_median([g['steps'] for _, g, _ in both]):.4g}, BT "
-            f"{_median([b['steps'] for _, _, b in both]):.4g}"
+            f" (median steps GL {_median([g.steps for g, _ in both]):.4g}, BT "
+            f"{_median([b.steps for _, b in both]):.4g}"
             + (f"; median BT / GL {ratio:.3f}" if ratio is not None else "")
             + ")"
         )
@@ -851,42 +863,34 @@ def _claim_bt_steps(moment, report: Report) -> None:
             "BT (bottleneck-linear) forms the formation in fewer steps than GL (linear).",
             verdict,
             evidence,
+            f"BT fewer steps in {wins} of {judged} scenarios"
+            + (f"; median BT / GL steps {ratio:.3f}" if ratio is not None else ""),
         )
     )
 
 
-def _note_exchanges(moment, report: Report) -> None:
+def _note_exchanges(moment: list[SimulationRecord], report: Report) -> None:
     """A line per assignment: its max and sum after exchanges beside the planned ones."""
     for method, label in ((GL, "GL (linear)"), (BT, "BT (bottleneck-linear)")):
-        # (a boolean mask: an empty list would select no columns, not no rows)
-        grp = moment[(moment["method"].str.split("+").str[0] == method).astype(bool)]
-        ms = [m for m in grp["metrics"] if _get(m, "planned_max_before") is not None]
-        swapped = [
-            (r["instance"], m)
-            for (_, r), m in zip(grp.iterrows(), grp["metrics"], strict=True)
-            if _get(m, "planned_max_before") is not None and (_get(m, "exchanges") or 0)
-        ]
-        if not ms:
+        runs = [r for r in moment if r.assignment == method and r.planned_max_before is not None]
+        swapped = [r for r in runs if r.exchanges]
+        if not runs:
             continue
         if not swapped:
             report.notes.append(
-                f"{label}: no exchange of task-points in its {len(ms)} runs: "
+                f"{label}: no exchange of task-points in its {len(runs)} runs: "
                 "the assignment driven is the one planned."
             )
             continue
         dmax = [
-            m["planned_max_after"] / m["planned_max_before"] - 1
-            for _, m in swapped
-            if m["planned_max_before"]
+            r.planned_max_after / r.planned_max_before - 1 for r in swapped if r.planned_max_before
         ]
         dsum = [
-            m["planned_sum_after"] / m["planned_sum_before"] - 1
-            for _, m in swapped
-            if m["planned_sum_before"]
+            r.planned_sum_after / r.planned_sum_before - 1 for r in swapped if r.planned_sum_before
         ]
         line = (
-            f"{label}: task-points exchanged in {len(swapped)} of {len(ms)} runs "
-            f"({sum(int(m['exchanges']) for _, m in swapped)} exchanges); there the "
+            f"{label}: task-points exchanged in {len(swapped)} of {len(runs)} runs "
+            f"({_total(swapped, 'exchanges')} exchanges); there the "
             "assignment's longest path, planned → after exchanges: "
         )
         if dmax:
@@ -903,166 +907,239 @@ def _note_exchanges(moment, report: Report) -> None:
         line += (
             "; "
             + "; ".join(
-                f"{name}: max {_fmt(m['planned_max_before'])} → {_fmt(m['planned_max_after'])}, "
-                f"sum {_fmt(m['planned_sum_before'])} → {_fmt(m['planned_sum_after'])}"
-                for name, m in shown
+                f"{r.instance}: max {_fmt(r.planned_max_before)} → {_fmt(r.planned_max_after)}, "
+                f"sum {_fmt(r.planned_sum_before)} → {_fmt(r.planned_sum_after)}"
+                for r in shown
             )
             + ("; ..." if len(swapped) > len(shown) else "")
+            + f" ({LENGTH})"
         )
         report.notes.append(line)
 
 
-def _optimality(df, report: Report) -> None:
-    assign = _rows(df, "assign")
-    if not len(assign):
+# What each declared objective is judged on: (the part, the objectives whose certified
+# rows give its optimum) in order; a method with another objective (None) is not judged.
+_Z_STAR = ("max", "max-then-sum")  # a certificate of either proves z*, the least max
+_JUDGED_ON: dict[str, list[tuple[str, tuple[str, ...]]]] = {
+    "sum": [("sum", ("sum",))],
+    "max": [("max", _Z_STAR)],
+    "max-then-sum": [("max", _Z_STAR), ("sum", ("max-then-sum",))],
+    "lexicographic": [("max", _Z_STAR)],
+}
+_COMPARED = {  # what of the best other certified row of the objective a row is compared with
+    "sum": "least total",
+    "max": "z*",
+    "max-then-sum": "z*, then least total",
+    "lexicographic": "z* (the rest: no certificate)",
+}
+_OWN = "certified by its own certificate"
+_NO_OPTIMUM = "no certified optimum"
+_NOT_JUDGED = "not judged: no objective declared"
+
+
+def _judge(r: AssignRecord, same: list[AssignRecord]) -> str:
+    """An assignment row against the best other certified rows of its objective (one instance).
+
+    Not against itself: either another certified method does better (one certificate
+    is wrong: "off by"), or the row is the only one certified, optimal by its own
+    certificate, which is not a measurement.  ``max-then-sum`` is judged on the max
+    first, then on the sum among the rows that minimise it.
+    """
+    if r.objective not in _JUDGED_ON:
+        return _NOT_JUDGED
+    others = [o for o in same if o is not r and o.certified]
+    compared = False
+    for part, objectives in _JUDGED_ON[r.objective]:
+        pool = [o for o in others if o.objective in objectives]
+        if not pool:
+            continue
+        compared = True
+        best = min(pool, key=lambda o: (o.max_cost, o.sum_cost))
+        got, target = (r.max_cost, best.max_cost) if part == "max" else (r.sum_cost, best.sum_cost)
+        if abs(got - target) > 1e-9 * max(1.0, abs(target)):
+            return f"off by {got - target:.3g}"
+    if compared:
+        return "optimal"
+    return _OWN if r.certified else _NO_OPTIMUM
+
+
+def _optimality(records: list[CellRecord], report: Report) -> None:
+    """Every assignment method against the certified optimum of the objective it declares."""
+    assign = _ok(records, "assign")
+    if not assign:
         return
-    rows = []
-    for inst_key, grp in assign.groupby("instance"):
-        by = {r["method"]: r["metrics"] for _, r in grp.iterrows()}
-        lsap = (
-            by.get("linear", {}).get("sum_cost") if by.get("linear", {}).get("certified") else None
-        )
-        bl = by.get(BT) if by.get(BT, {}).get("certified") else None
-        lex = by.get("elimination", {}).get("sorted_costs")
-        for method, m in sorted(by.items()):
-            name = method.split("[")[0]
-            if name == "linear":
-                target, got = lsap, m["sum_cost"]
-                what = "sum vs certified LSAP"
-            elif name == "bottleneck":
-                target, got = bl and bl["max_cost"], m["max_cost"]
-                what = "max vs certified z*"
-            elif name == "elimination":
-                target, got = bl and bl["max_cost"], m["max_cost"]
-                what = "max vs certified z*"
-            else:
-                target, got = bl and bl["sum_cost"], m["sum_cost"]
-                what = "sum vs certified bottleneck-linear"
-                if bl and m["max_cost"] != bl["max_cost"]:
-                    target, got, what = bl["max_cost"], m["max_cost"], "max vs certified z*"
-            if method in ("linear", BT):  # the reference itself: against the other rows
-                target, got, what, verdict = _reference_verdict(method, m, by)
-            elif target is None:
-                verdict = "no certified optimum"
-            else:
-                gap = got - target
-                verdict = (
-                    "optimal" if abs(gap) <= 1e-9 * max(1.0, abs(target)) else f"off by {gap:.3g}"
-                )
+    rows, verdicts = [], []
+    for same in _group(assign, lambda r: r.key).values():
+        for r in sorted(same, key=lambda r: _natural(r.method)):
+            verdict = _judge(r, same)
+            verdicts.append((r, verdict))
             extra = ""
-            if name == "elimination" and lex is not None:
-                extra = " (lexicographic: " + ", ".join(_fmt(x, 3) for x in lex[:4]) + ", ...)"
+            if r.objective == "lexicographic" and r.sorted_costs:
+                extra = " (sorted costs: " + ", ".join(_fmt(x, 3) for x in r.sorted_costs[:3])
+                extra += ", ...)"
             rows.append(
                 [
-                    inst_key,
-                    method,
-                    _fmt(m["max_cost"]),
-                    _fmt(m["sum_cost"]),
-                    what,
+                    r.instance,
+                    r.method,
+                    r.objective or "–",
+                    _fmt(r.max_cost),
+                    _fmt(r.sum_cost),
+                    _COMPARED.get(r.objective, "–"),
                     verdict + extra,
-                    "yes" if m["certified"] else "–",
+                    "yes" if r.certified else "–",
                 ]
             )
+    report.tables.append(_optimality_summary(verdicts))
     report.tables.append(
         Table(
-            "Optimality: every assignment method against the certified optimum of its objective",
-            ["instance", "method", "max", "sum", "compared", "verdict", "own certificate"],
+            OPTIMALITY,
+            [
+                "instance",
+                "method",
+                "objective",
+                f"longest path ({LENGTH})",
+                f"total ({LENGTH})",
+                "compared with",
+                "result",
+                "own certificate",
+            ],
             rows,
-            "max: the longest assigned path; sum: the total; lengths in the instance's units",
+            "objective: what the method's class declares it minimises (sum, max, "
+            "max-then-sum, lexicographic; – none declared, not judged). Each row is "
+            "compared with the best other certified row of its objective on that instance: "
+            "its least total, or z* (the least longest path, proved by a certified max or "
+            "max-then-sum method), then the least total at z*; a negative gap beats a "
+            "certified optimum (a certificate is wrong).",
+            fold=True,
         )
     )
-    # what BT buys over GL on each instance
+    _bt_against_gl(assign, report)
+
+
+OPTIMALITY = "Optimality: every assignment method against the certified optimum of its objective"
+
+
+def _optimality_summary(verdicts: list[tuple[AssignRecord, str]]) -> Table:
+    """Per method: its objective and how many instances it met the optimum of it on."""
+    rows = []
+    for method, got in sorted(
+        _group(verdicts, lambda v: v[0].method).items(), key=lambda kv: _natural(kv[0])
+    ):
+        results = [v for _, v in got]
+        off = [float(v.split()[2]) for v in results if v.startswith("off by")]
+        rows.append(
+            [
+                method,
+                got[0][0].objective or "–",
+                str(len(results)),
+                str(results.count("optimal")),
+                str(results.count(_OWN)),
+                str(len(off)),
+                str(results.count(_NO_OPTIMUM) + results.count(_NOT_JUDGED)),
+                _fmt(max(off, key=abs), 3) if off else "–",
+            ]
+        )
+    return Table(
+        "Assignment methods: optimal for their declared objective",
+        [
+            "method",
+            "objective",
+            "instances",
+            "optimal",
+            "own certificate only",
+            "off",
+            "not judged",
+            f"largest gap ({LENGTH})",
+        ],
+        rows,
+        "optimal: equal (to 1e-9, relative) to the best other certified method of the same "
+        "objective; own certificate only: no other certified method to compare with; off: "
+        "a gap either way (the per-instance table below says which); not judged: no "
+        "certified optimum of its objective, or no objective declared.",
+    )
+
+
+def _bt_against_gl(assign: list[AssignRecord], report: Report) -> None:
+    """What BT buys over GL on each instance (the paper's two methods)."""
     gains = []
-    for inst_key, grp in assign.groupby("instance"):
-        by = {r["method"]: r["metrics"] for _, r in grp.iterrows()}
+    for same in _group(assign, lambda r: r.key).values():
+        by = {r.method: r for r in same}
         if GL in by and BT in by:
             g, b = by[GL], by[BT]
             gains.append(
                 [
-                    inst_key,
-                    _fmt(g["max_cost"]),
-                    _fmt(b["max_cost"]),
-                    _change(b["max_cost"], g["max_cost"]),
-                    _fmt(g["sum_cost"]),
-                    _fmt(b["sum_cost"]),
-                    _change(b["sum_cost"], g["sum_cost"]),
+                    g.instance,
+                    _fmt(g.max_cost),
+                    _fmt(b.max_cost),
+                    _change(b.max_cost, g.max_cost),
+                    _fmt(g.sum_cost),
+                    _fmt(b.sum_cost),
+                    _change(b.sum_cost, g.sum_cost),
                 ]
             )
     if gains:
         report.tables.append(
             Table(
                 "BT against GL on the planned paths",
-                ["instance", "GL max", "BT max", "max change", "GL sum", "BT sum", "sum change"],
+                [
+                    "instance",
+                    "GL longest",
+                    "BT longest",
+                    "longest: change",
+                    "GL total",
+                    "BT total",
+                    "total: change",
+                ],
                 gains,
-                "Lengths in the instance's units; change: BT's relative to GL's, in %",
+                f"Longest and total planned path of the assignment, in {LENGTH}; change: BT's "
+                "relative to GL's, in %.",
             )
         )
 
 
-def _reference_verdict(method: str, m: dict, by: dict[str, dict]) -> tuple:
-    """The row a column is compared with, against the best other certified row of its objective.
-
-    It cannot be compared with itself: either another certified method does better
-    (its certificate is wrong: "off by"), or it is the reference, optimal by the
-    certificate checked for it, which is not a measurement.
-    """
-    same = (
-        ("linear",) if method == "linear" else (BT, "bottleneck-linear-mip", "bottleneck-linear-lp")
-    )
-    key = (
-        (lambda r: (r["sum_cost"],))
-        if method == "linear"
-        else (lambda r: (r["max_cost"], r["sum_cost"]))
-    )
-    others = [
-        r
-        for other, r in by.items()
-        if other != method and other.split("[")[0] in same and r.get("certified")
-    ]
-    what = "the reference, against the other certified methods of its objective"
-    if others:
-        best = min(others, key=key)
-        for got, target in zip(key(m), key(best), strict=True):
-            if got > target + 1e-9 * max(1.0, abs(target)):
-                return target, got, what, f"off by {got - target:.3g}"
-    return (
-        None,
-        None,
-        what,
-        (
-            "the reference: its certificate checked"
-            if m.get("certified")
-            else "no certified optimum"
-        ),
-    )
-
-
-def _pcm_errors(df, report: Report) -> None:
-    """Every path method's PCM against the reference's, entry by entry."""
-    paths = _rows(df, "paths")
-    if not len(paths):
+def _pcm_errors(records: list[CellRecord], report: Report) -> None:
+    """Every path method's PCM against the reference's: per method, then entry by entry."""
+    paths = _ok(records, "paths")
+    if not paths:
         return
-    prow = [
-        [
-            r["instance"],
-            r["method"],
-            _fmt(r["metrics"]["max_abs_error"], 3),
-            f"{r['metrics']['wrong_entries']} / {r['metrics']['entries']}"
-            + (
-                " (the reference: equal by construction)"
-                if r["method"] == r["metrics"].get("reference")
-                else ""
-            ),
-        ]
-        for _, r in paths.iterrows()
-    ]
+    summary = []
+    for method, rows in sorted(
+        _group(paths, lambda r: r.method).items(), key=lambda kv: _natural(kv[0])
+    ):
+        summary.append(
+            [
+                method,
+                str(len(rows)),
+                _fmt(max(r.max_abs_error for r in rows), 3),
+                f"{sum(r.wrong_entries for r in rows)} / {sum(r.entries for r in rows)}"
+                + (" (the reference: equal by construction)" if rows[0].is_reference else ""),
+            ]
+        )
+    report.tables.append(
+        Table(
+            "Path cost matrices against the reference, per method",
+            ["method", "instances", f"largest |error| ({LENGTH})", "entries too long"],
+            summary,
+            "largest |error|: the largest difference from the reference PCM's entry over "
+            "the method's instances; entries too long: more than 1e-9 longer.",
+        )
+    )
     report.tables.append(
         Table(
             "Path cost matrices against the reference",
-            ["instance", "method", "max |error|", "entries too long"],
-            prow,
-            "max |error|: the largest difference from the "
-            "reference PCM's entry, a length in the instance's units",
+            ["instance", "method", f"max |error| ({LENGTH})", "entries too long"],
+            [
+                [
+                    r.instance,
+                    r.method,
+                    _fmt(r.max_abs_error, 3),
+                    f"{r.wrong_entries} / {r.entries}"
+                    + (" (the reference: equal by construction)" if r.is_reference else ""),
+                ]
+                for r in paths
+            ],
+            "max |error|: the largest difference from the reference PCM's entry.",
+            fold=True,
         )
     )
 
@@ -1070,93 +1147,87 @@ def _pcm_errors(df, report: Report) -> None:
 _COUNTED = ("exchanges", "overrides", "sealed")
 
 
-def _motion(df, report: Report, plt) -> None:
-    sims = _rows(df, "simulate")
-    if not len(sims):
+def _motion(records: list[CellRecord], report: Report, plt) -> None:
+    sims = _ok(records, "simulate")
+    if not sims:
         return
     _motion_by_shape(sims, report, plt)
-    rows = []
-    for _, r in sims.iterrows():
-        m = r["metrics"]
-        ratio = m["travelled_sum"] / m["planned_sum"] if m["planned_sum"] else float("nan")
-        rows.append(
-            [
-                r["instance"],
-                r["method"],
-                m["status"],
-                _fmt(m["steps"]),
-                _fmt(_get(m, "free_motion_bound")),
-                str(m["violations"]),
-                _fmt(m["min_clearance"], 3),
-                _fmt(ratio, 4),
-                _fmt(_get(m, "exchanges")),
-                str(m["holds"]),
-                _median_iqr(_samples(r), scale=1.0),
-            ]
-        )
+    rows = [
+        [
+            r.instance,
+            f"{r.assignment}, {r.controller}",
+            r.outcome,
+            f"{_fmt(r.steps)} ({_fmt(r.free_motion_bound)})",
+            _fmt(r.violations),
+            _fmt(r.min_clearance, 3),
+            _fmt(r.travelled_sum / r.planned_sum if r.planned_sum else None, 4),
+            _fmt(r.exchanges),
+            _fmt(r.holds),
+            _median_iqr(r.samples(), scale=1.0),
+        ]
+        for r in sims
+    ]
     report.tables.append(
         Table(
             "Motion: every run, scored by blabench's own checks",
             [
                 "instance",
-                "assignment+controller",
-                "status",
-                "steps",
-                "free-motion bound",
+                "assignment, controller",
+                "outcome",
+                "steps (free-motion bound)",
                 "swept violations",
-                "min clearance",
+                f"min clearance ({LENGTH})",
                 "travelled/planned",
                 "exchanges",
-                "held robot-steps",
+                "robot-steps held back",
                 "time (s)",
             ],
             rows,
             "Violations come from the independent swept check of every step (blabench.validate."
             "motion_problems), never from a controller's own word. The free-motion bound is "
             "ceil(longest planned path / SR): the steps the longest path needs with nobody in "
-            "the way. Steps are simulator steps; the clearance is a length in the instance's "
-            "units; travelled/planned is a ratio; time: seconds, of the one timed run (the median "
-            "and interquartile range where a suite times several).",
+            "the way. travelled/planned: total travelled over total planned length (no unit); "
+            "robot-steps held back: by the arrival order; time: seconds, of the one timed run "
+            "(the median and interquartile range where a suite times several).",
+            fold=True,
         )
     )
 
 
-def _motion_by_shape(sims, report: Report, plt) -> None:
+def _motion_by_shape(sims: list[SimulationRecord], report: Report, plt) -> None:
     """Per controller: formation rate, detours, steps over the bound and rule counts by shape."""
-    by: dict[str, dict[tuple[str, str], list[dict]]] = {}
-    for method, shape, layout, m in zip(
-        sims["method"], sims["shape"], sims["layout"], sims["metrics"], strict=True
-    ):
-        by.setdefault(_controller(method), {}).setdefault((shape, layout), []).append(m)
-    plotted: dict[str, dict[tuple[str, str], tuple[float, float | None]]] = {}
-    for ctrl in sorted(by, key=lambda c: (c != "moment", c)):
+    plotted: dict[str, dict[tuple[str, str], tuple[float, float | None, float | None]]] = {}
+    by_ctrl = _group(sims, lambda r: r.controller)
+    for ctrl in sorted(by_ctrl, key=lambda c: (c != "moment", c)):
         rows = []
         plotted[ctrl] = {}
-        for (shape, layout), ms in sorted(
-            by[ctrl].items(), key=lambda kv: (_shape_order(kv[0][0]), kv[0][1])
+        cells = _group(by_ctrl[ctrl], lambda r: (r.shape, r.layout))
+        for (shape, layout), runs in sorted(
+            cells.items(), key=lambda kv: (_shape_order(kv[0][0]), kv[0][1])
         ):
-            formed = sum(m.get("status") == "formed" for m in ms)
-            totals = [x for x in map(_total_ratio, ms) if x is not None]
-            robots = [d for m in ms if m.get("status") == "formed" for d in _reached_detours(m)]
-            bound = [x for x in map(_steps_over_bound, ms) if x is not None]
-            counted = [m for m in ms if _get(m, "exchanges") is not None]
-            cut = any(_detours_cut(m) for m in ms if m.get("status") == "formed")
+            formed = [r for r in runs if r.formed]
+            totals = [r.total_ratio for r in formed if r.total_ratio is not None]
+            robots = [d for r in formed for d in r.reached_detours()]
+            bound = [r.steps_over_bound for r in formed if r.steps_over_bound is not None]
+            counted = [r for r in runs if r.exchanges is not None]
+            cut = any(r.detours_cut for r in formed)
             rows.append(
                 [
                     shape,
                     layout,
-                    str(len(ms)),
-                    f"{formed} ({_pct(formed, len(ms))})",
+                    str(len(runs)),
+                    f"{len(formed)} ({_pct(len(formed), len(runs))})",
                     _fmt(_median(totals), 4),
                     _fmt(_percentile(robots, 95), 4) + (" (first robots)" if cut else ""),
                     _fmt(_median(bound), 3),
-                    *[
-                        str(sum(int(_get(m, k) or 0) for m in counted)) if counted else "–"
-                        for k in _COUNTED
-                    ],
+                    *[str(_total(counted, k)) if counted else "–" for k in _COUNTED],
                 ]
             )
-            plotted[ctrl][(shape, layout)] = (100 * formed / len(ms), _median(bound))
+            plotted[ctrl][(shape, layout)] = (
+                100 * len(formed) / len(runs),
+                _median(totals),
+                _median(bound),
+            )
         report.tables.append(
             Table(
                 f"Motion by shape and layout ({ctrl})",
@@ -1174,7 +1245,8 @@ def _motion_by_shape(sims, report: Report, plt) -> None:
                 "Over the formed runs: travelled/planned is each run's total travelled over "
                 "its total planned length; the detour is a robot's travelled over planned length "
                 "to its final task-point (95th percentile over the robots that reached it); the "
-                "bound is ceil(longest planned path / SR). exchanges: task-points swapped by "
+                "bound is ceil(longest planned path / SR); all three are ratios (no unit). "
+                "exchanges: task-points swapped by "
                 "mutual waiters or a waiter in the way; overrides: cycles of waits broken "
                 "(nearest its goal first); sealed: routes blocked by standing robots with no way "
                 "round. A dash: not recorded by older rows; (first robots): some rows kept the "
@@ -1185,48 +1257,53 @@ def _motion_by_shape(sims, report: Report, plt) -> None:
 
 
 def _motion_figure(plotted, report: Report, plt) -> None:
-    """Formation rate and median steps over the free-motion bound per shape, bars per run kind."""
+    """Per shape, bars per controller and layout: formation rate, travelled/planned, steps/bound."""
     shapes = sorted({s for cells in plotted.values() for s, _ in cells}, key=_shape_order)
     series = [
         (ctrl, layout) for ctrl in plotted for layout in sorted({lay for _, lay in plotted[ctrl]})
     ]
     if not shapes or not series:
         return
-    fig, (top, bottom) = plt.subplots(
-        2, 1, figsize=(max(7.0, 0.9 * len(shapes) + 2), 6.5), sharex=True
+    panels = (
+        ("formed (% of runs)", 0, None),
+        ("travelled / planned\n(median run, formed)", 1, 1.0),
+        ("steps / free-motion bound\n(median, formed)", 2, 1.0),
     )
-    fig.subplots_adjust(left=0.09, right=0.98, bottom=0.08, top=0.86, hspace=0.12)
+    fig, axes = plt.subplots(
+        len(panels),
+        1,
+        figsize=(max(7.0, 0.9 * len(shapes) + 2), 8.0),
+        sharex=True,
+        layout="constrained",
+    )
     width = 0.8 / len(series)
     x = np.arange(len(shapes))
     for k, (ctrl, layout) in enumerate(series):
-        rate = [plotted[ctrl].get((s, layout), (np.nan, None))[0] for s in shapes]
-        over = [plotted[ctrl].get((s, layout), (np.nan, None))[1] for s in shapes]
-        over = [np.nan if v is None else v for v in over]
         at = x - 0.4 + width * (k + 0.5)
-        top.bar(at, rate, width, label=f"{ctrl}, {layout}")
-        bottom.bar(at, over, width, label=f"{ctrl}, {layout}")
-    top.set_ylabel("formed (% of runs)")
-    top.set_ylim(0, 105)
-    fig.suptitle("Motion by shape: formation rate and steps over the free-motion bound", y=0.985)
-    handles, labels = top.get_legend_handles_labels()  # above the axes: bars reach 100 %
+        for ax, (_, index, _) in zip(axes, panels, strict=True):
+            values = [plotted[ctrl].get((s, layout), (None,) * 3)[index] for s in shapes]
+            ax.bar(
+                at, [np.nan if v is None else v for v in values], width, label=f"{ctrl}, {layout}"
+            )
+    for ax, (label, _, line) in zip(axes, panels, strict=True):
+        ax.set_ylabel(label, fontsize="small")
+        if line is not None:
+            ax.axhline(line, color="grey", lw=0.8)
+    axes[0].set_ylim(0, 105)
+    axes[1].set_ylim(bottom=min(0.95, axes[1].get_ylim()[0]))
+    axes[-1].set_xticks(x, shapes)
+    fig.suptitle("Motion by shape: formation rate, travelled over planned, steps over the bound")
+    handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(
-        handles,
-        labels,
-        fontsize="small",
-        ncol=min(len(series), 4),
-        loc="upper center",
-        bbox_to_anchor=(0.5, 0.94),
+        handles, labels, fontsize="small", ncol=min(len(series), 4), loc="outside lower center"
     )
-    bottom.axhline(1.0, color="grey", lw=0.8)
-    bottom.set_ylabel("steps / bound (median, formed)")
-    bottom.set_xticks(x, shapes)
     report.figures.append(
         Figure(
             "motion-by-shape",
-            "Motion by shape: the share of runs that "
-            "formed, and the median steps over the free-motion bound of the "
-            "formed runs, per controller and layout",
-            _png(fig, tight=False),
+            "Motion by shape and layout: the share of runs that formed, the median over the "
+            "formed runs of total travelled over total planned length, and of steps over the "
+            "free-motion bound, per controller and layout",
+            _png(fig),
         )
     )
     plt.close(fig)
@@ -1234,28 +1311,29 @@ def _motion_figure(plotted, report: Report, plt) -> None:
 
 _SPAN = 4.0  # the least ratio of largest to smallest size an exponent is fitted over
 
+_TIME_PHASES = {
+    "paths": (
+        ("total", "whole PCM"),
+        ("visibility", "visibility graph"),
+        ("prepare", "set-up"),
+        ("search", "search"),
+    ),
+    "assign": (
+        ("total", "whole"),
+        ("prepare", "checks"),
+        ("solve", "solve"),
+        ("certificate", "certificate"),
+    ),
+}
 
-def _runtimes(df, report: Report, plt) -> None:
+
+def _runtimes(records: list[CellRecord], report: Report, plt) -> None:
     # the latest run's way of running: side by side, cells time slower than one at a time
     ran = f"; cells ran {' or '.join(report.executions)}" if report.executions else ""
     spread = (
         "Milliseconds: the median (interquartile range) of the timed repeats; a single "
         "repeat has no range"
     )
-    phases = {
-        "paths": (
-            ("total", "whole PCM"),
-            ("visibility", "visibility graph"),
-            ("prepare", "set-up"),
-            ("search", "search"),
-        ),
-        "assign": (
-            ("total", "whole"),
-            ("prepare", "checks"),
-            ("solve", "solve"),
-            ("certificate", "certificate"),
-        ),
-    }
     titles = {
         "paths": "Path methods: time of the whole PCM and its parts (ms)",
         "assign": "Assignment methods: time (ms)",
@@ -1266,41 +1344,57 @@ def _runtimes(df, report: Report, plt) -> None:
         "of a sum is not the sum of the medians",
         "assign": "; whole: the checks of the matrix, the solve and the certificate",
     }
+    timed: dict[str, tuple[Table, bool]] = {}  # kind: its table, whether it fitted exponents
     for kind in ("paths", "assign"):
-        rows = _rows(df, kind)
-        if not len(rows):
+        rows = _ok(records, kind)
+        if not rows:
             continue
-        order = sorted(
-            rows.index, key=lambda i: (_natural(rows.at[i, "instance"]), rows.at[i, "method"])
+        table = Table(
+            titles[kind],
+            ["instance", "method", "repeats", *(c for _, c in _TIME_PHASES[kind])],
+            [
+                [r.instance, r.method, str(len(r.samples()))]
+                + [_median_iqr(r.samples(ph)) for ph, _ in _TIME_PHASES[kind]]
+                for r in rows
+            ],
+            fold=True,
         )
-        table = [
-            [r["instance"], r["method"], str(len(_samples(r)))]
-            + [_median_iqr(_samples(r, ph)) for ph, _ in phases[kind]]
-            for r in (rows.loc[i] for i in order)
-        ]
-        report.tables.append(
-            Table(
-                titles[kind],
-                ["instance", "method", "repeats", *(c for _, c in phases[kind])],
-                table,
-                spread + notes[kind] + "; exponents are fitted where at least 3 sizes span "
-                f"{_SPAN:g}x with the other size held (the scale suite)" + ran,
-            )
-        )
+        report.tables.append(table)
         # scaling: the search of a path method (its graph is the same for all), an
         # assignment's whole time
-        value = [
-            float(np.median(_samples(r, "search" if kind == "paths" else "total") or [np.nan]))
-            for _, r in rows.iterrows()
-        ]
-        sizes = rows.assign(
-            m=[mm["m"] for mm in rows["metrics"]], n=[mm["n"] for mm in rows["metrics"]], t=value
+        import pandas as pd
+
+        sizes = pd.DataFrame(
+            {
+                "method": [r.method for r in rows],
+                "m": [r.m for r in rows],
+                "n": [r.n for r in rows],
+                "t": [
+                    float(
+                        np.median(r.samples("search" if kind == "paths" else "total") or [np.nan])
+                    )
+                    for r in rows
+                ],
+            }
         )
-        _scaling(sizes, kind, "m", "n", "m (robots)", report, plt)
+        fitted = _scaling(sizes, kind, "m", "n", "m (robots)", report, plt)
         if kind == "paths":  # an assignment sees only the m x m matrix, not the object
-            _scaling(sizes, kind, "n", "m", "n (polygon vertices)", report, plt)
-    _memory(df, report)
-    _phase_exponents(df, report)
+            fitted |= _scaling(sizes, kind, "n", "m", "n (polygon vertices)", report, plt)
+        timed[kind] = (table, fitted)
+    _memory(records, report)
+    per_phase = _phase_exponents(records, report)
+    for kind, (table, fitted) in timed.items():
+        table.note = (
+            spread
+            + notes[kind]
+            + (
+                f"; exponents (below) are fitted where at least 3 sizes span {_SPAN:g}x with "
+                "the other size held"
+                if fitted or kind in per_phase
+                else ""
+            )
+            + ran
+        )
 
 
 # Per phase: (what, the phase's seconds or the metric of its memory, its unit).  Memory is
@@ -1327,16 +1421,16 @@ _PHASES = {
 }
 
 
-def _phase_value(row, what: str, phase: str) -> float:
+def _phase_value(r: CellRecord, what: str, phase: str) -> float:
     """A row's median seconds of a phase, or the memory (MiB) the phase added; NaN if none."""
     if what == "time":
-        samples = _samples(row, phase)
+        samples = r.samples(phase)
         return float(np.median(samples)) if samples else math.nan
-    m = row["metrics"]
     if phase == "cell":
-        peak, start = m.get("peak_rss_mb"), m.get("rss_start_mb")
-        return math.nan if peak is None or start is None else float(peak - start)
-    added = m.get(f"{phase}_added_mb")
+        if r.peak_rss_mb is None or r.rss_start_mb is None:
+            return math.nan
+        return float(r.peak_rss_mb - r.rss_start_mb)
+    added = r.phase_added_mb.get(phase) if isinstance(r, PathsRecord) else None
     return math.nan if added is None else float(added)
 
 
@@ -1351,20 +1445,30 @@ def _fit(values) -> float | None:
     return float(np.polyfit(np.log(v.index.astype(float)), np.log(v.values), 1)[0])
 
 
-def _phase_exponents(df, report: Report) -> None:
-    """Exponents of every phase's time and memory in m, the other size held, per method."""
+def _phase_exponents(records: list[CellRecord], report: Report) -> set[str]:
+    """Exponents of every phase's time and memory in m, the other size held, per method.
+
+    Returns the kinds of cell that have one.
+    """
+    import pandas as pd
+
+    fitted = set()
     for kind, phases in _PHASES.items():
-        rows = _rows(df, kind)
-        if not len(rows):
-            continue
+        rows = _ok(records, kind)
         table = []
-        for (method, n), grp in rows.groupby([rows["method"], [mm["n"] for mm in rows["metrics"]]]):
-            ms = [mm["m"] for mm in grp["metrics"]]
+        groups = _group(rows, lambda r: (r.method, r.n))
+        for (method, n), grp in sorted(
+            groups.items(), key=lambda kv: (_natural(kv[0][0]), kv[0][1])
+        ):
             for what, phase, label in phases:
-                values = [_phase_value(r, what, phase) for _, r in grp.iterrows()]
-                series = grp.assign(m=ms, v=values).groupby("m")["v"].median()
+                series = (
+                    pd.Series([_phase_value(r, what, phase) for r in grp], index=[r.m for r in grp])
+                    .groupby(level=0)
+                    .median()
+                )
                 k = _fit(series)
                 if k is not None:
+                    sizes = series.dropna()
                     table.append(
                         [
                             method,
@@ -1372,12 +1476,12 @@ def _phase_exponents(df, report: Report) -> None:
                             what,
                             label,
                             f"{k:.2f}",
-                            str(len(series.dropna())),
-                            f"{int(series.dropna().index.min())}-"
-                            f"{int(series.dropna().index.max())}",
+                            str(len(sizes)),
+                            f"{int(sizes.index.min())}-{int(sizes.index.max())}",
                         ]
                     )
         if table:
+            fitted.add(kind)
             report.tables.append(
                 Table(
                     f"Fitted exponents per phase ({kind}): time and memory ~ m^k",
@@ -1387,34 +1491,32 @@ def _phase_exponents(df, report: Report) -> None:
                     "size's rows of a phase's seconds, or of the memory it added (its process's "
                     "peak resident set during the phase less the resident set as it began, MiB; "
                     "whole cell: loading the instance and any reference PCM included); fitted "
-                    f"where at least 3 sizes span {_SPAN:g}x with n held (the scale and huge "
-                    "suites); a phase whose figure is 0 at some size (nothing to add) is not "
-                    "fitted",
+                    f"where at least 3 sizes span {_SPAN:g}x with n held; a phase whose figure "
+                    "is 0 at some size (nothing to add) is not fitted",
+                    fold=len(table) > _MD_ROWS,
                 )
             )
+    return fitted
 
 
-def _memory(df, report: Report) -> None:
+def _memory(records: list[CellRecord], report: Report) -> None:
     """Peak memory of each cell and of each phase of a path method, where the rows have it."""
-    rows = df[(df["status"] == "ok") & df["kind"].isin(["paths", "assign"])]
-    rows = rows[[m.get("peak_rss_mb") is not None for m in rows["metrics"]]]
-    if not len(rows):
+    rows = [
+        r for r in records if r.ok and r.kind in ("paths", "assign") and r.peak_rss_mb is not None
+    ]
+    if not rows:
         return
-    order = sorted(
-        rows.index,
-        key=lambda i: (_natural(rows.at[i, "instance"]), rows.at[i, "kind"], rows.at[i, "method"]),
-    )
     table = []
-    for r in (rows.loc[i] for i in order):
-        m = r["metrics"]
+    for r in sorted(rows, key=lambda r: (_natural(r.instance), r.kind, _natural(r.method))):
+        peaks = r.phase_peak_mb if isinstance(r, PathsRecord) else {}
         table.append(
             [
-                r["instance"],
-                r["kind"],
-                r["method"],
-                _fmt(m["peak_rss_mb"], 4),
-                _fmt(m.get("rss_start_mb"), 4),
-                *[_fmt(m.get(f"{ph}_peak_mb"), 4) for ph in ("visibility", "prepare", "search")],
+                r.instance,
+                r.kind,
+                r.method,
+                _fmt(r.peak_rss_mb, 4),
+                _fmt(r.rss_start_mb, 4),
+                *[_fmt(peaks.get(ph), 4) for ph in ("visibility", "prepare", "search")],
             ]
         )
     report.tables.append(
@@ -1436,16 +1538,18 @@ def _memory(df, report: Report) -> None:
             "phase of a path method (its largest over the repeats), from the kernel's "
             "high-water mark reset as each began (Linux); at start: its resident set as the "
             "cell began (imports, and what the process held).",
+            fold=True,
         )
     )
 
 
-def _scaling(sizes, kind: str, vary: str, hold: str, axis: str, report: Report, plt) -> None:
+def _scaling(sizes, kind: str, vary: str, hold: str, axis: str, report: Report, plt) -> bool:
     """Fit time ~ vary^k per method on each series of >= 3 sizes at one value of ``hold``.
 
     Holding the other size fixed keeps, say, the m = 100 point of an m-series from
     mixing instances of 200 and of 1000 vertices.  A series must span ``_SPAN``:
     over less (the paper's m = 23..43), timing noise alone fits exponents from -1 to 2.
+    Returns whether any exponent was fitted (and shown).
     """
     fits, curves = [], []
     for held, series in sizes.groupby(hold):
@@ -1457,7 +1561,7 @@ def _scaling(sizes, kind: str, vary: str, hold: str, axis: str, report: Report, 
             curves.append((t, f"{method}, {hold} = {held} (~{vary}^{slope:.2f})"))
             fits.append([method, f"{hold} = {held}", f"{slope:.2f}", str(len(t))])
     if not fits:
-        return
+        return False
     fig, ax = plt.subplots(figsize=(7, 4.5))
     fig.subplots_adjust(left=0.11, right=0.97, bottom=0.12, top=0.93)  # legend inside the axes
     for t, label in curves:
@@ -1480,10 +1584,24 @@ def _scaling(sizes, kind: str, vary: str, hold: str, axis: str, report: Report, 
             "k: the least-squares slope of log time on log size (no unit)",
         )
     )
+    return True
+
+
+def _records(folder: Path, df) -> list[CellRecord]:
+    """The store's rows as typed records, instances in natural order (m23 before m100)."""
+    rows = df.to_dict("records")
+    keys = sorted({r["instance"] for r in rows}, key=_natural)
+    shown = _shown_names(keys)
+    facts = _instance_facts(folder, keys)
+    records = [record_of(r, facts[r["instance"]], shown[r["instance"]]) for r in rows]
+    return sorted(records, key=lambda r: (_natural(r.instance), r.kind, _natural(r.method)))
 
 
 def build_report(folder: str | Path) -> tuple[Path, Path]:
     """(Re)build ``report.md`` and ``report.html`` of a results folder from its store.
+
+    The Markdown report shows the first rows of each detail table and links the whole
+    table, written as a CSV under ``tables/``.
 
     Returns
     -------
@@ -1503,54 +1621,76 @@ def build_report(folder: str | Path) -> tuple[Path, Path]:
     with Store(folder) as store:
         df = store.frame()
         runs = store.runs()
-    df["key"] = df["instance"]
-    df["instance"] = df["key"].map(_shown_names(df["key"].unique()))
-    facts = _instance_facts(folder, df["key"].unique() if len(df) else [])
-    for k, column in enumerate(("shape", "layout", "delta_theta")):
-        df[column] = [facts[key][k] for key in df["key"]]
-    suites = sorted(df["suite"].unique()) if len(df) else ["(empty)"]
-    used = sorted(set(df["run"]) & set(runs))  # the runs whose rows the report shows
+    records = _records(folder, df)
+    suites = sorted({r.suite for r in records}) or ["(empty)"]
+    used = sorted({r.run for r in records if r.run is not None} & set(runs))
     report = Report(
         suite=", ".join(suites),
-        cells=len(df),
-        status_counts=df["status"].value_counts().to_dict() if len(df) else {},
+        cells=len(records),
+        status_counts=_count(r.status for r in records),
         environment=runs[used[-1]] if used else {},
         executions=sorted({runs[r].get("execution", "") for r in used} - {""}),
     )
-    if len(df):
-        _scenario_figures(folder, df, report, plt)
-        _claims(df, report)
-        _optimality(df, report)
-        _pcm_errors(df, report)
-        _motion(df, report, plt)
-        _runtimes(df, report, plt)
-        bad = df[df["status"] != "ok"]
+    if records:
+        _scenario_figures(folder, records, report, plt)
+        _claims(records, report)
+        _optimality(records, report)
+        _pcm_errors(records, report)
+        _motion(records, report, plt)
+        _runtimes(records, report, plt)
         report.failures += [
-            [r["instance"], r["kind"], r["method"], r["status"], r["message"]]
-            for _, r in bad.iterrows()
+            [r.instance, r.kind, r.method, r.status, r.message] for r in records if not r.ok
         ]
+    report.availability = _availability()
+    fig_dir = subfolder(folder, "figures")
+    for f in report.figures:
+        write_atomic(fig_dir / f"{f.name}.png", lambda fh, f=f: fh.write(f.png))
+    _write_tables(folder, report.tables)
+    md, html = (
+        write_atomic(folder / name, _render(name, r=report, scenario_columns=_SCENARIO_COLUMNS))
+        for name in ("report.md", "report.html")
+    )
+    return md, html
+
+
+def _availability() -> list[list[str]]:
+    """Every registered solver: family, name, whether it runs here, what it is or why not."""
     try:
         import solvers
 
-        report.availability = [
+        return [
             [
                 r.family,
                 r.name,
                 "yes" if r.available else "no",
-                r.summary if r.available else r.reason,
+                (r.summary if r.available else r.reason)
+                + (f" (minimises {r.objective})" if r.objective else ""),
             ]
             for r in solvers.available()
         ]
     except Exception as exc:  # noqa: BLE001 - the report must render without solvers too
-        report.availability = [["?", "?", "no", f"solvers not importable: {exc}"]]
-    fig_dir = subfolder(folder, "figures")
-    for f in report.figures:
-        write_atomic(fig_dir / f"{f.name}.png", lambda fh, f=f: fh.write(f.png))
-    md, html = (
-        write_atomic(folder / name, _render(name, r=report))
-        for name in ("report.md", "report.html")
-    )
-    return md, html
+        return [["?", "?", "no", f"solvers not importable: {exc}"]]
+
+
+def _write_tables(folder: Path, tables: list[Table]) -> None:
+    """Write each detail table whole as ``tables/<slug>.csv`` (the Markdown report links it)."""
+    folded = [t for t in tables if t.fold]
+    if not folded:
+        return
+    out = subfolder(folder, "tables")
+    used: set[str] = set()
+    for t in folded:
+        slug = re.sub(r"[^a-z0-9]+", "-", t.title.lower()).strip("-")[:60] or "table"
+        name, k = slug, 2
+        while name in used:
+            name, k = f"{slug}-{k}", k + 1
+        used.add(name)
+        buf = io.StringIO()
+        writer = csv.writer(buf)
+        writer.writerow(t.columns)
+        writer.writerows(t.rows)
+        write_atomic(out / f"{name}.csv", buf.getvalue())
+        t.csv = f"tables/{name}.csv"
 
 
 class _Markdown(str):
@@ -1584,6 +1724,7 @@ def _render(name: str, **context: Any) -> str:
         undefined=jinja2.StrictUndefined,
     )
     env.filters["cells"] = lambda row: _Markdown(" | ".join(map(_md_text, row)))
+    env.filters["link"] = lambda path: _Markdown(f"[{_md_text(path)}]({path})")
     return env.get_template(name + ".j2").render(**context)
 
 

@@ -224,13 +224,25 @@ def _compare(lengths: np.ndarray, blocks) -> dict[str, Any]:
     """``max_abs_error`` (NaN if any entry is), ``wrong_entries``, ``entries`` of blocks of rows."""
     largest, wrong, entries = [], 0, 0
     for r0, ref in blocks:
-        err = np.abs(lengths[r0 : r0 + len(ref)] - ref)
+        err = _differences(lengths[r0 : r0 + len(ref)], ref)
         largest.append(err.max() if err.size else -np.inf)
         wrong += int((err > 1e-9).sum())
         entries += int(err.size)
     if entries != lengths.size:
         raise ValueError(f"the reference PCM has {entries} entries, this one {lengths.size}")
     return {"max_abs_error": float(np.max(largest)), "wrong_entries": wrong, "entries": entries}
+
+
+def _differences(got: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """``|got - ref|`` entry by entry, 0 where they are equal (both ``inf`` among them).
+
+    An unreachable pair is ``inf`` in both PCMs: subtracting would make ``inf - inf``
+    (NaN, and numpy's invalid-value warning) of an entry that is right.
+    """
+    err = np.zeros(got.shape)
+    differ = got != ref  # NaN differs from everything: its error stays NaN
+    err[differ] = np.abs(got[differ] - ref[differ])
+    return err
 
 
 def _saved_rows(path: Path, inst):
@@ -459,6 +471,8 @@ def _assign_cell(cell: Cell, inst) -> tuple[dict, Times]:
     return {
         "m": inst.m,
         "n": inst.n_vertices,
+        # what the method minimises, as its class declares it: the report judges it on that
+        "objective": type(solvers.get("assignment", cell.method)).objective,
         "max_cost": a.max_cost,
         "sum_cost": a.sum_cost,
         "sorted_costs": _listed(a.sorted_costs),

@@ -31,6 +31,9 @@ TRAVEL = "The travelled paths differ only slightly from the planned optimal ones
 BT_STEPS = "BT (bottleneck-linear) forms the formation in fewer steps than GL (linear)."
 OPTIMAL_PATHS = "The two-direction algorithm always yields the optimal paths."
 OPTIMALITY = "Optimality: every assignment method against the certified optimum of its objective"
+SUM = "least total"
+MAX = "z\\*"
+MAX_THEN_SUM = "z\\*, then least total"
 
 
 @pytest.fixture(autouse=True)
@@ -171,8 +174,8 @@ def _report(folder, rows, files=()):
 
 
 def _verdicts(md: str) -> dict[str, tuple[str, str]]:
-    """The optimality table: method -> (compared, verdict)."""
-    return {r[1].replace("\\", ""): (r[4], r[5]) for r in _table(md, OPTIMALITY)}
+    """The optimality table: method -> (compared, result)."""
+    return {r[1].replace("\\", ""): (r[5], r[6]) for r in _table(md, OPTIMALITY)}
 
 
 A = "comb-m2-s1@00000000000000a1"
@@ -428,10 +431,10 @@ def test_optimality_says_optimal_where_each_method_meets_its_certified_optimum(t
         ],
     )
     v = _verdicts(md)
-    assert v["linear[backend=lap]"] == ("sum vs certified LSAP", "optimal")
-    assert v["bottleneck"] == ("max vs certified z\\*", "optimal")
-    assert v["elimination"][1].startswith("optimal (lexicographic: 4, 13")
-    assert v["bottleneck-linear-lp"] == ("sum vs certified bottleneck-linear", "optimal")
+    assert v["linear[backend=lap]"] == (SUM, "optimal")
+    assert v["bottleneck"] == (MAX, "optimal")
+    assert v["elimination"][1].startswith("optimal (sorted costs: 4, 13")
+    assert v["bottleneck-linear-lp"] == (MAX_THEN_SUM, "optimal")
 
 
 def test_optimality_says_off_by_where_a_method_misses_its_certified_optimum(tmp_path):
@@ -447,11 +450,11 @@ def test_optimality_says_off_by_where_a_method_misses_its_certified_optimum(tmp_
         ],
     )
     v = _verdicts(md)
-    assert v["linear[backend=lap]"] == ("sum vs certified LSAP", "off by 0.5")
-    assert v["bottleneck"] == ("max vs certified z\\*", "off by 0.25")
-    assert v["elimination"][1].startswith("off by 0.5 (lexicographic")
-    assert v["bottleneck-linear-lp"] == ("sum vs certified bottleneck-linear", "off by 0.75")
-    assert v["bottleneck-linear-mip"] == ("max vs certified z\\*", "off by 0.125")
+    assert v["linear[backend=lap]"] == (SUM, "off by 0.5")
+    assert v["bottleneck"] == (MAX, "off by 0.25")
+    assert v["elimination"][1].startswith("off by 0.5 (sorted costs")
+    assert v["bottleneck-linear-lp"] == (MAX_THEN_SUM, "off by 0.75")
+    assert v["bottleneck-linear-mip"] == (MAX_THEN_SUM, "off by 0.125")
 
 
 def test_optimality_has_no_verdict_without_a_certified_optimum(tmp_path):
@@ -464,8 +467,11 @@ def test_optimality_has_no_verdict_without_a_certified_optimum(tmp_path):
         ],
     )
     v = _verdicts(md)
-    assert v["linear[backend=lap]"][1] == "no certified optimum"
-    assert v["bottleneck"][1] == "no certified optimum"  # no bottleneck-linear row at all
+    # each is the only certified row of its objective: optimal by its own word, not measured
+    assert v["linear[backend=lap]"][1] == "certified by its own certificate"
+    assert v["bottleneck"][1] == "certified by its own certificate"
+    # uncertified, it beats linear[backend=lap]'s "certified" 15: a certificate is wrong
+    assert v["linear"][1] == "off by -1"
 
 
 @pytest.mark.parametrize(

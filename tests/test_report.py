@@ -1,11 +1,11 @@
 """The report's motion section and the paper's motion claims, from rows written by hand."""
 
-import pandas as pd
 from report_markdown import claims as _claims
 from report_markdown import table as _table
 
 import blabench
 from blabench.instance import save_instance
+from blabench.records import record_of
 from blabench.report import _scenario_keys, build_report
 from blabench.store import Store, instance_file
 
@@ -249,19 +249,14 @@ def test_past_the_cap_the_scenarios_put_failures_first_and_take_shapes_in_turn()
             key = f"{shape}-m{k + 2}-s1@{k:016x}"
             for method in ("linear+moment", "bottleneck-linear+moment"):
                 status = "stalled" if (shape, k, method[0]) == ("ring", 7, "l") else "formed"
+                row = {"instance": key, "kind": "simulate", "method": method, "status": "ok"}
                 rows.append(
-                    {
-                        "key": key,
-                        "method": method,
-                        "metrics": {"status": status},
-                        "shape": shape,
-                        "layout": "around",
-                    }
+                    record_of(row | {"metrics": {"status": status}}, (shape, "around", None))
                 )
     from blabench.report import Report
 
     report = Report(suite="s", cells=0, status_counts={})
-    keys = _scenario_keys(pd.DataFrame(rows), report)
+    keys = _scenario_keys(rows, report)
     assert len(keys) == 24 and keys[0] == f"ring-m9-s1@{7:016x}"
     assert sum(k.startswith("comb") for k in keys) == 8
     assert "24 of 30 instances are shown" in report.scenarios_left_out
