@@ -11,11 +11,12 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from blabench.errors import InvalidMatrixError
+from blabench.errors import InvalidMatrixError, plain
 
 __all__ = ["Certificate", "Assignment", "all_finite", "as_cost_matrix", "rounded_sum"]
 
 FloatArray = npt.NDArray[np.float64]
+_LARGEST = plain(np.finfo(float).max)  # 1.7976931348623157e+308
 
 
 def rounded_sum(values: Any) -> float:
@@ -37,7 +38,7 @@ def _real_entries(a: np.ndarray, field: str) -> np.ndarray:
     for idx, x in np.ndenumerate(a):
         if isinstance(x, bool | np.bool_) or not isinstance(x, numbers.Real):
             raise InvalidMatrixError(
-                f"must be a numeric matrix, got dtype object with {type(x).__name__} {x!r}",
+                f"must be a numeric matrix, got dtype object with {type(x).__name__} {plain(x)}",
                 field=field,
                 index=idx,
                 value=x,
@@ -46,7 +47,7 @@ def _real_entries(a: np.ndarray, field: str) -> np.ndarray:
             out[idx] = float(x)
         except OverflowError:
             raise InvalidMatrixError(
-                f"{x!r} is beyond the float range (largest {np.finfo(float).max!r})",
+                f"{plain(x)} is beyond the float range (largest {_LARGEST})",
                 field=field,
                 index=idx,
                 value=x,
@@ -96,7 +97,7 @@ def _converted(raw: np.ndarray, field: str) -> FloatArray:
         if inexact.any():
             idx = _first(inexact)
             raise InvalidMatrixError(
-                f"{raw[idx]!r} has no exact float (integers are exact up to 2**53)",
+                f"{plain(raw[idx])} has no exact float (integers are exact up to 2**53)",
                 field=field,
                 index=idx,
                 value=int(raw[idx]),
@@ -104,7 +105,7 @@ def _converted(raw: np.ndarray, field: str) -> FloatArray:
     if beyond.any():
         idx = _first(beyond)
         raise InvalidMatrixError(
-            f"{raw[idx]!r} is beyond the float range (largest {np.finfo(float).max!r})",
+            f"{plain(raw[idx])} is beyond the float range (largest {_LARGEST})",
             field=field,
             index=idx,
             value=raw[idx],
@@ -160,7 +161,7 @@ def as_cost_matrix(cost: Any, field: str = "cost") -> FloatArray:
             if at >= 0:
                 idx = tuple(int(x) for x in np.unravel_index(at, a.shape))
                 raise InvalidMatrixError(
-                    f"entries must not be {what}, got {a[idx]!r}",
+                    f"entries must not be {what}, got {plain(a[idx])}",
                     field=field,
                     index=idx,
                     value=float(a[idx]),
@@ -249,12 +250,12 @@ class Assignment:
 
     @property
     def max_cost(self) -> float:
-        """The longest path: the time the formation takes."""
+        """The longest path: the time the formation takes (0.0 for no robot, m = 0)."""
         return float(self.costs.max()) if self.m else 0.0
 
     @property
     def sum_cost(self) -> float:
-        """The total path length (the exact sum, rounded once)."""
+        """The total path length (the exact sum, rounded once; 0.0 for m = 0)."""
         return rounded_sum(self.costs)
 
     @property

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 __all__ = [
     "BlabenchError",
     "CacheError",
@@ -25,7 +27,21 @@ __all__ = [
     "StoreError",
     "SolverUnavailableError",
     "UnknownMethodError",
+    "plain",
 ]
+
+
+def plain(value: Any) -> str:
+    """A value as a message prints it: ``nan``, ``1.5``, ``-inf``, ``3``, not ``np.float64(nan)``.
+
+    A numpy scalar is shown as the Python number or bool it holds; anything else by
+    its ``repr`` (a string quoted, so that its kind stays clear).
+    """
+    if isinstance(value, np.generic) and value.dtype.kind in "biufc":
+        value = value.item()  # a Python bool, int, float or complex
+        if isinstance(value, np.generic):  # a long double has none: its digits
+            return str(value)
+    return repr(value)
 
 
 class BlabenchError(Exception):

@@ -10,6 +10,7 @@ import numpy as np
 import shapely
 
 from blabench.assignment import Assignment, rounded_sum
+from blabench.errors import plain
 from blabench.instance import Instance
 from blabench.paths import PathCosts
 
@@ -64,7 +65,7 @@ def path_problems(
         length = float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
         want = float(costs.lengths[i, j])
         if not abs(length - want) <= rtol * max(1.0, abs(want)):
-            problems.append(f"{tag} is {length!r} long but lengths[{i}, {j}] = {want!r}")
+            problems.append(f"{tag} is {plain(length)} long but lengths[{i}, {j}] = {plain(want)}")
         for a, b in zip(p[:-1], p[1:], strict=True):
             if not np.array_equal(a, b):
                 lines.append(shapely.LineString([a, b]))
@@ -204,7 +205,9 @@ def certificate_problems(cost, assignment: Assignment) -> list[str]:
     if cert.bottleneck is not None:
         z = cert.bottleneck
         if m and chosen.max() != z:
-            problems.append(f"the maximum {chosen.max()!r} is not the claimed bottleneck {z!r}")
+            problems.append(
+                f"the maximum {plain(chosen.max())} is not the claimed bottleneck {plain(z)}"
+            )
         rows, cols = np.asarray(cert.cover_rows, bool), np.asarray(cert.cover_cols, bool)
         if rows.shape != (m,) or cols.shape != (m,):
             problems.append("the cover has the wrong shape")
@@ -215,7 +218,7 @@ def certificate_problems(cost, assignment: Assignment) -> list[str]:
             at = _first_in_blocks(m, lambda r: (cost[r] < z) & ~rows[r, None] & ~cols[None, :])
             if at is not None:
                 i, j = at
-                problems.append(f"entry [{i}, {j}] = {cost[i, j]!r} < z* is not covered")
+                problems.append(f"entry [{i}, {j}] = {plain(cost[i, j])} < z* is not covered")
     if cert.u is not None:
         problems += _dual_problems(cost, chosen_at, cert)
     if cert.bottleneck is None and cert.u is None:

@@ -16,6 +16,7 @@ from __future__ import annotations
 from typing import Any
 
 from blabench.assignment import Assignment
+from blabench.errors import InvalidInstanceError
 from blabench.instance import Instance
 from blabench.paths import PathCosts
 from blabench.visgraph import VisibilityGraph
@@ -56,8 +57,28 @@ def path_costs(
     PathCosts
         ``lengths`` (m, m) for ``solvers.assign``; ``path(i, j)`` for the
         simulator; the timings of the shared visibility work and of the search.
+
+    Raises
+    ------
+    InvalidInstanceError
+        If ``instance`` is not an Instance (a dict or a file name: make one with
+        ``blabench.Instance.from_dict`` or ``blabench.load_instance`` first), or
+        ``graph`` not a VisibilityGraph.
     """
+    _expect("instance", instance, Instance)
+    if graph is not None:
+        _expect("graph", graph, VisibilityGraph)
     return get("paths", method).run(instance, graph)
+
+
+def _expect(name: str, value: Any, kind: type) -> None:
+    """Refuse an argument that is not a ``kind``, naming it and the type it got."""
+    if not isinstance(value, kind):
+        raise InvalidInstanceError(
+            f"must be a blabench {kind.__name__}, got {type(value).__name__}",
+            field=name,
+            value=type(value).__name__,
+        )
 
 
 def assign(cost: Any, method: str = "bottleneck-linear") -> Assignment:
@@ -78,6 +99,9 @@ def assign(cost: Any, method: str = "bottleneck-linear") -> Assignment:
     Assignment
         ``task_of``, ``max_cost``, ``sum_cost``, ``sorted_costs``, ``status``,
         ``certificate`` (check it with ``blabench.validate.check_certificate``).
+        An empty matrix, shape (0, 0), is an empty problem, as in scipy: its
+        assignment is empty, ``max_cost`` and ``sum_cost`` are 0.0, and its
+        certificate (empty duals) checks.
 
     Raises
     ------

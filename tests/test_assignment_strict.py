@@ -1,14 +1,17 @@
 """Strict certificates, matrix types and method parameters (issue #16), library and CLI."""
 
+import dataclasses
 import json
 
 import numpy as np
 import pytest
 
+import blabench
 import solvers
-from blabench.assignment import Assignment, Certificate
+from blabench import validate
+from blabench.assignment import Assignment, Certificate, all_finite, as_cost_matrix
 from blabench.cli import main
-from blabench.errors import InvalidMatrixError, UnknownMethodError
+from blabench.errors import InvalidInstanceError, InvalidMatrixError, UnknownMethodError, plain
 from blabench.validate import certificate_problems, check_certificate
 
 FORGED = np.array([[0, 500, 1e12], [500, 0, 1e12], [1e12, 1e12, 0]])
@@ -145,3 +148,110 @@ def test_cli_refuses_with_one_error_line(tmp_path, capsys, cost, method, phrase)
     assert main(["assign", str(path), "--method", method]) == 2
     err = capsys.readouterr().err
     assert _one_error_line(err) and phrase in err
+
+
+# ----------------------------------------------------------------------------- scale (#18)
+
+
+def test_a_float64_matrix_is_checked_in_place_not_copied():
+    cost = np.arange(16.0).reshape(4, 4)
+    a = as_cost_matrix(cost)
+    assert np.shares_memory(a, cost) and not a.flags.writeable and cost.flags.writeable
+    for other in (np.asfortranarray(cost), cost.astype(np.float32), cost.astype(int)):
+        b = as_cost_matrix(other)
+        assert not np.shares_memory(b, other) and b.flags.c_contiguous
+        np.testing.assert_array_equal(b, cost)
+
+
+def test_the_first_nan_is_named_before_any_minus_inf():
+    cost = np.ones((3, 3))
+    cost[0, 0], cost[2, 1], cost[1, 2] = -np.inf, np.nan, np.nan
+    with pytest.raises(InvalidMatrixError, match=r"cost\[1\]\[2\]: entries must not be NaN"):
+        as_cost_matrix(cost)
+    cost[1, 2] = cost[2, 1] = 1.0
+    with pytest.raises(InvalidMatrixError, match=r"cost\[0\]\[0\]: entries must not be -inf"):
+        as_cost_matrix(cost)
+    cost[0, 0] = np.inf
+    assert not all_finite(as_cost_matrix(cost)) and all_finite(np.ones((2, 2)))
+
+
+@pytest.mark.parametrize(
+    ("cost", "shown"),
+    [
+        (np.array([[1.0, np.nan], [0, 1]]), "got nan"),
+        (np.array([[1.0, -np.inf], [0, 1]]), "got -inf"),
+        (np.array([[2**53 + 1, 1], [1, 2]], dtype=np.int64), "9007199254740993 has no exact"),
+        (np.array([[np.longdouble("1e400")]]), "(largest 1.7976931348623157e+308)"),
+        (np.array([[np.float64(1.5), np.complex128(1j)], [1, 2]], dtype=object), "got dtype"),
+    ],
+)
+def test_messages_print_plain_numbers(cost, shown):
+    with pytest.raises(InvalidMatrixError) as err:
+        as_cost_matrix(cost)
+    assert shown in str(err.value) and "np." not in str(err.value)
+
+
+def test_plain_shows_numpy_scalars_as_python_numbers():
+    shown = [plain(x) for x in (np.float64("nan"), np.float64(1.5), np.int64(3), np.inf)]
+    assert shown == ["nan", "1.5", "3", "inf"]
+    assert plain(np.bool_(True)) == "True" and plain("a") == "'a'"
+    assert "np." not in plain(np.longdouble(2) ** 1100)
+
+
+def test_certificate_problems_print_plain_numbers():
+    cost = np.array([[1.0, 2.0], [3.0, 1.0]])
+    good = solvers.assign(cost, "bottleneck-linear")
+    lie = Assignment.from_task_of(
+        cost, [0, 1], method="x", certificate=Certificate(bottleneck=np.float64(0.5))
+    )
+    problems = certificate_problems(cost, lie)
+    assert "the maximum 1.0 is not the claimed bottleneck 0.5" in problems
+    assert not any("np." in p for p in problems) and check_certificate(cost, good)
+
+
+def test_an_empty_problem_has_an_empty_proved_assignment():
+    a = solvers.assign(np.zeros((0, 0)), "bottleneck-linear")
+    assert a.task_of.shape == a.costs.shape == (0,) and a.status == "optimal"
+    assert a.max_cost == a.sum_cost == 0.0 and a.sorted_costs.size == 0
+    assert check_certificate(np.zeros((0, 0)), a)
+    with pytest.raises(InvalidMatrixError, match=r"square, got shape \(0, 3\)"):
+        solvers.assign(np.zeros((0, 3)))
+
+
+@pytest.mark.parametrize("method", ["bottleneck-linear", "linear", "bottleneck"])
+def test_certificates_are_checked_the_same_a_row_at_a_time(monkeypatch, method):
+    rng = np.random.default_rng(5)
+    cost = rng.uniform(0, 10, (40, 40))
+    cost[rng.random((40, 40)) < 0.2] = np.inf
+    cost[np.arange(40), rng.permutation(40)] = 1.0
+    a = solvers.assign(cost, method)
+    cert = a.certificate
+    forged = [
+        a,
+        Assignment.from_task_of(cost, np.roll(a.task_of, 1), method="x", certificate=cert),
+        Assignment.from_task_of(cost, a.task_of, method="x", certificate=replace_cert(cert)),
+    ]
+    whole = [certificate_problems(cost, f) for f in forged]
+    monkeypatch.setattr(validate, "_BLOCK_ENTRIES", 1)  # one row a block
+    assert [certificate_problems(cost, f) for f in forged] == whole
+    assert whole[0] == [] and whole[2]
+
+
+def replace_cert(cert):
+    """The certificate with every dual raised (infeasible) and its cover emptied."""
+    changes = {}
+    if cert.u is not None:
+        changes.update(u=cert.u + 1.0)
+    if cert.cover_rows is not None:
+        changes.update(cover_rows=np.zeros_like(cert.cover_rows))
+    return dataclasses.replace(cert, **changes)
+
+
+def test_path_costs_names_an_argument_of_the_wrong_type():
+    with pytest.raises(
+        InvalidInstanceError, match=r"instance: must be a blabench Instance, got dict"
+    ):
+        solvers.path_costs({})
+    inst = blabench.generate("convex", robots=3, seed=1)
+    with pytest.raises(InvalidInstanceError, match=r"graph: .*VisibilityGraph, got list"):
+        solvers.path_costs(inst, graph=[])

@@ -63,13 +63,12 @@ def test_a_saved_pcm_is_compared_a_block_of_rows_at_a_time(tmp_path, monkeypatch
     np.savez(path, pcm=ref, instance=np.str_(inst.digest))
     monkeypatch.setattr(runner, "_ROWS_BYTES", 8 * 37 * 5)  # blocks of 5 rows
     got = _compare(mine, _saved_rows(path, inst))
-    err = np.abs(mine - ref)
-    assert np.isnan(got["max_abs_error"]) and np.isnan(err.max())  # inf - inf, as before
-    assert got["wrong_entries"] == int((err > 1e-9).sum()) == 2
-    assert got["entries"] == 37 * 37
-    mine[3, 4] = ref[3, 4] = 1.0
-    np.savez(path, pcm=ref, instance=np.str_(inst.digest))
-    assert _compare(mine, _saved_rows(path, inst))["max_abs_error"] == pytest.approx(0.5)
+    # the pair unreachable in both PCMs (inf and inf) is right: no inf - inf, no NaN
+    assert got["max_abs_error"] == pytest.approx(0.5)
+    assert got["wrong_entries"] == 2 and got["entries"] == 37 * 37
+    mine[3, 4] = 1.0  # reachable in one PCM only: infinitely wrong
+    got = _compare(mine, _saved_rows(path, inst))
+    assert got["max_abs_error"] == np.inf and got["wrong_entries"] == 3
     # another instance's, or a damaged file, is refused
     other = blabench.generate("comb", robots=37, seed=3)
     with pytest.raises(ValueError, match="not the PCM of this instance"):

@@ -18,7 +18,7 @@ from collections.abc import Callable
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from blabench.errors import InvalidMatrixError, SolverError
+from blabench.errors import InvalidMatrixError, SolverError, plain
 
 
 class OutOfRange(Exception):
@@ -68,9 +68,9 @@ def safe_scaled(cost: np.ndarray, allowed: np.ndarray) -> tuple[np.ndarray, int]
     if out is None:
         values = np.abs(allowed[np.isfinite(allowed) & (allowed != 0)])
         raise InvalidMatrixError(
-            f"entries from {values.max()!r} down to {values.min()!r} span more than float "
-            "sums can hold exactly (entries this close to the largest float cannot sit beside "
-            "subnormal ones)",
+            f"entries from {plain(values.max())} down to {plain(values.min())} span more than "
+            "float sums can hold exactly (entries this close to the largest float cannot sit "
+            "beside subnormal ones)",
             field="cost",
             value=float(values.min()),
         )

@@ -66,8 +66,10 @@ class AssignmentSolver(Solver):
         t0 = time.perf_counter()
         cost = as_cost_matrix(cost)
         m = len(cost)
-        if m == 0:
-            return Assignment.from_task_of(cost, [], method=self.method)
+        if m == 0:  # an empty problem (as in scipy): its empty duals prove it
+            empty = np.zeros(0)
+            proof = Certificate(u=empty, v=empty)
+            return Assignment.from_task_of(cost, [], method=self.method, certificate=proof)
         size = m  # every entry finite: the complete bipartite graph has a perfect matching
         if not all_finite(cost):  # one pass: no m**2 temporary
             top = float(threshold_bounds(cost)[0])  # the largest finite entry, or -inf
