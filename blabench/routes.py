@@ -30,9 +30,13 @@ from scipy.sparse import coo_array
 from scipy.sparse.csgraph import dijkstra
 
 from blabench.geometry import (
+    EPS_REL,
+    _extent,
+    _scene,
+    _segment_blocked,
     normalize_polygon,
-    point_point_visibility,
     point_vertex_visibility,
+    segments_blocked,
     vertex_visibility,
 )
 from blabench.motion import nearest_boundary, segment_object_distance
@@ -123,8 +127,13 @@ class DiscRoutes:
         self.dist = d[:, :k]
         self._pred = pred
         self._k = k
-        self._edges = (i, j, w[: len(i)])
-        self._goal_edges = (gi, gj, w[len(i) :])
+        self._vis = vis & ~np.eye(k, dtype=bool)  # node i sees node j (the graph's edges)
+        self._goal_sees = np.ascontiguousarray(sees)  # goal g's portal sees node j
+        self._need = self.radius * (1 + 1e-9)  # the clearance :meth:`clear` asks
+        self._object = shapely.Polygon(self.polygon)
+        shapely.prepare(self._object)
+        self._scene = _scene(self.grown)
+        self._extent, self._centre = _extent(self.grown), self.grown.mean(axis=0)
 
     # --------------------------------------------------------------------- geometry
 
@@ -203,40 +212,34 @@ class DiscRoutes:
         keep = [True] + [not np.array_equal(a, b) for a, b in zip(points, points[1:], strict=False)]
         return np.array([q for q, k in zip(points, keep, strict=True) if k])
 
-    def _entry_edges(
-        self,
-        entry: FloatArray,
-        which: npt.NDArray[np.intp] | None = None,
-    ) -> npt.NDArray[np.bool_]:
-        """Which grown-object nodes (all, or ``which`` of them) the entry point sees.
+    def _entry_scene(self, entry: FloatArray) -> tuple:
+        """The grown object's visibility scene for segments from ``entry`` to its vertices.
 
-        Seen with a disc's clearance from the object.
+        As :func:`blabench.geometry.point_point_visibility` of the entry and any of the
+        grown object's vertices builds it: the tolerance follows the scene's size, which
+        the vertices do not change (the polygon's extent bounds them).
         """
-        nodes = self.nodes if which is None else self.nodes[which]
-        pts = self.grown[nodes]
-        # A segment to a polygon vertex is tested the same way whichever vertices are asked.
-        sees = point_point_visibility(entry, pts, self.grown)[0]
-        sees[sees] = self.clear(np.repeat(entry, int(sees.sum()), axis=0), pts[sees])
-        return sees
+        poly, to_prev, to_next, convex, _, ang, box = self._scene
+        scale = max(self._extent, float(np.abs(entry[0] - self._centre).max()))
+        return poly, to_prev, to_next, convex, EPS_REL * scale, ang, box
 
-    def _chain(
-        self,
-        entry: FloatArray,
-        goal: int,
-        sees: npt.NDArray[np.bool_] | None = None,
-    ) -> list[FloatArray] | None:
+    def _chain(self, entry: FloatArray, goal: int) -> list[FloatArray] | None:
         """The grown-object vertices of the shortest route from ``entry`` to the goal.
 
-        ``sees``: :meth:`_entry_edges` of ``entry``, if known.
+        The nodes are tried in order of the route through each (a stable sort, so
+        ties go to the lowest index) and the first one the entry sees with a disc's
+        clearance is the route's: only those nearer than it are tested.
         """
         pts = self.grown[self.nodes]
-        if sees is None:
-            sees = self._entry_edges(entry)
-        total = np.where(sees, np.linalg.norm(pts - entry, axis=1) + self.dist[goal], np.inf)
-        v = int(np.argmin(total)) if len(total) else 0
-        if not len(total) or not np.isfinite(total[v]):
+        total = np.linalg.norm(pts - entry, axis=1) + self.dist[goal]
+        order = np.argsort(total, kind="stable")
+        order = order[np.isfinite(total[order])]
+        at = _first_seen(
+            entry[0], order, pts, self.nodes, self.polygon, self._need, *self._entry_scene(entry)
+        )
+        if at < 0:
             return None
-        chain = []
+        v, chain = int(order[at]), []
         while 0 <= v < self._k:
             chain.append(pts[v])
             v = int(self._pred[goal, v])
@@ -251,7 +254,10 @@ class DiscRoutes:
         circle that matters, and loses every edge that passes nearer an
         avoided centre than ``radius``.  Only what lies inside the ellipse of
         routes up to ``longest`` (foci: the entry and the goal's portal) can
-        be on such a route, so discs and nodes outside it are left out.
+        be on such a route, so discs and nodes outside it are left out, and so
+        are edges with a corner that leave no room in it to reach both foci.
+        The search is lazy (:func:`_lazy_search`): an edge is tested for
+        clearance only when it would be the next to extend the search.
         """
         exit_ = self._goal_portal[goal]
         if longest is None:
@@ -270,79 +276,46 @@ class DiscRoutes:
         if not len(avoid_near):
             return free if longest is None else self._chain(entry, goal)
         keep_nodes = np.flatnonzero(in_ellipse(self.grown[self.nodes]))
-        # Only the nodes in the ellipse can be on the route: the entry's view of them alone.
-        entry_sees = self._entry_edges(entry, keep_nodes)
-        k = len(keep_nodes)
         pts = self.grown[self.nodes[keep_nodes]]
-        renumber = np.full(self._k, -1)
-        renumber[keep_nodes] = np.arange(k)
+        corners = self._corners(avoid_near, radius, in_ellipse)
+        nodes = np.ascontiguousarray(np.vstack([pts, corners]))
+        found, path = _lazy_search(
+            nodes,
+            keep_nodes,
+            self.nodes,
+            self._vis,
+            self._goal_sees[goal],
+            entry[0],
+            exit_,
+            np.ascontiguousarray(avoid_near),
+            radius,
+            _from(entry[0], avoid_near, radius),
+            np.linalg.norm(nodes - entry[0], axis=1),
+            np.linalg.norm(nodes - exit_, axis=1),
+            limit,
+            self.polygon,
+            self._need,
+            *self._entry_scene(entry),
+        )
+        return [nodes[v] for v in path.tolist()] if found else None
+
+    def _corners(self, avoid: FloatArray, radius: float, in_ellipse) -> FloatArray:
+        """The corners of an octagon round each avoided circle where a disc's centre may be.
+
+        Kept: those in the ellipse, a disc's clearance from the object and
+        outside it, and not inside another avoided circle.
+        """
         t = np.arange(8) * np.pi / 4 + np.pi / 8
         ring = radius * (1 + 1e-6) / np.cos(np.pi / 8) * np.c_[np.cos(t), np.sin(t)]
-        corners = (avoid_near[:, None, :] + ring[None]).reshape(-1, 2)
+        corners = (avoid[:, None, :] + ring[None]).reshape(-1, 2)
+        corners = corners[in_ellipse(corners)]
         dist_obj, _ = nearest_boundary(np.ascontiguousarray(corners), self.polygon)
-        inside = shapely.contains_xy(shapely.Polygon(self.polygon), corners[:, 0], corners[:, 1])
+        inside = shapely.contains_xy(self._object, corners[:, 0], corners[:, 1])
         fine = (dist_obj >= self.radius * (1 + 1e-9)) & ~inside
-        fine &= ~_near(corners, corners, avoid_near, radius * (1 - 1e-9))
-        corners = corners[fine & in_ellipse(corners)]
-        nodes = np.vstack([pts, corners])
-        n = len(nodes)
-        if n == 0:
-            return None
-        # Edges: the grown object's own (minus those passing an avoided disc) and every
-        # pair with a corner in it, where a disc can slide and passes clear.
-        i, j, w = self._edges
-        i, j = renumber[i], renumber[j]
-        ok = (i >= 0) & (j >= 0)
-        ok[ok] = ~_near(pts[i[ok]], pts[j[ok]], avoid_near, radius)
-        a, b = np.nonzero(np.tri(n, n, -1, dtype=bool)[k:])  # a corner (row) with any node
-        a = a + k
-        # an edge on a route up to `limit` long leaves it room to reach both foci
-        to_entry = np.linalg.norm(nodes - entry[0], axis=1)
-        to_exit = np.linalg.norm(nodes - exit_, axis=1)
-        hop = np.linalg.norm(nodes[a] - nodes[b], axis=1)
-        fits = hop + np.minimum(to_entry[a] + to_exit[b], to_entry[b] + to_exit[a]) <= limit
-        a, b = a[fits], b[fits]
-        good = ~_near(nodes[a], nodes[b], avoid_near, radius)
-        good[good] = self.clear(nodes[a[good]], nodes[b[good]])
-        a, b = a[good], b[good]
-        gi, gj, _ = self._goal_edges
-        ends_ok = np.zeros(n, bool)
-        mine = renumber[gj[gi == goal]]
-        ends_ok[mine[mine >= 0]] = True  # the grown object's nodes as in the free graph
-        ends_ok[k:] = self.clear(np.repeat(exit_[None], n - k, axis=0), corners)
-        ends_ok &= ~_near(np.repeat(exit_[None], n, axis=0), nodes, avoid_near, radius)
-        goal_nodes = np.flatnonzero(ends_ok)
-        rows = np.concatenate([i[ok], a, b, np.full(len(goal_nodes), n)])
-        cols = np.concatenate([j[ok], b, a, goal_nodes])
-        wts = np.concatenate(
-            [
-                w[ok],
-                np.linalg.norm(nodes[a] - nodes[b], axis=1),
-                np.linalg.norm(nodes[a] - nodes[b], axis=1),
-                np.linalg.norm(nodes[goal_nodes] - exit_, axis=1),
-            ]
-        )
-        graph = coo_array((wts, (rows, cols)), shape=(n + 1, n + 1)).tocsr()
-        d, pr = dijkstra(graph, directed=True, indices=n, return_predecessors=True)
-        sees = np.zeros(n, bool)
-        sees[:k] = entry_sees
-        sees[k:] = self.clear(np.repeat(entry, n - k, axis=0), corners)
-        sees &= ~_near(
-            np.repeat(entry, n, axis=0), nodes, avoid_near, _from(entry[0], avoid_near, radius)
-        )
-        total = np.where(sees, np.linalg.norm(nodes - entry, axis=1) + d[:n], np.inf)
-        v = int(np.argmin(total))
-        if not np.isfinite(total[v]):
-            return None
-        chain = []
-        while 0 <= v < n:
-            chain.append(nodes[v])
-            v = int(pr[v])
-        return chain
+        fine[fine] = ~_near(corners[fine], corners[fine], avoid, radius * (1 - 1e-9))
+        return corners[fine]
 
     def _sees(self, a: FloatArray, b: FloatArray) -> npt.NDArray[np.bool_]:
-        from blabench.geometry import segments_blocked
-
         return ~segments_blocked(a, b, self.grown)
 
     def clear(self, a: FloatArray, b: FloatArray) -> npt.NDArray[np.bool_]:
@@ -351,7 +324,7 @@ class DiscRoutes:
             np.ascontiguousarray(a, dtype=float).reshape(-1, 2),
             np.ascontiguousarray(b, dtype=float).reshape(-1, 2),
             self.polygon,
-            self.radius * (1 + 1e-9),
+            self._need,
         )
 
 
@@ -366,25 +339,30 @@ def _polyline(points) -> float:
     return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
 
 
+@numba.njit(cache=True, inline="always")
+def _seg_near(ax, ay, bx, by, s, r):  # pragma: no cover - compiled
+    """Whether segment AB passes within ``r`` of any of the points ``s``."""
+    rr = r * r
+    lo_x, hi_x = min(ax, bx) - r, max(ax, bx) + r
+    lo_y, hi_y = min(ay, by) - r, max(ay, by) + r
+    vx, vy = bx - ax, by - ay
+    vv = vx * vx + vy * vy
+    for q in range(s.shape[0]):
+        px, py = s[q, 0], s[q, 1]
+        if px < lo_x or px > hi_x or py < lo_y or py > hi_y:
+            continue
+        t = 0.0 if vv == 0 else min(1.0, max(0.0, ((px - ax) * vx + (py - ay) * vy) / vv))
+        dx, dy = ax + t * vx - px, ay + t * vy - py
+        if dx * dx + dy * dy < rr:
+            return True
+    return False
+
+
 @numba.njit(cache=True)
 def _near_kernel(a, b, s, r):  # pragma: no cover - compiled
     out = np.zeros(a.shape[0], dtype=np.bool_)
-    rr = r * r
     for e in range(a.shape[0]):
-        ax, ay, bx, by = a[e, 0], a[e, 1], b[e, 0], b[e, 1]
-        lo_x, hi_x = min(ax, bx) - r, max(ax, bx) + r
-        lo_y, hi_y = min(ay, by) - r, max(ay, by) + r
-        vx, vy = bx - ax, by - ay
-        vv = vx * vx + vy * vy
-        for q in range(s.shape[0]):
-            px, py = s[q, 0], s[q, 1]
-            if px < lo_x or px > hi_x or py < lo_y or py > hi_y:
-                continue
-            t = 0.0 if vv == 0 else min(1.0, max(0.0, ((px - ax) * vx + (py - ay) * vy) / vv))
-            dx, dy = ax + t * vx - px, ay + t * vy - py
-            if dx * dx + dy * dy < rr:
-                out[e] = True
-                break
+        out[e] = _seg_near(a[e, 0], a[e, 1], b[e, 0], b[e, 1], s, r)
     return out
 
 
@@ -404,3 +382,257 @@ def _clear_kernel(a, b, poly, need):  # pragma: no cover - compiled
     for e in range(a.shape[0]):
         out[e] = segment_object_distance(a[e, 0], a[e, 1], b[e, 0], b[e, 1], poly, need) >= need
     return out
+
+
+@numba.njit(cache=True, inline="always")
+def _sees_vertex(
+    ax, ay, bx, by, vertex, poly, need, grown, to_prev, to_next, convex, eps, ang, box
+):  # pragma: no cover - compiled
+    """Whether A sees grown-object vertex ``vertex`` (at B) with a disc's clearance."""
+    if segment_object_distance(ax, ay, bx, by, poly, need) < need:
+        return False
+    return not _segment_blocked(
+        ax, ay, bx, by, vertex, grown, to_prev, to_next, convex, eps, ang, box
+    )
+
+
+@numba.njit(cache=True)
+def _first_seen(
+    entry, order, pts, vertex, poly, need, grown, to_prev, to_next, convex, eps, ang, box
+):  # pragma: no cover - compiled
+    """The first place in ``order`` whose node the entry sees (:func:`_sees_vertex`), or -1."""
+    for at in range(order.shape[0]):
+        v = order[at]
+        if _sees_vertex(
+            entry[0],
+            entry[1],
+            pts[v, 0],
+            pts[v, 1],
+            vertex[v],
+            poly,
+            need,
+            grown,
+            to_prev,
+            to_next,
+            convex,
+            eps,
+            ang,
+            box,
+        ):
+            return at
+    return -1
+
+
+@numba.njit(cache=True, inline="always")
+def _dist(nodes, a, b):  # pragma: no cover - compiled
+    """|nodes[a] - nodes[b]|, rounded as numpy's norm of the difference rounds it."""
+    dx, dy = nodes[a, 0] - nodes[b, 0], nodes[a, 1] - nodes[b, 1]
+    return np.sqrt(dx * dx + dy * dy)
+
+
+_BINS = 512
+"""Directions round a node in the search's shadow map (:func:`_shadows`)."""
+
+
+@numba.njit(cache=True)
+def _shadows(x, y, avoid, radius, depth):  # pragma: no cover - compiled
+    """The avoided discs' shadows seen from (x, y), in ``depth`` (one entry per direction bin).
+
+    A segment from (x, y) in a direction within ``asin(r / d)`` of a centre ``d``
+    away, at least ``d`` long, passes nearer that centre than ``r``: its foot on the
+    segment.  ``depth[b]`` is the least such ``d`` over the discs whose cone holds
+    the whole of bin ``b``, with ``r`` a hair under ``radius`` (1e-6 relative, and
+    1e-9 rad off each cone) so that rounding cannot put a clear segment in a shadow.
+    """
+    depth[:] = np.inf
+    width = 2 * np.pi / _BINS
+    for q in range(avoid.shape[0]):
+        dx, dy = avoid[q, 0] - x, avoid[q, 1] - y
+        d = np.sqrt(dx * dx + dy * dy)
+        if d <= radius:
+            continue
+        half = np.arcsin(radius * (1 - 1e-6) / d) - 1e-9
+        if half <= 0:
+            continue
+        theta = np.arctan2(dy, dx) + np.pi
+        for b in range(int(np.ceil((theta - half) / width)), int(np.floor((theta + half) / width))):
+            bb = b % _BINS
+            if d < depth[bb]:
+                depth[bb] = d
+
+
+@numba.njit(cache=True, inline="always")
+def _shadowed(x, y, wx, wy, hop, depth):  # pragma: no cover - compiled
+    """Whether the segment from (x, y) to (wx, wy), ``hop`` long, lies in a shadow."""
+    b = int((np.arctan2(wy - y, wx - x) + np.pi) / (2 * np.pi / _BINS))
+    return hop >= depth[min(b, _BINS - 1)]
+
+
+@numba.njit(cache=True, inline="always")
+def _heap_push(key, item, size, f, u, v):  # pragma: no cover - compiled
+    """Push (f, u, v) on the binary heap ``key``/``item`` of ``size`` entries."""
+    at = size
+    while at > 0:
+        up = (at - 1) // 2
+        if key[up] <= f:
+            break
+        key[at], item[at, 0], item[at, 1] = key[up], item[up, 0], item[up, 1]
+        at = up
+    key[at], item[at, 0], item[at, 1] = f, u, v
+
+
+@numba.njit(cache=True, inline="always")
+def _heap_pop(key, item, size):  # pragma: no cover - compiled
+    """Remove the heap's least entry (``size`` entries before); it is returned."""
+    f, u, v = key[0], item[0, 0], item[0, 1]
+    size -= 1
+    lf, lu, lv = key[size], item[size, 0], item[size, 1]
+    at = 0
+    while True:
+        c = 2 * at + 1
+        if c >= size:
+            break
+        if c + 1 < size and key[c + 1] < key[c]:
+            c += 1
+        if key[c] >= lf:
+            break
+        key[at], item[at, 0], item[at, 1] = key[c], item[c, 0], item[c, 1]
+        at = c
+    key[at], item[at, 0], item[at, 1] = lf, lu, lv
+    return f, u, v
+
+
+@numba.njit(cache=True)
+def _lazy_search(
+    nodes,
+    keep,
+    node_vertex,
+    vis,
+    goal_sees,
+    entry,
+    exit_,
+    avoid,
+    radius,
+    radius_from,
+    to_entry,
+    to_exit,
+    limit,
+    poly,
+    need,
+    grown,
+    to_prev,
+    to_next,
+    convex,
+    eps,
+    ang,
+    box,
+):  # pragma: no cover - compiled
+    """The shortest route entry -> nodes -> exit_, its edges tested only when reached.
+
+    The graph (:meth:`DiscRoutes._chain_avoiding`): nodes ``0..k-1`` are the grown
+    object's nodes ``keep`` (joined where ``vis`` says), the others corners round
+    avoided discs (joined to any node when the edge leaves room in the ellipse of
+    routes up to ``limit`` and keeps a disc clear of the object); no edge passes
+    nearer an avoided centre than ``radius`` (``radius_from`` for the entry's).  An
+    A* over edges with the straight line to the exit as the heuristic (consistent):
+    a popped edge is tested, and the first clear edge to reach a node is on a
+    shortest route to it, so an edge is tested only if its route is no longer than
+    the shortest.  Returns the route's node indices, or None.
+    """
+    n, k = nodes.shape[0], keep.shape[0]
+    cap = 4 * (n + 1)
+    key = np.empty(cap)
+    item = np.empty((cap, 2), dtype=np.int64)
+    g = np.full(n + 1, np.inf)
+    parent = np.full(n + 1, -2, dtype=np.int64)
+    size = 0
+    depth = np.empty(_BINS)
+    for v in range(n):
+        _heap_push(key, item, size, to_entry[v] + to_exit[v], -1, v)
+        size += 1
+    while size > 0:
+        f, u, v = _heap_pop(key, item, size)
+        size -= 1
+        if parent[v] != -2:
+            continue  # reached already, by a route no longer
+        gu = 0.0 if u < 0 else g[u]
+        if u < 0:  # from the entry: its own clearance from the discs
+            bx, by = nodes[v, 0], nodes[v, 1]
+            if _seg_near(entry[0], entry[1], bx, by, avoid, radius_from):
+                continue
+            if v < k:
+                ok = _sees_vertex(
+                    entry[0],
+                    entry[1],
+                    bx,
+                    by,
+                    node_vertex[keep[v]],
+                    poly,
+                    need,
+                    grown,
+                    to_prev,
+                    to_next,
+                    convex,
+                    eps,
+                    ang,
+                    box,
+                )
+            else:
+                ok = segment_object_distance(entry[0], entry[1], bx, by, poly, need) >= need
+            if not ok:
+                continue
+            step = to_entry[v]
+        elif v == n:  # into the exit (tested from the exit's side, as the graph was)
+            ax, ay = nodes[u, 0], nodes[u, 1]
+            if _seg_near(exit_[0], exit_[1], ax, ay, avoid, radius):
+                continue
+            if u >= k and segment_object_distance(exit_[0], exit_[1], ax, ay, poly, need) < need:
+                continue
+            step = to_exit[u]
+        elif u < k and v < k:  # along the grown object (tested from v, as its edge was)
+            if _seg_near(nodes[v, 0], nodes[v, 1], nodes[u, 0], nodes[u, 1], avoid, radius):
+                continue
+            step = _dist(nodes, u, v)
+        else:  # with a corner (tested from the later node, as its edge was)
+            a, b = max(u, v), min(u, v)
+            ax, ay, bx, by = nodes[a, 0], nodes[a, 1], nodes[b, 0], nodes[b, 1]
+            if _seg_near(ax, ay, bx, by, avoid, radius):
+                continue
+            if segment_object_distance(ax, ay, bx, by, poly, need) < need:
+                continue
+            step = _dist(nodes, a, b)
+        g[v], parent[v] = gu + step, u
+        if v == n:
+            break
+        if size + n + 1 > cap:  # room for this node's edges
+            cap = 2 * (size + n + 1)
+            key2, item2 = np.empty(cap), np.empty((cap, 2), dtype=np.int64)
+            key2[:size], item2[:size] = key[:size], item[:size]
+            key, item = key2, item2
+        _shadows(nodes[v, 0], nodes[v, 1], avoid, radius, depth)
+        for w in range(n):
+            if parent[w] != -2 or w == v:
+                continue
+            hop = _dist(nodes, v, w)
+            if _shadowed(nodes[v, 0], nodes[v, 1], nodes[w, 0], nodes[w, 1], hop, depth):
+                continue  # an avoided disc stands in the way: the test would fail
+            if v < k and w < k:
+                if not vis[keep[w], keep[v]]:
+                    continue
+            elif hop + min(to_entry[v] + to_exit[w], to_entry[w] + to_exit[v]) > limit:
+                continue
+            _heap_push(key, item, size, g[v] + hop + to_exit[w], v, w)
+            size += 1
+        if v >= k or goal_sees[keep[v]]:
+            _heap_push(key, item, size, g[v] + to_exit[v], v, n)
+            size += 1
+    if parent[n] == -2:
+        return False, np.zeros(0, dtype=np.int64)
+    count, v = 0, parent[n]
+    while v >= 0:
+        count, v = count + 1, parent[v]
+    path = np.empty(count, dtype=np.int64)
+    v = parent[n]
+    for at in range(count - 1, -1, -1):
+        path[at], v = v, parent[v]
+    return True, path
