@@ -194,20 +194,25 @@ def draw_simulation(instance: Instance, sim, ax) -> None:
     )
 
 
-def simulation_legend_handles() -> list:
-    """Legend entries of :func:`draw_simulation`'s marks, for an axes' or a figure's legend."""
+def simulation_legend_handles(stuck: bool = True) -> list:
+    """Legend entries of :func:`draw_simulation`'s marks, for an axes' or a figure's legend.
+
+    ``stuck=False`` leaves out the entry of robots that never arrived (a run with none).
+    """
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
     disc = {"marker": "o", "markersize": 8, "linestyle": "none"}
-    return [
+    handles = [
         Patch(facecolor="0.75", edgecolor="0.2", label="object"),
         Line2D([], [], color="tab:green", mfc="none", label="task-point and heading", **disc),
         Line2D([], [], color="0.4", mfc="none", label="start", **disc),
         Line2D([], [], color="tab:purple", label="trajectory (a colour a robot)"),
         Line2D([], [], color="k", mfc="tab:orange", label="final pose and heading", **disc),
-        Line2D([], [], color="k", mfc=(0.85, 0.1, 0.1), label="stuck robot", **disc),
     ]
+    if stuck:
+        handles.append(Line2D([], [], color="k", mfc=(0.85, 0.1, 0.1), label="stuck robot", **disc))
+    return handles
 
 
 def save_simulation_plot(
@@ -222,7 +227,12 @@ def save_simulation_plot(
     path = Path(path)
     fig, ax = plt.subplots(figsize=(8, 8))
     draw_simulation(instance, sim, ax)
-    ax.legend(handles=simulation_legend_handles(), loc="upper right", fontsize="small")
+    ax.legend(
+        handles=simulation_legend_handles(bool(sim.stalled)),
+        loc="upper left",
+        bbox_to_anchor=(1.01, 1.0),  # beside the axes: nothing drawn is covered
+        fontsize="small",
+    )
     return _save_png(fig, path, dpi)
 
 

@@ -298,7 +298,10 @@ def _pair_figure(inst, panels, plt):
         ax.set_xlabel(f"x ({LENGTH})")
     axes[0].set_ylabel(f"y ({LENGTH})")
     fig.legend(
-        handles=simulation_legend_handles(), loc="outside lower center", ncol=6, fontsize="small"
+        handles=simulation_legend_handles(any(r.stalled_robots for _, r, _ in panels)),
+        loc="outside lower center",
+        ncol=6,
+        fontsize="small",
     )
     return fig
 
@@ -1278,19 +1281,23 @@ def _motion_figure(plotted, report: Report, plt) -> None:
     )
     width = 0.8 / len(series)
     x = np.arange(len(shapes))
+    drawn: dict[int, list[float]] = {}
     for k, (ctrl, layout) in enumerate(series):
         at = x - 0.4 + width * (k + 0.5)
         for ax, (_, index, _) in zip(axes, panels, strict=True):
             values = [plotted[ctrl].get((s, layout), (None,) * 3)[index] for s in shapes]
-            ax.bar(
-                at, [np.nan if v is None else v for v in values], width, label=f"{ctrl}, {layout}"
-            )
-    for ax, (label, _, line) in zip(axes, panels, strict=True):
+            values = [np.nan if v is None else v for v in values]
+            drawn.setdefault(index, []).extend(v for v in values if not np.isnan(v))
+            ax.bar(at, values, width, label=f"{ctrl}, {layout}")
+    for ax, (label, index, line) in zip(axes, panels, strict=True):
         ax.set_ylabel(label, fontsize="small")
-        if line is not None:
+        if line is not None:  # a ratio: >= 1 by construction, its differences near 1 shown
             ax.axhline(line, color="grey", lw=0.8)
+            if drawn.get(index):
+                low, high = min(drawn[index]), max(drawn[index])
+                pad = max(0.02, 0.08 * (high - low))
+                ax.set_ylim(min(line, low) - pad, high + pad)
     axes[0].set_ylim(0, 105)
-    axes[1].set_ylim(bottom=min(0.95, axes[1].get_ylim()[0]))
     axes[-1].set_xticks(x, shapes)
     fig.suptitle("Motion by shape: formation rate, travelled over planned, steps over the bound")
     handles, labels = axes[0].get_legend_handles_labels()
