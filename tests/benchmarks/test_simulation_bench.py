@@ -52,17 +52,19 @@ def test_motion_suite_run_43_robots(benchmark, shape):
 WARM_STEPS, STEP_ROUNDS = 5, 20
 
 
+@pytest.mark.parametrize("layout", ["around", "side"])
 @pytest.mark.parametrize("shape", ["random", "convex"])
-def test_one_world_step_m500(benchmark, shape):
+def test_one_world_step_m500(benchmark, shape, layout):
     """One step of the world at m = 500 (routes, arrival order, controller, step), warmed up.
 
     Each round is the next step of the same run (steps 6 to 25), so the median is that of
-    a run's early steps, while most robots are still on their way.
+    a run's early steps, while most robots are still on their way.  In the side layout
+    the robots start clustered on one side: many routes round standing discs.
     """
     from blabench.simulation import check_options
     from blabench.world import World
 
-    inst, pc, a = _planned(shape, 500, paths="csgraph-dijkstra")
+    inst, pc, a = _planned(shape, 500, layout=layout, paths="csgraph-dijkstra")
     controller = solvers.get("motion", "moment")
     world = World(inst, a.task_of, pc.lengths, 10_000)
     controller.start(world, **check_options({}, controller.options))
@@ -77,7 +79,12 @@ def test_one_world_step_m500(benchmark, shape):
     benchmark.group = "one world step at m = 500 (target <= 50 ms)"
     benchmark.pedantic(one_step, rounds=STEP_ROUNDS, iterations=1)
     benchmark.extra_info.update(
-        shape=shape, m=500, steps=world.step_no, arrived=int(world.aligned.sum()), **world.counts
+        shape=shape,
+        layout=layout,
+        m=500,
+        steps=world.step_no,
+        arrived=int(world.aligned.sum()),
+        **world.counts,
     )
     assert world.step_no > WARM_STEPS  # one round when benchmarks are disabled
 
