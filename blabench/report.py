@@ -86,11 +86,12 @@ class Table:
     note: str = ""
     fold: bool = False
     csv: str = ""  # the CSV's path relative to the report (set when written)
+    md_rows: int = _MD_ROWS  # of a fold table, the rows Markdown shows (0: the link only)
 
     @property
     def shown(self) -> list[list[str]]:
         """The rows the Markdown report shows."""
-        return self.rows[:_MD_ROWS] if self.fold else self.rows
+        return self.rows[: self.md_rows] if self.fold else self.rows
 
 
 @dataclass
@@ -259,12 +260,18 @@ def _scenario_figures(folder: Path, records: list[CellRecord], report: Report, p
                     ]
                     for label, r, _ in panels
                 ],
-                "tasks": [
-                    [str(i), str(int(g)), str(int(b))]
-                    for i, (g, b) in enumerate(
-                        zip(trajectories[GL][1], trajectories[BT][1], strict=True)
-                    )
-                ],
+                "tasks": Table(
+                    f"Task-points of each robot under GL and BT ({shown})",
+                    ["robot", "GL", "BT"],
+                    [
+                        [str(i), str(int(g)), str(int(b))]
+                        for i, (g, b) in enumerate(
+                            zip(trajectories[GL][1], trajectories[BT][1], strict=True)
+                        )
+                    ],
+                    fold=True,
+                    md_rows=0,
+                ),
             }
         )
 
@@ -940,16 +947,21 @@ _NO_OPTIMUM = "no certified optimum"
 _NOT_JUDGED = "not judged: no objective declared"
 
 
-def _judge(r: AssignRecord, same: list[AssignRecord]) -> str:
+def _judge(r: AssignRecord, same: list[AssignRecord]) -> tuple[str, float | None]:
     """An assignment row against the best other certified rows of its objective (one instance).
 
     Not against itself: either another certified method does better (one certificate
     is wrong: "off by"), or the row is the only one certified, optimal by its own
     certificate, which is not a measurement.  ``max-then-sum`` is judged on the max
     first, then on the sum among the rows that minimise it.
+
+    Returns
+    -------
+    (str, float or None)
+        The result, and the gap (got - optimum, a length) where it is "off by" one.
     """
     if r.objective not in _JUDGED_ON:
-        return _NOT_JUDGED
+        return _NOT_JUDGED, None
     others = [o for o in same if o is not r and o.certified]
     compared = False
     for part, objectives in _JUDGED_ON[r.objective]:
@@ -960,10 +972,10 @@ def _judge(r: AssignRecord, same: list[AssignRecord]) -> str:
         best = min(pool, key=lambda o: (o.max_cost, o.sum_cost))
         got, target = (r.max_cost, best.max_cost) if part == "max" else (r.sum_cost, best.sum_cost)
         if abs(got - target) > 1e-9 * max(1.0, abs(target)):
-            return f"off by {got - target:.3g}"
+            return f"off by {got - target:.3g}", got - target
     if compared:
-        return "optimal"
-    return _OWN if r.certified else _NO_OPTIMUM
+        return "optimal", None
+    return (_OWN if r.certified else _NO_OPTIMUM), None
 
 
 def _optimality(records: list[CellRecord], report: Report) -> None:
@@ -974,8 +986,8 @@ def _optimality(records: list[CellRecord], report: Report) -> None:
     rows, verdicts = [], []
     for same in _group(assign, lambda r: r.key).values():
         for r in sorted(same, key=lambda r: _natural(r.method)):
-            verdict = _judge(r, same)
-            verdicts.append((r, verdict))
+            verdict, gap = _judge(r, same)
+            verdicts.append((r, verdict, gap))
             extra = ""
             if r.objective == "lexicographic" and r.sorted_costs:
                 extra = " (sorted costs: " + ", ".join(_fmt(x, 3) for x in r.sorted_costs[:3])
@@ -1022,14 +1034,14 @@ def _optimality(records: list[CellRecord], report: Report) -> None:
 OPTIMALITY = "Optimality: every assignment method against the certified optimum of its objective"
 
 
-def _optimality_summary(verdicts: list[tuple[AssignRecord, str]]) -> Table:
+def _optimality_summary(verdicts: list[tuple[AssignRecord, str, float | None]]) -> Table:
     """Per method: its objective and how many instances it met the optimum of it on."""
     rows = []
     for method, got in sorted(
         _group(verdicts, lambda v: v[0].method).items(), key=lambda kv: _natural(kv[0])
     ):
-        results = [v for _, v in got]
-        off = [float(v.split()[2]) for v in results if v.startswith("off by")]
+        results = [v for _, v, _ in got]
+        off = [gap for _, _, gap in got if gap is not None]
         rows.append(
             [
                 method,
@@ -1652,7 +1664,7 @@ def build_report(folder: str | Path) -> tuple[Path, Path]:
     fig_dir = subfolder(folder, "figures")
     for f in report.figures:
         write_atomic(fig_dir / f"{f.name}.png", lambda fh, f=f: fh.write(f.png))
-    _write_tables(folder, report.tables)
+    _write_tables(folder, [*report.tables, *(s["tasks"] for s in report.scenarios)])
     md, html = (
         write_atomic(folder / name, _render(name, r=report, scenario_columns=_SCENARIO_COLUMNS))
         for name in ("report.md", "report.html")

@@ -266,3 +266,31 @@ def test_unreachable_entries_in_both_pcms_are_equal_without_inf_minus_inf():
 def test_a_simulate_label_is_split_once(label):
     rec = record_of(BASE | {"instance": "k@1", "kind": "simulate", "method": label, "metrics": {}})
     assert f"{rec.assignment}+{rec.controller}" == label
+
+
+SCENARIO_SUITE = """
+name = "scenario"
+repeats = 1
+warmup = 0
+timeout = 60
+[[instances]]
+generate = { shape = "hook", robots = 4, seed = 1 }
+[solvers]
+simulate = ["linear", "bottleneck-linear"]
+"""
+
+
+def test_a_scenarios_per_robot_table_is_folded_in_html_and_a_csv_in_markdown(tmp_path):
+    (tmp_path / "scenario.toml").write_text(SCENARIO_SUITE)
+    counts = run_suite(load_suite(tmp_path / "scenario.toml"), tmp_path / "out")
+    assert counts["ok"] == counts["total"] == 2, counts
+    md_path, html_path = build_report(tmp_path / "out")
+    md, html = md_path.read_text(), html_path.read_text()
+    link = re.search(r"under GL and under BT: \[(.+?)\]\((.+?)\)", md)
+    assert link is not None and link[1] == link[2]
+    assert not re.search(r"^\| 0 \| \d+ \| \d+ \|$", md, re.M)  # no per-robot rows in it
+    with open(tmp_path / "out" / link[2], newline="") as f:
+        whole = list(csv.reader(f))
+    assert whole[0] == ["robot", "GL", "BT"] and [r[0] for r in whole[1:]] == ["0", "1", "2", "3"]
+    folded = re.search(r"<details><summary>Task-points of each robot.*?</details>", html, re.S)
+    assert folded is not None and folded[0].count("<tr>") == 5
