@@ -134,9 +134,12 @@ def _dual_problems(cost, chosen_at, cert) -> list[str]:
     k = int(cert.scale)
 
     def units(rows):  # the units the duals are in
-        return np.ldexp(cost[rows], -k)
+        return np.ldexp(cost[rows], -k) if k else cost[rows]
 
-    if _first_in_blocks(m, lambda r: ~(np.ldexp(units(r), k) == cost[r])) is not None:
+    def undivided(rows):  # 2**k rounds these entries away (unscaled: only NaN is not itself)
+        return ~(np.ldexp(units(rows), k) == cost[rows]) if k else np.isnan(cost[rows])
+
+    if _first_in_blocks(m, undivided) is not None:
         return [f"the scale 2**{cert.scale} does not divide the matrix exactly"]
     u, v = np.asarray(cert.u, float), np.asarray(cert.v, float)
     if u.shape != (m,) or v.shape != (m,) or not (np.isfinite(u).all() and np.isfinite(v).all()):

@@ -18,7 +18,7 @@ import solvers
 from blabench.benchcheck import _geometric
 from blabench.errors import SolverError
 from blabench.validate import check_certificate
-from solvers.assignment import bottleneck_linear
+from solvers.assignment import _sparse_lsap, bottleneck_linear
 from solvers.assignment._duals import lsap_duals
 from solvers.assignment._exact import exact_lsap, may_cancel
 from solvers.assignment._matching import bottleneck_threshold
@@ -134,3 +134,32 @@ def test_a_failing_kernel_gives_way_to_scipy(monkeypatch):
     assert "broken on purpose" in a.info["fallback"] and "restricted_lsap" not in a.info
     assert check_certificate(cost, a)
     assert a.sum_cost == solvers.assign(cost, "bottleneck-linear[backend=lap]").sum_cost
+
+
+# The auction start (m >= AUCTION_FROM: the huge suite's m = 10000) on the same oracles,
+# every size sent through it.
+
+
+@settings(max_examples=300, deadline=None)
+@given(sparse_matrices())
+def test_the_auction_start_agrees_with_scipy(cost):
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(_sparse_lsap, "AUCTION_FROM", 0)
+        agree(cost)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_auction_start_on_restricted_geometric_graphs(monkeypatch, seed):
+    monkeypatch.setattr(_sparse_lsap, "AUCTION_FROM", 0)
+    test_kernel_on_restricted_geometric_graphs(300, seed)
+
+
+def test_the_auction_start_gives_way_where_there_is_no_perfect_matching(monkeypatch):
+    monkeypatch.setattr(_sparse_lsap, "AUCTION_FROM", 0)  # its prices would rise forever
+    test_kernel_empty_and_structural_gaps()
+    with pytest.raises(SolverError, match="no perfect matching"):  # Hall's condition, m = 60
+        gap = np.where(np.eye(60) > 0, 1.0, np.inf)
+        gap[:3, :2], gap[2, 2] = 2.0, np.inf  # rows 0, 1, 2 share columns 0 and 1
+        sparse_lsap(*csr(gap))
+    equal = np.ones((5, 5))  # no span for eps: the reductions start it
+    assert sorted(sparse_lsap(*csr(equal))) == list(range(5))

@@ -78,8 +78,8 @@ def _pop(hd, hj, size):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
-def _sparse_sap(indptr, cols, vals):  # pragma: no cover - compiled
-    """(status, task_of, u, v): status 0 optimal (to float rounding), 1 no perfect matching."""
+def _reduced_start(indptr, cols, vals):  # pragma: no cover - compiled
+    """(status, u, v, col4row, row4col) after the column and row reductions (status 1: none)."""
     m = indptr.size - 1
     inf = np.inf
     u = np.zeros(m)
@@ -95,14 +95,14 @@ def _sparse_sap(indptr, cols, vals):  # pragma: no cover - compiled
                 argrow[j] = i
     for j in range(m):
         if argrow[j] < 0:
-            return 1, col4row, u, v  # a column without an allowed entry
+            return 1, u, v, col4row, row4col  # a column without an allowed entry
         i = argrow[j]
         if col4row[i] < 0:
             col4row[i] = j
             row4col[j] = i
     for i in range(m):  # row reduction: c - v >= 0 exactly, so u = its minimum keeps it so
         if indptr[i] == indptr[i + 1]:
-            return 1, col4row, u, v
+            return 1, u, v, col4row, row4col
         best, bj = inf, -1
         for e in range(indptr[i], indptr[i + 1]):
             j = cols[e]
@@ -115,7 +115,26 @@ def _sparse_sap(indptr, cols, vals):  # pragma: no cover - compiled
         if row4col[bj] < 0:
             col4row[i] = bj
             row4col[bj] = i
+    return 0, u, v, col4row, row4col
 
+
+@numba.njit(cache=True)
+def _sparse_sap(indptr, cols, vals):  # pragma: no cover - compiled
+    """(status, task_of, u, v): status 0 optimal (to float rounding), 1 no perfect matching."""
+    status, u, v, col4row, row4col = _reduced_start(indptr, cols, vals)
+    if status:
+        return 1, col4row, u, v
+    return _augment(indptr, cols, vals, u, v, col4row, row4col)
+
+
+@numba.njit(cache=True)
+def _augment(indptr, cols, vals, u, v, col4row, row4col):  # pragma: no cover - compiled
+    """Join every free row by a shortest augmenting path; (status, task_of, u, v) as above.
+
+    The potentials must leave every reduced cost >= 0 and every chosen entry tight.
+    """
+    m = indptr.size - 1
+    inf = np.inf
     nnz = cols.size
     hd = np.empty(nnz + 1)
     hj = np.empty(nnz + 1, dtype=np.int64)
@@ -193,6 +212,112 @@ def _sparse_sap(indptr, cols, vals):  # pragma: no cover - compiled
     return 0, col4row, u, v
 
 
+@numba.njit(cache=True)
+def _auction(indptr, cols, vals, eps, last, factor, budget):  # pragma: no cover - compiled
+    """Column prices from a forward auction (Bertsekas) with eps-scaling, down to ``last``.
+
+    Each phase, every row bids for the column of its least ``cost + price``, raising
+    that price by the gap to its second least plus eps (a row with one entry by the
+    cost range); eps shrinks by ``factor`` a phase.  The prices are near the optimal
+    column potentials (within eps of complementary slackness), not exact: they only
+    start the exact search (:func:`_warm_start`).  Returns (prices, bids), bids -1 past
+    ``budget`` bids in a phase (a price war, or no perfect matching: prices rise forever).
+    """
+    m = indptr.size - 1
+    price = np.zeros(m)
+    col4row = np.full(m, -1, dtype=np.int64)
+    row4col = np.full(m, -1, dtype=np.int64)
+    queue = np.empty(m, dtype=np.int64)
+    span = vals.max() - vals.min() + eps
+    total = 0
+    while True:
+        col4row[:] = -1
+        row4col[:] = -1
+        for i in range(m):
+            queue[i] = i
+        head, size, bids = 0, m, 0
+        while size > 0:
+            bids += 1
+            if bids > budget:
+                return price, -1
+            i = queue[head]
+            head = (head + 1) % m
+            size -= 1
+            w1, w2, best = np.inf, np.inf, -1
+            for e in range(indptr[i], indptr[i + 1]):
+                w = vals[e] + price[cols[e]]
+                if w < w1:
+                    w1, w2, best = w, w1, cols[e]
+                elif w < w2:
+                    w2 = w
+            price[best] += (w2 - w1 if w2 < np.inf else span) + eps
+            old = row4col[best]
+            row4col[best] = i
+            col4row[i] = best
+            if old >= 0:
+                col4row[old] = -1
+                queue[(head + size) % m] = old
+                size += 1
+        total += bids
+        if eps <= last:
+            return price, total
+        eps = max(eps / factor, last)
+
+
+@numba.njit(cache=True)
+def _warm_start(indptr, cols, vals, v):  # pragma: no cover - compiled
+    """(u, col4row, row4col) for column potentials v: each row its least reduced cost.
+
+    ``u[i] = min(c - v)`` over row i leaves every reduced cost >= 0 (as the row
+    reduction of :func:`_reduced_start`); a row keeps the column of that minimum
+    when no other row has it, so the chosen entries are tight and the rest of the
+    rows are joined by :func:`_augment`.
+    """
+    m = indptr.size - 1
+    u = np.empty(m)
+    col4row = np.full(m, -1, dtype=np.int64)
+    row4col = np.full(m, -1, dtype=np.int64)
+    for i in range(m):
+        best, bj = np.inf, -1
+        for e in range(indptr[i], indptr[i + 1]):
+            r = vals[e] - v[cols[e]]
+            if r < best or (r == best and row4col[cols[e]] < 0):
+                best, bj = r, cols[e]
+        u[i] = best
+        if row4col[bj] < 0:
+            col4row[i] = bj
+            row4col[bj] = i
+    return u, col4row, row4col
+
+
+AUCTION_FROM = 4000
+"""From this many rows the search starts from auction prices (:func:`_sparse_sap_auction`)."""
+AUCTION_BIDS = 256
+"""Bids a row, on average, that one auction phase may take before the plain start is used."""
+
+
+@numba.njit(cache=True)
+def _sparse_sap_auction(indptr, cols, vals):  # pragma: no cover - compiled
+    """:func:`_sparse_sap` started from the potentials of an auction (eps-scaling).
+
+    From the column and row reductions alone, on a PCM of m = 10000 (about 280
+    entries <= z* a row) the search of each free row scans ~2300 columns: the
+    last free rows are joined by long paths.  Near-optimal column potentials make
+    the distances to a free column small, and so the searches short: measured on
+    a 4000 x 4000 block of that PCM, 18 s from the reductions, 3.4 s from the
+    auction (2.0 of them its bids).  Where the auction overruns its budget of
+    bids the reductions start it after all.
+    """
+    m = indptr.size - 1
+    span = vals.max() - vals.min() if vals.size else 0.0
+    if span > 0:  # (equal entries: any perfect matching is optimal, and no eps would do)
+        price, bids = _auction(indptr, cols, vals, span / 8, span * 1e-2 / m, 8.0, AUCTION_BIDS * m)
+        if bids >= 0:
+            u, col4row, row4col = _warm_start(indptr, cols, vals, -price)
+            return _augment(indptr, cols, vals, u, -price, col4row, row4col)
+    return _sparse_sap(indptr, cols, vals)
+
+
 def sparse_lsap(indptr: np.ndarray, cols: np.ndarray, vals: np.ndarray) -> np.ndarray:
     """The minimum-sum perfect matching of a CSR graph's entries (to float rounding).
 
@@ -218,7 +343,8 @@ def sparse_lsap(indptr: np.ndarray, cols: np.ndarray, vals: np.ndarray) -> np.nd
     vals = np.ascontiguousarray(vals, dtype=np.float64)
     if not np.isfinite(vals).all():
         raise SolverError("the sparse LSAP takes finite entries (leave a forbidden one out)")
-    status, task_of, _, _ = _sparse_sap(indptr, cols, vals)
+    sap = _sparse_sap_auction if indptr.size > AUCTION_FROM else _sparse_sap
+    status, task_of, _, _ = sap(indptr, cols, vals)
     if status:
         raise SolverError("the allowed entries hold no perfect matching")
     return task_of

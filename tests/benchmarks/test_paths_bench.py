@@ -15,6 +15,7 @@ import blabench
 import solvers
 from blabench.memory import PeakMemory
 from blabench.threads import limited_threads
+from blabench.validate import check_certificate
 from blabench.visgraph import visibility_graph
 
 SEARCH_CASES = [  # (shape, m, vertices option)
@@ -195,3 +196,17 @@ def test_huge_pcm_and_assignment(benchmark, huge_instances, m):
     a = benchmark.pedantic(run, rounds=1, iterations=1)
     _marks(benchmark, peak.stop(), {"m": m, "n": inst.n_vertices, **phases})
     assert a.task_of.shape == (m,) and a.certificate is not None
+
+
+@huge
+@pytest.mark.parametrize("m", HUGE_M)
+def test_huge_certificate_check(benchmark, huge_instances, m):
+    """The certificate's check (blabench.validate, a block of rows at a time) on that PCM."""
+    inst = huge_instances(m)
+    lengths = solvers.path_costs(inst, "two-direction").lengths
+    a = solvers.assign(lengths, "bottleneck-linear")
+    benchmark.group = f"huge certificate check random m={m} n=1000"
+    peak = PeakMemory().start()
+    ok = benchmark.pedantic(check_certificate, args=(lengths, a), rounds=1, iterations=1)
+    _marks(benchmark, peak.stop(), {"m": m, "n": inst.n_vertices})
+    assert ok
