@@ -17,7 +17,7 @@ import pytest
 from report_markdown import claims as _claims
 from report_markdown import table as _table
 
-import blabench.report
+import blabench.report.model
 from blabench.report import build_report
 from blabench.store import Store, instance_file
 
@@ -39,7 +39,7 @@ MAX_THEN_SUM = "z\\*, then least total"
 @pytest.fixture(autouse=True)
 def _no_png(monkeypatch):
     """No PNG: figures are not judged here, and saving them is most of a report's time."""
-    monkeypatch.setattr(blabench.report, "_png", lambda fig, tight=True: b"", raising=False)
+    monkeypatch.setattr(blabench.report.model, "_png", lambda fig, tight=True: b"")
 
 
 BASE = {

@@ -6,7 +6,8 @@ from report_markdown import table as _table
 import blabench
 from blabench.instance import save_instance
 from blabench.records import record_of
-from blabench.report import _scenario_keys, build_report
+from blabench.report import build_report
+from blabench.report.scenarios import _scenario_keys
 from blabench.store import Store, instance_file
 
 BASE = {
@@ -253,7 +254,7 @@ def test_past_the_cap_the_scenarios_put_failures_first_and_take_shapes_in_turn()
                 rows.append(
                     record_of(row | {"metrics": {"status": status}}, (shape, "around", None))
                 )
-    from blabench.report import Report
+    from blabench.report.model import Report
 
     report = Report(suite="s", cells=0, status_counts={})
     keys = _scenario_keys(rows, report)
