@@ -58,6 +58,7 @@ from blabench.motion import (
     in_view,
     safety_filter,
 )
+from blabench.proximity import points_near_segments
 from blabench.routes import DiscRoutes
 
 __all__ = ["World", "Command", "Controller", "WORLD_OPTIONS"]
@@ -333,22 +334,17 @@ class World:
         """Pairs (point index, robot k): the point lies within ``radius`` of k's remaining route.
 
         Only robots not on their points count.  The routes are cut into their
-        segments for the spatial index: a long route's box would hold most of
-        the scene.
+        segments, each of which visits only the grid cells of the points near it
+        (:func:`blabench.proximity.points_near_segments`): a long route's box
+        would hold most of the scene.
         """
         if self._segments is None or self._segments[0] != self._version:
             coords, index = self._route_coords()
             same = index[:-1] == index[1:]
-            segs = shapely.linestrings(np.stack([coords[:-1][same], coords[1:][same]], axis=1))
-            self._segments = (self._version, shapely.STRtree(segs), index[:-1][same])
-        _, tree, owner = self._segments
-        if not len(points):
-            return np.zeros(0, np.intp), np.zeros(0, np.intp)
-        pi, si = tree.query(shapely.points(points), predicate="dwithin", distance=radius)
-        k = owner[si]
-        keep = ~self.reached[k]
-        code = np.unique(pi[keep].astype(np.int64) * self.m + k[keep])
-        return code // self.m, code % self.m
+            self._segments = (self._version, coords[:-1][same], coords[1:][same], index[:-1][same])
+        _, a, b, owner = self._segments
+        # shapely.dwithin's answers (the same distance, operation for operation), by a grid
+        return points_near_segments(points, a, b, owner, ~self.reached, radius)
 
     def _blocks(self, lines: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Pairs (j, k): j, standing on its task-point, would block k's remaining route."""
