@@ -36,7 +36,6 @@ from blabench.geometry import (
     _segment_blocked,
     normalize_polygon,
     point_vertex_visibility,
-    segments_blocked,
     vertex_visibility,
 )
 from blabench.motion import nearest_boundary, segment_object_distance
@@ -194,7 +193,7 @@ class DiscRoutes:
         ):
             return None  # a standing disc sits on the first or the last straight leg
         chain: list[FloatArray] = []
-        direct = self._sees(entry, exit_)[0] and self.clear(entry, exit_)[0]
+        direct = self._sees(entry[0], exit_[0]) and self.clear(entry, exit_)[0]
         if avoid is None:
             if not direct:
                 chain = self._chain(entry, goal)
@@ -212,15 +211,16 @@ class DiscRoutes:
         keep = [True] + [not np.array_equal(a, b) for a, b in zip(points, points[1:], strict=False)]
         return np.array([q for q, k in zip(points, keep, strict=True) if k])
 
-    def _entry_scene(self, entry: FloatArray) -> tuple:
-        """The grown object's visibility scene for segments from ``entry`` to its vertices.
+    def _entry_scene(self, *points: FloatArray) -> tuple:
+        """The grown object's visibility scene for segments between ``points`` and its vertices.
 
-        As :func:`blabench.geometry.point_point_visibility` of the entry and any of the
-        grown object's vertices builds it: the tolerance follows the scene's size, which
-        the vertices do not change (the polygon's extent bounds them).
+        As :func:`blabench.geometry.segments_blocked` and
+        :func:`~blabench.geometry.point_point_visibility` build it: the tolerance
+        follows the scene's size, which the vertices do not change (the polygon's
+        extent bounds them); the rest is the grown object's own, built once.
         """
         poly, to_prev, to_next, convex, _, ang, box = self._scene
-        scale = max(self._extent, float(np.abs(entry[0] - self._centre).max()))
+        scale = max([self._extent] + [float(np.abs(p - self._centre).max()) for p in points])
         return poly, to_prev, to_next, convex, EPS_REL * scale, ang, box
 
     def _chain(self, entry: FloatArray, goal: int) -> list[FloatArray] | None:
@@ -315,8 +315,10 @@ class DiscRoutes:
         fine[fine] = ~_near(corners[fine], corners[fine], avoid, radius * (1 - 1e-9))
         return corners[fine]
 
-    def _sees(self, a: FloatArray, b: FloatArray) -> npt.NDArray[np.bool_]:
-        return ~segments_blocked(a, b, self.grown)
+    def _sees(self, a: FloatArray, b: FloatArray) -> bool:
+        """Whether the grown object leaves segment a→b unblocked (as ``segments_blocked``)."""
+        scene = self._entry_scene(a, b)
+        return not _segment_blocked(a[0], a[1], b[0], b[1], 0, *scene)
 
     def clear(self, a: FloatArray, b: FloatArray) -> npt.NDArray[np.bool_]:
         """Whether each segment a→b keeps a disc of radius DR clear of the object."""

@@ -20,7 +20,7 @@ from scipy.sparse.csgraph import dijkstra
 
 import blabench
 from blabench.generator import SHAPES
-from blabench.geometry import point_point_visibility
+from blabench.geometry import point_point_visibility, segments_blocked
 from blabench.motion import nearest_boundary
 from blabench.routes import MARGIN, DiscRoutes, _from, _near, _polyline
 
@@ -288,3 +288,19 @@ def test_a_mouth_sealed_by_a_disc_has_no_route_round_it():
     for longest in (None, 50.0):
         assert _same(r, entry, 0, np.array([[0.0, 0.9]]), radius, longest) is None
         assert _same(r, entry, 0, np.array([[2.0, 1.4]]), radius, longest) is not None
+
+
+@settings(max_examples=40)
+@given(
+    shape=st.sampled_from(sorted(SHAPES)),
+    layout=st.sampled_from(["around", "side"]),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_direct_view_is_segments_blocked(shape, layout, seed):
+    """The route's direct leg is tested on the grown object's cached scene: the same answers."""
+    inst, r = _routes(shape, 24, 1, layout)
+    pts = np.vstack([inst.robots[:, :2], inst.tasks[:, :2], r._goal_portal, r.grown])
+    rng = np.random.default_rng(seed)
+    for _ in range(50):
+        a, b = pts[rng.integers(len(pts))], pts[rng.integers(len(pts))]
+        assert r._sees(a, b) == (not segments_blocked(a[None], b[None], r.grown)[0])
