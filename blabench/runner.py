@@ -686,7 +686,7 @@ def _trajectory_lost(folder: Path, key: tuple[str, str, str], metrics: str) -> b
 
 
 _RETRIED = ("failed", "timeout", "unavailable")
-_SUBFOLDERS = ("instances", "visgraph", "pcm", "trajectories", "figures")
+_SUBFOLDERS = ("instances", "visgraph", "pcm", "trajectories", "figures", "tables")
 _OUTPUTS = ("results.parquet", "results.csv", "report.md", "report.html")
 
 

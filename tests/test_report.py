@@ -220,6 +220,8 @@ def test_rows_of_the_older_simulator_still_make_a_report(tmp_path):
     assert claims[SAFE][0] == "holds"
     row = _table(md, "Motion by shape and layout (moment)")[0]
     assert row[:4] == ["hook", "around", "2", "2 (100.0 %)"] and row[-4:] == ["–"] * 4
+    assert "A dash: not recorded by older rows." in md
+    assert "(first robots): some rows" not in md  # no row was cut
 
 
 def test_stall_details_and_names_are_escaped(tmp_path):

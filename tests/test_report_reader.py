@@ -220,6 +220,8 @@ def test_a_third_party_method_is_named_and_judged_by_its_declared_objective(tmp_
         r[0]: r for r in _table(md, "Assignment methods: optimal for their declared objective")
     }
     assert summary["test-widest-within-z"][1:4] == ["max", "1", "1"]
+    # notes only where they apply: every method declares one, and no gap is negative
+    assert "none declared" not in md and "a negative gap" not in md
 
 
 # ----------------------------------------------------------------------------- the GIF
@@ -294,3 +296,16 @@ def test_a_scenarios_per_robot_table_is_folded_in_html_and_a_csv_in_markdown(tmp
     assert whole[0] == ["robot", "GL", "BT"] and [r[0] for r in whole[1:]] == ["0", "1", "2", "3"]
     folded = re.search(r"<details><summary>Task-points of each robot.*?</details>", html, re.S)
     assert folded is not None and folded[0].count("<tr>") == 5
+
+
+def test_a_link_in_place_of_the_tables_folder_is_refused_before_anything_is_written(tmp_path):
+    from blabench.errors import OutputError
+
+    _a_full_store(tmp_path)
+    outside = tmp_path.parent / f"{tmp_path.name}-outside"
+    outside.mkdir()
+    (tmp_path / "tables").symlink_to(outside)
+    with pytest.raises(OutputError, match="a link or not a folder"):
+        build_report(tmp_path)
+    assert not list(outside.iterdir())
+    assert not (tmp_path / "report.md").exists() and not list((tmp_path / "figures").iterdir())

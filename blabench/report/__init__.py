@@ -75,10 +75,11 @@ def build_report(folder: str | Path) -> tuple[Path, Path]:
             [r.instance, r.kind, r.method, r.status, r.message] for r in records if not r.ok
         ]
     report.availability = _availability()
-    fig_dir = subfolder(folder, "figures")
+    # both checked before either is written: a link planted in place of one refuses it all
+    fig_dir, table_dir = subfolder(folder, "figures"), subfolder(folder, "tables")
     for f in report.figures:
         write_atomic(fig_dir / f"{f.name}.png", lambda fh, f=f: fh.write(f.png))
-    _write_tables(folder, [*report.tables, *(s["tasks"] for s in report.scenarios)])
+    _write_tables(table_dir, [*report.tables, *(s["tasks"] for s in report.scenarios)])
     md, html = (
         write_atomic(folder / name, _render(name, r=report, scenario_columns=_SCENARIO_COLUMNS))
         for name in ("report.md", "report.html")

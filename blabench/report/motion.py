@@ -79,6 +79,7 @@ def _motion_by_shape(sims: list[SimulationRecord], report: Report, plt) -> None:
     for ctrl in sorted(by_ctrl, key=lambda c: (c != "moment", c)):
         rows = []
         plotted[ctrl] = {}
+        uncounted = first_robots = False  # which of the table's notes apply
         cells = _group(by_ctrl[ctrl], lambda r: (r.shape, r.layout))
         for (shape, layout), runs in sorted(
             cells.items(), key=lambda kv: (_shape_order(kv[0][0]), kv[0][1])
@@ -89,6 +90,8 @@ def _motion_by_shape(sims: list[SimulationRecord], report: Report, plt) -> None:
             bound = [r.steps_over_bound for r in formed if r.steps_over_bound is not None]
             counted = [r for r in runs if r.exchanges is not None]
             cut = any(r.detours_cut for r in formed)
+            uncounted |= not counted
+            first_robots |= cut
             rows.append(
                 [
                     shape,
@@ -127,8 +130,13 @@ def _motion_by_shape(sims: list[SimulationRecord], report: Report, plt) -> None:
                 "exchanges: task-points swapped by "
                 "mutual waiters or a waiter in the way; overrides: cycles of waits broken "
                 "(nearest its goal first); sealed: routes blocked by standing robots with no way "
-                "round. A dash: not recorded by older rows; (first robots): some rows kept the "
-                "detours of their first robots only.",
+                "round."
+                + (" A dash: not recorded by older rows." if uncounted else "")
+                + (
+                    " (first robots): some rows kept the detours of their first robots only."
+                    if first_robots
+                    else ""
+                ),
             )
         )
     _motion_figure(plotted, report, plt)

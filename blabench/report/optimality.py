@@ -113,11 +113,17 @@ def _optimality(records: list[CellRecord], report: Report) -> None:
             ],
             rows,
             "objective: what the method's class declares it minimises (sum, max, "
-            "max-then-sum, lexicographic; – none declared, not judged). Each row is "
-            "compared with the best other certified row of its objective on that instance: "
-            "its least total, or z* (the least longest path, proved by a certified max or "
-            "max-then-sum method), then the least total at z*; a negative gap beats a "
-            "certified optimum (a certificate is wrong).",
+            "max-then-sum, lexicographic)"
+            + ("; –: none declared, not judged" if any(r.objective is None for r in assign) else "")
+            + ". Each row is compared with the best other certified row of its objective on "
+            "that instance: its least total, or z* (the least longest path, proved by a "
+            "certified max or max-then-sum method), then the least total at z*"
+            + (
+                "; a negative gap beats a certified optimum (a certificate is wrong)"
+                if any(gap is not None and gap < 0 for _, _, gap in verdicts)
+                else ""
+            )
+            + ".",
             fold=True,
         )
     )

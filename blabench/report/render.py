@@ -10,7 +10,6 @@ from typing import Any
 
 from blabench.instance import write_atomic
 from blabench.report.model import TEMPLATES, Table
-from blabench.store import subfolder
 
 
 def _availability() -> list[list[str]]:
@@ -32,12 +31,12 @@ def _availability() -> list[list[str]]:
         return [["?", "?", "no", f"solvers not importable: {exc}"]]
 
 
-def _write_tables(folder: Path, tables: list[Table]) -> None:
-    """Write each detail table whole as ``tables/<slug>.csv`` (the Markdown report links it)."""
+def _write_tables(out: Path, tables: list[Table]) -> None:
+    """Write each detail table whole as ``<slug>.csv`` in ``out``, the report's ``tables/``.
+
+    The Markdown report links each (``Table.csv``).
+    """
     folded = [t for t in tables if t.fold]
-    if not folded:
-        return
-    out = subfolder(folder, "tables")
     used: set[str] = set()
     for t in folded:
         slug = re.sub(r"[^a-z0-9]+", "-", t.title.lower()).strip("-")[:60] or "table"
@@ -50,7 +49,7 @@ def _write_tables(folder: Path, tables: list[Table]) -> None:
         writer.writerow(t.columns)
         writer.writerows(t.rows)
         write_atomic(out / f"{name}.csv", buf.getvalue())
-        t.csv = f"tables/{name}.csv"
+        t.csv = f"{out.name}/{name}.csv"
 
 
 class _Markdown(str):
