@@ -9,18 +9,26 @@ plugin, see :class:`Controller`) looks at the world and proposes a
    robot whose waypoint is no longer in view (pushed off its route) is
    re-planned from where it stands;
 2. derives the **arrival order** from geometry: robot j *waits for* robot k
-   while j's disc, standing on its task-point, would come within
-   ``(2 + block_margin) DR`` of k's remaining route.  Two robots that wait for
-   each other exchange their task-points (robots are identical; once per
-   pair); in any other cycle of waits the robot nearest its goal goes first.
-   A robot whose way round the points of all the robots that would block it
-   costs at most ``detour`` DR more takes it, and they need not wait.  A
-   waiting robot stays off the routes of the robots it waits for and of every
-   robot on its way, stepping away from them if it is too close.  A waiter
-   that stands in the way of the robot it waits for (that robot could not
-   move at all, and the waiter is within a step of it and nearer its
-   task-point) exchanges task-points with it: in a slot, or against a wall
-   with robots behind it, it has nowhere to step away to;
+   while k's remaining route passes j's task-point so that j standing there
+   would be in its way: within 2 DR (k's disc would hit j's), or within
+   ``(2 + block_margin) DR`` and closer, by the margin, than k will stand from
+   it on its own point (a route that only *ends* next to j's point is not
+   blocked: the instance keeps task-points' discs apart).  Two robots that wait
+   for each other exchange their task-points (robots are identical; once per
+   pair); every other cycle of waits is broken, the robot nearest its goal in
+   each going first, until none is left.  A robot whose way round the points
+   of all the robots that would block it costs at most ``detour`` DR more
+   takes it, and they need not wait.  A waiting robot stays off the routes of
+   the robots it waits for and of every robot on its way, stepping away from
+   them if it is too close.  A robot that took no step exchanges task-points
+   with a robot in its way (one within a step, nearer its task-point than it
+   is, waiting for it or standing on its route): in a slot, or against a wall
+   with robots behind it, that one has nowhere to step away to.  Two robots on
+   their way that hold each other up (one stands on the other's route, within
+   a step, neither progressing) exchange task-points if that shortens the sum
+   of their straight distances to them; otherwise the one in the other's way
+   goes first (if each is, the one nearer its goal) and the other *yields*:
+   it waits for it until its route has passed the spot where it yielded;
 3. moves the robots through the **safety filter**
    (:func:`blabench.motion.safety_filter`): the first candidate step, at most
    ``max_deviation`` from the proposed direction (else straight along its
@@ -30,8 +38,10 @@ plugin, see :class:`Controller`) looks at the world and proposes a
    ``max_turn`` a step to the task heading (a moving robot faces the way it
    moves, so the heading on arrival is earned, and the turning steps count);
 5. flags a robot that makes no progress along its route for ``patience``
-   steps, by itself: ``deadlock`` if it barely moved, ``livelock`` if it
-   moved without getting closer, ``waits`` if it waits for flagged robots.
+   steps on its way (steps held by the order pause the count), by itself:
+   ``deadlock`` if it barely moved, ``livelock`` if it moved without getting
+   closer, ``waits`` if any robot it waits for is flagged (to a fixed point);
+   each flag's detail says what the robot was doing, and so does a "step cap".
 """
 
 from __future__ import annotations
@@ -168,6 +178,7 @@ class World:
                 "no_route",
                 "sealed",
                 "go_rounds",
+                "yields",
             ),
             0,
         )
@@ -182,11 +193,16 @@ class World:
         self._waiting = (np.zeros(0, np.intp), np.zeros(0, np.intp))
         self.waits_for: list[list[int]] = [[] for _ in range(m)]
         self.held = np.zeros(m, bool)
-        self._stuck = np.zeros(m, bool)  # moving, but the filter let it take no step
+        self._stuck = np.zeros(m, bool)  # on its way, but it took no step
         self.stalled: dict[int, str] = {}
+        self._yields: dict[int, tuple[int, FloatArray]] = {}  # j: (k it yields to, where)
+        self._turned: set[tuple[int, int]] = set()  # pairs whose yield was turned round
+        self._closer = np.ones(m, bool)  # made progress in the last step (see _judge)
+        # The standing robots on a robot's route when no route round them was found.
+        self.sealed_by: dict[int, list[int]] = {}
         self.stall_detail: dict[int, str] = {}
         self._best = np.full(m, np.inf)
-        self._best_at = np.zeros(m, np.int64)
+        self._idle = np.zeros(m, np.int64)  # steps on its way since it last got closer
         self._moved_since = np.zeros(m)
         self.poses = [np.c_[self.pos, self.heading]]
         self._wp = np.zeros((0, 2))
@@ -304,15 +320,17 @@ class World:
         movers = np.flatnonzero(~self.reached)
         if not len(standing) or not len(movers):
             return
-        _, blocked = self._near_routes(self.pos[standing], 2 * p.DR * (1 + 1e-3))
+        si, blocked = self._near_routes(self.pos[standing], 2 * p.DR * (1 + 1e-3))
         for k in np.unique(blocked).tolist():
             if self._avoid_tried[k] >= len(standing):
                 continue
             self._avoid_tried[k] = len(standing)
             if self._plan(k, self.pos[standing]):
                 self.counts["replans"] += 1
+                self.sealed_by.pop(k, None)
             else:
                 self.counts["sealed"] += 1
+                self.sealed_by[k] = standing[si[blocked == k]].tolist()
 
     # --------------------------------------------------------------------- order
 
@@ -356,6 +374,7 @@ class World:
         j = movers[gi]
         keep = j != k
         j, k = j[keep], k[keep]
+        j, k = self._passes(j, k, lines, reach)
         # Hysteresis: a wait lasts until k's route has moved a step's length clear of
         # j's point, so that a route nudged back and forth does not flip it each step.
         pj, pk = self._waiting
@@ -363,11 +382,32 @@ class World:
         pj, pk = pj[still], pk[still]
         if len(pj):
             known = np.isin(pj * self.m + pk, j * self.m + k)
-            pj, pk = pj[~known], pk[~known]
-            d = shapely.distance(shapely.points(self.goal[pj]), lines[pk])
-            last = d < reach + 2 * self.params.SR
-            j, k = np.concatenate([j, pj[last]]), np.concatenate([k, pk[last]])
+            pj, pk = self._passes(pj[~known], pk[~known], lines, reach + 2 * self.params.SR)
+            j, k = np.concatenate([j, pj]), np.concatenate([k, pk])
         return j, k
+
+    def _passes(
+        self, j: np.ndarray, k: np.ndarray, lines: np.ndarray, reach: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The pairs whose k passes j's task-point within ``reach`` on its way.
+
+        k's disc on its route would hit j standing on its point (closer than
+        2 DR, to a thousandth of DR: route points lie that close to their
+        places), or k passes within ``reach`` of that point *and* closer, by the
+        block margin, than k will stand from it on its own point.  A route that
+        merely ends next to j's point (neighbouring points in a slot or along a
+        fence, the instance keeping their discs apart) is not blocked: without
+        this rule such neighbours each "block" the other, and the cycle's
+        tie-break could send the shallow one in first, sealing the deep one.
+        """
+        if not len(j):
+            return j, k
+        p, goal = self.params, self.goal
+        d = shapely.distance(shapely.points(goal[j]), lines[k])
+        end = np.linalg.norm(goal[j] - goal[k], axis=1)
+        hits = d < 2 * p.DR * (1 - 1e-3)
+        keep = hits | ((d < reach) & (d < end - self.options["block_margin"] * p.DR))
+        return j[keep], k[keep]
 
     def _go_round(self, j: np.ndarray, k: np.ndarray) -> bool:
         """Re-plan robots round the points of the robots that would block them, if cheap.
@@ -405,19 +445,26 @@ class World:
                 self._waiting = (pj[pk != r], pk[pk != r])
         return changed
 
-    def _exchange(self, j: np.ndarray, k: np.ndarray) -> bool:
-        """Exchange the task-points of robots that block each other; True if any did.
+    def _exchange(
+        self, j: np.ndarray, k: np.ndarray, lines: np.ndarray, hold_ups: list[tuple[int, int]]
+    ) -> set[int]:
+        """Exchange the task-points of robots that block each other; the robots that did.
 
-        Two rules exchange a pair (robots are identical).  Each rule exchanges
+        Three rules exchange a pair (robots are identical).  Each rule exchanges
         a pair holding the same two task-points once, so no exchange is undone
         and the exchanges end:
 
         * mutual waiters: j waits for k and k for j;
-        * a waiter in the way: k could not move at all last step, and j, which
-          waits for k, stands within a step of k's disc and nearer k's
-          task-point (straight) than k's remaining route is long.  j cannot
-          keep off k's route there (a wall or other robots behind it), so j
-          goes on to k's point and k takes j's.
+        * a robot in the way: k could not move at all last step, and j, not on
+          its point, stands within a step of k's disc and nearer k's task-point
+          (straight) than k's remaining route is long, and either waits for k
+          or stands on k's remaining route (within 2 DR of it: k cannot pass
+          it).  j cannot keep off k's route there (a wall or other robots
+          behind it), or the two meet head-on in a passage one disc wide, so j
+          goes on to k's point and k takes j's;
+        * a hold-up (:meth:`_hold_ups`), when the exchange shortens the sum of the
+          two robots' straight distances to their task-points (one of them is
+          on the other's way in, the other on its way out).
         """
         m = self.m
         w = coo_array((np.ones(len(j)), (j, k)), shape=(m, m)).tocsr()
@@ -427,12 +474,8 @@ class World:
             for a, b in zip(mutual.row.tolist(), mutual.col.tolist(), strict=True)
             if a < b
         ]
-        stuck = self._stuck[k] & ~self.reached[j]
-        if stuck.any():
-            a, b = j[stuck], k[stuck]
-            p = self.params
-            near = np.linalg.norm(self.pos[a] - self.pos[b], axis=1) <= 2 * (p.DR + p.SR)
-            ahead = np.linalg.norm(self.pos[a] - self.goal[b], axis=1) < self.remaining[b]
+        a, b = self._in_the_way(j, k, lines)
+        if len(a):
             fresh = np.array(
                 [
                     self._key(x, y, "in the way") not in self._exchanged
@@ -440,15 +483,19 @@ class World:
                 ],
                 bool,
             )
-            a, b = a[near & ahead & fresh], b[near & ahead & fresh]
-            # For each stuck robot, the waiter nearest it.
+            a, b = a[fresh], b[fresh]
+            # For each stuck robot, the robot in its way nearest it.
             by = np.lexsort((np.linalg.norm(self.pos[a] - self.pos[b], axis=1), b))
             first = by[np.r_[True, b[by][1:] != b[by][:-1]]] if len(by) else by
             pairs += [
                 (x, y, "in the way")
                 for x, y in zip(a[first].tolist(), b[first].tolist(), strict=True)
             ]
-        swapped = False
+        goal, pos = self.goal, self.pos
+        for a, b in hold_ups:
+            now = np.linalg.norm(pos[[a, b]] - goal[[a, b]], axis=1).sum()
+            if np.linalg.norm(pos[[a, b]] - goal[[b, a]], axis=1).sum() < now:
+                pairs.append((a, b, "hold-up"))
         busy: set[int] = set()
         for a, b, rule in pairs:
             pair, key = (a, b), self._key(a, b, rule)
@@ -464,8 +511,42 @@ class World:
             self._plan(a)
             self._plan(b)
             self.counts["exchanges"] += 1
-            swapped = True
-        return swapped
+        return busy
+
+    def _in_the_way(
+        self, j: np.ndarray, k: np.ndarray, lines: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Pairs (a, b): a stands in the way of b, which is held up by it.
+
+        a is within a step of b's disc, nearer b's task-point than b's remaining
+        route is long, and waits for b or stands within 2 DR of b's route; b
+        took no step last step, or (a being a waiter, which should have kept off
+        b's route and could not) b made no progress in it.
+        """
+        p = self.params
+        stuck = self._stuck & ~self.reached
+        slow = ~self._closer & ~self.reached & ~self.held
+        blocked = np.flatnonzero(stuck | slow)
+        if not len(blocked):
+            return np.zeros(0, np.intp), np.zeros(0, np.intp)
+        wait = (stuck | slow)[k] & ~self.reached[j]
+        a, b = [j[wait]], [k[wait]]
+        near = 2 * (p.DR + p.SR)
+        free = np.flatnonzero(~self.reached)
+        balls = cKDTree(self.pos[free]).query_ball_point(self.pos[blocked], near)
+        for x, nb in zip(blocked.tolist(), balls, strict=True):
+            others = free[nb]
+            others = others[others != x]
+            if len(others):
+                on = shapely.distance(shapely.points(self.pos[others]), lines[x]) < 2 * p.DR
+                a.append(others[on])
+                b.append(np.full(int(on.sum()), x, np.intp))
+        a, b = np.concatenate(a).astype(np.intp), np.concatenate(b).astype(np.intp)
+        close = np.linalg.norm(self.pos[a] - self.pos[b], axis=1) <= near
+        ahead = np.linalg.norm(self.pos[a] - self.goal[b], axis=1) < self.remaining[b]
+        close &= stuck[b] | self.held[a]
+        code = np.unique((a * self.m + b)[close & ahead])
+        return code // self.m, code % self.m
 
     def _key(self, a: int, b: int, rule: str) -> tuple[int, int, int, int, str]:
         ta, tb = sorted((int(self.task_of[a]), int(self.task_of[b])))
@@ -479,23 +560,21 @@ class World:
         if len(j) and self.options["detour"] > 0 and self._go_round(j, k):
             lines = self._remaining_routes()
             j, k = self._blocks(lines)
-        if len(j) and self._exchange(j, k):
+        hold_ups = self._hold_ups(lines)
+        swapped = self._exchange(j, k, lines, hold_ups)
+        if swapped:
             lines = self._remaining_routes()
             j, k = self._blocks(lines)
+            hold_ups = [(a, b) for a, b in hold_ups if not swapped & {a, b}]
+        yj, yk = self._yields_now(hold_ups, lines)
+        j, k = np.concatenate([j, yj]), np.concatenate([k, yk])
+        code = np.unique(j.astype(np.int64) * m + k)  # a pair may come from two rules
+        j, k = code // m, code % m
         by = np.lexsort((k, j))
         cut = np.searchsorted(j[by], np.arange(1, m))
         waits = [w.tolist() for w in np.split(k[by], cut)]
         if len(j):
-            # Any remaining cycle of waits: in each, the robot nearest its goal goes first.
-            w = coo_array((np.ones(len(j)), (j, k)), shape=(m, m)).tocsr()
-            n, label = connected_components(w, directed=True, connection="strong")
-            sizes = np.bincount(label, minlength=n)
-            rem = self.remaining
-            for c in np.flatnonzero(sizes > 1):
-                members = np.flatnonzero(label == c)
-                first = int(members[np.argmin(rem[members])])
-                waits[first] = [b for b in waits[first] if label[b] != c]
-                self.counts["overrides"] += 1
+            waits = self._break_cycles(waits)
         self.waits_for = waits
         self.held = np.array([bool(w) for w in waits]) & ~self.reached
         self._lines = lines
@@ -503,6 +582,100 @@ class World:
             np.array([a for a in range(m) for _ in waits[a]], dtype=np.intp),
             np.array([b for a in range(m) for b in waits[a]], dtype=np.intp),
         )
+
+    def _hold_ups(self, lines: np.ndarray) -> list[tuple[int, int]]:
+        """Pairs (a, b) of robots on their way that hold each other up; a goes first.
+
+        They are within a step of each other's discs, one (or each) stands
+        within 2 DR of the other's remaining route (that one cannot pass it),
+        neither is held, and neither made progress in the last step (beat its
+        best remaining length by a quarter step, as the judge counts it).  The
+        one that stands in the other's way goes first (it is ahead); if each is
+        in the other's way, the one nearer its task-point does.
+        """
+        p = self.params
+        idle = np.flatnonzero(~self.reached & ~self._closer & ~self.held)
+        if len(idle) < 2:
+            return []
+        out = []
+        rem = self.remaining
+        near = 2 * (p.DR + p.SR)
+        for a, b in cKDTree(self.pos[idle]).query_pairs(near, output_type="ndarray").tolist():
+            a, b = int(idle[a]), int(idle[b])
+            pa, pb = shapely.points(self.pos[[a, b]])
+            a_in_way = shapely.distance(pa, lines[b]) < 2 * p.DR
+            b_in_way = shapely.distance(pb, lines[a]) < 2 * p.DR
+            if a_in_way and b_in_way:
+                out.append((a, b) if rem[a] <= rem[b] else (b, a))
+            elif a_in_way or b_in_way:
+                out.append((a, b) if a_in_way else (b, a))
+        return out
+
+    def _yields_now(
+        self, hold_ups: list[tuple[int, int]], lines: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Pairs (j, k): j yields to k, which holds it up; j waits for it.
+
+        Of two robots that hold each other up (:meth:`_hold_ups`) and did not
+        exchange, the one that does not go first yields: it waits for the other,
+        keeping off its route, until the other's remaining route no longer
+        passes within the block distance (and a step) of the spot where it
+        yielded.  Without this, two robots entering a mouth one disc wide from
+        either side (or a symmetric pair under a reciprocal controller) hold
+        each other off forever.
+        """
+        p = self.params
+        reach = (2 + self.options["block_margin"]) * p.DR + 2 * p.SR
+        keep = {}
+        for j, (k, spot) in self._yields.items():
+            if self.reached[j] or self.reached[k]:
+                continue
+            if shapely.distance(shapely.points(spot), lines[k]) < reach:
+                keep[j] = (k, spot)
+        # A yield that cannot be made (the yielder took no step and still stands on
+        # the other's way) is turned round, once for a pair.
+        for j, (k, _) in list(keep.items()):
+            pair = (min(j, k), max(j, k))
+            if (
+                self._stuck[j]
+                and k not in keep
+                and pair not in self._turned
+                and shapely.distance(shapely.points(self.pos[j]), lines[k]) < 2 * p.DR
+            ):
+                self._turned.add(pair)
+                del keep[j]
+                keep[k] = (j, self.pos[k].copy())
+        self._yields = keep
+        for k, j in hold_ups:
+            if j in self._yields or k in self._yields:
+                continue
+            self._yields[j] = (k, self.pos[j].copy())
+            self.counts["yields"] += 1
+        yj = np.array(list(self._yields), dtype=np.intp)
+        yk = np.array([k for k, _ in self._yields.values()], dtype=np.intp)
+        return yj, yk
+
+    def _break_cycles(self, waits: list[list[int]]) -> list[list[int]]:
+        """Break every cycle of waits: in each, the robot nearest its goal goes first.
+
+        Repeated until no cycle is left (one robot's release need not break every
+        cycle through the others), so every chain of waits ends at a robot on
+        its way, which is judged by itself.
+        """
+        m, rem = self.m, self.remaining
+        while True:
+            j = np.array([a for a in range(m) for _ in waits[a]], dtype=np.intp)
+            k = np.array([b for a in range(m) for b in waits[a]], dtype=np.intp)
+            w = coo_array((np.ones(len(j)), (j, k)), shape=(m, m)).tocsr()
+            n, label = connected_components(w, directed=True, connection="strong")
+            cycles = np.flatnonzero(np.bincount(label, minlength=n) > 1)
+            if not len(cycles):
+                return waits
+            for c in cycles.tolist():
+                members = np.flatnonzero(label == c)
+                first = int(members[np.argmin(rem[members])])
+                waits[first] = [b for b in waits[first] if label[b] != c]
+                self.counts["overrides"] += 1
 
     def _hold_moves(self, heading: FloatArray, length: FloatArray) -> np.ndarray:
         """Held robots wait off the others' routes, or step away from them; mask of waiters."""
@@ -619,7 +792,9 @@ class World:
             fallback,
         )
         moved = np.any(move != 0, axis=1)
-        self._stuck = moving & (code == WAIT)
+        # Stuck: on its way, and took no step (the filter found none, or the
+        # controller proposed none).
+        self._stuck = moving & ((code == WAIT) | ~moved)
         self.pos = self.pos + move
         self._version += 1
         self.heading = np.where(moved, np.arctan2(move[:, 1], move[:, 0]), self.heading)
@@ -648,38 +823,71 @@ class World:
         self._judge(np.linalg.norm(move, axis=1), rem)
 
     def _judge(self, step_len: FloatArray, rem_before: FloatArray) -> None:
-        """Per-robot progress: flag robots that get no closer for ``patience`` steps."""
+        """Per-robot progress: flag robots that get no closer for ``patience`` steps.
+
+        A robot on its way is flagged by itself: ``deadlock`` if it barely
+        moved meanwhile, ``livelock`` if it moved without getting closer.  A
+        robot held by the order is excused while it waits, but it waits until
+        *every* robot it waits for has passed, so it is flagged ``waits`` as
+        soon as one of them is flagged (to a fixed point: a chain of waiters
+        behind a stalled robot is flagged whole, whatever the robots' numbers).
+        """
         p = self.params
         rem = self.remaining
         better = rem < self._best - p.SR / 4
+        self._closer = better
         excused = self.reached | self.held  # standing, turning or waiting by the order
         self._moved_since += step_len
-        reset = better | excused
         self._best = np.where(better, rem, self._best)
-        self._best_at = np.where(reset, self.step_no, self._best_at)
-        self._moved_since[reset] = 0.0
+        # Steps on its way without progress: a step held by the order pauses the
+        # count and does not restart it (a robot held on and off is judged too).
+        self._idle = np.where(better, 0, self._idle + ~excused)
+        self._moved_since[better | self.reached] = 0.0
         patience = self.options["patience"]
         stalled: dict[int, str] = {}
         detail: dict[int, str] = {}
-        for i in np.flatnonzero(~excused & (self.step_no - self._best_at >= patience)).tolist():
+        self.stalled, self.stall_detail = stalled, detail  # filled in place, read by doing()
+        for i in np.flatnonzero(~excused & (self._idle >= patience)).tolist():
             kind = "livelock" if self._moved_since[i] > 2 * p.SR else "deadlock"
             stalled[i] = kind
-            detail[i] = (
-                f"{kind}: no progress for {self.step_no - self._best_at[i]} steps at "
-                f"{np.round(self.pos[i], 4).tolist()}, {rem[i]:.4g} from its task-point"
-                + ("" if kind == "deadlock" else f", moving {self._moved_since[i]:.4g} meanwhile")
-                + (
-                    "; no disc route from there (routes keep 1.003 DR off the "
-                    "object: a gap under 2.006 DR is closed to them)"
-                    if self.no_route[i]
-                    else ""
-                )
+            detail[i] = f"{kind}: {self.doing(i)}"
+        waiting = np.flatnonzero(self.held & ~self.reached).tolist()
+        grew = True
+        while grew:
+            grew = False
+            for i in waiting:
+                if i not in stalled and any(k in stalled for k in self.waits_for[i]):
+                    stalled[i] = "waits"
+                    detail[i] = f"waits: {self.doing(i)}"
+                    grew = True
+
+    def doing(self, i: int) -> str:
+        """What robot i is doing, in words (for a stall's detail)."""
+        p = self.params
+        rem = float(self.remaining[i])
+        at = f"at {np.round(self.pos[i], 4).tolist()}, {rem:.4g} from its task-point"
+        if self.reached[i]:
+            return f"on its task-point, turning to its heading {at}"
+        if self.held[i]:
+            flagged = [k for k in self.waits_for[i] if k in self.stalled]
+            return (
+                f"waiting for robots {self.waits_for[i]} (their routes pass its task-point)"
+                + (f", stalled: {flagged}" if flagged else "")
+                + f", {at}"
             )
-        for i in np.flatnonzero(self.held & ~self.reached).tolist():
-            if self.waits_for[i] and all(k in stalled for k in self.waits_for[i]):
-                stalled[i] = "waits"
-                detail[i] = f"waits for stalled robots {self.waits_for[i]}"
-        self.stalled, self.stall_detail = stalled, detail
+        text = f"no progress for {int(self._idle[i])} steps {at}"
+        if self._moved_since[i] > 2 * p.SR:
+            text += f", moving {self._moved_since[i]:.4g} meanwhile"
+        if i in self.sealed_by:
+            text += f"; sealed by standing robots {self.sealed_by[i]} (no route round them)"
+        if self.no_route[i]:
+            text += (
+                "; no disc route from there (routes keep 1.003 DR off the "
+                "object: a gap under 2.006 DR is closed to them)"
+            )
+        if self._stuck[i]:
+            text += "; it took no step last step"
+        return text
 
     # --------------------------------------------------------------------- the run
 
@@ -696,7 +904,7 @@ class World:
             for i in np.flatnonzero(~self.aligned).tolist():
                 if i not in self.stalled:
                     self.stalled[i] = "step cap"
-                    self.stall_detail[i] = f"step cap {self.max_steps} reached"
+                    self.stall_detail[i] = f"step cap {self.max_steps} reached: {self.doing(i)}"
         return {"seconds": time.perf_counter() - start}
 
 

@@ -1,0 +1,211 @@
+"""The world's shared rules on scenes drawn outside the project, and its stall judgement.
+
+The scenes (tests/data/motion/outside, see its README) each stalled on one fault of
+the shared world: arrival order between neighbouring task-points, two robots meeting
+head-on in a passage one disc wide, a reciprocal stand-off at a mouth.  The judgement
+tests build the world's state by hand and check the flags against what the rule says.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import shapely
+
+import blabench
+import solvers
+from blabench.validate import motion_problems
+from blabench.world import World
+
+OUTSIDE = Path(__file__).resolve().parent / "data" / "motion" / "outside"
+SCENES = {
+    "comb-around-m50": ("moment",),
+    "spiral-around-m50": ("moment",),
+    "comb-mixed-m20": ("moment", "orca"),
+    "C220-around-m20": ("moment", "orca"),
+}
+
+
+def plan(inst, assign="bottleneck-linear"):
+    pc = solvers.path_costs(inst, "csgraph-dijkstra")
+    return pc, solvers.assign(pc.lengths, assign)
+
+
+@pytest.mark.parametrize("name", sorted(SCENES))
+def test_outside_scenes_form(name):
+    inst = blabench.load_instance(OUTSIDE / f"{name}.json")
+    pc = solvers.path_costs(inst, "csgraph-dijkstra")
+    for assign in ("linear", "bottleneck-linear"):
+        a = solvers.assign(pc.lengths, assign)
+        for controller in SCENES[name]:
+            sim = blabench.simulate(inst, a, pc, controller=controller)
+            assert sim.status == "formed", (assign, controller, sim.stall_detail)
+            assert not motion_problems(inst, sim), (assign, controller)
+
+
+def test_every_outside_scene_is_listed():
+    assert sorted(p.stem for p in OUTSIDE.glob("*.json")) == sorted(SCENES)
+
+
+def _world(name, assign="bottleneck-linear", max_steps=1000):
+    inst = blabench.load_instance(OUTSIDE / f"{name}.json")
+    pc, a = plan(inst, assign)
+    return World(inst, a.task_of, pc.lengths, max_steps)
+
+
+def test_a_route_that_only_ends_next_to_a_point_is_not_blocked_by_it():
+    # Two points one above the other in a comb's slot, 2.05 DR apart: the robot bound
+    # for the deep one passes the shallow one (its robot must wait), but the robot
+    # bound for the shallow one only ends next to the deep one (its robot need not).
+    w = _world("comb-around-m50")
+    tasks, dr = w.instance.tasks[:, :2], w.params.DR
+    deep, shallow = 8, 23
+    assert abs(tasks[deep, 0] - tasks[shallow, 0]) < dr and tasks[deep, 1] < tasks[shallow, 1]
+    gap = np.linalg.norm(tasks[deep] - tasks[shallow])
+    assert 2 * dr < gap < (2 + w.options["block_margin"]) * dr
+    rd, rs = (int(np.flatnonzero(w.task_of == t)[0]) for t in (deep, shallow))
+    w.task_of[[rd, rs]] = deep, shallow
+    w._plan(rd)
+    w._plan(rs)
+    lines = w._remaining_routes()
+    # The geometry, from the routes themselves: the deep route passes the shallow
+    # point; the shallow route's nearest approach to the deep point is its end.
+    assert shapely.distance(shapely.points(tasks[shallow]), lines[rd]) < dr
+    nearest = shapely.distance(shapely.points(tasks[deep]), lines[rs])
+    assert nearest > 2 * dr and nearest == pytest.approx(gap, abs=1e-3 * dr)
+    j, k = w._blocks(lines)
+    pairs = set(zip(j.tolist(), k.tolist(), strict=True))
+    assert (rs, rd) in pairs and (rd, rs) not in pairs
+
+
+def _judge_once(w):
+    w._judge(np.zeros(w.m), w.remaining)
+
+
+def _settled(w):
+    """As if every robot had stood where it is for a while (no fresh progress)."""
+    w._best[:] = w.remaining
+    w._idle[:] = 0
+
+
+def test_a_chain_of_waiters_behind_a_stalled_robot_is_flagged_whole():
+    # 0 waits for 1, 1 for 2, and 2 is stalled: the lower-numbered waiter is checked
+    # first, so a single pass over the robots would miss it.
+    w = _world("comb-mixed-m20")
+    w.held[:] = False
+    w.held[[0, 1]] = True
+    w.waits_for = [[] for _ in range(w.m)]
+    w.waits_for[0], w.waits_for[1] = [1], [2]
+    _settled(w)
+    w._idle[2] = int(w.options["patience"])
+    _judge_once(w)
+    assert w.stalled == {2: "deadlock", 1: "waits", 0: "waits"}
+    assert "waiting for robots [1]" in w.stall_detail[0]
+    assert "stalled: [1]" in w.stall_detail[0]
+
+
+def test_a_waiter_is_flagged_when_any_robot_it_waits_for_is():
+    w = _world("comb-mixed-m20")
+    w.held[:] = False
+    w.held[0] = True
+    w.waits_for = [[] for _ in range(w.m)]
+    w.waits_for[0] = [1, 2]  # 2 stalled, 1 fine: 0 never goes, since 2 never passes
+    _settled(w)
+    w._idle[2] = int(w.options["patience"])
+    _judge_once(w)
+    assert w.stalled.get(0) == "waits"
+
+
+def test_a_robot_held_on_and_off_is_still_flagged():
+    # A robot standing still off its point, held every other step: the held steps pause
+    # its count without restarting it, so it is flagged after 2 x patience steps.
+    w = _world("comb-mixed-m20")
+    patience = 20
+    w.options["patience"] = patience
+    w.waits_for = [[] for _ in range(w.m)]
+    _settled(w)
+    flagged = None
+    for step in range(1, 3 * patience):
+        w.step_no = step
+        w.held[:] = False
+        w.held[0] = step % 2 == 0
+        w.waits_for[0] = [1] if w.held[0] else []
+        _judge_once(w)
+        if 0 in w.stalled and flagged is None:
+            flagged = step
+    assert flagged is not None and flagged <= 2 * patience + 1
+    assert w.stalled[0] == "deadlock"
+
+
+def _has_cycle(waits):
+    colour = [0] * len(waits)  # 0 new, 1 on the stack, 2 done
+
+    def visit(a):
+        colour[a] = 1
+        for b in waits[a]:
+            if colour[b] == 1 or (colour[b] == 0 and visit(b)):
+                return True
+        colour[a] = 2
+        return False
+
+    return any(colour[a] == 0 and visit(a) for a in range(len(waits)))
+
+
+def test_every_cycle_of_waits_is_broken():
+    # One strongly connected set with two cycles, only one of them through the robot
+    # nearest its goal: releasing that robot alone leaves the other cycle.
+    w = _world("comb-mixed-m20")
+    rem = w.remaining
+    a, b, c = (int(i) for i in np.argsort(rem)[:3])  # a is the nearest its goal
+    waits = [[] for _ in range(w.m)]
+    waits[a], waits[b], waits[c] = [b], [a, c], [b]
+    assert _has_cycle(waits)
+    out = w._break_cycles([list(x) for x in waits])
+    assert not _has_cycle(out)
+    assert all(set(o) <= set(x) for o, x in zip(out, waits, strict=True))
+
+
+class _Still(solvers.motion.MotionSolver):
+    """A controller that never moves a robot."""
+
+    name = "still"
+
+    def command(self, world):
+        from blabench.world import Command
+
+        return Command(heading=np.zeros(world.m), length=np.zeros(world.m))
+
+
+def test_a_huge_step_cap_ends_with_every_robot_flagged_and_why():
+    inst = blabench.load_instance(OUTSIDE / "comb-mixed-m20.json")
+    pc, a = plan(inst)
+    sim = blabench.simulate(inst, a, pc, controller=_Still(), max_steps=10**12, patience=20)
+    assert sim.status == "stalled" and sim.steps < 100
+    # Robots within a step of their points step on; every other robot is flagged.
+    assert set(sim.stalled) == set(np.flatnonzero(sim.arrival_step < 0).tolist())
+    assert len(sim.stalled) > inst.m // 2
+    assert set(sim.stalled.values()) <= {"deadlock", "waits"} and "waits" in sim.stalled.values()
+    for i, kind in sim.stalled.items():
+        assert sim.stall_detail[i].startswith(f"{kind}: ")
+        assert "from its task-point" in sim.stall_detail[i]
+        if kind == "waits":
+            assert "waiting for robots" in sim.stall_detail[i]
+
+
+def test_a_step_cap_stall_says_what_each_robot_was_doing():
+    inst = blabench.load_instance(OUTSIDE / "comb-mixed-m20.json")
+    pc, a = plan(inst)
+    sim = blabench.simulate(inst, a, pc, max_steps=5)
+    assert sim.status == "stalled" and set(sim.stalled.values()) == {"step cap"}
+    for detail in sim.stall_detail.values():
+        assert detail.startswith("step cap 5 reached: ")
+        assert "from its task-point" in detail
+        assert "waiting for robots" in detail or "no progress for" in detail or "turning" in detail
+
+
+def test_robots_that_meet_head_on_at_a_mouth_yield_or_exchange():
+    inst = blabench.load_instance(OUTSIDE / "C220-around-m20.json")
+    pc, a = plan(inst, "linear")
+    sim = blabench.simulate(inst, a, pc, controller="orca")
+    assert sim.status == "formed", sim.stall_detail
+    assert sim.counts["yields"] + sim.counts["exchanges"] > 0
