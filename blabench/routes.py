@@ -433,7 +433,21 @@ def _dist(nodes, a, b):  # pragma: no cover - compiled
 
 
 _BINS = 512
-"""Directions round a node in the search's shadow map (:func:`_shadows`)."""
+"""Direction bins round a node in the search's shadow map (:func:`_shadows`)."""
+
+
+@numba.njit(cache=True, inline="always")
+def _diamond(dx, dy):  # pragma: no cover - compiled
+    """A stand-in for the angle of direction (dx, dy), in [0, 4), increasing with it."""
+    size = abs(dx) + abs(dy)
+    if size == 0:
+        return 0.0
+    p = dy / size
+    if dx < 0:
+        return 2.0 - p
+    if dy < 0:
+        return 4.0 + p
+    return p
 
 
 @numba.njit(cache=True)
@@ -443,21 +457,26 @@ def _shadows(x, y, avoid, radius, depth):  # pragma: no cover - compiled
     A segment from (x, y) in a direction within ``asin(r / d)`` of a centre ``d``
     away, at least ``d`` long, passes nearer that centre than ``r``: its foot on the
     segment.  ``depth[b]`` is the least such ``d`` over the discs whose cone holds
-    the whole of bin ``b``, with ``r`` a hair under ``radius`` (1e-6 relative, and
-    1e-9 rad off each cone) so that rounding cannot put a clear segment in a shadow.
+    the whole of bin ``b``.  Bins are of :func:`_diamond` (no trigonometry), and
+    ``r`` a hair under ``radius`` (1e-6 relative; 1e-12 off each end of a cone)
+    so that rounding cannot put a clear segment in a shadow.
     """
     depth[:] = np.inf
-    width = 2 * np.pi / _BINS
+    width = 4.0 / _BINS
+    r = radius * (1 - 1e-6)
     for q in range(avoid.shape[0]):
         dx, dy = avoid[q, 0] - x, avoid[q, 1] - y
         d = np.sqrt(dx * dx + dy * dy)
         if d <= radius:
             continue
-        half = np.arcsin(radius * (1 - 1e-6) / d) - 1e-9
-        if half <= 0:
-            continue
-        theta = np.arctan2(dy, dx) + np.pi
-        for b in range(int(np.ceil((theta - half) / width)), int(np.floor((theta + half) / width))):
+        ux, uy = dx / d, dy / d
+        sin = r / d
+        cos = np.sqrt(1 - sin * sin)
+        lo = _diamond(ux * cos + uy * sin, uy * cos - ux * sin) + 1e-12
+        hi = _diamond(ux * cos - uy * sin, uy * cos + ux * sin) - 1e-12
+        if hi < lo:
+            hi += 4.0
+        for b in range(int(np.ceil(lo / width)), int(np.floor(hi / width))):
             bb = b % _BINS
             if d < depth[bb]:
                 depth[bb] = d
@@ -466,7 +485,7 @@ def _shadows(x, y, avoid, radius, depth):  # pragma: no cover - compiled
 @numba.njit(cache=True, inline="always")
 def _shadowed(x, y, wx, wy, hop, depth):  # pragma: no cover - compiled
     """Whether the segment from (x, y) to (wx, wy), ``hop`` long, lies in a shadow."""
-    b = int((np.arctan2(wy - y, wx - x) + np.pi) / (2 * np.pi / _BINS))
+    b = int(_diamond(wx - x, wy - y) / (4.0 / _BINS))
     return hop >= depth[min(b, _BINS - 1)]
 
 
