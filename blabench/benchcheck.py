@@ -115,9 +115,9 @@ def _search(method: str, inst, graph) -> Callable[[], object]:
     return solver.solve
 
 
-def _paths_pair(yardstick: str) -> Callable:
+def _paths_pair(yardstick: str, m: int = 100, vertices: int = 200) -> Callable:
     def build():
-        inst = _instance(100, 200)
+        inst = _instance(m, vertices)
         graph = _graph(inst)
         return _search("two-direction", inst, graph), _search(yardstick, inst, graph)
 
@@ -221,6 +221,15 @@ PAIRS = [
         "two-direction search over scipy csgraph Dijkstra search, "
         "m = 100, 200-vertex random, one thread",
         _paths_pair("csgraph-dijkstra"),
+    ),
+    *(
+        Pair(
+            f"two-direction/csgraph-m{m}-n{n}",
+            "two-direction search over scipy csgraph Dijkstra search, "
+            f"m = {m}, {n}-vertex random, one thread",
+            _paths_pair("csgraph-dijkstra", m, n),
+        )
+        for m, n in ((500, 200), (100, 1000))  # issue #18's other two sizes
     ),
     Pair(
         "two-direction/networkx",
