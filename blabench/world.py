@@ -23,7 +23,9 @@ plugin, see :class:`Controller`) looks at the world and proposes a
    them if it is too close.  A robot that took no step exchanges task-points
    with a robot in its way (one within a step, nearer its task-point than it
    is, waiting for it or standing on its route): in a slot, or against a wall
-   with robots behind it, that one has nowhere to step away to.  Two robots on
+   with robots behind it, a waiter has nowhere to step away to; a robot on its
+   way swaps only if that shortens their summed straight distances to their
+   points (in a queue going one way, swapping with the robot ahead would churn).  Two robots on
    their way that hold each other up (one stands on the other's route, within
    a step, neither progressing) exchange task-points if that shortens the sum
    of their straight distances to them; otherwise the one in the other's way
@@ -461,7 +463,8 @@ class World:
           or stands on k's remaining route (within 2 DR of it: k cannot pass
           it).  j cannot keep off k's route there (a wall or other robots
           behind it), or the two meet head-on in a passage one disc wide, so j
-          goes on to k's point and k takes j's;
+          goes on to k's point and k takes j's (a j on its way, not a waiter,
+          only if that shortens their summed straight distances);
         * a hold-up (:meth:`_hold_ups`), when the exchange shortens the sum of the
           two robots' straight distances to their task-points (one of them is
           on the other's way in, the other on its way out).
@@ -542,9 +545,17 @@ class World:
                 a.append(others[on])
                 b.append(np.full(int(on.sum()), x, np.intp))
         a, b = np.concatenate(a).astype(np.intp), np.concatenate(b).astype(np.intp)
-        close = np.linalg.norm(self.pos[a] - self.pos[b], axis=1) <= near
-        ahead = np.linalg.norm(self.pos[a] - self.goal[b], axis=1) < self.remaining[b]
+        pos, goal = self.pos, self.goal
+        close = np.linalg.norm(pos[a] - pos[b], axis=1) <= near
+        ahead = np.linalg.norm(pos[a] - goal[b], axis=1) < self.remaining[b]
         close &= stuck[b] | self.held[a]
+        # A robot on its way in the other's way (not a waiter, which cannot step off):
+        # only a swap that shortens their summed straight distances to their points; in
+        # a queue going one way the robot ahead is nearer everyone's point, and
+        # swapping with it would churn.
+        now = np.linalg.norm(pos[a] - goal[a], axis=1) + np.linalg.norm(pos[b] - goal[b], axis=1)
+        swap = np.linalg.norm(pos[a] - goal[b], axis=1) + np.linalg.norm(pos[b] - goal[a], axis=1)
+        close &= self.held[a] | (swap < now)
         code = np.unique((a * self.m + b)[close & ahead])
         return code // self.m, code % self.m
 
