@@ -8,9 +8,8 @@ and the offending ``value``, and name all three in their message.
 
 from __future__ import annotations
 
+import sys
 from typing import Any
-
-import numpy as np
 
 __all__ = [
     "BlabenchError",
@@ -37,7 +36,8 @@ def plain(value: Any) -> str:
     A numpy scalar is shown as the Python number or bool it holds; anything else by
     its ``repr`` (a string quoted, so that its kind stays clear).
     """
-    if isinstance(value, np.generic) and value.dtype.kind in "biufc":
+    np = sys.modules.get("numpy")  # not imported here: a numpy value means it is loaded
+    if np is not None and isinstance(value, np.generic) and value.dtype.kind in "biufc":
         value = value.item()  # a Python bool, int, float or complex
         if isinstance(value, np.generic):  # a long double has none: its digits
             return str(value)

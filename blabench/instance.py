@@ -28,7 +28,7 @@ import numpy.typing as npt
 import shapely
 from scipy.spatial import cKDTree
 
-from blabench.errors import InvalidInstanceError, OutputError
+from blabench.errors import InvalidInstanceError, OutputError, plain
 from blabench.geometry import normalize_polygon
 
 __all__ = [
@@ -86,6 +86,8 @@ PARAM_LIMITS: dict[str, tuple[float, float]] = {
 
 def brief(value: Any, limit: int = 60) -> str:
     """A short repr of any value, safe for huge ints, long strings and deep nesting."""
+    if isinstance(value, np.generic):
+        return plain(value)  # nan, 1.5, not np.float64(nan)
     if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 64:
         return f"an integer of {value.bit_length()} bits"
     short = reprlib.Repr()

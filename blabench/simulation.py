@@ -73,7 +73,8 @@ class Simulation:
         ``replans`` (routes re-planned after a robot lost sight of its
         waypoint, or round standing robots), ``sealed`` (no way round them),
         ``go_rounds`` (routes taken round the points of robots that would
-        block them), ``turn_steps`` (robot-steps turning in place), ``no_route``
+        block them), ``yields`` (a robot in another's way let it pass first),
+        ``turn_steps`` (robot-steps turning in place), ``no_route``
         (no disc route at all: the robot heads straight for its point).
     stall_detail : dict
         Robot index → what its stall looked like.
