@@ -16,7 +16,7 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["points_near_segments"]
+__all__ = ["point_polyline_distances", "points_near_segments"]
 
 IntArray = npt.NDArray[np.intp]
 
@@ -163,3 +163,56 @@ def points_near_segments(
         float(radius),
     )
     return i.astype(np.intp), k.astype(np.intp)
+
+
+@numba.njit(cache=True)
+def _polyline_kernel(points, coords, start, line):  # pragma: no cover - compiled
+    out = np.empty(len(points))
+    for t in range(len(points)):
+        px, py = points[t, 0], points[t, 1]
+        s0, s1 = start[line[t]], start[line[t] + 1]
+        best = np.inf
+        if s1 - s0 == 1:  # a single point
+            best = _point_segment(
+                px, py, coords[s0, 0], coords[s0, 1], coords[s0, 0], coords[s0, 1]
+            )
+        for q in range(s0, s1 - 1):
+            d = _point_segment(
+                px, py, coords[q, 0], coords[q, 1], coords[q + 1, 0], coords[q + 1, 1]
+            )
+            if d < best:
+                best = d
+        out[t] = best
+    return out
+
+
+def point_polyline_distances(
+    points: npt.ArrayLike, lines: npt.ArrayLike, which: npt.ArrayLike
+) -> npt.NDArray[np.float64]:
+    """Distance from each point to a polyline, as ``shapely.distance(points, lines[which])``.
+
+    The least of GEOS's point-to-segment distances over the line's segments, as
+    GEOS takes it, without a shapely point per pair (the world asks for tens of
+    thousands of pairs a step at m = 500).
+
+    Parameters
+    ----------
+    points : array_like, shape (p, 2)
+    lines : array_like of shapely LineString, shape (L,)
+    which : array_like of int, shape (p,)
+        The line each point is measured to.
+
+    Returns
+    -------
+    ndarray, shape (p,)
+    """
+    import shapely
+
+    pts = np.ascontiguousarray(points, dtype=float).reshape(-1, 2)
+    which = np.ascontiguousarray(which, dtype=np.int64)
+    if not len(pts):
+        return np.zeros(0)
+    used, local = np.unique(which, return_inverse=True)  # only the lines asked for
+    coords, index = shapely.get_coordinates(np.asarray(lines)[used], return_index=True)
+    start = np.searchsorted(index, np.arange(len(used) + 1))
+    return _polyline_kernel(pts, np.ascontiguousarray(coords), start, local.astype(np.int64))

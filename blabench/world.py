@@ -70,7 +70,7 @@ from blabench.motion import (
     in_view,
     safety_filter,
 )
-from blabench.proximity import points_near_segments
+from blabench.proximity import point_polyline_distances, points_near_segments
 from blabench.routes import DiscRoutes
 
 __all__ = ["World", "Command", "Controller", "WORLD_OPTIONS"]
@@ -405,7 +405,7 @@ class World:
         if not len(j):
             return j, k
         p, goal = self.params, self.goal
-        d = shapely.distance(shapely.points(goal[j]), lines[k])
+        d = point_polyline_distances(goal[j], lines, k)  # shapely.distance's, compiled
         end = np.linalg.norm(goal[j] - goal[k], axis=1)
         hits = d < 2 * p.DR * (1 - 1e-3)
         keep = hits | ((d < reach) & (d < end - self.options["block_margin"] * p.DR))
@@ -863,7 +863,7 @@ class World:
             stalled[i] = kind
             detail[i] = f"{kind}: {self.doing(i)}"
         waiting = np.flatnonzero(self.held & ~self.reached).tolist()
-        grew = True
+        grew = bool(stalled)  # (no robot flagged, no waiter to flag: the usual step)
         while grew:
             grew = False
             for i in waiting:

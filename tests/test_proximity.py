@@ -5,7 +5,7 @@ import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from blabench.proximity import points_near_segments
+from blabench.proximity import point_polyline_distances, points_near_segments
 
 
 def _shapely_pairs(points, a, b, owner, active, radius):
@@ -60,3 +60,26 @@ def test_points_on_a_segment_at_the_distance_exactly():
     got = points_near_segments(points, a, b, np.array([0]), np.array([True]), 1.0)
     np.testing.assert_array_equal(got[0], [0, 1, 2, 3])
     np.testing.assert_array_equal(got[1], [0, 0, 0, 0])
+
+
+@settings(max_examples=100)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    lines=st.integers(1, 20),
+    p=st.integers(0, 60),
+    scale=st.sampled_from([1e-3, 1.0, 1e4]),
+)
+def test_point_polyline_distances_are_shapelys_bit_for_bit(seed, lines, p, scale):
+    rng = np.random.default_rng(seed)
+    polylines = []
+    for _ in range(lines):
+        c = rng.normal(size=(int(rng.integers(2, 8)), 2)) * scale
+        if rng.random() < 0.3:
+            c[1] = c[0]  # a repeated point: a segment of length 0
+        polylines.append(shapely.linestrings(c))
+    polylines = np.array(polylines)
+    points = rng.normal(size=(p, 2)) * scale
+    which = rng.integers(0, lines, size=p)
+    got = point_polyline_distances(points, polylines, which)
+    want = shapely.distance(shapely.points(points), polylines[which]) if p else np.zeros(0)
+    np.testing.assert_array_equal(got, want)
