@@ -309,3 +309,75 @@ def test_a_link_in_place_of_the_tables_folder_is_refused_before_anything_is_writ
         build_report(tmp_path)
     assert not list(outside.iterdir())
     assert not (tmp_path / "report.md").exists() and not list((tmp_path / "figures").iterdir())
+
+
+# ----------------------------------------------------------------------------- the six claims
+
+SIX = {
+    "The two-direction algorithm always yields the optimal paths.",
+    "The two-direction path algorithm is more efficient than Dijkstra's algorithm.",
+    "Every formation is achieved safely (no collision, no deadlock or livelock).",
+    "Each robot arrives with its task-point's heading.",
+    "The travelled paths differ only slightly from the planned optimal ones.",
+    "BT (bottleneck-linear) forms the formation in fewer steps than GL (linear).",
+}
+MOTION = [
+    "Every formation is achieved safely (no collision, no deadlock or livelock).",
+    "Each robot arrives with its task-point's heading.",
+    "The travelled paths differ only slightly from the planned optimal ones.",
+    "BT (bottleneck-linear) forms the formation in fewer steps than GL (linear).",
+]
+
+
+def _summary(html):
+    block = re.search(r'<table id="summary">(.*?)</table>', html, re.S)[1]
+    rows = re.findall(r"<tr><td>(.*?)</td><td[^>]*>(.*?)</td><td>(.*?)</td></tr>", block)
+    return {c.replace("&#39;", "'"): (v, f) for c, v, f in rows}
+
+
+def test_a_suite_without_simulate_cells_shows_the_motion_claims_not_measured(tmp_path):
+    _write(
+        tmp_path,
+        [
+            (f"hook-m{m}-s1@{m:016x}", "paths", method, _paths(m))
+            for m in (10, 20)
+            for method in ("two-direction", "csgraph-dijkstra")
+        ],
+    )
+    md_path, html_path = build_report(tmp_path)
+    claims = {c.replace("\\", ""): v for c, v in _claims(md_path.read_text()).items()}
+    summary = _summary(html_path.read_text())
+    assert set(claims) == set(summary) == SIX
+    for claim in MOTION:
+        assert claims[claim] == ("not measured", "no simulate cells in this suite"), claim
+        assert summary[claim] == ("not measured", "no simulate cells in this suite"), claim
+
+
+def test_a_timed_out_gl_run_leaves_the_bt_claim_not_measured_with_why(tmp_path):
+    key = "hook-m2-s1@0000000000000002"
+    _write(tmp_path, [(key, "simulate", "bottleneck-linear+moment", _sim(50))])
+    with Store(tmp_path) as store:
+        store.write(
+            BASE
+            | {
+                "instance": key,
+                "kind": "simulate",
+                "method": "linear+moment",
+                "status": "timeout",
+                "message": "timed out",
+                "metrics": {},
+            }
+        )
+    md_path, html_path = build_report(tmp_path)
+    claims = {c.replace("\\", ""): v for c, v in _claims(md_path.read_text()).items()}
+    summary = _summary(html_path.read_text())
+    assert set(claims) == set(summary) == SIX
+    bt = "BT (bottleneck-linear) forms the formation in fewer steps than GL (linear)."
+    assert claims[bt][0] == summary[bt][0] == "not measured"
+    assert "no scenario with both a GL and a BT run" in claims[bt][1]
+    assert "GL: timed out" in claims[bt][1]
+    for claim in (
+        "The two-direction algorithm always yields the optimal paths.",
+        "The two-direction path algorithm is more efficient than Dijkstra's algorithm.",
+    ):
+        assert claims[claim] == ("not measured", "no paths cells in this suite")

@@ -29,6 +29,7 @@ from blabench.report.model import (
 
 
 def _claims(records: list[CellRecord], report: Report) -> None:
+    """Each of the paper's six claims, always: ``not measured``, with why, where no data is."""
     sims = _ok(records, "simulate")
     moment = _moment(sims)
     lost = [r for r in records if r.kind == "simulate" and not r.ok and r.controller == "moment"]
@@ -37,8 +38,16 @@ def _claims(records: list[CellRecord], report: Report) -> None:
         _claim_safety(moment, others, report, dict(_count(r.status for r in lost)))
         _claim_heading(moment, report)
         _claim_travel(moment, report)
-        _claim_bt_steps(moment, report)
+        _claim_bt_steps(moment, report, lost)
         _note_exchanges(moment, report)
+    else:
+        why = (
+            "no simulate cells of the moment controller in this suite"
+            if any(r.kind == "simulate" for r in records)
+            else "no simulate cells in this suite"
+        )
+        for claim in (SAFETY, HEADING, TRAVEL, BT_STEPS):
+            report.claims.append(Claim(claim, "not measured", why, why))
     paths = _ok(records, "paths")
     if paths:
         _claim_efficiency(paths, report)
@@ -47,6 +56,14 @@ def _claims(records: list[CellRecord], report: Report) -> None:
         else:
             why = "no two-direction row (the exact method, all cores)"
             report.claims.append(Claim(OPTIMAL_PATHS, "not measured", why, why))
+    else:
+        why = (
+            "no paths cell with a result in this suite"
+            if any(r.kind == "paths" for r in records)
+            else "no paths cells in this suite"
+        )
+        for claim in (EFFICIENCY, OPTIMAL_PATHS):
+            report.claims.append(Claim(claim, "not measured", why, why))
 
 
 def _claim_optimal_paths(paths: list[PathsRecord], report: Report) -> None:
@@ -221,6 +238,10 @@ def _claim_efficiency(paths: list[PathsRecord], report: Report) -> None:
     )
 
 
+SAFETY = "Every formation is achieved safely (no collision, no deadlock or livelock)."
+HEADING = "Each robot arrives with its task-point's heading."
+TRAVEL = "The travelled paths differ only slightly from the planned optimal ones."
+BT_STEPS = "BT (bottleneck-linear) forms the formation in fewer steps than GL (linear)."
 _THRESHOLD_DETOUR = 1.10  # "slightly": the median run's total travelled / total planned
 
 
@@ -297,7 +318,7 @@ def _claim_safety(
         )
     report.claims.append(
         Claim(
-            "Every formation is achieved safely (no collision, no deadlock or livelock).",
+            SAFETY,
             "holds" if formed == n and viol == 0 and not lost else "does not hold",
             evidence,
             figure,
@@ -336,7 +357,7 @@ def _claim_heading(moment: list[SimulationRecord], report: Report) -> None:
             else "",
         ]
     )
-    claim = "Each robot arrives with its task-point's heading."
+    claim = HEADING
     if not errs:
         why = (
             "no robot reached its task-point"
@@ -377,9 +398,6 @@ def _claim_heading(moment: list[SimulationRecord], report: Report) -> None:
     )
 
 
-TRAVEL = "The travelled paths differ only slightly from the planned optimal ones."
-
-
 def _claim_travel(moment: list[SimulationRecord], report: Report) -> None:
     """(c) Travelled paths differ only slightly from the planned: median run total <= 1.10."""
     formed = [r for r in moment if r.total_ratio is not None]
@@ -414,14 +432,34 @@ def _claim_travel(moment: list[SimulationRecord], report: Report) -> None:
     )
 
 
-def _claim_bt_steps(moment: list[SimulationRecord], report: Report) -> None:
-    """(d) BT forms the formation in fewer steps than GL, on every instance where both formed."""
+def _claim_bt_steps(
+    moment: list[SimulationRecord], report: Report, lost: list[SimulationRecord]
+) -> None:
+    """(d) BT forms the formation in fewer steps than GL, on every instance where both formed.
+
+    ``lost`` are the moment runs with no result (timed out, failed): named in the
+    reason when no scenario has both runs.
+    """
     pairs = []
     for runs in _group(moment, lambda r: r.key).values():
         by = {r.assignment: r for r in runs}
         if GL in by and BT in by:
             pairs.append((by[GL], by[BT]))
     if not pairs:
+        why = "no scenario with both a GL and a BT run that finished"
+        unfinished = [r for r in lost if r.assignment in (GL, BT)]
+        if unfinished:
+            why += (
+                " ("
+                + "; ".join(
+                    f"{r.instance}, {'GL' if r.assignment == GL else 'BT'}: "
+                    f"{'timed out' if r.status == 'timeout' else r.status}"
+                    for r in unfinished[:4]
+                )
+                + ("; ..." if len(unfinished) > 4 else "")
+                + ")"
+            )
+        report.claims.append(Claim(BT_STEPS, "not measured", why, why))
         return
     both = [(g, b) for g, b in pairs if g.formed and b.formed]
     fewer = sum(b.steps < g.steps for g, b in both)
@@ -465,7 +503,7 @@ def _claim_bt_steps(moment: list[SimulationRecord], report: Report) -> None:
     )
     report.claims.append(
         Claim(
-            "BT (bottleneck-linear) forms the formation in fewer steps than GL (linear).",
+            BT_STEPS,
             verdict,
             evidence,
             f"BT fewer steps in {wins} of {judged} scenarios"
