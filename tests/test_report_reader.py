@@ -381,3 +381,29 @@ def test_a_timed_out_gl_run_leaves_the_bt_claim_not_measured_with_why(tmp_path):
         "The two-direction path algorithm is more efficient than Dijkstra's algorithm.",
     ):
         assert claims[claim] == ("not measured", "no paths cells in this suite")
+
+
+# ----------------------------------------------------------------------------- CSV
+
+
+def test_a_csv_cell_that_would_start_a_formula_gets_an_apostrophe_and_numbers_stay(tmp_path):
+    from blabench.report.render import _csv_cell
+
+    name = '=HYPERLINK("http-x","c")'
+    _write(
+        tmp_path,
+        [
+            (f"{name}@0000000000000001", "paths", "two-direction", _paths(3)),
+            (f"{name}@0000000000000001", "paths", "csgraph-dijkstra", _paths(3, error=-1.5)),
+        ],
+    )
+    build_report(tmp_path)
+    with open(tmp_path / "tables/path-cost-matrices-against-the-reference.csv", newline="") as f:
+        whole = list(csv.reader(f))
+    assert [r[0] for r in whole[1:]] == ["'" + name] * 2
+    errors = {r[1]: r[2] for r in whole[1:]}
+    assert errors["csgraph-dijkstra"] == "-1.5"  # a number, not a formula: as it is
+    for text in ("+x", "-x", "@SUM(A1)", "\tx", "\rx", "=1+1", "+0.0 %"):
+        assert _csv_cell(text) == "'" + text
+    for kept in ("-1.5", "+2", "-inf", "1e-9", "plain", "–", "", 3, -1.5):
+        assert _csv_cell(kept) == kept

@@ -31,10 +31,29 @@ def _availability() -> list[list[str]]:
         return [["?", "?", "no", f"solvers not importable: {exc}"]]
 
 
+_FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
+
+
+def _csv_cell(value: Any) -> Any:
+    """A CSV cell a spreadsheet will not run: text beginning with = + - @ tab or CR gets a ``'``.
+
+    The OWASP rule against formula injection (an instance file may be named
+    ``=HYPERLINK(...).json``); a cell that reads as a number (``-1.5``, ``-inf``) stays.
+    """
+    if not isinstance(value, str) or not value.startswith(_FORMULA_START):
+        return value
+    try:
+        float(value)
+    except ValueError:
+        return "'" + value
+    return value
+
+
 def _write_tables(out: Path, tables: list[Table]) -> None:
     """Write each detail table whole as ``<slug>.csv`` in ``out``, the report's ``tables/``.
 
-    The Markdown report links each (``Table.csv``).
+    The Markdown report links each (``Table.csv``).  Every cell goes through
+    :func:`_csv_cell`: no text cell can start a spreadsheet formula.
     """
     folded = [t for t in tables if t.fold]
     used: set[str] = set()
@@ -46,8 +65,8 @@ def _write_tables(out: Path, tables: list[Table]) -> None:
         used.add(name)
         buf = io.StringIO()
         writer = csv.writer(buf)
-        writer.writerow(t.columns)
-        writer.writerows(t.rows)
+        writer.writerow([_csv_cell(c) for c in t.columns])
+        writer.writerows([_csv_cell(c) for c in row] for row in t.rows)
         write_atomic(out / f"{name}.csv", buf.getvalue())
         t.csv = f"{out.name}/{name}.csv"
 
