@@ -407,3 +407,82 @@ def test_a_csv_cell_that_would_start_a_formula_gets_an_apostrophe_and_numbers_st
         assert _csv_cell(text) == "'" + text
     for kept in ("-1.5", "+2", "-inf", "1e-9", "plain", "–", "", 3, -1.5):
         assert _csv_cell(kept) == kept
+
+
+# ----------------------------------------------------------------------------- optimality words
+
+
+def _assignment(max_cost, sum_cost, certified=True):
+    return {
+        "m": 2,
+        "n": 8,
+        "max_cost": max_cost,
+        "sum_cost": sum_cost,
+        "sorted_costs": [max_cost, sum_cost - max_cost],
+        "status": "optimal",
+        "certified": certified,
+        "solve_s": 0.001,
+        "task_of": [0, 1],
+        "info": {},
+    }
+
+
+def test_the_optimality_tables_use_one_word_per_result(tmp_path):
+    key = "hook-m2-s1@0000000000000002"
+    _write(
+        tmp_path,
+        [
+            (key, "assign", "linear", _assignment(5.0, 14.0, certified=False)),
+            (key, "assign", "bottleneck", _assignment(4.0, 17.0)),
+            (key, "assign", "test-no-such-method", _assignment(4.0, 16.0)),  # no objective
+        ],
+    )
+    md = build_report(tmp_path)[0].read_text()
+    title = "Assignment methods: optimal for their declared objective"
+    header = md.split(f"## {title}\n", 1)[1].strip().splitlines()[0]
+    assert [c.strip() for c in header.strip("|").split(" | ")] == [
+        "method",
+        "objective",
+        "instances",
+        "optimal",
+        "certified by its own certificate",
+        "off",
+        "no certified optimum",
+        "not judged",
+        "largest gap (length units)",
+    ]
+    summary = {r[0]: r[1:8] for r in _table(md, title)}
+    assert summary["linear"] == ["sum", "1", "0", "0", "0", "1", "0"]
+    assert summary["bottleneck"] == ["max", "1", "0", "1", "0", "0", "0"]
+    assert summary["test-no-such-method"] == ["–", "1", "0", "0", "0", "0", "1"]
+    rows = {
+        r[1]: r
+        for r in _table(
+            md, "Optimality: every assignment method against the certified optimum of its objective"
+        )
+    }
+    assert rows["linear"][6:] == ["no certified optimum", "–"]
+    assert rows["bottleneck"][6:] == ["certified by its own certificate", "yes"]
+    assert rows["test-no-such-method"][6].startswith("not judged")
+    per_instance = md.split("## Optimality: every assignment method", 1)[1].splitlines()[2]
+    assert "certificate checked" in per_instance and "own certificate |" not in per_instance
+
+
+def test_without_an_undeclared_method_no_not_judged_column_and_the_clearance_is_defined(
+    tmp_path,
+):
+    key = "hook-m2-s1@0000000000000002"
+    _write(
+        tmp_path,
+        [
+            (key, "assign", "linear", _assignment(5.0, 14.0)),
+            (key, "simulate", "linear+moment", _sim(60)),
+            (key, "simulate", "bottleneck-linear+moment", _sim(50)),
+        ],
+    )
+    md = build_report(tmp_path)[0].read_text()
+    assert "not judged" not in md.split("## Assignment methods: optimal", 1)[1].split("\n## ")[0]
+    claims = {c.replace("\\", ""): v for c, v in _claims(md).items()}
+    safety = claims["Every formation is achieved safely (no collision, no deadlock or livelock)."]
+    assert "smallest clearance 0.01 length units (the least distance" in safety[1]
+    assert "a robot's disc and the object or another robot's disc" in safety[1]

@@ -242,6 +242,10 @@ SAFETY = "Every formation is achieved safely (no collision, no deadlock or livel
 HEADING = "Each robot arrives with its task-point's heading."
 TRAVEL = "The travelled paths differ only slightly from the planned optimal ones."
 BT_STEPS = "BT (bottleneck-linear) forms the formation in fewer steps than GL (linear)."
+CLEARANCE = (
+    "the least distance, over the poses of every step of a run, between a robot's disc and "
+    "the object or another robot's disc; negative would be an overlap"
+)
 _THRESHOLD_DETOUR = 1.10  # "slightly": the median run's total travelled / total planned
 
 
@@ -281,7 +285,7 @@ def _claim_safety(
         )
         + example
         + f"; {viol} safety violations found by the independent swept check"
-        + (f"; smallest clearance {min(clear):.3g} {LENGTH}" if clear else "")
+        + (f"; smallest clearance {min(clear):.3g} {LENGTH} ({CLEARANCE})" if clear else "")
     )
     figure = f"{formed} of {n} runs formed; {viol} violations" + (
         f"; smallest clearance {min(clear):.3g} {LENGTH}" if clear else ""

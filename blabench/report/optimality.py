@@ -109,12 +109,14 @@ def _optimality(records: list[CellRecord], report: Report) -> None:
                 f"total ({LENGTH})",
                 "compared with",
                 "result",
-                "own certificate",
+                "certificate checked",
             ],
             rows,
             "objective: what the method's class declares it minimises (sum, max, "
             "max-then-sum, lexicographic)"
             + ("; –: none declared, not judged" if any(r.objective is None for r in assign) else "")
+            + "; certificate checked: yes where the method's certificate was checked and proves "
+            "it optimal for its objective"
             + ". Each row is compared with the best other certified row of its objective on "
             "that instance: its least total, or z* (the least longest path, proved by a "
             "certified max or max-then-sum method), then the least total at z*"
@@ -134,7 +136,13 @@ OPTIMALITY = "Optimality: every assignment method against the certified optimum 
 
 
 def _optimality_summary(verdicts: list[tuple[AssignRecord, str, float | None]]) -> Table:
-    """Per method: its objective and how many instances it met the optimum of it on."""
+    """Per method: its objective and how many instances it met the optimum of it on.
+
+    The columns count the per-instance results by the same words: ``optimal``,
+    ``certified by its own certificate``, ``off`` (by a gap), ``no certified optimum``,
+    and, only where some method declares no objective, ``not judged``.
+    """
+    undeclared = any(r.objective not in _JUDGED_ON for r, _, _ in verdicts)
     rows = []
     for method, got in sorted(
         _group(verdicts, lambda v: v[0].method).items(), key=lambda kv: _natural(kv[0])
@@ -149,7 +157,8 @@ def _optimality_summary(verdicts: list[tuple[AssignRecord, str, float | None]]) 
                 str(results.count("optimal")),
                 str(results.count(_OWN)),
                 str(len(off)),
-                str(results.count(_NO_OPTIMUM) + results.count(_NOT_JUDGED)),
+                str(results.count(_NO_OPTIMUM)),
+                *([str(results.count(_NOT_JUDGED))] if undeclared else []),
                 _fmt(max(off, key=abs), 3) if off else "–",
             ]
         )
@@ -160,16 +169,21 @@ def _optimality_summary(verdicts: list[tuple[AssignRecord, str, float | None]]) 
             "objective",
             "instances",
             "optimal",
-            "own certificate only",
+            _OWN,
             "off",
-            "not judged",
+            _NO_OPTIMUM,
+            *(["not judged"] if undeclared else []),
             f"largest gap ({LENGTH})",
         ],
         rows,
-        "optimal: equal (to 1e-9, relative) to the best other certified method of the same "
-        "objective; own certificate only: no other certified method to compare with; off: "
-        "a gap either way (the per-instance table below says which); not judged: no "
-        "certified optimum of its objective, or no objective declared.",
+        "Instances by the result of the per-instance table below. optimal: equal (to 1e-9, "
+        "relative) to the best other certified method of the same objective; certified by its "
+        "own certificate: no other certified method of its objective to compare with (not a "
+        "measurement); off: a gap either way (the per-instance table says which); no certified "
+        "optimum: neither the method's own certificate nor another method's of its "
+        "objective was checked"
+        + ("; not judged: the method declares no objective" if undeclared else "")
+        + ".",
     )
 
 
