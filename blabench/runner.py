@@ -484,6 +484,29 @@ def _assign_cell(cell: Cell, inst) -> tuple[dict, Times]:
     }, times
 
 
+_WARM_CONTROLLERS: set[str] = set()
+"""Motion controllers whose compiled kernels this process has run (see :func:`_warm`)."""
+
+
+def _warm(controller: str) -> None:
+    """Run a controller once on a tiny scene, untimed, the first time a process meets it.
+
+    A simulate cell is one long run, without the suite's warm-up (a second run
+    would double the suite's time), so the first one in a process would count
+    the simulator's just-in-time compilation (30-50 s on a fresh clone, seen):
+    a timeout and a safety verdict could come from the compiler.
+    """
+    if controller in _WARM_CONTROLLERS:
+        return
+    import solvers
+    from blabench.generator import generate
+
+    inst = generate("convex", robots=3, seed=0, layout="side")
+    pc = solvers.path_costs(inst, "csgraph-dijkstra")
+    solvers.drive(inst, solvers.assign(pc.lengths, "linear"), pc, controller, max_steps=40)
+    _WARM_CONTROLLERS.add(controller)
+
+
 def _simulate_cell(cell: Cell, inst) -> tuple[dict, Times]:
     import solvers
     from blabench.validate import motion_problems
@@ -491,6 +514,7 @@ def _simulate_cell(cell: Cell, inst) -> tuple[dict, Times]:
     reference = solvers.get("paths", cell.reference_paths)
     pc = reference.run(inst, _graph_for(cell, inst, reference))
     a = solvers.assign(pc.lengths, cell.method)
+    _warm(cell.controller)
     sim, times = _timed(
         lambda: solvers.drive(inst, a, pc, cell.controller), cell.repeats, cell.warmup
     )
@@ -931,9 +955,10 @@ def _stopped(exc: Exception, job: Cell | InstanceSpec, suite: Suite) -> str:
 
 
 def _overran(job: Cell | InstanceSpec, suite: Suite) -> str:
+    rule = _DEADLINE_RULE[job.kind if isinstance(job, Cell) else "set-up"]
     return (
         f"still running after {_deadline(job, suite):g} s (the deadline is "
-        f"{_DEADLINE_RULE[isinstance(job, Cell)]}, at least {_LEAST_DEADLINE:g} s): stopped"
+        f"{rule}, at least {_LEAST_DEADLINE:g} s): stopped"
     )
 
 
@@ -1124,15 +1149,18 @@ def _dispatch(
 _NOT_AGAIN = "not tried again (--force tries every cell again)"
 _LEAST_DEADLINE = 10.0  # s: a cold process's imports and an instance's loading fit in it
 _DEADLINE_RULE = {
-    True: "(warmup + repeats + 1) x the suite's timeout",
-    False: "2 x the suite's timeout, for a set-up",
+    "paths": "(warmup + repeats + 1) x the suite's timeout",
+    "assign": "(warmup + repeats + 1) x the suite's timeout",
+    "simulate": "(warmup + repeats + 2) x the suite's timeout, one for the controller's warm-up",
+    "set-up": "2 x the suite's timeout, for a set-up",
 }
 
 
 def _deadline(job: Cell | InstanceSpec, suite: Suite) -> float:
     """Seconds a set-up or cell may run: past this, no timing of it could be ``ok``."""
     if isinstance(job, Cell):
-        rule = (job.warmup + job.repeats + 1) * job.timeout
+        # a simulate cell first warms its controller on a tiny scene (see _warm)
+        rule = (job.warmup + job.repeats + 1 + (job.kind == "simulate")) * job.timeout
     else:
         rule = 2 * suite.timeout  # a set-up builds one visibility graph and one PCM
     return max(rule, _LEAST_DEADLINE)
