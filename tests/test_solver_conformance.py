@@ -248,10 +248,14 @@ def test_every_assignment_method_declares_its_objective():
 
 
 def test_bottleneck_family_shares_z_on_a_pcm(pcm):
-    # chosen by declared objective: a third-party method is held to its own kind only
-    z = {
-        m: solvers.assign(pcm, m).max_cost
-        for m in ASSIGN_METHODS
-        if _objective(m) in BOTTLENECK_OBJECTIVES
-    }
-    assert len(z) >= 4 and len(set(z.values())) == 1, z
+    # chosen by declared objective: a third-party method is held to its own kind only;
+    # an exact one must reach z*, a heuristic (exact = False) may only stay above it
+    family = [m for m in ASSIGN_METHODS if _objective(m) in BOTTLENECK_OBJECTIVES]
+    z = {m: solvers.assign(pcm, m).max_cost for m in family}
+    exact = {m: v for m, v in z.items() if type(solvers.get("assignment", m)).exact}
+    assert len(exact) >= 4, exact
+    z_star = min(exact.values())
+    wrong = {m: v for m, v in exact.items() if v != z_star}
+    assert not wrong, f"exact methods off z* = {z_star}: {wrong}"
+    below = {m: v for m, v in z.items() if v < z_star}
+    assert not below, f"below the exact methods' z* = {z_star}: {below}"
