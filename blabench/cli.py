@@ -466,7 +466,7 @@ def run_cmd(
         str,
         typer.Option(
             "--suite",
-            help="Suite name (paper, motion, scale, stress, peers) or a suite .toml file.",
+            help="Suite name (paper, motion, scale, huge, stress, peers) or a suite .toml file.",
         ),
     ],
     out: Annotated[  # a str: a Path would turn '' into the current folder

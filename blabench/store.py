@@ -41,6 +41,7 @@ __all__ = [
     "FolderLock",
     "Store",
     "STORE_NAME",
+    "spreadsheet_safe",
     "instance_file",
     "read_trajectory",
     "save_trajectory",
@@ -217,6 +218,24 @@ _BEFORE_RUNS = _COLUMNS[:-2]  # before runs were recorded: its rows are run 0's
 _OLDER = (_BEFORE_TIMES, _BEFORE_RUNS)
 
 
+_FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
+
+
+def spreadsheet_safe(value: Any) -> Any:
+    """A CSV cell a spreadsheet will not run: text beginning with = + - @ tab or CR gets a ``'``.
+
+    The OWASP rule against formula injection (an instance file may be named
+    ``=HYPERLINK(...).json``); a cell that reads as a number (``-1.5``, ``-inf``) stays.
+    """
+    if not isinstance(value, str) or not value.startswith(_FORMULA_START):
+        return value
+    try:
+        float(value)
+    except ValueError:
+        return "'" + value
+    return value
+
+
 class Store:
     """The SQLite results database of one output folder."""
 
@@ -374,5 +393,6 @@ class Store:
         parquet = write_atomic(
             self.folder / "results.parquet", lambda f: df.to_parquet(f, index=False)
         )
-        csv = write_atomic(self.folder / "results.csv", df.to_csv(index=False))
+        text = df.map(spreadsheet_safe).to_csv(index=False)  # parquet keeps the raw text
+        csv = write_atomic(self.folder / "results.csv", text)
         return parquet, csv

@@ -607,3 +607,19 @@ def test_the_reference_pcm_row_says_it_is_compared_with_itself(tmp_path):
     rows = {r[1]: r[3] for r in _table(md, "Path cost matrices against the reference")}
     assert rows["csgraph-dijkstra"] == "0 / 4 (the reference: equal by construction)"
     assert rows["two-direction"] == "0 / 4"
+
+
+def test_the_results_csv_starts_no_spreadsheet_formula(tmp_path):
+    # an instance file named =HYPERLINK(...).json: results.csv quotes it, parquet keeps it
+    import pandas as pd
+
+    evil = '=HYPERLINK("http-x","c")@00000000000000e1'
+    with Store(tmp_path) as store:
+        store.write(BASE | {"instance": evil, "kind": "assign", "method": "-x", "metrics": {}})
+        store.write(BASE | {"instance": A, "kind": "assign", "method": "linear", "metrics": {}})
+        parquet, csv = store.export()
+    text = pd.read_csv(csv, dtype=str)
+    assert set(text["instance"]) == {"'" + evil, A}
+    assert set(text["method"]) == {"'-x", "linear"}
+    assert set(text["median_s"]) == {"0.5"}  # numbers stay numbers
+    assert set(pd.read_parquet(parquet)["instance"]) == {evil, A}

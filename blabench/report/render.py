@@ -10,6 +10,7 @@ from typing import Any
 
 from blabench.instance import write_atomic
 from blabench.report.model import TEMPLATES, Table
+from blabench.store import spreadsheet_safe
 
 
 def _availability() -> list[list[str]]:
@@ -31,29 +32,14 @@ def _availability() -> list[list[str]]:
         return [["?", "?", "no", f"solvers not importable: {exc}"]]
 
 
-_FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
-
-
-def _csv_cell(value: Any) -> Any:
-    """A CSV cell a spreadsheet will not run: text beginning with = + - @ tab or CR gets a ``'``.
-
-    The OWASP rule against formula injection (an instance file may be named
-    ``=HYPERLINK(...).json``); a cell that reads as a number (``-1.5``, ``-inf``) stays.
-    """
-    if not isinstance(value, str) or not value.startswith(_FORMULA_START):
-        return value
-    try:
-        float(value)
-    except ValueError:
-        return "'" + value
-    return value
+_csv_cell = spreadsheet_safe  # (the results store's CSV export uses the same rule)
 
 
 def _write_tables(out: Path, tables: list[Table]) -> None:
     """Write each detail table whole as ``<slug>.csv`` in ``out``, the report's ``tables/``.
 
     The Markdown report links each (``Table.csv``).  Every cell goes through
-    :func:`_csv_cell`: no text cell can start a spreadsheet formula.
+    :func:`blabench.store.spreadsheet_safe`: no text cell can start a spreadsheet formula.
     """
     folded = [t for t in tables if t.fold]
     used: set[str] = set()
