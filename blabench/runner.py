@@ -967,15 +967,35 @@ def _instances_of(cells: list[Cell]) -> list[InstanceSpec]:
     return sorted({c.instance.key: c.instance for c in cells}.values(), key=lambda s: -_size(s))
 
 
+_PROBE_S = 10.0
+"""Seconds a TCP scheduler address gets to accept a connection before the run starts."""
+
+
 def check_scheduler(address: str) -> None:
-    """Raise :class:`ClusterError` unless ``address`` is a scheduler address that resolves."""
-    from distributed.comm import resolve_address
+    """Raise :class:`ClusterError` unless ``address`` resolves and something listens there.
+
+    A ``tcp://`` address is probed with one TCP connection, so that no scheduler
+    answering fails before the output folder is made; other schemes only resolve.
+    """
+    import socket
+
+    from distributed.comm import parse_address, resolve_address
+    from distributed.comm.addressing import parse_host_port
 
     try:
-        resolve_address(address)
+        resolved = resolve_address(address)
     except (ValueError, OSError) as exc:
         raise ClusterError(
             f"scheduler address {address!r}: {exc} (expected one like tcp://host:8786)"
+        ) from None
+    scheme, location = parse_address(resolved)
+    if scheme != "tcp":
+        return
+    try:
+        socket.create_connection(parse_host_port(location), timeout=_PROBE_S).close()
+    except OSError as exc:
+        raise ClusterError(
+            f"no Dask scheduler answers at {address}: {exc.strerror or exc}"
         ) from None
 
 

@@ -908,6 +908,7 @@ def test_a_scheduler_that_does_not_answer_exits_2(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.splitlines()[-1].startswith(f"error: no Dask scheduler answers at {address}: ")
     assert "Traceback" not in err
+    assert not (tmp_path / "out").exists()  # found before anything is written
 
 
 def _report_table(md: str, title: str) -> dict[str, list[str]]:
