@@ -207,9 +207,9 @@ class DiscRoutes:
                 )
                 if chain is None:
                     return None
-        points = [ends[0], ends[1], *chain, ends[2], ends[3]]
-        keep = [True] + [not np.array_equal(a, b) for a, b in zip(points, points[1:], strict=False)]
-        return np.array([q for q, k in zip(points, keep, strict=True) if k])
+        points = np.array([ends[0], ends[1], *chain, ends[2], ends[3]])
+        # a point equal to the one before it (a start on its portal) is dropped
+        return points[np.r_[True, (points[1:] != points[:-1]).any(axis=1)]]
 
     def _entry_scene(self, *points: FloatArray) -> tuple:
         """The grown object's visibility scene for segments between ``points`` and its vertices.

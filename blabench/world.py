@@ -582,8 +582,9 @@ class World:
         code = np.unique(j.astype(np.int64) * m + k)  # a pair may come from two rules
         j, k = code // m, code % m
         by = np.lexsort((k, j))
-        cut = np.searchsorted(j[by], np.arange(1, m))
-        waits = [w.tolist() for w in np.split(k[by], cut)]
+        bounds = [0, *np.searchsorted(j[by], np.arange(1, m)).tolist(), len(by)]
+        waited = k[by].tolist()  # robot a waits for waited[bounds[a]:bounds[a + 1]]
+        waits = [waited[bounds[a] : bounds[a + 1]] for a in range(m)]
         if len(j):
             waits = self._break_cycles(waits)
         self.waits_for = waits
