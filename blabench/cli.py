@@ -52,7 +52,7 @@ app = typer.Typer(
     # Click's plain help: typer's rich panels label every flag "<bool>" and box the text.
     rich_markup_mode=None,
 )
-console = Console()
+console = Console(soft_wrap=True)  # a message is one line, piped or not (the terminal wraps)
 
 
 class UsageFailure(BlabenchError):
@@ -821,12 +821,12 @@ def solvers_cmd(
         for line in textwrap.wrap(text, width, initial_indent=" " * 6, subsequent_indent=" " * 6):
             console.print(_plain(line), highlight=False)
     console.print()
-    console.print(
+    note = (
         "Every method also takes threads=1 (e.g. two-direction[threads=1]): its numba "
-        "and BLAS kernels on one thread.",
-        highlight=False,
-        markup=False,
+        "and BLAS kernels on one thread."
     )
+    for line in textwrap.wrap(note, width):
+        console.print(line, highlight=False, markup=False)
 
 
 def _printable(text: Any) -> str:
