@@ -708,7 +708,7 @@ class World:
         j, k = j[keep], k[keep]
         if not len(j):
             return parked
-        d = shapely.distance(shapely.points(self.pos[j]), self._lines[k])
+        d = point_polyline_distances(self.pos[j], self._lines, k)
         nearest = np.full(self.m, np.inf)
         np.minimum.at(nearest, j, d)
         parked = self.held & (nearest >= clear) & (nearest < clear + p.SR)
