@@ -387,7 +387,7 @@ def test_a_timed_out_gl_run_leaves_the_bt_claim_not_measured_with_why(tmp_path):
 
 
 def test_a_csv_cell_that_would_start_a_formula_gets_an_apostrophe_and_numbers_stay(tmp_path):
-    from blabench.report.render import _csv_cell
+    from blabench.store import spreadsheet_safe
 
     name = '=HYPERLINK("http-x","c")'
     _write(
@@ -404,9 +404,9 @@ def test_a_csv_cell_that_would_start_a_formula_gets_an_apostrophe_and_numbers_st
     errors = {r[1]: r[2] for r in whole[1:]}
     assert errors["csgraph-dijkstra"] == "-1.5"  # a number, not a formula: as it is
     for text in ("+x", "-x", "@SUM(A1)", "\tx", "\rx", "=1+1", "+0.0 %"):
-        assert _csv_cell(text) == "'" + text
+        assert spreadsheet_safe(text) == "'" + text
     for kept in ("-1.5", "+2", "-inf", "1e-9", "plain", "–", "", 3, -1.5):
-        assert _csv_cell(kept) == kept
+        assert spreadsheet_safe(kept) == kept
 
 
 # ----------------------------------------------------------------------------- optimality words

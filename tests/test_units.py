@@ -7,24 +7,12 @@ is then a different run.  What this pins down is that no absolute tolerance is h
 the geometry, the solvers or the world: any such constant fails here at 2**-10 or 2**30.
 """
 
-import dataclasses
-
 import numpy as np
 import pytest
+from test_paths import scaled
 
 import blabench
 import solvers
-
-
-def _scaled(inst, s):
-    p = inst.params
-    params = dataclasses.replace(p, DR=p.DR * s, SR=p.SR * s, DS=p.DS * s)
-    robots, tasks = inst.robots.copy(), inst.tasks.copy()
-    robots[:, :2] *= s
-    tasks[:, :2] *= s
-    return dataclasses.replace(
-        inst, object=inst.object * s, robots=robots, tasks=tasks, params=params
-    )
 
 
 def _run(inst, assign, controller):
@@ -45,7 +33,7 @@ def test_a_power_of_two_unit_gives_the_same_run_bit_for_bit(shape, layout, assig
     inst = blabench.generate(shape, robots=12, seed=3, layout=layout)
     pc, a, sim = _run(inst, assign, controller)
     for s in (2.0**-10, 2.0**30):
-        pc_s, a_s, sim_s = _run(_scaled(inst, s), assign, controller)
+        pc_s, a_s, sim_s = _run(scaled(inst, s), assign, controller)
         np.testing.assert_array_equal(pc_s.lengths / s, pc.lengths)
         np.testing.assert_array_equal(a_s.task_of, a.task_of)
         assert (sim_s.status, sim_s.steps) == (sim.status, sim.steps)

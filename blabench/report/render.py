@@ -32,9 +32,6 @@ def _availability() -> list[list[str]]:
         return [["?", "?", "no", f"solvers not importable: {exc}"]]
 
 
-_csv_cell = spreadsheet_safe  # (the results store's CSV export uses the same rule)
-
-
 def _write_tables(out: Path, tables: list[Table]) -> None:
     """Write each detail table whole as ``<slug>.csv`` in ``out``, the report's ``tables/``.
 
@@ -51,8 +48,8 @@ def _write_tables(out: Path, tables: list[Table]) -> None:
         used.add(name)
         buf = io.StringIO()
         writer = csv.writer(buf)
-        writer.writerow([_csv_cell(c) for c in t.columns])
-        writer.writerows([_csv_cell(c) for c in row] for row in t.rows)
+        writer.writerow([spreadsheet_safe(c) for c in t.columns])
+        writer.writerows([spreadsheet_safe(c) for c in row] for row in t.rows)
         write_atomic(out / f"{name}.csv", buf.getvalue())
         t.csv = f"{out.name}/{name}.csv"
 
