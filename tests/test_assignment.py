@@ -173,19 +173,30 @@ def test_orlib_assign100(assign100):
 # ------------------------------------------------------------------ geometric agreement
 
 
-def geometric_pcms(count=300):
+GEOMETRIC_PCMS, GEOMETRIC_CHUNKS = 300, 6
+
+
+def _geometric_m(k):
+    return 2 + (k * 37) % 199  # 2 .. 200
+
+
+def geometric_pcms(chunk, chunks=GEOMETRIC_CHUNKS, count=GEOMETRIC_PCMS):
+    """Every ``chunks``-th of the geometric PCMs, from ``chunk``: (k, cost matrix)."""
     shapes = list(blabench.generator.SHAPES)
-    for k in range(count):
-        m = 2 + (k * 37) % 199  # 2 .. 200
+    for k in range(chunk, count, chunks):
         inst = blabench.generate(
-            shapes[k % len(shapes)], robots=m, seed=k, layout=("around", "side")[k % 2]
+            shapes[k % len(shapes)],
+            robots=_geometric_m(k),
+            seed=k,
+            layout=("around", "side")[k % 2],
         )
-        yield solvers.path_costs(inst, "two-direction").lengths
+        yield k, solvers.path_costs(inst, "two-direction").lengths
 
 
-def test_methods_agree_on_geometric_pcms():
-    small = 0  # PCMs so far with m <= 30
-    for k, cost in enumerate(geometric_pcms()):
+@pytest.mark.parametrize("chunk", range(GEOMETRIC_CHUNKS))
+def test_methods_agree_on_geometric_pcms(chunk):
+    # In chunks (interleaved, so each has every size), which parallel test runs spread.
+    for k, cost in geometric_pcms(chunk):
         m = len(cost)
         lin = solvers.assign(cost, "linear")
         for backend in ("lap", "ortools"):
@@ -199,11 +210,11 @@ def test_methods_agree_on_geometric_pcms():
         # 2 to 200); test_brute_force, test_fixtures and test_orlib_assign100 check it too.
         if k % 5 == 0:
             family.append("bottleneck-linear-lp")
-        if m <= 30:  # the MIPs on every other such PCM (22 of 44: both layouts, 11 of the
-            # 12 shapes, m 2..29), as they took 20 of this test's 47 s
-            small += 1
-            if small % 2:
-                family += ["bottleneck-linear-mip", "bottleneck-linear-mip[backend=scip]"]
+        # The MIPs on every other PCM with m <= 30 (22 of 44: both layouts, 11 of the 12
+        # shapes, m 2..29), as they took 20 of this test's 47 s.
+        small = sum(_geometric_m(i) <= 30 for i in range(k + 1))  # such PCMs up to k
+        if m <= 30 and small % 2:
+            family += ["bottleneck-linear-mip", "bottleneck-linear-mip[backend=scip]"]
         for method in family:
             a = solvers.assign(cost, method)
             assert a.max_cost == bl.max_cost, method
