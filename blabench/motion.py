@@ -42,12 +42,25 @@ def _seg_seg_dist(ax, ay, bx, by, cx, cy, dx, dy):  # pragma: no cover - compile
 
 @numba.njit(cache=True)
 def segment_object_distance(ax, ay, bx, by, poly, stop_below):  # pragma: no cover - compiled
-    """Distance from segment AB to the polygon's boundary (early exit below ``stop_below``)."""
+    """Distance from segment AB to the polygon's boundary (early exit below ``stop_below``).
+
+    An edge whose box lies farther from AB's box than the nearest edge so far
+    (by more than rounding: 1e-12 of the coordinates, a thousand times the
+    error of a distance) can neither be nearer nor end the search, so it is not
+    measured: the value is that of measuring every edge in turn, bit for bit.
+    """
     n = poly.shape[0]
     best = np.inf
+    lo_x, hi_x = min(ax, bx), max(ax, bx)
+    lo_y, hi_y = min(ay, by), max(ay, by)
+    size = abs(ax) + abs(ay) + abs(bx) + abs(by)
     for k in range(n):
         k1 = k + 1 if k + 1 < n else 0
-        d = _seg_seg_dist(ax, ay, bx, by, poly[k, 0], poly[k, 1], poly[k1, 0], poly[k1, 1])
+        cx, cy, dx, dy = poly[k, 0], poly[k, 1], poly[k1, 0], poly[k1, 1]
+        gap = max(min(cx, dx) - hi_x, lo_x - max(cx, dx), min(cy, dy) - hi_y, lo_y - max(cy, dy))
+        if gap > best + 1e-12 * (size + abs(cx) + abs(cy) + abs(dx) + abs(dy)):
+            continue
+        d = _seg_seg_dist(ax, ay, bx, by, cx, cy, dx, dy)
         if d < best:
             best = d
             if best < stop_below:
@@ -74,6 +87,35 @@ def nearest_boundary(points, poly):  # pragma: no cover - compiled
                 dist[i] = d
                 near[i, 0], near[i, 1] = qx, qy
     return dist, near
+
+
+@numba.njit(cache=True)
+def points_clear(points, poly, need):  # pragma: no cover - compiled
+    """Whether each point lies at least ``need`` from the polygon's boundary.
+
+    ``nearest_boundary(points, poly)[0] >= need``, bit for bit: each edge is
+    measured the same way, but the search stops at the first edge nearer than
+    ``need``, and an edge whose box lies farther than ``need`` (by more than
+    rounding, as in :func:`segment_object_distance`) is not measured.
+    """
+    m, n = points.shape[0], poly.shape[0]
+    out = np.ones(m, dtype=np.bool_)
+    for i in range(m):
+        px, py = points[i, 0], points[i, 1]
+        size = abs(px) + abs(py)
+        for k in range(n):
+            k1 = k + 1 if k + 1 < n else 0
+            cx, cy, dx, dy = poly[k, 0], poly[k, 1], poly[k1, 0], poly[k1, 1]
+            gap = max(min(cx, dx) - px, px - max(cx, dx), min(cy, dy) - py, py - max(cy, dy))
+            if gap > need + 1e-12 * (size + abs(cx) + abs(cy) + abs(dx) + abs(dy)):
+                continue
+            sx, sy = dx - cx, dy - cy
+            ll = sx * sx + sy * sy
+            t = min(1.0, max(0.0, ((px - cx) * sx + (py - cy) * sy) / ll))
+            if np.hypot(px - (cx + t * sx), py - (cy + t * sy)) < need:
+                out[i] = False
+                break
+    return out
 
 
 @numba.njit(cache=True)

@@ -38,7 +38,7 @@ from blabench.geometry import (
     point_vertex_visibility,
     vertex_visibility,
 )
-from blabench.motion import nearest_boundary, segment_object_distance
+from blabench.motion import nearest_boundary, points_clear, segment_object_distance
 
 __all__ = ["DiscRoutes", "MARGIN", "QUAD_SEGS"]
 
@@ -309,9 +309,8 @@ class DiscRoutes:
         ring = radius * (1 + 1e-6) / np.cos(np.pi / 8) * np.c_[np.cos(t), np.sin(t)]
         corners = (avoid[:, None, :] + ring[None]).reshape(-1, 2)
         corners = corners[in_ellipse(corners)]
-        dist_obj, _ = nearest_boundary(np.ascontiguousarray(corners), self.polygon)
-        inside = shapely.contains_xy(self._object, corners[:, 0], corners[:, 1])
-        fine = (dist_obj >= self.radius * (1 + 1e-9)) & ~inside
+        clear = points_clear(np.ascontiguousarray(corners), self.polygon, self.radius * (1 + 1e-9))
+        fine = clear & ~shapely.contains_xy(self._object, corners[:, 0], corners[:, 1])
         fine[fine] = ~_near(corners[fine], corners[fine], avoid, radius * (1 - 1e-9))
         return corners[fine]
 
@@ -634,14 +633,15 @@ def _lazy_search(
         for w in range(n):
             if parent[w] != -2 or w == v:
                 continue
+            if v < k and w < k and not vis[keep[w], keep[v]]:
+                continue  # (the cheapest test first: the edge is pushed if all pass)
             hop = _dist(nodes, v, w)
+            if (v >= k or w >= k) and hop + min(
+                to_entry[v] + to_exit[w], to_entry[w] + to_exit[v]
+            ) > limit:
+                continue
             if _shadowed(nodes[v, 0], nodes[v, 1], nodes[w, 0], nodes[w, 1], hop, depth):
                 continue  # an avoided disc stands in the way: the test would fail
-            if v < k and w < k:
-                if not vis[keep[w], keep[v]]:
-                    continue
-            elif hop + min(to_entry[v] + to_exit[w], to_entry[w] + to_exit[v]) > limit:
-                continue
             _heap_push(key, item, size, g[v] + hop + to_exit[w], v, w)
             size += 1
         if v >= k or goal_sees[keep[v]]:
