@@ -227,8 +227,8 @@ def safety_filter(
                 step = length[i] / (2.0**level)
                 dvx, dvy = step * np.cos(fallback[i]), step * np.sin(fallback[i])
                 kind = MOVE if level == 0 else SHORT
-            if segment_object_distance(px, py, px + dvx, py + dvy, poly, need) < need:
-                continue
+            # The neighbours first: in a crowd most candidates fail on them, and the
+            # object's test (every edge near the step) is the dearer one.
             ok = True
             for e in range(nbr_ptr[i], nbr_ptr[i + 1]):
                 j = nbr[e]
@@ -242,7 +242,7 @@ def safety_filter(
                 if not _pair_clear(px, py, dvx, dvy, pos[j, 0], pos[j, 1], wx, wy, gap):
                     ok = False
                     break
-            if ok:
+            if ok and segment_object_distance(px, py, px + dvx, py + dvy, poly, need) >= need:
                 move[i, 0], move[i, 1] = dvx, dvy
                 code[i] = kind
                 break

@@ -16,7 +16,12 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["point_polyline_distances", "points_near_segments"]
+__all__ = [
+    "point_polyline_distances",
+    "points_near_segments",
+    "points_nearer_than",
+    "polyline_distances",
+]
 
 IntArray = npt.NDArray[np.intp]
 
@@ -215,4 +220,81 @@ def point_polyline_distances(
     used, local = np.unique(which, return_inverse=True)  # only the lines asked for
     coords, index = shapely.get_coordinates(np.asarray(lines)[used], return_index=True)
     start = np.searchsorted(index, np.arange(len(used) + 1))
-    return _polyline_kernel(pts, np.ascontiguousarray(coords), start, local.astype(np.int64))
+    return polyline_distances(pts, coords, start, local)
+
+
+def polyline_distances(
+    points: npt.ArrayLike, coords: npt.ArrayLike, start: npt.ArrayLike, which: npt.ArrayLike
+) -> npt.NDArray[np.float64]:
+    """:func:`point_polyline_distances` of polylines given by their points (no shapely lines).
+
+    Line l is ``coords[start[l]:start[l + 1]]``; point t is measured to line ``which[t]``.
+    """
+    pts = np.ascontiguousarray(points, dtype=float).reshape(-1, 2)
+    if not len(pts):
+        return np.zeros(0)
+    return _polyline_kernel(
+        pts,
+        np.ascontiguousarray(coords, dtype=float),
+        np.ascontiguousarray(start, dtype=np.int64),
+        np.ascontiguousarray(which, dtype=np.int64),
+    )
+
+
+@numba.njit(cache=True)
+def _nearer_kernel(points, coords, start, line, below):  # pragma: no cover - compiled
+    out = np.zeros(len(points), dtype=np.bool_)
+    for t in range(len(points)):
+        px, py = points[t, 0], points[t, 1]
+        s0, s1 = start[line[t]], start[line[t] + 1]
+        if s1 - s0 == 1:  # a single point
+            out[t] = (
+                _point_segment(px, py, coords[s0, 0], coords[s0, 1], coords[s0, 0], coords[s0, 1])
+                < below[t]
+            )
+        for q in range(s0, s1 - 1):
+            d = _point_segment(
+                px, py, coords[q, 0], coords[q, 1], coords[q + 1, 0], coords[q + 1, 1]
+            )
+            if d < below[t]:
+                out[t] = True
+                break
+    return out
+
+
+def points_nearer_than(
+    points: npt.ArrayLike,
+    coords: npt.ArrayLike,
+    start: npt.ArrayLike,
+    which: npt.ArrayLike,
+    below: npt.ArrayLike,
+) -> npt.NDArray[np.bool_]:
+    """Whether each point lies nearer than ``below`` to a polyline given by its points.
+
+    ``point_polyline_distances(points, lines, which) < below`` for the lines
+    of those points, bit for bit (the same distance, segment by segment), but a
+    pair is done at its first segment nearer than ``below``.
+
+    Parameters
+    ----------
+    points : array_like, shape (p, 2)
+    coords : array_like, shape (c, 2)
+        The polylines' points, one line after another.
+    start : array_like of int, shape (L + 1,)
+        Line l is ``coords[start[l]:start[l + 1]]``.
+    which : array_like of int, shape (p,)
+        The line each point is measured to.
+    below : array_like, shape (p,)
+
+    Returns
+    -------
+    ndarray of bool, shape (p,)
+    """
+    pts = np.ascontiguousarray(points, dtype=float).reshape(-1, 2)
+    return _nearer_kernel(
+        pts,
+        np.ascontiguousarray(coords, dtype=float),
+        np.ascontiguousarray(start, dtype=np.int64),
+        np.ascontiguousarray(which, dtype=np.int64),
+        np.ascontiguousarray(np.broadcast_to(below, len(pts)), dtype=float),
+    )

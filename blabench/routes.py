@@ -133,6 +133,7 @@ class DiscRoutes:
         shapely.prepare(self._object)
         self._scene = _scene(self.grown)
         self._extent, self._centre = _extent(self.grown), self.grown.mean(axis=0)
+        self._rings: dict[float, FloatArray] = {}  # octagon corners round a centre, by radius
 
     # --------------------------------------------------------------------- geometry
 
@@ -269,8 +270,13 @@ class DiscRoutes:
             )
         limit = 1.5 * span + 8 * self.radius if longest is None else longest
 
+        def foci(q):  # each point's distances to the entry and to the exit
+            q = np.ascontiguousarray(q)
+            return _distances(q, entry[0]), _distances(q, exit_)
+
         def in_ellipse(q):
-            return np.linalg.norm(q - entry[0], axis=1) + np.linalg.norm(q - exit_, axis=1) <= limit
+            to_entry, to_exit = foci(q)
+            return to_entry + to_exit <= limit
 
         avoid_near = avoid[in_ellipse(avoid)]
         if not len(avoid_near):
@@ -279,6 +285,7 @@ class DiscRoutes:
         pts = self.grown[self.nodes[keep_nodes]]
         corners = self._corners(avoid_near, radius, in_ellipse)
         nodes = np.ascontiguousarray(np.vstack([pts, corners]))
+        to_entry, to_exit = foci(nodes)
         found, path = _lazy_search(
             nodes,
             keep_nodes,
@@ -290,8 +297,8 @@ class DiscRoutes:
             np.ascontiguousarray(avoid_near),
             radius,
             _from(entry[0], avoid_near, radius),
-            np.linalg.norm(nodes - entry[0], axis=1),
-            np.linalg.norm(nodes - exit_, axis=1),
+            to_entry,
+            to_exit,
             limit,
             self.polygon,
             self._need,
@@ -305,9 +312,12 @@ class DiscRoutes:
         Kept: those in the ellipse, a disc's clearance from the object and
         outside it, and not inside another avoided circle.
         """
-        t = np.arange(8) * np.pi / 4 + np.pi / 8
-        ring = radius * (1 + 1e-6) / np.cos(np.pi / 8) * np.c_[np.cos(t), np.sin(t)]
-        corners = (avoid[:, None, :] + ring[None]).reshape(-1, 2)
+        if radius not in self._rings:
+            t = np.arange(8) * np.pi / 4 + np.pi / 8
+            self._rings[radius] = (
+                radius * (1 + 1e-6) / np.cos(np.pi / 8) * np.c_[np.cos(t), np.sin(t)]
+            )
+        corners = (avoid[:, None, :] + self._rings[radius][None]).reshape(-1, 2)
         corners = corners[in_ellipse(corners)]
         clear = points_clear(np.ascontiguousarray(corners), self.polygon, self.radius * (1 + 1e-9))
         fine = clear & ~shapely.contains_xy(self._object, corners[:, 0], corners[:, 1])
@@ -422,6 +432,16 @@ def _first_seen(
         ):
             return at
     return -1
+
+
+@numba.njit(cache=True)
+def _distances(points, origin):  # pragma: no cover - compiled
+    """``np.linalg.norm(points - origin, axis=1)``, rounded as numpy rounds it, in one pass."""
+    out = np.empty(points.shape[0])
+    for i in range(points.shape[0]):
+        dx, dy = points[i, 0] - origin[0], points[i, 1] - origin[1]
+        out[i] = np.sqrt(dx * dx + dy * dy)
+    return out
 
 
 @numba.njit(cache=True, inline="always")

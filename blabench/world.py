@@ -70,7 +70,7 @@ from blabench.motion import (
     in_view,
     safety_filter,
 )
-from blabench.proximity import point_polyline_distances, points_near_segments
+from blabench.proximity import points_near_segments, points_nearer_than, polyline_distances
 from blabench.routes import DiscRoutes
 
 __all__ = ["World", "Command", "Controller", "WORLD_OPTIONS"]
@@ -184,7 +184,8 @@ class World:
             ),
             0,
         )
-        self._round_tried: dict[int, set[int]] = {}  # task-points tried round, per robot
+        # robot * (number of task-points) + task-point: the points each robot tried round
+        self._round_tried = np.zeros(0, np.int64)  # (sorted)
         self.no_route = np.zeros(m, bool)  # no disc route from where it was last planned
         self._fine_routes: DiscRoutes | None = None
         self._version = 0  # of positions and routes, for the cached route segments
@@ -193,6 +194,7 @@ class World:
         # (a, b, their two task-points, rule): each exchange once, so none is undone
         self._exchanged: set[tuple[int, int, int, int, str]] = set()
         self._waiting = (np.zeros(0, np.intp), np.zeros(0, np.intp))
+        self._pairs = self._waiting  # _blocks's last pairs, before the waits kept on
         self.waits_for: list[list[int]] = [[] for _ in range(m)]
         self.held = np.zeros(m, bool)
         self._stuck = np.zeros(m, bool)  # on its way, but it took no step
@@ -207,8 +209,10 @@ class World:
         self._idle = np.zeros(m, np.int64)  # steps on its way since it last got closer
         self._moved_since = np.zeros(m)
         self.poses = [np.c_[self.pos, self.heading]]
-        self._wp = np.zeros((0, 2))
-        self._after = np.zeros(0)
+        # The route store: every route planned, one after another (cur, first and
+        # last index it); _wp and _after are views of buffers that grow by doubling.
+        self._wp_buffer, self._after_buffer = np.zeros((1024, 2)), np.zeros(1024)
+        self._wp, self._after = self._wp_buffer[:0], self._after_buffer[:0]
         self.cur = np.zeros(m, np.int64)
         self.last = np.zeros(m, np.int64)
         self.first = np.zeros(m, np.int64)
@@ -286,11 +290,20 @@ class World:
         after = np.concatenate([np.cumsum(seg[::-1])[::-1], [0.0]])
         self.first[i] = len(self._wp)
         self.cur[i] = self.first[i]
-        self._wp = np.vstack([self._wp, route])
-        self._after = np.concatenate([self._after, after])
+        self._store(route, after)
         self.last[i] = len(self._wp) - 1
         self._version += 1
         return True
+
+    def _store(self, route: FloatArray, after: FloatArray) -> None:
+        """Append a route and its remaining lengths to the route store (no copy of it)."""
+        n, q = len(self._wp), len(route)
+        if n + q > len(self._after_buffer):  # a copy only when the buffers double
+            wp, rest = np.zeros((2 * (n + q), 2)), np.zeros(2 * (n + q))
+            wp[:n], rest[:n] = self._wp, self._after
+            self._wp_buffer, self._after_buffer = wp, rest
+        self._wp_buffer[n : n + q], self._after_buffer[n : n + q] = route, after
+        self._wp, self._after = self._wp_buffer[: n + q], self._after_buffer[: n + q]
 
     def _update_routes(self) -> None:
         p = self.params
@@ -323,7 +336,7 @@ class World:
         if not len(standing) or not len(movers):
             return
         si, blocked = self._near_routes(self.pos[standing], 2 * p.DR * (1 + 1e-3))
-        for k in np.unique(blocked).tolist():
+        for k in _unique(blocked).tolist():
             if self._avoid_tried[k] >= len(standing):
                 continue
             self._avoid_tried[k] = len(standing)
@@ -345,52 +358,102 @@ class World:
         coords = np.where((src < 0)[:, None], self.pos[index], self._wp[np.maximum(src, 0)])
         return coords, index
 
-    def _remaining_routes(self) -> np.ndarray:
-        """Shapely linestrings of every robot's remaining route, position first, (m,)."""
-        coords, index = self._route_coords()
-        return shapely.linestrings(coords, indices=index)
+    def _remaining_routes(self, robots: np.ndarray | None = None) -> np.ndarray:
+        """Shapely linestrings of the robots' remaining routes (default all), position first."""
+        coords, start, *_ = self._route_store()
+        robots = np.arange(self.m) if robots is None else np.asarray(robots, dtype=np.intp)
+        n = start[robots + 1] - start[robots]
+        at = np.repeat(start[robots] - np.cumsum(n) + n, n) + np.arange(n.sum())
+        return shapely.linestrings(coords[at], indices=np.repeat(np.arange(len(robots)), n))
 
-    def _near_routes(self, points: FloatArray, radius: float) -> tuple[np.ndarray, np.ndarray]:
-        """Pairs (point index, robot k): the point lies within ``radius`` of k's remaining route.
+    def _route_distance(self, points: FloatArray, robots: Any) -> FloatArray:
+        """Distance from each point to a robot's remaining route (``robots``: one, or one each).
 
-        Only robots not on their points count.  The routes are cut into their
-        segments, each of which visits only the grid cells of the points near it
-        (:func:`blabench.proximity.points_near_segments`): a long route's box
-        would hold most of the scene.
+        ``shapely.distance`` to the robot's line of :meth:`_remaining_routes`, bit
+        for bit (:func:`blabench.proximity.polyline_distances`), with no shapely
+        geometry made.
+        """
+        pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        coords, start, *_ = self._route_store()
+        return polyline_distances(pts, coords, start, np.broadcast_to(robots, len(pts)))
+
+    def _route_store(self) -> tuple[FloatArray, np.ndarray, FloatArray, FloatArray, np.ndarray]:
+        """The remaining routes: their points, where each robot's begin; their segments.
+
+        ``coords, start, a, b, owner``: robot k's route (position first) is
+        ``coords[start[k]:start[k + 1]]``, the points of its line in
+        :meth:`_remaining_routes`; segment s runs from ``a[s]`` to ``b[s]`` on
+        ``owner[s]``'s.  Kept until positions or routes change (several
+        questions a step ask it).
         """
         if self._segments is None or self._segments[0] != self._version:
             coords, index = self._route_coords()
+            start = np.searchsorted(index, np.arange(self.m + 1))
             same = index[:-1] == index[1:]
-            self._segments = (self._version, coords[:-1][same], coords[1:][same], index[:-1][same])
-        _, a, b, owner = self._segments
-        # shapely.dwithin's answers (the same distance, operation for operation), by a grid
-        return points_near_segments(points, a, b, owner, ~self.reached, radius)
+            segments = (coords[:-1][same], coords[1:][same], index[:-1][same])
+            self._segments = (self._version, coords, start, *segments)
+        return self._segments[1:]
 
-    def _blocks(self, lines: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Pairs (j, k): j, standing on its task-point, would block k's remaining route."""
+    def _near_routes(
+        self, points: FloatArray, radius: float, among: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Pairs (point index, robot k): the point lies within ``radius`` of k's remaining route.
+
+        Only robots not on their points count (and of those only ``among``, a
+        mask, if given).  The routes are cut into their segments, each of which
+        visits only the grid cells of the points near it
+        (:func:`blabench.proximity.points_near_segments`): a long route's box
+        would hold most of the scene.
+        """
+        _, _, a, b, owner = self._route_store()
+        active = ~self.reached if among is None else ~self.reached & among
+        # shapely.dwithin's answers (the same distance, operation for operation), by a grid
+        return points_near_segments(points, a, b, owner, active, radius)
+
+    def _blocks(self, changed: set[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Pairs (j, k): j, standing on its task-point, would block k's remaining route.
+
+        With ``changed``, the robots whose route or task-point changed since the
+        last call (in this step's order), only the pairs with one of them are
+        found again: the others' depend on nothing that changed.  (The pairs
+        come in another order then; every rule that reads them is of sets.)
+        """
         movers = np.flatnonzero(~self.reached)
         if len(movers) < 2:
             return np.zeros(0, np.intp), np.zeros(0, np.intp)
         reach = (2 + self.options["block_margin"]) * self.params.DR
-        gi, k = self._near_routes(self.goal[movers], reach)
-        j = movers[gi]
-        keep = j != k
-        j, k = j[keep], k[keep]
-        j, k = self._passes(j, k, lines, reach)
+        if changed is None:
+            j, k = self._passing(movers, None, reach)
+        else:
+            new = np.zeros(self.m, bool)
+            new[list(changed)] = True
+            j, k = self._pairs
+            keep = ~new[j] & ~new[k]
+            j1, k1 = self._passing(movers, new, reach)  # all points, the changed routes
+            j2, k2 = self._passing(movers[new[movers]], ~new, reach)  # and the reverse
+            j, k = np.concatenate([j[keep], j1, j2]), np.concatenate([k[keep], k1, k2])
+        self._pairs = (j, k)
         # Hysteresis: a wait lasts until k's route has moved a step's length clear of
         # j's point, so that a route nudged back and forth does not flip it each step.
         pj, pk = self._waiting
         still = ~self.reached[pj] & ~self.reached[pk]
         pj, pk = pj[still], pk[still]
         if len(pj):
-            known = np.isin(pj * self.m + pk, j * self.m + k)
-            pj, pk = self._passes(pj[~known], pk[~known], lines, reach + 2 * self.params.SR)
+            known = _among(pj * self.m + pk, j * self.m + k)
+            pj, pk = self._passes(pj[~known], pk[~known], reach + 2 * self.params.SR)
             j, k = np.concatenate([j, pj]), np.concatenate([k, pk])
         return j, k
 
-    def _passes(
-        self, j: np.ndarray, k: np.ndarray, lines: np.ndarray, reach: float
+    def _passing(
+        self, js: np.ndarray, among: np.ndarray | None, reach: float
     ) -> tuple[np.ndarray, np.ndarray]:
+        """Pairs (j, k) of :meth:`_passes`, j of ``js`` and k of ``among`` (a mask, or all)."""
+        gi, k = self._near_routes(self.goal[js], reach, among)
+        j = js[gi]
+        keep = j != k
+        return self._passes(j[keep], k[keep], reach)
+
+    def _passes(self, j: np.ndarray, k: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
         """The pairs whose k passes j's task-point within ``reach`` on its way.
 
         k's disc on its route would hit j standing on its point (closer than
@@ -405,14 +468,17 @@ class World:
         if not len(j):
             return j, k
         p, goal = self.params, self.goal
-        d = point_polyline_distances(goal[j], lines, k)  # shapely.distance's, compiled
         end = np.linalg.norm(goal[j] - goal[k], axis=1)
-        hits = d < 2 * p.DR * (1 - 1e-3)
-        keep = hits | ((d < reach) & (d < end - self.options["block_margin"] * p.DR))
+        # d < 2 DR (1 - 1e-3), or d < reach and d < end - margin: d below the larger bound
+        below = np.maximum(
+            2 * p.DR * (1 - 1e-3), np.minimum(reach, end - self.options["block_margin"] * p.DR)
+        )
+        coords, start, *_ = self._route_store()
+        keep = points_nearer_than(goal[j], coords, start, k, below)  # shapely.distance's
         return j[keep], k[keep]
 
-    def _go_round(self, j: np.ndarray, k: np.ndarray) -> bool:
-        """Re-plan robots round the points of the robots that would block them, if cheap.
+    def _go_round(self, j: np.ndarray, k: np.ndarray) -> set[int]:
+        """Re-plan robots round the points of the robots that would block them, if cheap; those.
 
         Robot k takes a route that keeps the block distance from the points of
         all the robots that would block it (and from the standing robots) when
@@ -424,32 +490,32 @@ class World:
         reach = (2 + self.options["block_margin"]) * p.DR * (1 + 1e-6)
         standing = self.pos[self.reached]
         rem = self.remaining
-        changed = False
+        changed: set[int] = set()
         order = np.argsort(k, kind="stable")
         j, k = j[order], k[order]
         starts = np.flatnonzero(np.r_[True, k[1:] != k[:-1]])
-        tries = 0
-        for s, e in zip(starts.tolist(), [*starts[1:].tolist(), len(k)], strict=True):
-            r, blockers = int(k[s]), j[s:e]
-            points = set(self.task_of[blockers].tolist())
-            tried = self._round_tried.setdefault(r, set())
-            if points <= tried:
-                continue  # tried round these before: a set that comes and goes is no news
+        ends = [*starts[1:].tolist(), len(k)]
+        # A robot is tried again only if a point that blocks it is new to it: a set
+        # that comes and goes is no news.
+        codes = k.astype(np.int64) * len(self.instance.tasks) + self.task_of[j]
+        news = np.add.reduceat(~_among(codes, self._round_tried), starts) > 0
+        tries, tried = 0, [self._round_tried]
+        for s in np.flatnonzero(news).tolist():
             if tries == ROUND_TRIES:
                 break  # the others next step: it bounds a step's time at large m
             tries += 1
-            tried |= points
+            r, blockers = int(k[starts[s]]), j[starts[s] : ends[s]]
+            tried.append(codes[starts[s] : ends[s]])
             avoid = np.vstack([self.goal[blockers], standing])
             if self._plan(r, avoid, reach, rem[r] + self.options["detour"] * p.DR):
                 self.counts["go_rounds"] += 1
-                changed = True
+                changed.add(r)
                 pj, pk = self._waiting
                 self._waiting = (pj[pk != r], pk[pk != r])
+        self._round_tried = _unique(np.concatenate(tried))
         return changed
 
-    def _exchange(
-        self, j: np.ndarray, k: np.ndarray, lines: np.ndarray, hold_ups: list[tuple[int, int]]
-    ) -> set[int]:
+    def _exchange(self, j: np.ndarray, k: np.ndarray, hold_ups: list[tuple[int, int]]) -> set[int]:
         """Exchange the task-points of robots that block each other; the robots that did.
 
         Three rules exchange a pair (robots are identical).  Each rule exchanges
@@ -477,7 +543,7 @@ class World:
             for a, b in zip(mutual.row.tolist(), mutual.col.tolist(), strict=True)
             if a < b
         ]
-        a, b = self._in_the_way(j, k, lines)
+        a, b = self._in_the_way(j, k)
         if len(a):
             fresh = np.array(
                 [
@@ -516,9 +582,7 @@ class World:
             self.counts["exchanges"] += 1
         return busy
 
-    def _in_the_way(
-        self, j: np.ndarray, k: np.ndarray, lines: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
+    def _in_the_way(self, j: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Pairs (a, b): a stands in the way of b, which is held up by it.
 
         a is within a step of b's disc, nearer b's task-point than b's remaining
@@ -541,7 +605,7 @@ class World:
             others = free[nb]
             others = others[others != x]
             if len(others):
-                on = shapely.distance(shapely.points(self.pos[others]), lines[x]) < 2 * p.DR
+                on = self._route_distance(self.pos[others], x) < 2 * p.DR
                 a.append(others[on])
                 b.append(np.full(int(on.sum()), x, np.intp))
         a, b = np.concatenate(a).astype(np.intp), np.concatenate(b).astype(np.intp)
@@ -556,7 +620,7 @@ class World:
         now = np.linalg.norm(pos[a] - goal[a], axis=1) + np.linalg.norm(pos[b] - goal[b], axis=1)
         swap = np.linalg.norm(pos[a] - goal[b], axis=1) + np.linalg.norm(pos[b] - goal[a], axis=1)
         close &= self.held[a] | (swap < now)
-        code = np.unique((a * self.m + b)[close & ahead])
+        code = _unique((a * self.m + b)[close & ahead])
         return code // self.m, code % self.m
 
     def _key(self, a: int, b: int, rule: str) -> tuple[int, int, int, int, str]:
@@ -566,36 +630,28 @@ class World:
     def _update_order(self) -> None:
         """Who waits for whom this step; robots that block each other exchange task-points."""
         m = self.m
-        lines = self._remaining_routes()
-        j, k = self._blocks(lines)
-        if len(j) and self.options["detour"] > 0 and self._go_round(j, k):
-            lines = self._remaining_routes()
-            j, k = self._blocks(lines)
-        hold_ups = self._hold_ups(lines)
-        swapped = self._exchange(j, k, lines, hold_ups)
+        j, k = self._blocks()
+        rounded = self._go_round(j, k) if len(j) and self.options["detour"] > 0 else set()
+        if rounded:
+            j, k = self._blocks(rounded)
+        hold_ups = self._hold_ups()
+        swapped = self._exchange(j, k, hold_ups)
         if swapped:
-            lines = self._remaining_routes()
-            j, k = self._blocks(lines)
+            j, k = self._blocks(swapped)
             hold_ups = [(a, b) for a, b in hold_ups if not swapped & {a, b}]
-        yj, yk = self._yields_now(hold_ups, lines)
+        yj, yk = self._yields_now(hold_ups)
         j, k = np.concatenate([j, yj]), np.concatenate([k, yk])
-        code = np.unique(j.astype(np.int64) * m + k)  # a pair may come from two rules
-        j, k = code // m, code % m
-        by = np.lexsort((k, j))
-        bounds = [0, *np.searchsorted(j[by], np.arange(1, m)).tolist(), len(by)]
-        waited = k[by].tolist()  # robot a waits for waited[bounds[a]:bounds[a + 1]]
-        waits = [waited[bounds[a] : bounds[a + 1]] for a in range(m)]
+        code = _unique(j.astype(np.int64) * m + k)  # a pair may come from two rules
+        j, k = (code // m).astype(np.intp), (code % m).astype(np.intp)  # by j, then k
         if len(j):
-            waits = self._break_cycles(waits)
-        self.waits_for = waits
-        self.held = np.array([bool(w) for w in waits]) & ~self.reached
-        self._lines = lines
-        self._waiting = (
-            np.array([a for a in range(m) for _ in waits[a]], dtype=np.intp),
-            np.array([b for a in range(m) for b in waits[a]], dtype=np.intp),
-        )
+            j, k = self._break_cycles(j, k)
+        bounds = [0, *np.searchsorted(j, np.arange(1, m)).tolist(), len(j)]
+        waited = k.tolist()  # robot a waits for waited[bounds[a]:bounds[a + 1]]
+        self.waits_for = [waited[bounds[a] : bounds[a + 1]] for a in range(m)]
+        self.held = (np.bincount(j, minlength=m) > 0) & ~self.reached
+        self._waiting = (j, k)
 
-    def _hold_ups(self, lines: np.ndarray) -> list[tuple[int, int]]:
+    def _hold_ups(self) -> list[tuple[int, int]]:
         """Pairs (a, b) of robots on their way that hold each other up; a goes first.
 
         They are within a step of each other's discs, one (or each) stands
@@ -612,20 +668,22 @@ class World:
         out = []
         rem = self.remaining
         near = 2 * (p.DR + p.SR)
-        for a, b in cKDTree(self.pos[idle]).query_pairs(near, output_type="ndarray").tolist():
-            a, b = int(idle[a]), int(idle[b])
-            pa, pb = shapely.points(self.pos[[a, b]])
-            a_in_way = shapely.distance(pa, lines[b]) < 2 * p.DR
-            b_in_way = shapely.distance(pb, lines[a]) < 2 * p.DR
+        pairs = idle[cKDTree(self.pos[idle]).query_pairs(near, output_type="ndarray")]
+        if not len(pairs):
+            return []
+        first, second = pairs[:, 0], pairs[:, 1]
+        a_way = (self._route_distance(self.pos[first], second) < 2 * p.DR).tolist()
+        b_way = (self._route_distance(self.pos[second], first) < 2 * p.DR).tolist()
+        for a, b, a_in_way, b_in_way in zip(
+            first.tolist(), second.tolist(), a_way, b_way, strict=True
+        ):
             if a_in_way and b_in_way:
                 out.append((a, b) if rem[a] <= rem[b] else (b, a))
             elif a_in_way or b_in_way:
                 out.append((a, b) if a_in_way else (b, a))
         return out
 
-    def _yields_now(
-        self, hold_ups: list[tuple[int, int]], lines: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
+    def _yields_now(self, hold_ups: list[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
         """Pairs (j, k): j yields to k, which holds it up; j waits for it.
 
         Of two robots that hold each other up (:meth:`_hold_ups`) and did not
@@ -642,7 +700,7 @@ class World:
         for j, (k, spot) in self._yields.items():
             if self.reached[j] or self.reached[k]:
                 continue
-            if shapely.distance(shapely.points(spot), lines[k]) < reach:
+            if self._route_distance(spot, k)[0] < reach:
                 keep[j] = (k, spot)
         # A yield that cannot be made (the yielder took no step and still stands on
         # the other's way) is turned round, once for a pair.
@@ -652,7 +710,7 @@ class World:
                 self._stuck[j]
                 and k not in keep
                 and pair not in self._turned
-                and shapely.distance(shapely.points(self.pos[j]), lines[k]) < 2 * p.DR
+                and self._route_distance(self.pos[j], k)[0] < 2 * p.DR
             ):
                 self._turned.add(pair)
                 del keep[j]
@@ -667,26 +725,25 @@ class World:
         yk = np.array([k for k, _ in self._yields.values()], dtype=np.intp)
         return yj, yk
 
-    def _break_cycles(self, waits: list[list[int]]) -> list[list[int]]:
-        """Break every cycle of waits: in each, the robot nearest its goal goes first.
+    def _break_cycles(self, j: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Break every cycle of waits (j waits for k): in each, the one nearest its goal goes first.
 
         Repeated until no cycle is left (one robot's release need not break every
         cycle through the others), so every chain of waits ends at a robot on
-        its way, which is judged by itself.
+        its way, which is judged by itself.  The pairs left keep their order.
         """
         m, rem = self.m, self.remaining
         while True:
-            j = np.array([a for a in range(m) for _ in waits[a]], dtype=np.intp)
-            k = np.array([b for a in range(m) for b in waits[a]], dtype=np.intp)
             w = coo_array((np.ones(len(j)), (j, k)), shape=(m, m)).tocsr()
             n, label = connected_components(w, directed=True, connection="strong")
             cycles = np.flatnonzero(np.bincount(label, minlength=n) > 1)
             if not len(cycles):
-                return waits
+                return j, k
             for c in cycles.tolist():
                 members = np.flatnonzero(label == c)
                 first = int(members[np.argmin(rem[members])])
-                waits[first] = [b for b in waits[first] if label[b] != c]
+                keep = (j != first) | (label[k] != c)
+                j, k = j[keep], k[keep]
                 self.counts["overrides"] += 1
 
     def _hold_moves(self, heading: FloatArray, length: FloatArray) -> np.ndarray:
@@ -703,12 +760,12 @@ class World:
         hi, k = self._near_routes(self.pos[held], clear + p.SR)
         j = held[hi]
         wj, wk = self._waiting  # this step's waits
-        waited = np.isin(j * self.m + k, wj * self.m + wk)
+        waited = _among(j * self.m + k, wj * self.m + wk)
         keep = (j != k) & (~self.held[k] | waited)
         j, k = j[keep], k[keep]
         if not len(j):
             return parked
-        d = point_polyline_distances(self.pos[j], self._lines, k)
+        d = self._route_distance(self.pos[j], k)
         nearest = np.full(self.m, np.inf)
         np.minimum.at(nearest, j, d)
         parked = self.held & (nearest >= clear) & (nearest < clear + p.SR)
@@ -720,7 +777,7 @@ class World:
         first = by[np.r_[True, j[by][1:] != j[by][:-1]]]  # each robot's nearest pair
         first = first[np.isin(j[first], close)]
         r = j[first]
-        lines = shapely.shortest_line(shapely.points(self.pos[r]), self._lines[k[first]])
+        lines = shapely.shortest_line(shapely.points(self.pos[r]), self._remaining_routes(k[first]))
         foot = shapely.get_coordinates(lines).reshape(-1, 2, 2)[:, 1]
         away = self.pos[r] - foot
         ok = np.linalg.norm(away, axis=1) > 1e-12 * p.DR
@@ -918,6 +975,19 @@ class World:
                     self.stalled[i] = "step cap"
                     self.stall_detail[i] = f"step cap {self.max_steps} reached: {self.doing(i)}"
         return {"seconds": time.perf_counter() - start}
+
+
+def _unique(codes: np.ndarray) -> np.ndarray:
+    """``np.unique(codes)`` by a sort (numpy's hashing costs ms at 20 000 integers)."""
+    codes = np.sort(codes)
+    return codes[np.r_[True, codes[1:] != codes[:-1]]] if len(codes) else codes
+
+
+def _among(codes: np.ndarray, known: np.ndarray) -> np.ndarray:
+    """``np.isin(codes, known)`` by a binary search (numpy's hashing costs ms at 20 000 pairs)."""
+    known = np.sort(known)
+    at = np.minimum(np.searchsorted(known, codes), max(len(known) - 1, 0))
+    return known[at] == codes if len(known) else np.zeros(len(codes), bool)
 
 
 def _length(route: FloatArray) -> float:

@@ -73,7 +73,7 @@ def test_a_route_that_only_ends_next_to_a_point_is_not_blocked_by_it():
     assert shapely.distance(shapely.points(tasks[shallow]), lines[rd]) < dr
     nearest = shapely.distance(shapely.points(tasks[deep]), lines[rs])
     assert nearest > 2 * dr and nearest == pytest.approx(gap, abs=1e-3 * dr)
-    j, k = w._blocks(lines)
+    j, k = w._blocks()
     pairs = set(zip(j.tolist(), k.tolist(), strict=True))
     assert (rs, rd) in pairs and (rd, rs) not in pairs
 
@@ -160,7 +160,10 @@ def test_every_cycle_of_waits_is_broken():
     waits = [[] for _ in range(w.m)]
     waits[a], waits[b], waits[c] = [b], [a, c], [b]
     assert _has_cycle(waits)
-    out = w._break_cycles([list(x) for x in waits])
+    j = np.array([x for x in range(w.m) for _ in waits[x]], dtype=np.intp)
+    k = np.array([y for x in range(w.m) for y in waits[x]], dtype=np.intp)
+    j, k = w._break_cycles(j, k)
+    out = [k[j == x].tolist() for x in range(w.m)]
     assert not _has_cycle(out)
     assert all(set(o) <= set(x) for o, x in zip(out, waits, strict=True))
 
