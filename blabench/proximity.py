@@ -253,10 +253,13 @@ def _nearer_kernel(points, coords, start, line, below):  # pragma: no cover - co
                 < below[t]
             )
         for q in range(s0, s1 - 1):
-            d = _point_segment(
-                px, py, coords[q, 0], coords[q, 1], coords[q + 1, 0], coords[q + 1, 1]
-            )
-            if d < below[t]:
+            ax, ay, bx, by = coords[q, 0], coords[q, 1], coords[q + 1, 0], coords[q + 1, 1]
+            # a segment whose box lies farther than the bound (by more than
+            # rounding) is not nearer: not measured
+            gap = max(min(ax, bx) - px, px - max(ax, bx), min(ay, by) - py, py - max(ay, by))
+            if gap > below[t] + 1e-12 * (abs(px) + abs(py) + abs(ax) + abs(ay) + abs(bx) + abs(by)):
+                continue
+            if _point_segment(px, py, ax, ay, bx, by) < below[t]:
                 out[t] = True
                 break
     return out
@@ -273,7 +276,8 @@ def points_nearer_than(
 
     ``point_polyline_distances(points, lines, which) < below`` for the lines
     of those points, bit for bit (the same distance, segment by segment), but a
-    pair is done at its first segment nearer than ``below``.
+    pair is done at its first segment nearer than ``below``, and a segment whose
+    box lies farther than ``below`` is not measured.
 
     Parameters
     ----------

@@ -188,8 +188,8 @@ class World:
         self._round_tried = np.zeros(0, np.int64)  # (sorted)
         self.no_route = np.zeros(m, bool)  # no disc route from where it was last planned
         self._fine_routes: DiscRoutes | None = None
-        self._version = 0  # of positions and routes, for the cached route segments
-        self._segments = None
+        self._version = 0  # of positions and routes, for the cached remaining routes
+        self._route_cache = None  # (version, what _route_store returns)
         self._avoid_tried = np.zeros(m, np.int64)
         # (a, b, their two task-points, rule): each exchange once, so none is undone
         self._exchanged: set[tuple[int, int, int, int, str]] = set()
@@ -386,13 +386,13 @@ class World:
         ``owner[s]``'s.  Kept until positions or routes change (several
         questions a step ask it).
         """
-        if self._segments is None or self._segments[0] != self._version:
+        if self._route_cache is None or self._route_cache[0] != self._version:
             coords, index = self._route_coords()
             start = np.searchsorted(index, np.arange(self.m + 1))
             same = index[:-1] == index[1:]
             segments = (coords[:-1][same], coords[1:][same], index[:-1][same])
-            self._segments = (self._version, coords, start, *segments)
-        return self._segments[1:]
+            self._route_cache = (self._version, coords, start, *segments)
+        return self._route_cache[1:]
 
     def _near_routes(
         self, points: FloatArray, radius: float, among: np.ndarray | None = None
@@ -468,7 +468,7 @@ class World:
         if not len(j):
             return j, k
         p, goal = self.params, self.goal
-        end = np.linalg.norm(goal[j] - goal[k], axis=1)
+        end = _norms(goal[j] - goal[k])
         # d < 2 DR (1 - 1e-3), or d < reach and d < end - margin: d below the larger bound
         below = np.maximum(
             2 * p.DR * (1 - 1e-3), np.minimum(reach, end - self.options["block_margin"] * p.DR)
@@ -597,18 +597,16 @@ class World:
         if not len(blocked):
             return np.zeros(0, np.intp), np.zeros(0, np.intp)
         wait = (stuck | slow)[k] & ~self.reached[j]
-        a, b = [j[wait]], [k[wait]]
         near = 2 * (p.DR + p.SR)
         free = np.flatnonzero(~self.reached)
         balls = cKDTree(self.pos[free]).query_ball_point(self.pos[blocked], near)
-        for x, nb in zip(blocked.tolist(), balls, strict=True):
-            others = free[nb]
-            others = others[others != x]
-            if len(others):
-                on = self._route_distance(self.pos[others], x) < 2 * p.DR
-                a.append(others[on])
-                b.append(np.full(int(on.sum()), x, np.intp))
-        a, b = np.concatenate(a).astype(np.intp), np.concatenate(b).astype(np.intp)
+        x = np.repeat(blocked, [len(nb) for nb in balls])  # each blocked robot, by each near it
+        others = free[np.concatenate(balls).astype(np.intp)] if len(x) else x
+        apart = others != x
+        x, others = x[apart], others[apart]
+        on = self._route_distance(self.pos[others], x) < 2 * p.DR  # on x's route
+        a = np.concatenate([j[wait], others[on]]).astype(np.intp)
+        b = np.concatenate([k[wait], x[on]]).astype(np.intp)
         pos, goal = self.pos, self.goal
         close = np.linalg.norm(pos[a] - pos[b], axis=1) <= near
         ahead = np.linalg.norm(pos[a] - goal[b], axis=1) < self.remaining[b]
@@ -766,16 +764,17 @@ class World:
         if not len(j):
             return parked
         d = self._route_distance(self.pos[j], k)
+        starts = np.flatnonzero(np.r_[True, j[1:] != j[:-1]])  # the pairs come by robot
         nearest = np.full(self.m, np.inf)
-        np.minimum.at(nearest, j, d)
+        nearest[j[starts]] = np.minimum.reduceat(d, starts)
         parked = self.held & (nearest >= clear) & (nearest < clear + p.SR)
-        close = np.flatnonzero(self.held & (nearest < clear))
-        if not len(close):
+        close = self.held & (nearest < clear)
+        if not close.any():
             return parked
         # Too close: step straight away from the nearest route it must keep off.
-        by = np.lexsort((d, j))
+        by = np.flatnonzero(close[j])
+        by = by[np.lexsort((d[by], j[by]))]
         first = by[np.r_[True, j[by][1:] != j[by][:-1]]]  # each robot's nearest pair
-        first = first[np.isin(j[first], close)]
         r = j[first]
         lines = shapely.shortest_line(shapely.points(self.pos[r]), self._remaining_routes(k[first]))
         foot = shapely.get_coordinates(lines).reshape(-1, 2, 2)[:, 1]
@@ -975,6 +974,11 @@ class World:
                     self.stalled[i] = "step cap"
                     self.stall_detail[i] = f"step cap {self.max_steps} reached: {self.doing(i)}"
         return {"seconds": time.perf_counter() - start}
+
+
+def _norms(d: FloatArray) -> FloatArray:
+    """``np.linalg.norm(d, axis=1)`` of 2-d vectors, bit for bit, without its slow reduce."""
+    return np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
 
 
 def _unique(codes: np.ndarray) -> np.ndarray:
