@@ -190,11 +190,16 @@ def _serve(conn, setup: bytes) -> None:
         broken = None
     except Exception as exc:  # noqa: BLE001 - every call answers with it
         broken = exc
-    conn.send_bytes(b"ready")
+    # A parent that stopped (Ctrl-C) or closed the pipe ends the loop quietly: it says
+    # itself what was kept, and a traceback from here would only muddle that.
+    try:
+        conn.send_bytes(b"ready")
+    except OSError:
+        return
     while True:
         try:
             fn, args = cloudpickle.loads(conn.recv_bytes())
-        except EOFError:  # the parent closed the pipe
+        except (EOFError, OSError):  # the parent closed the pipe
             return
         try:
             if broken is not None:
@@ -206,7 +211,10 @@ def _serve(conn, setup: bytes) -> None:
             data = cloudpickle.dumps(answer)
         except Exception:  # noqa: BLE001 - an error that does not pickle goes as text
             data = cloudpickle.dumps((False, RuntimeError(traceback.format_exc())))
-        conn.send_bytes(data)
+        try:
+            conn.send_bytes(data)
+        except OSError:  # BrokenPipeError: the parent is gone
+            return
 
 
 def _exit_with(sentinel: int) -> None:

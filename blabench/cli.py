@@ -572,10 +572,16 @@ def run_cmd(
                     f"interrupted: {kept} of {total} cells are stored in {out}; "
                     "the same command resumes the run"
                 ) from None
-        with Store(out) as store:
-            store.export()
-        if not no_report:
-            build_report(out)
+        try:
+            with Store(out) as store:
+                store.export()
+            if not no_report:
+                build_report(out)
+        except KeyboardInterrupt:
+            raise Interrupted(
+                f"interrupted while writing the exports and reports: all {total} cells are "
+                f"stored in {out}; 'blabench report {out}' writes them"
+            ) from None
     console.print(
         f"{spec.name}: {counts['total']} cells, {counts['skipped']} already done, "
         f"{counts['ok']} ok, {counts['failed']} failed, {counts['timeout']} timed out, "

@@ -214,14 +214,23 @@ def _number_rows(value: Any, name: str, width: int, what: str) -> npt.NDArray[np
     bad = np.argwhere(~np.isfinite(arr))
     if bad.size:
         i, k = (int(x) for x in bad[0])
+        x = arr[i, k]
         raise InvalidInstanceError(
-            f"non-finite number {arr[i, k]!r}", field=name, index=(i, k), value=float(arr[i, k])
+            f"non-finite number {brief(x)}"
+            + (
+                " (a number past the float range, such as 1e400, reads as inf)"
+                if np.isinf(x)
+                else ""
+            ),
+            field=name,
+            index=(i, k),
+            value=float(x),
         )
     big = np.argwhere(np.abs(arr) > COORD_LIMIT)
     if big.size:
         i, k = (int(x) for x in big[0])
         raise InvalidInstanceError(
-            f"must be at most {COORD_LIMIT:g} in magnitude, got {arr[i, k]!r}",
+            f"must be at most {COORD_LIMIT:g} in magnitude, got {brief(arr[i, k])}",
             field=name,
             index=(i, k),
             value=float(arr[i, k]),

@@ -232,6 +232,19 @@ def test_safety_fails_on_a_run_that_stalled(tmp_path, reason):
     assert f"bottleneck-linear: robot 1 {reason}: no progress for 150 steps" in evidence
 
 
+def test_the_stall_example_is_the_robot_that_stalled_by_itself(tmp_path):
+    # Robot 0 waits for robot 7, which is stuck: the example must show robot 7, the cause.
+    detail = {
+        "0": "waits: waiting for robots [7] (their routes pass its task-point), stalled: [7]",
+        "7": "deadlock: no progress for 150 steps at [0.0, 1.0]",
+    }
+    stalled = _sim(status="stalled", errors=(0.0, None), stall_detail=detail)
+    md = _report(tmp_path, [(A, "simulate", GL, _sim()), (A, "simulate", BT, stalled)])
+    evidence = _claims(md)[SAFE][1]
+    assert "bottleneck-linear: robot 7 deadlock: no progress for 150 steps" in evidence
+    assert "robot 0 waits" not in evidence
+
+
 def test_safety_cannot_hold_while_a_moment_run_timed_out(tmp_path):
     md = _report(tmp_path, [(A, "simulate", GL, _sim()), (A, "simulate", BT, {}, "timeout")])
     verdict, evidence = _claims(md)[SAFE]

@@ -171,6 +171,19 @@ def test_error_carries_field_index_value():
     assert (info.value.field, info.value.index, info.value.value) == ("robots", (1, 1), INF)
 
 
+def test_out_of_range_numbers_are_named_in_plain_words(tmp_path):
+    # 1e400 reads as inf in JSON; 1e16 is past the coordinate limit: no numpy reprs.
+    path = tmp_path / "big.json"
+    for text, words in (
+        ("1e400", r"robots\[1\]\[2\]: non-finite number inf \(a number past the float range"),
+        ("1e16", r"robots\[1\]\[2\]: must be at most 1e\+15 in magnitude, got 1e\+16$"),
+    ):
+        path.write_text(json.dumps(valid_dict()).replace("3.14", text))
+        with pytest.raises(InvalidInstanceError, match=words) as info:
+            load_instance(path)
+        assert "np." not in str(info.value)
+
+
 def test_not_json(tmp_path):
     path = tmp_path / "bad.json"
     path.write_text('{"schema": ')

@@ -294,3 +294,17 @@ def test_a_store_whose_every_moment_run_failed_still_reports(tmp_path):
     claims = _claims(md.read_text())
     assert claims[SAFE][0] == "does not hold", claims[SAFE]
     assert "failed" in claims[SAFE][1]
+
+
+def test_an_instance_without_a_generator_record_has_an_unknown_layout(tmp_path):
+    # No instance files kept: shape and layout come from the names alone.
+    from blabench.report.facts import _instance_facts
+
+    keys = ["teeth-m60-far@a1", "hook-m23-s1@b2", "hook-m23-s1[layout=side]@c3", "bar@d4"]
+    facts = _instance_facts(tmp_path, keys)
+    assert [facts[k][:2] for k in keys] == [
+        ("teeth", "unknown"),
+        ("hook", "around"),
+        ("hook", "side"),
+        ("other", "unknown"),
+    ]

@@ -269,9 +269,15 @@ def _claim_safety(
     example = ""
     for r in moment:
         if not r.formed and r.stall_detail:
-            robot, what = sorted(
-                r.stall_detail.items(), key=lambda kv: int(kv[0]) if str(kv[0]).isdigit() else 0
-            )[0]
+            # A robot stalled by itself (deadlock, livelock, step cap) before one that
+            # waits for it: the example should show the cause, not a follower.
+            robot, what = min(
+                r.stall_detail.items(),
+                key=lambda kv: (
+                    str(kv[1]).startswith("waits"),
+                    int(kv[0]) if str(kv[0]).isdigit() else 0,
+                ),
+            )
             example = f"; e.g. {r.instance}, {r.assignment}: robot {robot} {what}"
             break
     evidence = (

@@ -11,6 +11,7 @@ from blabench.report.model import _natural
 from blabench.store import instance_file
 
 _NAME_SHAPE = re.compile(r"([A-Za-z]+)-m\d+")
+_GENERATED = re.compile(r"[A-Za-z]+-m\d+-s\d+(\[.*\])?")  # a generator's name: hook-m23-s1
 
 
 def _instance_facts(folder: Path, keys) -> dict[str, tuple[str, str, float | None]]:
@@ -18,8 +19,9 @@ def _instance_facts(folder: Path, keys) -> dict[str, tuple[str, str, float | Non
 
     The shape and layout come from the instance's ``meta`` (the generator's record),
     else from its name (``hook-m23-s1``, a ``-side`` suffix or ``layout=side`` in the
-    brackets of a generated name); delta_theta from its params, None when the file
-    cannot be read.
+    brackets of a generated name; ``around``, the generator's default, for another
+    generator's name, ``unknown`` for any other); delta_theta from its params, None
+    when the file cannot be read.
     """
     facts = {}
     for key in keys:
@@ -42,11 +44,10 @@ def _instance_facts(folder: Path, keys) -> dict[str, tuple[str, str, float | Non
             found = _NAME_SHAPE.match(name)
             shape = found.group(1) if found else "other"
         if layout is None:
-            layout = (
-                "side"
-                if name.endswith("-side") or re.search(r"\[[^]]*\blayout=side\b", name)
-                else "around"
-            )
+            if name.endswith("-side") or re.search(r"\[[^]]*\blayout=side\b", name):
+                layout = "side"
+            else:  # the generator's default, for a generator's name; else not known
+                layout = "around" if _GENERATED.fullmatch(name) else "unknown"
         facts[key] = (shape, layout, delta)
     return facts
 
