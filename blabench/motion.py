@@ -40,6 +40,24 @@ def _seg_seg_dist(ax, ay, bx, by, cx, cy, dx, dy):  # pragma: no cover - compile
     )
 
 
+@numba.njit(cache=True, inline="always")
+def _boxes_apart(ax, ay, bx, by, cx, cy, dx, dy, bound):  # pragma: no cover - compiled
+    """Whether the boxes of segments AB and CD lie farther apart than ``bound``.
+
+    By more than rounding (1e-12 of the coordinates, a thousand times the error of
+    a distance): then the segments' distance exceeds ``bound`` too, and need not
+    be measured.
+    """
+    gap = max(
+        min(cx, dx) - max(ax, bx),
+        min(ax, bx) - max(cx, dx),
+        min(cy, dy) - max(ay, by),
+        min(ay, by) - max(cy, dy),
+    )
+    size = abs(ax) + abs(ay) + abs(bx) + abs(by) + abs(cx) + abs(cy) + abs(dx) + abs(dy)
+    return gap > bound + 1e-12 * size
+
+
 @numba.njit(cache=True)
 def segment_object_distance(ax, ay, bx, by, poly, stop_below):  # pragma: no cover - compiled
     """Distance from segment AB to the polygon's boundary (early exit below ``stop_below``).
@@ -51,14 +69,10 @@ def segment_object_distance(ax, ay, bx, by, poly, stop_below):  # pragma: no cov
     """
     n = poly.shape[0]
     best = np.inf
-    lo_x, hi_x = min(ax, bx), max(ax, bx)
-    lo_y, hi_y = min(ay, by), max(ay, by)
-    size = abs(ax) + abs(ay) + abs(bx) + abs(by)
     for k in range(n):
         k1 = k + 1 if k + 1 < n else 0
         cx, cy, dx, dy = poly[k, 0], poly[k, 1], poly[k1, 0], poly[k1, 1]
-        gap = max(min(cx, dx) - hi_x, lo_x - max(cx, dx), min(cy, dy) - hi_y, lo_y - max(cy, dy))
-        if gap > best + 1e-12 * (size + abs(cx) + abs(cy) + abs(dx) + abs(dy)):
+        if _boxes_apart(ax, ay, bx, by, cx, cy, dx, dy, best):
             continue
         d = _seg_seg_dist(ax, ay, bx, by, cx, cy, dx, dy)
         if d < best:
@@ -102,12 +116,10 @@ def points_clear(points, poly, need):  # pragma: no cover - compiled
     out = np.ones(m, dtype=np.bool_)
     for i in range(m):
         px, py = points[i, 0], points[i, 1]
-        size = abs(px) + abs(py)
         for k in range(n):
             k1 = k + 1 if k + 1 < n else 0
             cx, cy, dx, dy = poly[k, 0], poly[k, 1], poly[k1, 0], poly[k1, 1]
-            gap = max(min(cx, dx) - px, px - max(cx, dx), min(cy, dy) - py, py - max(cy, dy))
-            if gap > need + 1e-12 * (size + abs(cx) + abs(cy) + abs(dx) + abs(dy)):
+            if _boxes_apart(px, py, px, py, cx, cy, dx, dy, need):
                 continue
             sx, sy = dx - cx, dy - cy
             ll = sx * sx + sy * sy
