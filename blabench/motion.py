@@ -41,7 +41,7 @@ def _seg_seg_dist(ax, ay, bx, by, cx, cy, dx, dy):  # pragma: no cover - compile
 
 
 @numba.njit(cache=True, inline="always")
-def _boxes_apart(ax, ay, bx, by, cx, cy, dx, dy, bound):  # pragma: no cover - compiled
+def boxes_apart(ax, ay, bx, by, cx, cy, dx, dy, bound):  # pragma: no cover - compiled
     """Whether the boxes of segments AB and CD lie farther apart than ``bound``.
 
     By more than rounding (1e-12 of the coordinates, a thousand times the error of
@@ -72,7 +72,7 @@ def segment_object_distance(ax, ay, bx, by, poly, stop_below):  # pragma: no cov
     for k in range(n):
         k1 = k + 1 if k + 1 < n else 0
         cx, cy, dx, dy = poly[k, 0], poly[k, 1], poly[k1, 0], poly[k1, 1]
-        if _boxes_apart(ax, ay, bx, by, cx, cy, dx, dy, best):
+        if boxes_apart(ax, ay, bx, by, cx, cy, dx, dy, best):
             continue
         d = _seg_seg_dist(ax, ay, bx, by, cx, cy, dx, dy)
         if d < best:
@@ -119,7 +119,7 @@ def points_clear(points, poly, need):  # pragma: no cover - compiled
         for k in range(n):
             k1 = k + 1 if k + 1 < n else 0
             cx, cy, dx, dy = poly[k, 0], poly[k, 1], poly[k1, 0], poly[k1, 1]
-            if _boxes_apart(px, py, px, py, cx, cy, dx, dy, need):
+            if boxes_apart(px, py, px, py, cx, cy, dx, dy, need):
                 continue
             sx, sy = dx - cx, dy - cy
             ll = sx * sx + sy * sy

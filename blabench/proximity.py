@@ -16,12 +16,9 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-__all__ = [
-    "point_polyline_distances",
-    "points_near_segments",
-    "points_nearer_than",
-    "polyline_distances",
-]
+from blabench.motion import boxes_apart
+
+__all__ = ["points_near_segments", "points_nearer_than", "polyline_distances"]
 
 IntArray = npt.NDArray[np.intp]
 
@@ -191,44 +188,28 @@ def _polyline_kernel(points, coords, start, line):  # pragma: no cover - compile
     return out
 
 
-def point_polyline_distances(
-    points: npt.ArrayLike, lines: npt.ArrayLike, which: npt.ArrayLike
+def polyline_distances(
+    points: npt.ArrayLike, coords: npt.ArrayLike, start: npt.ArrayLike, which: npt.ArrayLike
 ) -> npt.NDArray[np.float64]:
-    """Distance from each point to a polyline, as ``shapely.distance(points, lines[which])``.
+    """Distance from each point to a polyline given by its points, as ``shapely.distance``.
 
     The least of GEOS's point-to-segment distances over the line's segments, as
-    GEOS takes it, without a shapely point per pair (the world asks for tens of
+    GEOS takes it, with no shapely geometry made (the world asks for tens of
     thousands of pairs a step at m = 500).
 
     Parameters
     ----------
     points : array_like, shape (p, 2)
-    lines : array_like of shapely LineString, shape (L,)
+    coords : array_like, shape (c, 2)
+        The polylines' points, one line after another.
+    start : array_like of int, shape (L + 1,)
+        Line l is ``coords[start[l]:start[l + 1]]``.
     which : array_like of int, shape (p,)
         The line each point is measured to.
 
     Returns
     -------
     ndarray, shape (p,)
-    """
-    import shapely
-
-    pts = np.ascontiguousarray(points, dtype=float).reshape(-1, 2)
-    which = np.ascontiguousarray(which, dtype=np.int64)
-    if not len(pts):
-        return np.zeros(0)
-    used, local = np.unique(which, return_inverse=True)  # only the lines asked for
-    coords, index = shapely.get_coordinates(np.asarray(lines)[used], return_index=True)
-    start = np.searchsorted(index, np.arange(len(used) + 1))
-    return polyline_distances(pts, coords, start, local)
-
-
-def polyline_distances(
-    points: npt.ArrayLike, coords: npt.ArrayLike, start: npt.ArrayLike, which: npt.ArrayLike
-) -> npt.NDArray[np.float64]:
-    """:func:`point_polyline_distances` of polylines given by their points (no shapely lines).
-
-    Line l is ``coords[start[l]:start[l + 1]]``; point t is measured to line ``which[t]``.
     """
     pts = np.ascontiguousarray(points, dtype=float).reshape(-1, 2)
     if not len(pts):
@@ -254,11 +235,8 @@ def _nearer_kernel(points, coords, start, line, below):  # pragma: no cover - co
             )
         for q in range(s0, s1 - 1):
             ax, ay, bx, by = coords[q, 0], coords[q, 1], coords[q + 1, 0], coords[q + 1, 1]
-            # a segment whose box lies farther than the bound (by more than
-            # rounding) is not nearer: not measured
-            gap = max(min(ax, bx) - px, px - max(ax, bx), min(ay, by) - py, py - max(ay, by))
-            if gap > below[t] + 1e-12 * (abs(px) + abs(py) + abs(ax) + abs(ay) + abs(bx) + abs(by)):
-                continue
+            if boxes_apart(px, py, px, py, ax, ay, bx, by, below[t]):
+                continue  # not nearer: not measured
             if _point_segment(px, py, ax, ay, bx, by) < below[t]:
                 out[t] = True
                 break
@@ -274,20 +252,15 @@ def points_nearer_than(
 ) -> npt.NDArray[np.bool_]:
     """Whether each point lies nearer than ``below`` to a polyline given by its points.
 
-    ``point_polyline_distances(points, lines, which) < below`` for the lines
-    of those points, bit for bit (the same distance, segment by segment), but a
-    pair is done at its first segment nearer than ``below``, and a segment whose
-    box lies farther than ``below`` is not measured.
+    ``polyline_distances(points, coords, start, which) < below``, bit for bit
+    (the same distance, segment by segment), but a pair is done at its first
+    segment nearer than ``below``, and a segment whose box lies farther than
+    ``below`` is not measured (:func:`blabench.motion.boxes_apart`).
 
     Parameters
     ----------
-    points : array_like, shape (p, 2)
-    coords : array_like, shape (c, 2)
-        The polylines' points, one line after another.
-    start : array_like of int, shape (L + 1,)
-        Line l is ``coords[start[l]:start[l + 1]]``.
-    which : array_like of int, shape (p,)
-        The line each point is measured to.
+    points, coords, start, which
+        As :func:`polyline_distances`.
     below : array_like, shape (p,)
 
     Returns

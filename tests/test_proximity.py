@@ -5,7 +5,7 @@ import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from blabench.proximity import point_polyline_distances, points_near_segments
+from blabench.proximity import points_near_segments, points_nearer_than, polyline_distances
 
 
 def _shapely_pairs(points, a, b, owner, active, radius):
@@ -62,24 +62,47 @@ def test_points_on_a_segment_at_the_distance_exactly():
     np.testing.assert_array_equal(got[1], [0, 0, 0, 0])
 
 
-@settings(max_examples=100)
-@given(
+def _polylines(seed, lines, p, scale):
+    """Random polylines (some with a segment of length 0) as shapely lines and as
+    ``coords, start``, and points each measured to one of them."""
+    rng = np.random.default_rng(seed)
+    parts = []
+    for _ in range(lines):
+        c = rng.normal(size=(int(rng.integers(2, 8)), 2)) * scale
+        if rng.random() < 0.3:
+            c[1] = c[0]  # a repeated point: a segment of length 0
+        parts.append(c)
+    start = np.cumsum([0] + [len(c) for c in parts])
+    shapes = np.array([shapely.linestrings(c) for c in parts])
+    points = rng.normal(size=(p, 2)) * scale
+    which = rng.integers(0, lines, size=p)
+    return shapes, np.concatenate(parts), start, points, which, rng
+
+
+POLYLINES = dict(
     seed=st.integers(0, 2**32 - 1),
     lines=st.integers(1, 20),
     p=st.integers(0, 60),
     scale=st.sampled_from([1e-3, 1.0, 1e4]),
 )
-def test_point_polyline_distances_are_shapelys_bit_for_bit(seed, lines, p, scale):
-    rng = np.random.default_rng(seed)
-    polylines = []
-    for _ in range(lines):
-        c = rng.normal(size=(int(rng.integers(2, 8)), 2)) * scale
-        if rng.random() < 0.3:
-            c[1] = c[0]  # a repeated point: a segment of length 0
-        polylines.append(shapely.linestrings(c))
-    polylines = np.array(polylines)
-    points = rng.normal(size=(p, 2)) * scale
-    which = rng.integers(0, lines, size=p)
-    got = point_polyline_distances(points, polylines, which)
-    want = shapely.distance(shapely.points(points), polylines[which]) if p else np.zeros(0)
+
+
+@settings(max_examples=100)
+@given(**POLYLINES)
+def test_polyline_distances_are_shapelys_bit_for_bit(seed, lines, p, scale):
+    shapes, coords, start, points, which, _ = _polylines(seed, lines, p, scale)
+    got = polyline_distances(points, coords, start, which)
+    want = shapely.distance(shapely.points(points), shapes[which]) if p else np.zeros(0)
     np.testing.assert_array_equal(got, want)
+
+
+@settings(max_examples=100)
+@given(**POLYLINES)
+def test_points_nearer_than_is_shapelys_distance_below_the_bound(seed, lines, p, scale):
+    shapes, coords, start, points, which, rng = _polylines(seed, lines, p, scale)
+    want_d = shapely.distance(shapely.points(points), shapes[which]) if p else np.zeros(0)
+    # bounds at the distances exactly, a hair either side, and anywhere
+    below = want_d * rng.choice([1.0, 1 - 1e-15, 1 + 1e-15, 0.5, 2.0], size=p)
+    below[rng.random(p) < 0.2] = rng.uniform(0, 3 * scale)
+    got = points_nearer_than(points, coords, start, which, below)
+    np.testing.assert_array_equal(got, want_d < below)
