@@ -169,7 +169,9 @@ class DiscRoutes:
             Default 2 DR (1 + MARGIN): two discs clear of each other.
         longest : float, optional
             Only a route round avoided discs up to this long is wanted (it
-            bounds the search; default 1.5 times the free route plus 8 DR).
+            bounds the search, less the fixed legs to and from the portals;
+            default 1.5 times the free route plus 8 DR).  None if even the
+            straight line between the portals is longer.
 
         Returns
         -------
@@ -193,6 +195,10 @@ class DiscRoutes:
             ).any()
         ):
             return None  # a standing disc sits on the first or the last straight leg
+        if longest is not None:  # the legs to and from the portals are fixed: bound the rest
+            longest -= float(np.linalg.norm(ends[1] - ends[0]) + np.linalg.norm(ends[3] - ends[2]))
+            if longest < np.linalg.norm(exit_[0] - entry[0]):
+                return None
         chain: list[FloatArray] = []
         direct = self._sees(entry[0], exit_[0]) and self.clear(entry, exit_)[0]
         if avoid is None:
@@ -255,8 +261,9 @@ class DiscRoutes:
         circle that matters, and loses every edge that passes nearer an
         avoided centre than ``radius``.  Only what lies inside the ellipse of
         routes up to ``longest`` (foci: the entry and the goal's portal) can
-        be on such a route, so discs and nodes outside it are left out, and so
-        are edges with a corner that leave no room in it to reach both foci.
+        be on such a route, so discs that do not reach into it and nodes outside
+        it are left out, and so are edges that leave no room in it to reach both
+        foci.  None if there is no route up to ``longest`` long.
         The search is lazy (:func:`_lazy_search`): an edge is tested for
         clearance only when it would be the next to extend the search.
         """
@@ -278,7 +285,10 @@ class DiscRoutes:
             to_entry, to_exit = foci(q)
             return to_entry + to_exit <= limit
 
-        avoid_near = avoid[in_ellipse(avoid)]
+        # A disc counts if it reaches into the ellipse: a point within ``radius`` of
+        # its centre is in it only if the centre is in the one grown by 2 radius.
+        to_entry, to_exit = foci(avoid)
+        avoid_near = avoid[to_entry + to_exit <= limit + 2 * radius]
         if not len(avoid_near):
             return free if longest is None else self._chain(entry, goal)
         keep_nodes = np.flatnonzero(in_ellipse(self.grown[self.nodes]))
@@ -573,11 +583,12 @@ def _lazy_search(
     object's nodes ``keep`` (joined where ``vis`` says), the others corners round
     avoided discs (joined to any node when the edge leaves room in the ellipse of
     routes up to ``limit`` and keeps a disc clear of the object); no edge passes
-    nearer an avoided centre than ``radius`` (``radius_from`` for the entry's).  An
-    A* over edges with the straight line to the exit as the heuristic (consistent):
-    a popped edge is tested, and the first clear edge to reach a node is on a
-    shortest route to it, so an edge is tested only if its route is no longer than
-    the shortest.  Returns the route's node indices, or None.
+    nearer an avoided centre than ``radius`` (``radius_from`` for the entry's).
+    An A* over edges with the straight line to the exit as the heuristic
+    (consistent): a popped edge is tested, and the first clear edge to reach a node
+    is on a shortest route to it, so an edge is tested only if its route is no
+    longer than the shortest, and none that cannot be on a route up to ``limit``
+    long.  Returns the route's node indices, or None.
     """
     n, k = nodes.shape[0], keep.shape[0]
     cap = 4 * (n + 1)
@@ -656,15 +667,14 @@ def _lazy_search(
             if v < k and w < k and not vis[keep[w], keep[v]]:
                 continue  # (the cheapest test first: the edge is pushed if all pass)
             hop = _dist(nodes, v, w)
-            if (v >= k or w >= k) and hop + min(
-                to_entry[v] + to_exit[w], to_entry[w] + to_exit[v]
-            ) > limit:
-                continue
+            fw = g[v] + hop + to_exit[w]
+            if fw > limit:
+                continue  # no route through it is short enough
             if _shadowed(nodes[v, 0], nodes[v, 1], nodes[w, 0], nodes[w, 1], hop, depth):
                 continue  # an avoided disc stands in the way: the test would fail
-            _heap_push(key, item, size, g[v] + hop + to_exit[w], v, w)
+            _heap_push(key, item, size, fw, v, w)
             size += 1
-        if v >= k or goal_sees[keep[v]]:
+        if (v >= k or goal_sees[keep[v]]) and g[v] + to_exit[v] <= limit:
             _heap_push(key, item, size, g[v] + to_exit[v], v, n)
             size += 1
     if parent[n] == -2:

@@ -86,7 +86,7 @@ WORLD_OPTIONS: dict[str, tuple[float, float, float]] = {
 }
 """World options: default and closed range (angles in radians, lengths in DR)."""
 
-ROUND_TRIES = 16
+ROUND_TRIES = 8
 """Most robots whose way round their blockers' points is tried in one step."""
 
 
@@ -499,11 +499,12 @@ class World:
         # that comes and goes is no news.
         codes = k.astype(np.int64) * len(self.instance.tasks) + self.task_of[j]
         news = np.add.reduceat(~_among(codes, self._round_tried), starts) > 0
-        tries, tried = 0, [self._round_tried]
-        for s in np.flatnonzero(news).tolist():
-            if tries == ROUND_TRIES:
-                break  # the others next step: it bounds a step's time at large m
-            tries += 1
+        # The robots with the least way left first (the nearest to their blockers, and
+        # the cheapest searches); the others next step: it bounds a step's time at large m.
+        news = np.flatnonzero(news)
+        first = news[np.argsort(rem[k[starts[news]]], kind="stable")[:ROUND_TRIES]]
+        tried = [self._round_tried]
+        for s in first.tolist():
             r, blockers = int(k[starts[s]]), j[starts[s] : ends[s]]
             tried.append(codes[starts[s] : ends[s]])
             avoid = np.vstack([self.goal[blockers], standing])

@@ -67,7 +67,9 @@ def _dense_chain_avoiding(r, entry, goal, avoid, radius, longest):
     def in_ellipse(q):
         return np.linalg.norm(q - entry[0], axis=1) + np.linalg.norm(q - exit_, axis=1) <= limit
 
-    avoid_near = avoid[in_ellipse(avoid)]
+    # the discs that reach into the ellipse (their centres in the one grown by 2 radius)
+    reach = np.linalg.norm(avoid - entry[0], axis=1) + np.linalg.norm(avoid - exit_, axis=1)
+    avoid_near = avoid[reach <= limit + 2 * radius]
     if not len(avoid_near):
         return free if longest is None else _dense_chain(r, entry, goal)
     keep_nodes = np.flatnonzero(in_ellipse(r.grown[r.nodes]))
@@ -129,8 +131,8 @@ def _dense_chain_avoiding(r, entry, goal, avoid, radius, longest):
     )
     total = np.where(sees, np.linalg.norm(nodes - entry, axis=1) + d[:n], np.inf)
     v = int(np.argmin(total))
-    if not np.isfinite(total[v]):
-        return None
+    if not total[v] <= limit:
+        return None  # none up to the bound long
     chain = []
     while 0 <= v < n:
         chain.append(nodes[v])
@@ -171,11 +173,11 @@ def _same(r, entry, goal, avoid, radius, longest):
 
 
 def _check_clear(r, entry, goal, chain, avoid, radius, longest):
-    """Each leg keeps a disc clear of the object and ``radius`` from the discs that count.
+    """Each leg keeps a disc clear of the object and ``radius`` from every avoided disc.
 
-    The discs that count are those in the ellipse of routes up to the search's bound
-    (the ones the search is given); a leg from the entry keeps the entry's own
-    clearance (:func:`_from`).  Checked with shapely, not the project's kernels.
+    A leg from the entry keeps the entry's own clearance (:func:`_from`, from the
+    discs that reach into the ellipse of routes up to the bound).  Checked with
+    shapely, not the project's kernels.
     """
     exit_ = r._goal_portal[goal]
     points = np.array([entry[0], *chain, exit_])
@@ -184,16 +186,17 @@ def _check_clear(r, entry, goal, chain, avoid, radius, longest):
     for leg in legs:
         if leg.length > 0:
             assert shapely.distance(leg, obj) >= r.radius * (1 - 1e-9)
-    if longest is None:
-        return  # the bound is the search's own; the oracle comparison covers the rest
-    near = avoid[
-        np.linalg.norm(avoid - entry[0], axis=1) + np.linalg.norm(avoid - exit_, axis=1) <= longest
-    ]
-    if not len(near):
+    if not len(avoid):
         return
-    centres = shapely.points(near)
+    centres = shapely.points(avoid)
     for q, leg in enumerate(legs):
-        need = _from(entry[0], near, radius) if q == 0 else radius
+        if q == 0 and longest is None:
+            continue  # the entry's clearance is from the discs in the search's own bound
+        if q == 0:
+            reach = np.linalg.norm(avoid - entry[0], axis=1) + np.linalg.norm(avoid - exit_, axis=1)
+            need = _from(entry[0], avoid[reach <= longest + 2 * radius], radius)
+        else:
+            need = radius
         assert shapely.distance(leg, centres).min() >= need * (1 - 1e-6)
 
 
