@@ -191,7 +191,7 @@ class World:
         self._version = 0  # of positions and routes, for the cached remaining routes
         self._route_cache = None  # (version, what _route_store returns)
         self._avoid_tried = np.zeros(m, np.int64)
-        # (a, b, their two task-points, rule): each exchange once, so none is undone
+        # (a < b, a's task-point, b's, rule): each exchange once, so the exchanges end
         self._exchanged: set[tuple[int, int, int, int, str]] = set()
         self._waiting = (np.zeros(0, np.intp), np.zeros(0, np.intp))
         self._pairs = self._waiting  # _blocks's last pairs, before the waits kept on
@@ -519,9 +519,10 @@ class World:
     def _exchange(self, j: np.ndarray, k: np.ndarray, hold_ups: list[tuple[int, int]]) -> set[int]:
         """Exchange the task-points of robots that block each other; the robots that did.
 
-        Three rules exchange a pair (robots are identical).  Each rule exchanges
-        a pair holding the same two task-points once, so no exchange is undone
-        and the exchanges end:
+        Three rules exchange a pair (robots are identical).  Each rule makes a
+        given exchange (a giving task-point s to b for t) once, so a pair may
+        swap back once (they may have changed places since) but the exchanges
+        end:
 
         * mutual waiters: j waits for k and k for j;
         * a robot in the way: k could not move at all last step, and j, not on
@@ -623,8 +624,8 @@ class World:
         return code // self.m, code % self.m
 
     def _key(self, a: int, b: int, rule: str) -> tuple[int, int, int, int, str]:
-        ta, tb = sorted((int(self.task_of[a]), int(self.task_of[b])))
-        return min(a, b), max(a, b), ta, tb, rule
+        lo, hi = min(a, b), max(a, b)
+        return lo, hi, int(self.task_of[lo]), int(self.task_of[hi]), rule
 
     def _update_order(self) -> None:
         """Who waits for whom this step; robots that block each other exchange task-points."""

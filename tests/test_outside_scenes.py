@@ -21,6 +21,7 @@ OUTSIDE = Path(__file__).resolve().parent / "data" / "motion" / "outside"
 SCENES = {
     "comb-around-m50": ("moment",),
     "spiral-around-m50": ("moment",),
+    "spiral-around-m100": ("moment",),
     "comb-mixed-m20": ("moment", "orca"),
     "C220-around-m20": ("moment", "orca"),
 }
