@@ -7,6 +7,7 @@ stopped with Ctrl-C.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -394,6 +395,7 @@ def simulate_cmd(
     --json prints {"status", "steps", "collisions", "min_clearance", "travelled", "planned",
     "controller", "free_motion_bound", "task_of", "arrival_heading_error", "stalled", "counts"};
     --trajectory saves poses (steps+1, m, 3) and task_of (m,) with numpy.
+    On a terminal, stderr shows a progress bar (robots formed, the step).
     """
     import numpy as np
 
@@ -409,14 +411,18 @@ def simulate_cmd(
             if out.suffix.lower() != suffix:
                 raise UsageFailure(f"{str(out)!r} must end in {suffix}")
     inst = load_instance(file)
-    pc = solvers.path_costs(inst, method=paths)
-    a = solvers.assign(pc.lengths, method=assign)
     options = dict(_parse_option(o) for o in option or [])
-    if "max_steps" in options or "controller" in options:
-        raise UsageFailure("--option max_steps / controller: give it as --max-steps / --controller")
+    if {"max_steps", "controller", "progress"} & set(options):
+        raise UsageFailure(
+            "--option max_steps / controller / progress: give the first two as --max-steps / "
+            "--controller"
+        )
     if max_steps is not None:
         options["max_steps"] = max_steps
-    sim = solvers.drive(inst, a, pc, controller, **options)
+    with _simulation_progress(inst.m) as progress:
+        pc = solvers.path_costs(inst, method=paths)
+        a = solvers.assign(pc.lengths, method=assign)
+        sim = solvers.drive(inst, a, pc, controller, progress=progress, **options)
     if trajectory is not None:
         write_atomic(trajectory, lambda f: np.savez(f, poses=sim.poses, task_of=sim.task_of))
     if plot is not None:
@@ -450,6 +456,31 @@ def simulate_cmd(
         console.print(f"  robot {r}: {sim.stall_detail[r]}", highlight=False)
     if len(causes) > 3:
         console.print(f"  ... and {len(causes) - 3} more (sim.stall_detail)", highlight=False)
+
+
+@contextlib.contextmanager
+def _simulation_progress(m: int):
+    """A progress bar on stderr (robots formed, the step) while a run is long; None if piped."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    err = Console(stderr=True)
+    if not err.is_terminal:
+        yield None
+        return
+    columns = (
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[step]}"),
+        TimeElapsedColumn(),
+    )
+    with Progress(*columns, console=err, transient=True) as bar:
+        task = bar.add_task("planning paths", total=m, step="")
+
+        def progress(step: int, aligned: int, cap: int) -> None:
+            bar.update(task, description="formed", completed=aligned, step=f"step {step}/{cap}")
+
+        yield progress
 
 
 def _cpus() -> int:

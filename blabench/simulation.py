@@ -9,6 +9,7 @@ returns a :class:`Simulation`, scored by blabench's own metrics from the poses.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -283,6 +284,7 @@ def simulate(
     *,
     controller: Any = "moment",
     max_steps: int | None = None,
+    progress: Callable[[int, int, int], None] | None = None,
     **options: float,
 ) -> Simulation:
     """Drive every robot along its route to its task-point with a motion controller.
@@ -300,6 +302,9 @@ def simulate(
         object (:class:`blabench.world.Controller`).
     max_steps : int, optional
         Step cap; by default 4 times the longest planned path in steps, plus 500.
+    progress : callable, optional
+        ``progress(step, aligned, max_steps)`` after every step: the robots on
+        their task-points and turned to their headings so far (a progress bar).
     **options
         World options (:data:`blabench.world.WORLD_OPTIONS`) and the
         controller's own (its ``options``).
@@ -320,6 +325,12 @@ def simulate(
         If the controller proposes a command that is not one (wrong length,
         NaN, negative lengths, an order that is not a permutation).
     """
+    if progress is not None and not callable(progress):
+        raise InvalidInstanceError(
+            f"must be callable(step, aligned, max_steps), got {type(progress).__name__}",
+            field="progress",
+            value=type(progress).__name__,
+        )
     if isinstance(controller, str):
         import solvers  # the plugins live above the model; only a name needs them
 
@@ -350,7 +361,10 @@ def simulate(
         max_steps = int(4 * planned_before.max() / p.SR) + 500
     world = World(instance, task_of, path_costs.lengths, int(max_steps), **world_opts)
     controller.start(world, **ctrl_opts)
-    timing = world.run(controller)
+    timing = world.run(
+        controller,
+        None if progress is None else lambda step, aligned: progress(step, aligned, max_steps),
+    )
     poses = np.asarray(world.poses)
     travelled, min_obj, min_rob = run_metrics(instance, poses)
     planned = path_costs.lengths[np.arange(m), world.task_of].copy()

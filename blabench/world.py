@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -961,13 +962,21 @@ class World:
 
     # --------------------------------------------------------------------- the run
 
-    def run(self, controller: Controller) -> dict[str, Any]:
-        """Step a started controller until all have arrived, all left are flagged, or the cap."""
+    def run(
+        self, controller: Controller, progress: Callable[[int, int], None] | None = None
+    ) -> dict[str, Any]:
+        """Step a started controller until all have arrived, all left are flagged, or the cap.
+
+        ``progress(step, aligned)`` is called after every step (the robots on their
+        points and turned to their headings so far).
+        """
         start = time.perf_counter()
         while self.step_no < self.max_steps and not self.aligned.all():
             self._update_routes()
             self._update_order()
             self.step(controller.command(self))
+            if progress is not None:
+                progress(self.step_no, int(self.aligned.sum()))
             if self.stalled and len(self.stalled) == int((~self.aligned).sum()):
                 break
         if not self.aligned.all():

@@ -84,6 +84,19 @@ def test_single_robot_and_determinism():
     np.testing.assert_array_equal(s1.poses, s2.poses)
 
 
+def test_progress_is_reported_every_step():
+    inst = blabench.generate("cross", robots=12, seed=2, layout="side")
+    pc, a = plan(inst)
+    seen = []
+    sim = blabench.simulate(inst, a, pc, progress=lambda *args: seen.append(args))
+    assert [s for s, _, _ in seen] == list(range(1, sim.steps + 1))
+    aligned = [n for _, n, _ in seen]
+    assert aligned == sorted(aligned) and aligned[-1] == 12 and aligned[0] < 12
+    assert {cap for _, _, cap in seen} == {sim.info["max_steps"]}
+    with pytest.raises(InvalidInstanceError, match="progress: must be callable"):
+        blabench.simulate(inst, a, pc, progress=5)
+
+
 def test_stall_is_diagnosed_not_hung():
     inst = blabench.generate("spiral", robots=43, seed=1)
     pc, a = plan(inst)
