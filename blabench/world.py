@@ -539,13 +539,10 @@ class World:
           on the other's way in, the other on its way out).
         """
         m = self.m
-        w = coo_array((np.ones(len(j)), (j, k)), shape=(m, m)).tocsr()
-        mutual = w.multiply(w.T).tocoo()
-        pairs = [
-            (a, b, "mutual")
-            for a, b in zip(mutual.row.tolist(), mutual.col.tolist(), strict=True)
-            if a < b
-        ]
+        code = j.astype(np.int64) * m + k
+        back = _among(code, _unique(k.astype(np.int64) * m + j))  # k waits for j too
+        mutual = _unique(code[back & (j < k)])  # by a, then b
+        pairs = [(int(c) // m, int(c) % m, "mutual") for c in mutual.tolist()]
         a, b = self._in_the_way(j, k)
         if len(a):
             fresh = np.array(
@@ -577,12 +574,14 @@ class World:
             busy |= set(pair)
             self.task_of[[a, b]] = self.task_of[[b, a]]
             self._best[[a, b]] = np.inf  # progress is judged on the new routes
-            pj, pk = self._waiting  # their waits were about the old task-points
-            keep = ~np.isin(pj, pair) & ~np.isin(pk, pair)
-            self._waiting = (pj[keep], pk[keep])
             self._plan(a)
             self._plan(b)
             self.counts["exchanges"] += 1
+        if busy:  # their waits were about the old task-points
+            pj, pk = self._waiting
+            gone = list(busy)
+            keep = ~np.isin(pj, gone) & ~np.isin(pk, gone)
+            self._waiting = (pj[keep], pk[keep])
         return busy
 
     def _in_the_way(self, j: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
