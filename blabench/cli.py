@@ -393,7 +393,8 @@ def simulate_cmd(
     """Plan, assign and drive the robots to their task-points with a motion controller.
 
     --json prints {"status", "steps", "collisions", "min_clearance", "travelled", "planned",
-    "controller", "free_motion_bound", "task_of", "arrival_heading_error", "stalled", "counts"};
+    "controller", "free_motion_bound", "task_of", "arrival_heading_error", "stalled",
+    "stall_detail" (why each stalled robot is stuck), "counts"};
     --trajectory saves poses (steps+1, m, 3) and task_of (m,) with numpy.
     On a terminal, stderr shows a progress bar (robots formed, the step).
     """
@@ -517,7 +518,13 @@ def run_cmd(
         str | None,
         typer.Option("--scheduler", help="Address of a Dask scheduler, e.g. tcp://host:8786."),
     ] = None,
-    force: Annotated[bool, typer.Option("--force", help="Redo finished cells.")] = False,
+    force: Annotated[
+        bool,
+        typer.Option(
+            "--force",
+            help="Redo every cell; stopped half way, the cells not yet redone keep their rows.",
+        ),
+    ] = False,
     retry_failed: Annotated[
         bool,
         typer.Option(

@@ -738,7 +738,10 @@ def run_suite(
     scheduler : str, optional
         Run on an existing Dask distributed cluster (``tcp://host:8786``).
     force : bool
-        Forget the suite's finished cells and run them all again.
+        Run every cell again.  Each new row replaces the cell's old one as it is
+        written, so a run stopped half way keeps the old rows of the cells it had
+        not reached; once every cell has run, the suite's rows of other runs
+        (cells no longer in it) are deleted.
     retry_failed : bool
         Run again the cells whose row is ``failed``, ``timeout`` or ``unavailable``,
         keeping the rest.
@@ -770,8 +773,6 @@ def run_suite(
     counts = {"total": 0, "skipped": 0, "ok": 0, "failed": 0, "timeout": 0, "unavailable": 0}
     with FolderLock(out), Store(out) as store:
         check_output_folder(out)
-        if force:
-            store.forget(suite.name)
         keys = {spec.key for spec in suite.instances}
         names = {_name_of(key) for key in keys}
         store.forget(
@@ -794,7 +795,10 @@ def run_suite(
         todo = [
             c
             for c in cells
-            if c.key not in done or c.key in lost or (retry_failed and done[c.key] in _RETRIED)
+            if force
+            or c.key not in done
+            or c.key in lost
+            or (retry_failed and done[c.key] in _RETRIED)
         ]
         counts.update(total=len(cells), skipped=len(cells) - len(todo))
         if on_plan is not None:
@@ -811,6 +815,8 @@ def run_suite(
             _run_here(suite, todo, folder, finish)
         elif todo:
             _run_on_dask(suite, todo, folder, finish, jobs, scheduler)
+        if force:  # every cell is this run's now: older rows are of cells no longer in it
+            store.forget_older(suite.name, run)
         # Reports need every instance here, and a remote cluster's disk may not be this one.
         for spec in suite.instances:
             with contextlib.suppress(Exception):  # the instance's cells hold the error

@@ -155,6 +155,7 @@ class Simulation:
             if reached is None
             else [None if np.isnan(e) else float(e) for e in reached],
             "stalled": {str(k): v for k, v in sorted(self.stalled.items())},
+            "stall_detail": {str(k): v for k, v in sorted(self.stall_detail.items())},
             "counts": dict(self.counts),
         }
 

@@ -338,7 +338,7 @@ class Store:
             )
 
     def forget(self, suite: str, instances: Iterable[str] | None = None) -> None:
-        """Delete every cell of a suite (``--force``), or those of some of its instances."""
+        """Delete every cell of a suite, or those of some of its instances."""
         with self._db:
             if instances is None:
                 self._db.execute("DELETE FROM cells WHERE suite = ?", (suite,))
@@ -347,6 +347,11 @@ class Store:
                     "DELETE FROM cells WHERE suite = ? AND instance = ?",
                     [(suite, i) for i in instances],
                 )
+
+    def forget_older(self, suite: str, run: int) -> None:
+        """Delete a suite's cells written by runs other than ``run`` (after a ``--force`` run)."""
+        with self._db:
+            self._db.execute("DELETE FROM cells WHERE suite = ? AND run != ?", (suite, run))
 
     def begin_run(self, environment: Iterable[tuple[str, str]]) -> int:
         """Record a run's environment (package versions, machine); return the run's id."""

@@ -268,6 +268,40 @@ def test_ctrl_c_says_what_is_kept_and_the_rerun_resumes(tmp_path, jobs):
     assert len({r[:3] for r in _stored(out / "results.sqlite")}) == total
 
 
+def _rows_by_run(db) -> list[int]:
+    with sqlite3.connect(db) as con:
+        return [r for (r,) in con.execute("SELECT run FROM cells ORDER BY run").fetchall()]
+
+
+def test_a_force_run_stopped_half_way_keeps_the_rows_it_had_not_redone(tmp_path, tiny_run):
+    suite, first = tiny_run
+    out = copied(first, tmp_path)
+    db = out / "results.sqlite"
+    old = _rows_by_run(db)
+    total = len(old)
+    with sqlite3.connect(db) as con, con:  # a cell no longer in the suite (a dropped method)
+        con.execute(
+            "INSERT INTO cells SELECT suite, instance, kind, 'gone', status, message, repeats,"
+            " median_s, spread_s, metrics, finished_at, run, times FROM cells LIMIT 1"
+        )
+    redone = []
+
+    def stop_after_three(row):
+        redone.append(row)
+        if len(redone) == 3:
+            raise KeyboardInterrupt  # as Ctrl-C
+
+    with pytest.raises(KeyboardInterrupt):
+        run_suite(load_suite(suite), out, force=True, on_row=stop_after_three)
+    rows = _rows_by_run(db)
+    assert len(rows) == total + 1  # none lost: 3 new rows, the others the old ones
+    assert rows.count(max(rows)) == 3 and max(rows) > max(old)
+    counts = run_suite(load_suite(suite), out, force=True)
+    rows = _rows_by_run(db)
+    assert counts["ok"] == total and len(rows) == total and len(set(rows)) == 1
+    assert rows[0] > max(old)  # every cell redone; the dropped method's row is gone
+
+
 class _Crash(AssignmentSolver):
     """Dies, as by the OOM killer, on m = 5."""
 

@@ -181,10 +181,15 @@ def test_cli_simulate(tmp_path, capsys):
     # the contract's keys (docs/cli.rst), and fields added beside them
     assert {"status", "steps", "collisions", "min_clearance", "travelled", "planned"} <= set(out)
     assert {"free_motion_bound", "arrival_heading_error", "task_of", "counts"} <= set(out)
+    assert out["stall_detail"] == {}  # formed: no robot is stuck
     assert out["status"] == "formed" and out["collisions"] == 0
     data = np.load(npz)
     assert data["poses"].shape == (out["steps"] + 1, 8, 3) and data["task_of"].shape == (8,)
     assert png.read_bytes()[:4] == b"\x89PNG" and gif.read_bytes()[:3] == b"GIF"
+    assert main(["simulate", str(path), "--json", "--max-steps", "3"]) == 0
+    capped = json.loads(capsys.readouterr().out)
+    assert capped["status"] == "stalled" and set(capped["stall_detail"]) == set(capped["stalled"])
+    assert all(d.startswith("step cap 3 reached") for d in capped["stall_detail"].values())
 
 
 @pytest.mark.parametrize(
