@@ -726,22 +726,41 @@ class World:
         return yj, yk
 
     def _break_cycles(self, j: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Break every cycle of waits (j waits for k): in each, the one nearest its goal goes first.
+        """Break every cycle of waits (j waits for k): in each, one robot goes first.
 
-        Repeated until no cycle is left (one robot's release need not break every
-        cycle through the others), so every chain of waits ends at a robot on
-        its way, which is judged by itself.  The pairs left keep their order.
+        It is the one nearest its goal of those that would seal no other robot of
+        the cycle in, standing on their points (that one's route passes the point
+        closer than 2 DR and it has no disc route round it and the standing
+        robots), or of all of them if each would.  Repeated until no cycle is left
+        (one robot's release need not break every cycle through the others), so
+        every chain of waits ends at a robot on its way, which is judged by
+        itself.  The pairs left keep their order.
         """
         m, rem = self.m, self.remaining
+        touch = 2 * self.params.DR * (1 - 1e-3)
+        standing = self.pos[self.reached]
+        sealed: dict[tuple[int, int], bool] = {}  # (a, b): a standing would seal b in
         while True:
             w = coo_array((np.ones(len(j)), (j, k)), shape=(m, m)).tocsr()
             n, label = connected_components(w, directed=True, connection="strong")
             cycles = np.flatnonzero(np.bincount(label, minlength=n) > 1)
             if not len(cycles):
                 return j, k
+            seals = np.zeros(m, bool)
+            pj, pk = j[label[j] == label[k]], k[label[j] == label[k]]
+            near = self._route_distance(self.goal[pj], pk) < touch
+            for a, b in zip(pj[near].tolist(), pk[near].tolist(), strict=True):
+                if not seals[a]:
+                    if (a, b) not in sealed:
+                        avoid = np.vstack([self.goal[a], standing])
+                        route = self.routes.route(self.pos[b], int(self.task_of[b]), avoid)
+                        sealed[a, b] = route is None
+                    seals[a] = sealed[a, b]
             for c in cycles.tolist():
                 members = np.flatnonzero(label == c)
-                first = int(members[np.argmin(rem[members])])
+                free = members[~seals[members]]
+                pool = free if len(free) else members
+                first = int(pool[np.argmin(rem[pool])])
                 keep = (j != first) | (label[k] != c)
                 j, k = j[keep], k[keep]
                 self.counts["overrides"] += 1

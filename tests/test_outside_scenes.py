@@ -22,6 +22,7 @@ SCENES = {
     "comb-around-m50": ("moment",),
     "spiral-around-m50": ("moment",),
     "spiral-around-m100": ("moment",),
+    "serp-side-m100": ("moment",),
     "comb-mixed-m20": ("moment", "orca"),
     "C220-around-m20": ("moment", "orca"),
 }
