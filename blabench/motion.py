@@ -82,6 +82,16 @@ def segment_object_distance(ax, ay, bx, by, poly, stop_below):  # pragma: no cov
     return best
 
 
+@numba.njit(cache=True, inline="always")
+def _point_edge(px, py, cx, cy, dx, dy):  # pragma: no cover - compiled
+    """Distance from P to segment CD, and CD's point nearest P."""
+    sx, sy = dx - cx, dy - cy
+    ll = sx * sx + sy * sy
+    t = min(1.0, max(0.0, ((px - cx) * sx + (py - cy) * sy) / ll))
+    qx, qy = cx + t * sx, cy + t * sy
+    return np.hypot(px - qx, py - qy), qx, qy
+
+
 @numba.njit(cache=True)
 def nearest_boundary(points, poly):  # pragma: no cover - compiled
     """Distance to the boundary and the nearest boundary point, for each point."""
@@ -92,11 +102,7 @@ def nearest_boundary(points, poly):  # pragma: no cover - compiled
         px, py = points[i, 0], points[i, 1]
         for k in range(n):
             k1 = k + 1 if k + 1 < n else 0
-            sx, sy = poly[k1, 0] - poly[k, 0], poly[k1, 1] - poly[k, 1]
-            ll = sx * sx + sy * sy
-            t = min(1.0, max(0.0, ((px - poly[k, 0]) * sx + (py - poly[k, 1]) * sy) / ll))
-            qx, qy = poly[k, 0] + t * sx, poly[k, 1] + t * sy
-            d = np.hypot(px - qx, py - qy)
+            d, qx, qy = _point_edge(px, py, poly[k, 0], poly[k, 1], poly[k1, 0], poly[k1, 1])
             if d < dist[i]:
                 dist[i] = d
                 near[i, 0], near[i, 1] = qx, qy
@@ -121,10 +127,7 @@ def points_clear(points, poly, need):  # pragma: no cover - compiled
             cx, cy, dx, dy = poly[k, 0], poly[k, 1], poly[k1, 0], poly[k1, 1]
             if boxes_apart(px, py, px, py, cx, cy, dx, dy, need):
                 continue
-            sx, sy = dx - cx, dy - cy
-            ll = sx * sx + sy * sy
-            t = min(1.0, max(0.0, ((px - cx) * sx + (py - cy) * sy) / ll))
-            if np.hypot(px - (cx + t * sx), py - (cy + t * sy)) < need:
+            if _point_edge(px, py, cx, cy, dx, dy)[0] < need:
                 out[i] = False
                 break
     return out

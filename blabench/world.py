@@ -579,8 +579,9 @@ class World:
             self.counts["exchanges"] += 1
         if busy:  # their waits were about the old task-points
             pj, pk = self._waiting
-            gone = list(busy)
-            keep = ~np.isin(pj, gone) & ~np.isin(pk, gone)
+            gone = np.zeros(m, bool)
+            gone[list(busy)] = True
+            keep = ~gone[pj] & ~gone[pk]
             self._waiting = (pj[keep], pk[keep])
         return busy
 
@@ -747,7 +748,8 @@ class World:
             if not len(cycles):
                 return j, k
             seals = np.zeros(m, bool)
-            pj, pk = j[label[j] == label[k]], k[label[j] == label[k]]
+            inside = label[j] == label[k]
+            pj, pk = j[inside], k[inside]
             near = self._route_distance(self.goal[pj], pk) < touch
             for a, b in zip(pj[near].tolist(), pk[near].tolist(), strict=True):
                 if not seals[a]:
