@@ -212,13 +212,8 @@ def safety_filter(
         px, py = pos[i, 0], pos[i, 1]
         # A robot left touching the object (or a disc) by the rounding of its last
         # step may move as long as it gets no closer: else it would be stuck for good.
-        need = min(
-            obj_min,
-            max(
-                segment_object_distance(px, py, px, py, poly, obj_min) * (1 - 1e-12),
-                dr * (1 - 1e-6),
-            ),
-        )
+        here = segment_object_distance(px, py, px, py, poly, obj_min)
+        need = min(obj_min, max(here * (1 - 1e-12), dr * (1 - 1e-6)))
         gx, gy = goal[i, 0] - px, goal[i, 1] - py
         to_goal = np.hypot(gx, gy)
         n_turned = 1 + 3 * (2 * max_turns + 1)
@@ -257,7 +252,13 @@ def safety_filter(
                 if not _pair_clear(px, py, dvx, dvy, pos[j, 0], pos[j, 1], wx, wy, gap):
                     ok = False
                     break
-            if ok and segment_object_distance(px, py, px + dvx, py + dvy, poly, need) >= need:
+            # A step shorter than its start's distance from the object (exact when
+            # at least obj_min), by more than need and rounding, keeps clear of it
+            # (the triangle inequality): the object's test could only say so.
+            if ok and (
+                (here >= obj_min and here - np.hypot(dvx, dvy) >= need * (1 + 1e-9) + 1e-9 * here)
+                or segment_object_distance(px, py, px + dvx, py + dvy, poly, need) >= need
+            ):
                 move[i, 0], move[i, 1] = dvx, dvy
                 code[i] = kind
                 break

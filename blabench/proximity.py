@@ -51,12 +51,13 @@ def _cell(offset, cell, count):  # pragma: no cover - compiled
 def _near_kernel(points, a, b, owner, active, radius):  # pragma: no cover - compiled
     p = points.shape[0]
     lo_x, lo_y = points[:, 0].min(), points[:, 1].min()
-    span = max(points[:, 0].max() - lo_x, points[:, 1].max() - lo_y)
+    hi_x, hi_y = points[:, 0].max(), points[:, 1].max()
+    span = max(hi_x - lo_x, hi_y - lo_y)
     cell = max(radius, span / np.sqrt(_CELLS_PER_POINT * p))
     if not cell > 0:
         cell = 1.0  # one distinct point and no distance: any cell will do
-    nx = int((points[:, 0].max() - lo_x) / cell) + 1
-    ny = int((points[:, 1].max() - lo_y) / cell) + 1
+    nx = int((hi_x - lo_x) / cell) + 1
+    ny = int((hi_y - lo_y) / cell) + 1
     # the points by cell (a counting sort)
     start = np.zeros(nx * ny + 1, dtype=np.int64)
     cell_of = np.empty(p, dtype=np.int64)
@@ -88,6 +89,17 @@ def _near_kernel(points, a, b, owner, active, radius):  # pragma: no cover - com
             x0, x1 = ax + t0 * (bx - ax), ax + t1 * (bx - ax)
             y0, y1 = ay + t0 * (by - ay), ay + t1 * (by - ay)
             grow = radius * (1 + 1e-9) + 1e-12 * cell
+            # A box that misses every point is skipped: clamped to the grid, it
+            # would test the points of the cells on its edge.  (Far more than the
+            # rounding of the piece's ends is added: they are interpolated.)
+            pad = grow + 1e-9 * (abs(ax) + abs(ay) + abs(bx) + abs(by))
+            if (
+                max(x0, x1) + pad < lo_x
+                or min(x0, x1) - pad > hi_x
+                or max(y0, y1) + pad < lo_y
+                or min(y0, y1) - pad > hi_y
+            ):
+                continue
             c0 = _cell(min(x0, x1) - grow - lo_x, cell, nx)
             c1 = _cell(max(x0, x1) + grow - lo_x, cell, nx)
             r0 = _cell(min(y0, y1) - grow - lo_y, cell, ny)

@@ -1019,7 +1019,16 @@ def _unique(codes: np.ndarray) -> np.ndarray:
 
 
 def _among(codes: np.ndarray, known: np.ndarray) -> np.ndarray:
-    """``np.isin(codes, known)`` by a binary search (numpy's hashing costs ms at 20 000 pairs)."""
+    """``np.isin(codes, known)``, by a table of the codes' range when it is small.
+
+    numpy's own choice between its table and a sort is made for a denser range
+    than pair codes have (j m + k at m = 500: 20 000 codes in 250 000), and its
+    sort costs ms there; a binary search serves ranges too wide for a table.
+    """
+    if len(codes) and len(known):
+        span = int(known.max()) - int(known.min())
+        if span <= 64 * (len(codes) + len(known)) + 65_536:
+            return np.isin(codes, known, kind="table")
     known = np.sort(known)
     at = np.minimum(np.searchsorted(known, codes), max(len(known) - 1, 0))
     return known[at] == codes if len(known) else np.zeros(len(codes), bool)

@@ -28,10 +28,12 @@ def _shapely_pairs(points, a, b, owner, active, radius):
     m=st.integers(1, 40),
     scale=st.sampled_from([1e-3, 1.0, 1e4]),
     radius=st.sampled_from([0.0, 0.05, 0.3, 2.0, 50.0]),
+    spread=st.sampled_from([1.0, 0.02]),  # or the points in a cluster the lines pass by
 )
-def test_pairs_are_shapelys(seed, p, m, scale, radius):
+def test_pairs_are_shapelys(seed, p, m, scale, radius, spread):
     rng = np.random.default_rng(seed)
-    points = rng.uniform(-10, 10, size=(p, 2)) * scale
+    centre = rng.uniform(-10, 10, size=2) * (1 - spread)
+    points = (centre + rng.uniform(-10, 10, size=(p, 2)) * spread) * scale
     if p > 3:  # some points exactly on segment ends, and duplicates
         points[: p // 4] = points[p // 4 : 2 * (p // 4)]
     n = rng.integers(1, 6, size=m)  # points of each polyline

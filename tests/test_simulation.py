@@ -6,6 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import shapely
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import blabench
 import solvers
@@ -534,3 +536,19 @@ def test_a_gap_just_wider_than_a_disc_is_routed_and_driven():
     pc = solvers.path_costs(inst, "csgraph-dijkstra")
     sim = blabench.simulate(inst, solvers.assign(pc.lengths, "linear"), pc)
     assert sim.status == "formed" and not motion_problems(inst, sim)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n=st.integers(0, 400),
+    q=st.integers(0, 400),
+    span=st.sampled_from([1, 50, 250_000, 2**40]),  # a table, and too wide for one
+)
+def test_pair_membership_is_numpys_isin(seed, n, q, span):
+    from blabench.world import _among
+
+    rng = np.random.default_rng(seed)
+    known = rng.integers(0, span, n)
+    codes = np.concatenate([rng.integers(-5, span + 5, q), known[: q // 2]])
+    np.testing.assert_array_equal(_among(codes, known), np.isin(codes, known))
