@@ -194,6 +194,7 @@ class World:
         self._avoid_tried = np.zeros(m, np.int64)
         # (a < b, a's task-point, b's, rule): each exchange once, so the exchanges end
         self._exchanged: set[tuple[int, int, int, int, str]] = set()
+        self._free_lengths: tuple[int, dict[tuple[int, int], float]] = (-1, {})  # step's
         self._waiting = (np.zeros(0, np.intp), np.zeros(0, np.intp))
         self._pairs = self._waiting  # _blocks's last pairs, before the waits kept on
         self.waits_for: list[list[int]] = [[] for _ in range(m)]
@@ -533,7 +534,9 @@ class World:
           it).  j cannot keep off k's route there (a wall or other robots
           behind it), or the two meet head-on in a passage one disc wide, so j
           goes on to k's point and k takes j's (a j on its way, not a waiter,
-          only if that shortens their summed straight distances);
+          only if that shortens their summed straight distances), if that
+          lowers the sum of their squared route lengths (:meth:`_squares_fall`:
+          in a queue, the deeper point to the robot ahead, never back);
         * a hold-up (:meth:`_hold_ups`), when the exchange shortens the sum of the
           two robots' straight distances to their task-points (one of them is
           on the other's way in, the other on its way out).
@@ -553,13 +556,15 @@ class World:
                 bool,
             )
             a, b = a[fresh], b[fresh]
-            # For each stuck robot, the robot in its way nearest it.
+            # For each stuck robot, the robot in its way nearest it of those whose
+            # exchange with it lowers their summed squared route lengths (searched
+            # in that order, as few route lengths as need be).
             by = np.lexsort((np.linalg.norm(self.pos[a] - self.pos[b], axis=1), b))
-            first = by[np.r_[True, b[by][1:] != b[by][:-1]]] if len(by) else by
-            pairs += [
-                (x, y, "in the way")
-                for x, y in zip(a[first].tolist(), b[first].tolist(), strict=True)
-            ]
+            first: dict[int, int] = {}
+            for x, y in zip(a[by].tolist(), b[by].tolist(), strict=True):
+                if y not in first and self._squares_fall(x, y):
+                    first[y] = x
+            pairs += [(x, y, "in the way") for y, x in first.items()]
         goal, pos = self.goal, self.pos
         for a, b in hold_ups:
             now = np.linalg.norm(pos[[a, b]] - goal[[a, b]], axis=1).sum()
@@ -623,6 +628,33 @@ class World:
         close &= self.held[a] | (swap < now)
         code = _unique((a * self.m + b)[close & ahead])
         return code // self.m, code % self.m
+
+    def _squares_fall(self, a: int, b: int) -> bool:
+        """Whether exchanging a's and b's task-points lowers the sum of their squared route lengths.
+
+        The free disc routes from where they stand.  In a queue the exchange that
+        gives the deeper point to the robot ahead lowers it and the exchange back
+        raises it (for points along one line, the summed squares are least when
+        the order of robots and points agrees), so a pair in a passage cannot undo
+        an exchange while they keep their order.
+        """
+        ta, tb = int(self.task_of[a]), int(self.task_of[b])
+        now = self._free_length(a, ta) ** 2 + self._free_length(b, tb) ** 2
+        return self._free_length(a, tb) ** 2 + self._free_length(b, ta) ** 2 < now
+
+    def _free_length(self, i: int, task: int) -> float:
+        """Length of robot i's disc route to a task-point, ignoring the robots (inf if none).
+
+        Kept for the step (the robots have not moved): a stuck robot's candidates
+        ask for its own length each.
+        """
+        if self._free_lengths[0] != self.step_no:
+            self._free_lengths = (self.step_no, {})
+        lengths = self._free_lengths[1]
+        if (i, task) not in lengths:
+            route = self.routes.route(self.pos[i], task)
+            lengths[i, task] = np.inf if route is None else _length(route)
+        return lengths[i, task]
 
     def _key(self, a: int, b: int, rule: str) -> tuple[int, int, int, int, str]:
         lo, hi = min(a, b), max(a, b)

@@ -23,6 +23,7 @@ SCENES = {
     "spiral-around-m50": ("moment",),
     "spiral-around-m100": ("moment",),
     "serp-side-m100": ("moment",),
+    "spiral-side-m100": ("moment",),
     "comb-mixed-m20": ("moment", "orca"),
     "C220-around-m20": ("moment", "orca"),
 }
@@ -214,3 +215,24 @@ def test_robots_that_meet_head_on_at_a_mouth_yield_or_exchange():
     sim = blabench.simulate(inst, a, pc, controller="orca")
     assert sim.status == "formed", sim.stall_detail
     assert sim.counts["yields"] + sim.counts["exchanges"] > 0
+
+
+def test_robots_in_a_queue_exchange_only_towards_its_order():
+    # Two robots in a line heading for two points on it: the one ahead bound for the
+    # shallow point and the one behind for the deep one.  Giving the deep point to the
+    # one ahead lowers the summed squares of their route lengths; the swap back would
+    # raise it, so in a queue a pair cannot undo its exchange.
+    def world(x0, x1):  # robot 0 bound for the shallow point, robot 1 for the deep one
+        inst = blabench.Instance(
+            object=[[-1, -1], [1, -1], [1, 1], [-1, 1]],
+            robots=[[x0, 0, 0], [x1, 0, 0]],
+            tasks=[[1.2, 0, 0], [2, 0, 0]],  # deep, shallow
+        )
+        return World(inst, np.array([1, 0]), plan(inst)[0].lengths, 100)
+
+    w = world(4, 5)  # robot 0 ahead
+    assert w._squares_fall(0, 1) and w._squares_fall(1, 0)  # (2^2 + 3.8^2 > 2.8^2 + 3^2)
+    w.task_of[:] = [0, 1]
+    assert not w._squares_fall(0, 1) and not w._squares_fall(1, 0)
+    w = world(6, 5)  # robot 0 now behind, the one ahead bound for the deep point
+    assert not w._squares_fall(0, 1)
