@@ -229,6 +229,14 @@ class World:
         return self.instance.tasks[self.task_of, :2]
 
     @property
+    def _contact(self) -> float:
+        """Closer than this, a disc on a route would hit one standing on a point.
+
+        2 DR, to a thousandth of DR: route points lie that close to their places.
+        """
+        return 2 * self.params.DR * (1 - 1e-3)
+
+    @property
     def goal_heading(self) -> FloatArray:
         """Each robot's task heading, (m,)."""
         return self.instance.tasks[self.task_of, 2]
@@ -471,9 +479,9 @@ class World:
             return j, k
         p, goal = self.params, self.goal
         end = _norms(goal[j] - goal[k])
-        # d < 2 DR (1 - 1e-3), or d < reach and d < end - margin: d below the larger bound
+        # d < contact, or d < reach and d < end - margin: d below the larger bound
         below = np.maximum(
-            2 * p.DR * (1 - 1e-3), np.minimum(reach, end - self.options["block_margin"] * p.DR)
+            self._contact, np.minimum(reach, end - self.options["block_margin"] * p.DR)
         )
         coords, start, *_ = self._route_store()
         keep = points_nearer_than(goal[j], coords, start, k, below)  # shapely.distance's
@@ -533,10 +541,11 @@ class World:
           or stands on k's remaining route (within 2 DR of it: k cannot pass
           it).  j cannot keep off k's route there (a wall or other robots
           behind it), or the two meet head-on in a passage one disc wide, so j
-          goes on to k's point and k takes j's (a j on its way, not a waiter,
-          only if that shortens their summed straight distances), if that
-          lowers the sum of their squared route lengths (:meth:`_squares_fall`:
-          in a queue, the deeper point to the robot ahead, never back);
+          goes on to k's point and k takes j's.  A j on its way (not a
+          waiter) swaps only if that shortens their summed straight distances,
+          and any j only if it lowers the sum of their squared route lengths
+          (:meth:`_squares_fall`: in a queue, the deeper point goes to the
+          robot ahead, and never back);
         * a hold-up (:meth:`_hold_ups`), when the exchange shortens the sum of the
           two robots' straight distances to their task-points (one of them is
           on the other's way in, the other on its way out).
@@ -770,7 +779,7 @@ class World:
         itself.  The pairs left keep their order.
         """
         m, rem = self.m, self.remaining
-        touch = 2 * self.params.DR * (1 - 1e-3)
+        touch = self._contact
         standing = self.pos[self.reached]
         sealed: dict[tuple[int, int], bool] = {}  # (a, b): a standing would seal b in
         while True:
