@@ -372,7 +372,12 @@ def simulate_cmd(
     ] = "moment",
     max_steps: Annotated[
         int | None,
-        typer.Option("--max-steps", min=1, metavar="N", help="Step cap (default from the paths)."),
+        typer.Option(
+            "--max-steps",
+            min=1,
+            metavar="N",
+            help="Step cap (default from the longest path and m; see docs).",
+        ),
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
     plot: Annotated[Path | None, typer.Option("--plot", help="PNG of the run.")] = None,

@@ -173,6 +173,7 @@ class SimulationRecord(CellRecord):
     exchanges: int | None = None
     overrides: int | None = None
     sealed: int | None = None
+    steps_aside: int | None = None
     no_route: int | None = None
     planned_max_before: float | None = None
     planned_max_after: float | None = None

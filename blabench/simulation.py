@@ -75,6 +75,8 @@ class Simulation:
         waypoint, or round standing robots), ``sealed`` (no way round them),
         ``go_rounds`` (routes taken round the points of robots that would
         block them), ``yields`` (a robot in another's way let it pass first),
+        ``steps_aside`` (a standing robot stepped off its point to let a robot it
+        sealed in pass),
         ``turn_steps`` (robot-steps turning in place), ``no_route``
         (no disc route at all: the robot heads straight for its point).
     stall_detail : dict
@@ -302,7 +304,9 @@ def simulate(
         A motion method (``solvers.available("motion")``) or a controller
         object (:class:`blabench.world.Controller`).
     max_steps : int, optional
-        Step cap; by default 4 times the longest planned path in steps, plus 500.
+        Step cap; by default 4 times the steps of the longest planned path and of
+        a queue (m robots passing one point a disc apart, ``m * ceil(2 DR / SR)``
+        steps), plus 500.
     progress : callable, optional
         ``progress(step, aligned, max_steps)`` after every step: the robots on
         their task-points and turned to their headings so far (a progress bar).
@@ -359,7 +363,10 @@ def simulate(
     m = instance.m
     planned_before = path_costs.lengths[np.arange(m), task_of]
     if max_steps is None:
-        max_steps = int(4 * planned_before.max() / p.SR) + 500
+        # Room for a queue: m robots through one passage a disc apart take
+        # m * ceil(2 DR / SR) steps even at full speed, on top of the longest path.
+        queue = m * math.ceil(2 * p.DR / p.SR - 1e-9)
+        max_steps = int(4 * (planned_before.max() / p.SR + queue)) + 500
     world = World(instance, task_of, path_costs.lengths, int(max_steps), **world_opts)
     controller.start(world, **ctrl_opts)
     timing = world.run(

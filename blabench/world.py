@@ -30,7 +30,10 @@ plugin, see :class:`Controller`) looks at the world and proposes a
    a step, neither progressing) exchange task-points if that shortens the sum
    of their straight distances to them; otherwise the one in the other's way
    goes first (if each is, the one nearer its goal) and the other *yields*:
-   it waits for it until its route has passed the spot where it yielded;
+   it waits for it until its route has passed the spot where it yielded.  A
+   robot sealed in by standing robots (no route round them) asks those within
+   a step of it to *step aside*: off their points, waiting for it until it has
+   arrived (a row behind them closes up, one disc deeper each);
 3. moves the robots through the **safety filter**
    (:func:`blabench.motion.safety_filter`): the first candidate step, at most
    ``max_deviation`` from the proposed direction (else straight along its
@@ -182,6 +185,7 @@ class World:
                 "sealed",
                 "go_rounds",
                 "yields",
+                "steps_aside",
             ),
             0,
         )
@@ -202,6 +206,7 @@ class World:
         self._stuck = np.zeros(m, bool)  # on its way, but it took no step
         self.stalled: dict[int, str] = {}
         self._yields: dict[int, tuple[int, FloatArray]] = {}  # j: (k it yields to, where)
+        self._aside: dict[int, tuple[int, int]] = {}  # j: (k it stepped aside for, depth)
         self._turned: set[tuple[int, int]] = set()  # pairs whose yield was turned round
         self._closer = np.ones(m, bool)  # made progress in the last step (see _judge)
         # The standing robots on a robot's route when no route round them was found.
@@ -669,9 +674,61 @@ class World:
         lo, hi = min(a, b), max(a, b)
         return lo, hi, int(self.task_of[lo]), int(self.task_of[hi]), rule
 
+    def _step_aside(self) -> None:
+        """Standing robots that seal in a robot held up at them step off their points.
+
+        k is sealed by standing robots (no disc route round them,
+        :meth:`_avoid_standing`) and made no progress in the last step; each of
+        them within a step of k's disc stops standing and waits for k until k
+        has reached its point, keeping ``(2 + block_margin) DR`` off k's route.
+        Where two points guard a passage one disc wide (either side of a
+        T-junction, say) the robot standing on one seals the other's way, and
+        only a step aside lets the second robot by.  A robot stepping aside
+        that the standing robots behind it stop (it took no step) makes them
+        step aside too, one disc deeper: ``(2 + block_margin + 2 d) DR`` off
+        k's route at depth d, so a row of robots in a passage closes up to make
+        room.  Once for a robot, k and their points, so the rule ends.
+        """
+        p = self.params
+        self._aside = {j: kd for j, kd in self._aside.items() if not self.reached[kd[0]]}
+        new: list[tuple[int, int, int]] = []  # (j, k, depth)
+        near = 2 * (p.DR + p.SR)
+        for k, sealers in self.sealed_by.items():
+            if self.reached[k] or self._closer[k]:
+                continue
+            close = [j for j in sealers if np.linalg.norm(self.pos[j] - self.pos[k]) <= near]
+            new += [(j, k, 0) for j in close if self.reached[j]]
+        pushed = [j for j in self._aside if self._stuck[j] and self.held[j]]
+        if pushed:
+            standing = np.flatnonzero(self.reached)
+            contact = 2 * p.DR + p.SR
+            for j in pushed:
+                k, depth = self._aside[j]
+                behind = standing[
+                    np.linalg.norm(self.pos[standing] - self.pos[j], axis=1) <= contact
+                ]
+                if len(behind):
+                    deeper = self._route_distance(self.pos[behind], k) > self._route_distance(
+                        self.pos[j], k
+                    )
+                    new += [(int(s), k, depth + 1) for s in behind[deeper]]
+        for j, k, depth in new:
+            key = self._key(j, k, "step aside")
+            if not self.reached[j] or key in self._exchanged:
+                continue
+            self._exchanged.add(key)
+            self._aside[j] = (k, depth)
+            self.reached[j] = self.aligned[j] = False
+            self.arrival_step[j] = -1
+            self._best[j], self._idle[j] = np.inf, 0
+            self._plan(j)
+            self.sealed_by.pop(k, None)  # not sealed by standing robots now
+            self.counts["steps_aside"] += 1
+
     def _update_order(self) -> None:
         """Who waits for whom this step; robots that block each other exchange task-points."""
         m = self.m
+        self._step_aside()
         j, k = self._blocks()
         rounded = self._go_round(j, k) if len(j) and self.options["detour"] > 0 else set()
         if rounded:
@@ -682,7 +739,9 @@ class World:
             j, k = self._blocks(swapped)
             hold_ups = [(a, b) for a, b in hold_ups if not swapped & {a, b}]
         yj, yk = self._yields_now(hold_ups)
-        j, k = np.concatenate([j, yj]), np.concatenate([k, yk])
+        aj = np.array(list(self._aside), dtype=np.intp)
+        ak = np.array([k for k, _ in self._aside.values()], dtype=np.intp)
+        j, k = np.concatenate([j, yj, aj]), np.concatenate([k, yk, ak])
         code = _unique(j.astype(np.int64) * m + k)  # a pair may come from two rules
         j, k = (code // m).astype(np.intp), (code % m).astype(np.intp)  # by j, then k
         if len(j):
@@ -815,11 +874,13 @@ class World:
         held = np.flatnonzero(self.held)
         if not len(held):
             return parked
-        clear = (2 + self.options["block_margin"]) * p.DR
+        clear = np.full(self.m, (2 + self.options["block_margin"]) * p.DR)
+        for j, (_, depth) in self._aside.items():  # a row stepping aside closes up
+            clear[j] += 2 * p.DR * depth
         # A held robot keeps off the routes of the robots it waits for, and off the
         # route of every robot on its way (not held), so that it blocks nobody.
         # Only routes within clear + SR matter: a spatial query finds them.
-        hi, k = self._near_routes(self.pos[held], clear + p.SR)
+        hi, k = self._near_routes(self.pos[held], clear[held].max() + p.SR)
         j = held[hi]
         wj, wk = self._waiting  # this step's waits
         waited = _among(j * self.m + k, wj * self.m + wk)
@@ -845,7 +906,7 @@ class World:
         away = self.pos[r] - foot
         ok = np.linalg.norm(away, axis=1) > 1e-12 * p.DR
         heading[r[ok]] = np.arctan2(away[ok, 1], away[ok, 0])
-        length[r[ok]] = np.minimum(p.SR, clear - nearest[r[ok]])
+        length[r[ok]] = np.minimum(p.SR, clear[r[ok]] - nearest[r[ok]])
         parked[r[~ok]] = True
         return parked
 

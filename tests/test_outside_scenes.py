@@ -14,6 +14,7 @@ import shapely
 
 import blabench
 import solvers
+from blabench.routes import DiscRoutes
 from blabench.validate import motion_problems
 from blabench.world import World
 
@@ -26,6 +27,7 @@ SCENES = {
     "spiral-side-m100": ("moment",),
     "comb-mixed-m20": ("moment", "orca"),
     "C220-around-m20": ("moment", "orca"),
+    "tslot-around-m20": ("moment",),
 }
 
 
@@ -236,3 +238,28 @@ def test_robots_in_a_queue_exchange_only_towards_its_order():
     assert not w._squares_fall(0, 1) and not w._squares_fall(1, 0)
     w = world(6, 5)  # robot 0 now behind, the one ahead bound for the deep point
     assert not w._squares_fall(0, 1)
+
+
+def test_a_row_of_standing_robots_steps_aside_at_a_t_junction():
+    # A T-slot, its stem one disc wide, both arms of the crossbar lined with points
+    # 0.05 DR short of touching; points 8 and 13 stand either side of the junction.
+    # The premise, from the router: with a disc on either point, no disc route leads
+    # from the stem's foot to the other, so no order of arrivals forms it.
+    inst = blabench.load_instance(OUTSIDE / "tslot-around-m20.json")
+    tasks = inst.tasks[:, :2]
+    routes = DiscRoutes(inst.object, tasks, inst.params.DR)
+    foot = np.array([3.0, -0.5])
+    for a, b in ((8, 13), (13, 8)):
+        assert routes.route(foot, b) is not None
+        assert routes.route(foot, b, tasks[[a]]) is None
+    pc, a = plan(inst)
+    sim = blabench.simulate(inst, a, pc)
+    assert sim.status == "formed", sim.stall_detail
+    assert not motion_problems(inst, sim)
+    # A robot on a junction point stepped off it, and the one behind it closed up.
+    assert sim.counts["steps_aside"] >= 2
+    poses = np.asarray(sim.poses)
+    goal = tasks[sim.task_of]
+    off = np.linalg.norm(poses[:, :, :2] - goal, axis=2) > 1e-9
+    left = (~off[:-1] & off[1:]).any(axis=0)  # stood on its point, then moved off it
+    assert left.sum() >= 2

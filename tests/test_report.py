@@ -60,6 +60,7 @@ def _metrics(
         "overrides": 0,
         "replans": 1,
         "sealed": 0,
+        "steps_aside": 0,
         "turn_steps": 4,
         "no_route": 0,
         "planned_max_before": max(planned),
@@ -108,6 +109,7 @@ def test_claims_are_judged_on_the_new_fields_with_the_instances_delta_theta(tmp_
                     steps=50,
                     errors=(0.0, 0.08),
                     exchanges=1,
+                    steps_aside=2,
                     planned_max_after=21.0,
                     planned_sum_after=31.0,
                 ),
@@ -137,6 +139,7 @@ def test_claims_are_judged_on_the_new_fields_with_the_instances_delta_theta(tmp_
     )
     assert "robot 1 deadlock: no progress for 150 steps" in evidence
     assert "1 exchanges" in evidence and "0 overrides" in evidence
+    assert "2 steps aside" in evidence
     assert "orca beside it: 0 of 1 formed" in evidence
     verdict, evidence = claims[HEADING]
     assert verdict == "holds", evidence  # the hook's 0.5 has no delta_theta: left out, said so
@@ -162,6 +165,7 @@ def test_claims_are_judged_on_the_new_fields_with_the_instances_delta_theta(tmp_
         "1",
         "0",
         "0",
+        "2",
     ]
     assert moment[("hook", "side")][2:4] == ["2", "1 (50.0 %)"]
     assert "Motion by shape and layout (orca)" in md

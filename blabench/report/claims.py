@@ -308,13 +308,15 @@ def _claim_safety(
         figure = f"{unfinished}; " + figure
     counted = [r for r in moment if r.exchanges is not None]
     if counted:
-        total = {k: _total(counted, k) for k in ("exchanges", "overrides", "sealed", "no_route")}
+        rules = ("exchanges", "overrides", "sealed", "steps_aside", "no_route")
+        total = {k: _total(counted, k) for k in rules}
         evidence += (
             f"; the world's rules: {total['exchanges']} exchanges of task-points "
             f"(mutual waiters or a waiter in the way), {total['overrides']} overrides "
             "(cycles of waits broken), "
-            f"{total['sealed']} routes sealed by standing robots, {total['no_route']} "
-            "robots with no disc route"
+            f"{total['sealed']} routes sealed by standing robots, {total['steps_aside']} "
+            "steps aside (a standing robot off its point to let a sealed one by), "
+            f"{total['no_route']} robots with no disc route"
         )
         if len(counted) < n:
             evidence += (

@@ -22,7 +22,7 @@ from blabench.report.model import (
     _total,
 )
 
-_COUNTED = ("exchanges", "overrides", "sealed")
+_COUNTED = ("exchanges", "overrides", "sealed", "steps_aside")
 
 
 def _motion(records: list[CellRecord], report: Report, plt) -> None:
@@ -130,7 +130,8 @@ def _motion_by_shape(sims: list[SimulationRecord], report: Report, plt) -> None:
                 "exchanges: task-points swapped by "
                 "mutual waiters or a waiter in the way; overrides: cycles of waits broken "
                 "(nearest its goal first); sealed: routes blocked by standing robots with no way "
-                "round."
+                "round; steps_aside: standing robots that stepped off their points to let a "
+                "sealed robot by."
                 + (" A dash: not recorded by older rows." if uncounted else "")
                 + (
                     " (first robots): some rows kept the detours of their first robots only."
