@@ -33,7 +33,8 @@ plugin, see :class:`Controller`) looks at the world and proposes a
    it waits for it until its route has passed the spot where it yielded.  A
    robot sealed in by standing robots (no route round them) asks those within
    a step of it to *step aside*: off their points, waiting for it until it has
-   arrived (a row behind them closes up, one disc deeper each);
+   arrived (a row behind them, standing or waiting, closes up, one disc deeper
+   each);
 3. moves the robots through the **safety filter**
    (:func:`blabench.motion.safety_filter`): the first candidate step, at most
    ``max_deviation`` from the proposed direction (else straight along its
@@ -679,15 +680,16 @@ class World:
 
         k is sealed by standing robots (no disc route round them,
         :meth:`_avoid_standing`) and made no progress in the last step; each of
-        them within a step of k's disc stops standing and waits for k until k
-        has reached its point, keeping ``(2 + block_margin) DR`` off k's route.
+        them within a step of k's disc stops standing and *makes room* for k:
+        it waits for k until k has reached its point, keeping
+        ``(2 + block_margin) DR`` off k's route (and off no other route).
         Where two points guard a passage one disc wide (either side of a
         T-junction, say) the robot standing on one seals the other's way, and
-        only a step aside lets the second robot by.  A robot stepping aside
-        that the standing robots behind it stop (it took no step) makes them
-        step aside too, one disc deeper: ``(2 + block_margin + 2 d) DR`` off
-        k's route at depth d, so a row of robots in a passage closes up to make
-        room.  Once for a robot, k and their points, so the rule ends.
+        only a step aside lets the second robot by.  A robot making room that
+        the robots behind it stop (it took no step) makes them, standing or
+        held, make room too, one disc deeper: ``(2 + block_margin + 2 d) DR``
+        off k's route at depth d, so a row of robots in a passage closes up.
+        Once for a robot, k and their points, so the rule ends.
         """
         p = self.params
         self._aside = {j: kd for j, kd in self._aside.items() if not self.reached[kd[0]]}
@@ -698,15 +700,18 @@ class World:
                 continue
             close = [j for j in sealers if np.linalg.norm(self.pos[j] - self.pos[k]) <= near]
             new += [(j, k, 0) for j in close if self.reached[j]]
-        pushed = [j for j in self._aside if self._stuck[j] and self.held[j]]
+        # Robots making room for k that could not step off its route (they took no
+        # step): the standing and held robots behind them make room, one disc deeper.
+        pushed = [(j, kd[0]) for j, kd in self._aside.items() if self._stuck[j] and self.held[j]]
         if pushed:
-            standing = np.flatnonzero(self.reached)
+            others = np.flatnonzero(self.reached | self.held)
             contact = 2 * p.DR + p.SR
-            for j in pushed:
-                k, depth = self._aside[j]
-                behind = standing[
-                    np.linalg.norm(self.pos[standing] - self.pos[j], axis=1) <= contact
-                ]
+            for j, k in pushed:
+                if self.reached[k]:
+                    continue
+                depth = self._aside[j][1]
+                near = np.linalg.norm(self.pos[others] - self.pos[j], axis=1) <= contact
+                behind = others[near & (others != j) & (others != k)]
                 if len(behind):
                     deeper = self._route_distance(self.pos[behind], k) > self._route_distance(
                         self.pos[j], k
@@ -714,16 +719,17 @@ class World:
                     new += [(int(s), k, depth + 1) for s in behind[deeper]]
         for j, k, depth in new:
             key = self._key(j, k, "step aside")
-            if not self.reached[j] or key in self._exchanged:
+            if key in self._exchanged:
                 continue
             self._exchanged.add(key)
             self._aside[j] = (k, depth)
-            self.reached[j] = self.aligned[j] = False
-            self.arrival_step[j] = -1
-            self._best[j], self._idle[j] = np.inf, 0
-            self._plan(j)
-            self.sealed_by.pop(k, None)  # not sealed by standing robots now
             self.counts["steps_aside"] += 1
+            if self.reached[j]:  # off its point
+                self.reached[j] = self.aligned[j] = False
+                self.arrival_step[j] = -1
+                self._best[j], self._idle[j] = np.inf, 0
+                self._plan(j)
+                self.sealed_by.pop(k, None)  # not sealed by standing robots now
 
     def _update_order(self) -> None:
         """Who waits for whom this step; robots that block each other exchange task-points."""
@@ -885,6 +891,12 @@ class World:
         wj, wk = self._waiting  # this step's waits
         waited = _among(j * self.m + k, wj * self.m + wk)
         keep = (j != k) & (~self.held[k] | waited)
+        # A robot making room for k keeps off k's route only: the routes back to
+        # their points of the robots ahead of it in the row are not in the way.
+        making_room = np.full(self.m, -1)
+        for a, (b, _) in self._aside.items():
+            making_room[a] = b
+        keep &= (making_room[j] < 0) | (k == making_room[j])
         j, k = j[keep], k[keep]
         if not len(j):
             return parked

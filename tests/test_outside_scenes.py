@@ -28,6 +28,7 @@ SCENES = {
     "comb-mixed-m20": ("moment", "orca"),
     "C220-around-m20": ("moment", "orca"),
     "tslot-around-m20": ("moment",),
+    "tslot-deep-far-m16": ("moment",),
 }
 
 
