@@ -207,7 +207,7 @@ class World:
         self._stuck = np.zeros(m, bool)  # on its way, but it took no step
         self.stalled: dict[int, str] = {}
         self._yields: dict[int, tuple[int, FloatArray]] = {}  # j: (k it yields to, where)
-        self._aside: dict[int, tuple[int, int]] = {}  # j: (k it stepped aside for, depth)
+        self._aside: dict[int, tuple[int, int]] = {}  # j: (k it makes room for, depth)
         self._turned: set[tuple[int, int]] = set()  # pairs whose yield was turned round
         self._closer = np.ones(m, bool)  # made progress in the last step (see _judge)
         # The standing robots on a robot's route when no route round them was found.
@@ -676,7 +676,7 @@ class World:
         return lo, hi, int(self.task_of[lo]), int(self.task_of[hi]), rule
 
     def _step_aside(self) -> None:
-        """Standing robots that seal in a robot held up at them step off their points.
+        """Robots in the way of a robot sealed in by standing robots make room for it.
 
         k is sealed by standing robots (no disc route round them,
         :meth:`_avoid_standing`) and made no progress in the last step; each of
@@ -710,8 +710,8 @@ class World:
                 if self.reached[k]:
                     continue
                 depth = self._aside[j][1]
-                near = np.linalg.norm(self.pos[others] - self.pos[j], axis=1) <= contact
-                behind = others[near & (others != j) & (others != k)]
+                touching = np.linalg.norm(self.pos[others] - self.pos[j], axis=1) <= contact
+                behind = others[touching & (others != j) & (others != k)]
                 if len(behind):
                     deeper = self._route_distance(self.pos[behind], k) > self._route_distance(
                         self.pos[j], k
@@ -881,8 +881,10 @@ class World:
         if not len(held):
             return parked
         clear = np.full(self.m, (2 + self.options["block_margin"]) * p.DR)
-        for j, (_, depth) in self._aside.items():  # a row stepping aside closes up
+        making_room = np.full(self.m, -1)  # the robot each makes room for
+        for j, (k, depth) in self._aside.items():  # a row making room closes up
             clear[j] += 2 * p.DR * depth
+            making_room[j] = k
         # A held robot keeps off the routes of the robots it waits for, and off the
         # route of every robot on its way (not held), so that it blocks nobody.
         # Only routes within clear + SR matter: a spatial query finds them.
@@ -893,9 +895,6 @@ class World:
         keep = (j != k) & (~self.held[k] | waited)
         # A robot making room for k keeps off k's route only: the routes back to
         # their points of the robots ahead of it in the row are not in the way.
-        making_room = np.full(self.m, -1)
-        for a, (b, _) in self._aside.items():
-            making_room[a] = b
         keep &= (making_room[j] < 0) | (k == making_room[j])
         j, k = j[keep], k[keep]
         if not len(j):
