@@ -75,8 +75,8 @@ class Simulation:
         waypoint, or round standing robots), ``sealed`` (no way round them),
         ``go_rounds`` (routes taken round the points of robots that would
         block them), ``yields`` (a robot in another's way let it pass first),
-        ``steps_aside`` (a standing robot stepped off its point to let a robot it
-        sealed in pass),
+        ``steps_aside`` (robots that made room for a robot sealed in by standing
+        robots: off their points, or deeper in a row),
         ``turn_steps`` (robot-steps turning in place), ``no_route``
         (no disc route at all: the robot heads straight for its point).
     stall_detail : dict

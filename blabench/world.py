@@ -1091,7 +1091,22 @@ class World:
             )
         if self._stuck[i]:
             text += "; it took no step last step"
+            way = self._in_its_way(i)
+            if way:
+                text += "; in its way: " + ", ".join(way)
         return text
+
+    def _in_its_way(self, i: int) -> list[str]:
+        """The robots within a step of robot i's disc that stand on its route, in words."""
+        p = self.params
+        near = np.linalg.norm(self.pos - self.pos[i], axis=1) <= 2 * (p.DR + p.SR)
+        near[i] = False
+        others = np.flatnonzero(near)
+        if not len(others):
+            return []
+        on = others[self._route_distance(self.pos[others], i) < 2 * p.DR]
+        state = np.where(self.reached[on], "standing", np.where(self.held[on], "waiting", "moving"))
+        return [f"robot {j} ({s})" for j, s in zip(on.tolist(), state.tolist(), strict=True)]
 
     # --------------------------------------------------------------------- the run
 

@@ -264,3 +264,21 @@ def test_a_row_of_standing_robots_steps_aside_at_a_t_junction():
     off = np.linalg.norm(poses[:, :, :2] - goal, axis=2) > 1e-9
     left = (~off[:-1] & off[1:]).any(axis=0)  # stood on its point, then moved off it
     assert left.sum() >= 2
+
+
+def test_a_stuck_robots_detail_names_the_robots_in_its_way():
+    # A block with a slot 1.33 discs wide open at the bottom: robot 1 deep in it, bound
+    # out, robot 0 a disc below it on its way out, waiting; robot 2 far off.
+    block = [[-3, 0], [-0.2, 0], [-0.2, 3], [0.2, 3], [0.2, 0], [3, 0], [3, 4], [-3, 4]]
+    inst = blabench.Instance(
+        object=block,
+        robots=[[0.0, 1.0, 0], [0.0, 1.35, 0], [5.0, -2.0, 0]],
+        tasks=[[-1, -1, 0], [1, -1, 0], [4, -2, 0]],
+    )
+    w = World(inst, np.arange(3), plan(inst)[0].lengths, 100)
+    w._stuck[1] = w.held[0] = True
+    assert w.doing(1).endswith("; it took no step last step; in its way: robot 0 (waiting)")
+    w.held[0] = False
+    assert w.doing(1).endswith("in its way: robot 0 (moving)")
+    w._stuck[2] = True
+    assert "in its way" not in w.doing(2)

@@ -315,7 +315,7 @@ def _claim_safety(
             f"(mutual waiters or a waiter in the way), {total['overrides']} overrides "
             "(cycles of waits broken), "
             f"{total['sealed']} routes sealed by standing robots, {total['steps_aside']} "
-            "steps aside (a standing robot off its point to let a sealed one by), "
+            "steps aside (robots that made room for one sealed in by standing robots), "
             f"{total['no_route']} robots with no disc route"
         )
         if len(counted) < n:

@@ -130,8 +130,8 @@ def _motion_by_shape(sims: list[SimulationRecord], report: Report, plt) -> None:
                 "exchanges: task-points swapped by "
                 "mutual waiters or a waiter in the way; overrides: cycles of waits broken "
                 "(nearest its goal first); sealed: routes blocked by standing robots with no way "
-                "round; steps_aside: standing robots that stepped off their points to let a "
-                "sealed robot by."
+                "round; steps_aside: robots that made room for one sealed in by standing "
+                "robots (off their points, or deeper in a row)."
                 + (" A dash: not recorded by older rows." if uncounted else "")
                 + (
                     " (first robots): some rows kept the detours of their first robots only."
