@@ -243,6 +243,11 @@ class World:
         return 2 * self.params.DR * (1 - 1e-3)
 
     @property
+    def _a_step(self) -> float:
+        """Within this of each other two robots are within a step of each other's discs."""
+        return 2 * (self.params.DR + self.params.SR)
+
+    @property
     def goal_heading(self) -> FloatArray:
         """Each robot's task heading, (m,)."""
         return self.instance.tasks[self.task_of, 2]
@@ -613,25 +618,17 @@ class World:
         took no step last step, or (a being a waiter, which should have kept off
         b's route and could not) b made no progress in it.
         """
-        p = self.params
         stuck = self._stuck & ~self.reached
         slow = ~self._closer & ~self.reached & ~self.held
         blocked = np.flatnonzero(stuck | slow)
         if not len(blocked):
             return np.zeros(0, np.intp), np.zeros(0, np.intp)
         wait = (stuck | slow)[k] & ~self.reached[j]
-        near = 2 * (p.DR + p.SR)
-        free = np.flatnonzero(~self.reached)
-        balls = cKDTree(self.pos[free]).query_ball_point(self.pos[blocked], near)
-        x = np.repeat(blocked, [len(nb) for nb in balls])  # each blocked robot, by each near it
-        others = free[np.concatenate(balls).astype(np.intp)] if len(x) else x
-        apart = others != x
-        x, others = x[apart], others[apart]
-        on = self._route_distance(self.pos[others], x) < 2 * p.DR  # on x's route
-        a = np.concatenate([j[wait], others[on]]).astype(np.intp)
-        b = np.concatenate([k[wait], x[on]]).astype(np.intp)
+        x, others = self._on_route_near(blocked, np.flatnonzero(~self.reached))
+        a = np.concatenate([j[wait], others]).astype(np.intp)
+        b = np.concatenate([k[wait], x]).astype(np.intp)
         pos, goal = self.pos, self.goal
-        close = np.linalg.norm(pos[a] - pos[b], axis=1) <= near
+        close = np.linalg.norm(pos[a] - pos[b], axis=1) <= self._a_step
         ahead = np.linalg.norm(pos[a] - goal[b], axis=1) < self.remaining[b]
         close &= stuck[b] | self.held[a]
         # A robot on its way in the other's way (not a waiter, which cannot step off):
@@ -643,6 +640,21 @@ class World:
         close &= self.held[a] | (swap < now)
         code = _unique((a * self.m + b)[close & ahead])
         return code // self.m, code % self.m
+
+    def _on_route_near(
+        self, robots: np.ndarray, among: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Pairs (x, y): robot y, of ``among``, within a step of x's disc and on x's route.
+
+        On it: within 2 DR of x's remaining route, where x's disc cannot pass y's.
+        """
+        balls = cKDTree(self.pos[among]).query_ball_point(self.pos[robots], self._a_step)
+        x = np.repeat(robots, [len(nb) for nb in balls])  # each robot, by each near it
+        y = among[np.concatenate(balls).astype(np.intp)] if len(x) else x
+        apart = y != x
+        x, y = x[apart], y[apart]
+        on = self._route_distance(self.pos[y], x) < 2 * self.params.DR
+        return x[on], y[on]
 
     def _squares_fall(self, a: int, b: int) -> bool:
         """Whether exchanging a's and b's task-points lowers the sum of their squared route lengths.
@@ -694,11 +706,12 @@ class World:
         p = self.params
         self._aside = {j: kd for j, kd in self._aside.items() if not self.reached[kd[0]]}
         new: list[tuple[int, int, int]] = []  # (j, k, depth)
-        near = 2 * (p.DR + p.SR)
         for k, sealers in self.sealed_by.items():
             if self.reached[k] or self._closer[k]:
                 continue
-            close = [j for j in sealers if np.linalg.norm(self.pos[j] - self.pos[k]) <= near]
+            close = [
+                j for j in sealers if np.linalg.norm(self.pos[j] - self.pos[k]) <= self._a_step
+            ]
             new += [(j, k, 0) for j in close if self.reached[j]]
         # Robots making room for k that could not step off its route (they took no
         # step): the standing and held robots behind them make room, one disc deeper.
@@ -774,8 +787,7 @@ class World:
             return []
         out = []
         rem = self.remaining
-        near = 2 * (p.DR + p.SR)
-        pairs = idle[cKDTree(self.pos[idle]).query_pairs(near, output_type="ndarray")]
+        pairs = idle[cKDTree(self.pos[idle]).query_pairs(self._a_step, output_type="ndarray")]
         if not len(pairs):
             return []
         first, second = pairs[:, 0], pairs[:, 1]
@@ -1098,13 +1110,7 @@ class World:
 
     def _in_its_way(self, i: int) -> list[str]:
         """The robots within a step of robot i's disc that stand on its route, in words."""
-        p = self.params
-        near = np.linalg.norm(self.pos - self.pos[i], axis=1) <= 2 * (p.DR + p.SR)
-        near[i] = False
-        others = np.flatnonzero(near)
-        if not len(others):
-            return []
-        on = others[self._route_distance(self.pos[others], i) < 2 * p.DR]
+        _, on = self._on_route_near(np.array([i]), np.arange(self.m))
         state = np.where(self.reached[on], "standing", np.where(self.held[on], "waiting", "moving"))
         return [f"robot {j} ({s})" for j, s in zip(on.tolist(), state.tolist(), strict=True)]
 
