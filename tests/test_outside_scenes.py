@@ -243,7 +243,7 @@ def test_robots_in_a_queue_exchange_only_towards_its_order():
 
 def test_a_row_of_standing_robots_steps_aside_at_a_t_junction():
     # A T-slot, its stem one disc wide, both arms of the crossbar lined with points
-    # 0.05 DR short of touching; points 8 and 13 stand either side of the junction.
+    # a third of DR short of touching; points 8 and 13 stand either side of the junction.
     # The premise, from the router: with a disc on either point, no disc route leads
     # from the stem's foot to the other, so no order of arrivals forms it.
     inst = blabench.load_instance(OUTSIDE / "tslot-around-m20.json")
