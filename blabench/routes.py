@@ -170,8 +170,9 @@ class DiscRoutes:
         longest : float, optional
             Only a route round avoided discs up to this long is wanted (it
             bounds the search, less the fixed legs to and from the portals;
-            default 1.5 times the free route plus 8 DR).  None if even the
-            straight line between the portals is longer.
+            default 1.5 times the free route plus 8 DR).  None if there is no
+            such route (even the straight line between the portals is longer, or
+            the free route is and no avoided disc reaches its bounding ellipse).
 
         Returns
         -------
@@ -290,7 +291,14 @@ class DiscRoutes:
         to_entry, to_exit = foci(avoid)
         avoid_near = avoid[to_entry + to_exit <= limit + 2 * radius]
         if not len(avoid_near):
-            return free if longest is None else self._chain(entry, goal)
+            if longest is None:
+                return free
+            # No disc reaches the ellipse, but the free route may leave it (longer
+            # than the bound, and past discs outside it): then there is none.
+            free = self._chain(entry, goal)
+            if free is None or _polyline([entry[0], *free, exit_]) > limit:
+                return None
+            return free
         keep_nodes = np.flatnonzero(in_ellipse(self.grown[self.nodes]))
         pts = self.grown[self.nodes[keep_nodes]]
         corners = self._corners(avoid_near, radius, in_ellipse)

@@ -71,7 +71,10 @@ def _dense_chain_avoiding(r, entry, goal, avoid, radius, longest):
     reach = np.linalg.norm(avoid - entry[0], axis=1) + np.linalg.norm(avoid - exit_, axis=1)
     avoid_near = avoid[reach <= limit + 2 * radius]
     if not len(avoid_near):
-        return free if longest is None else _dense_chain(r, entry, goal)
+        if longest is None:
+            return free
+        free = _dense_chain(r, entry, goal)  # none if it leaves the ellipse
+        return None if free is None or _polyline([entry[0], *free, exit_]) > limit else free
     keep_nodes = np.flatnonzero(in_ellipse(r.grown[r.nodes]))
     entry_sees = _dense_entry_edges(r, entry, keep_nodes)
     k = len(keep_nodes)
@@ -266,6 +269,25 @@ def test_free_chain_is_the_dense_ones(shape, seed, layout, which):
     assert (lazy is None) == (dense is None)
     if lazy is not None:
         np.testing.assert_array_equal(np.array(lazy).reshape(-1, 2), np.array(dense).reshape(-1, 2))
+
+
+def test_no_route_up_to_the_bound_when_no_disc_reaches_its_ellipse():
+    # Hypothesis found it: no avoided disc reaches the ellipse of routes up to the
+    # bound, and the free route (2.28 long, bound 0.72) was returned though it leaves
+    # the ellipse and passes 0.26 from a disc to be kept 0.30 from.
+    inst, r = _routes("slot", 43, 4, "around")
+    entry = np.array([[-1.44365361, -1.85418572]])
+    avoid = np.array(
+        [[-2.800001, 0.10536447], [-1.89008649, 1.45], [-1.150001, 0.47768124],
+         [0.7382735, 1.41469236], [-2.67859488, -1.6595999]]
+    )  # fmt: skip
+    radius, longest = 2 * inst.params.DR * (1 + MARGIN), 0.7202318230898024
+    free = r._chain(entry, 40)
+    assert _length(entry, free, r._goal_portal[40]) > longest
+    assert _same(r, entry, 40, avoid, radius, longest) is None
+    # Without the bound the same discs leave the free route as it is, and it is clear.
+    chain = _same(r, entry, 40, avoid, radius, None)
+    _check_clear(r, entry, 40, chain, avoid, radius, None)
 
 
 def test_many_standing_discs_on_one_side():
