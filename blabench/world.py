@@ -292,12 +292,8 @@ class World:
         )
         if avoid is not None and (route is None or _length(route) > longest):
             return False
-        if route is None:  # a gap the coarse router closes: try the fine one
-            if self._fine_routes is None:
-                self._fine_routes = DiscRoutes(
-                    self.polygon, self.instance.tasks[:, :2], self.params.DR, fine=True
-                )
-            route = self._fine_routes.route(self.pos[i], int(self.task_of[i]))
+        if route is None:
+            route = self._fine_route(i, int(self.task_of[i]))
         self.no_route[i] = route is None
         if route is None:  # boxed in by the grown object: head straight for the goal
             self.counts["no_route"] += 1
@@ -315,6 +311,18 @@ class World:
         self.last[i] = len(self._wp) - 1
         self._version += 1
         return True
+
+    def _fine_route(self, i: int, task: int) -> FloatArray | None:
+        """Robot i's free disc route to a task-point by the fine router (None if none).
+
+        For the gaps the coarse router closes: a robot pushed into one (in a
+        passage one disc wide, say) has a route by the fine one only.
+        """
+        if self._fine_routes is None:
+            self._fine_routes = DiscRoutes(
+                self.polygon, self.instance.tasks[:, :2], self.params.DR, fine=True
+            )
+        return self._fine_routes.route(self.pos[i], task)
 
     def _store(self, route: FloatArray, after: FloatArray) -> None:
         """Append a route and its remaining lengths to the route store (no copy of it)."""
@@ -680,6 +688,8 @@ class World:
         lengths = self._free_lengths[1]
         if (i, task) not in lengths:
             route = self.routes.route(self.pos[i], task)
+            if route is None:  # as _plan finds it
+                route = self._fine_route(i, task)
             lengths[i, task] = np.inf if route is None else _length(route)
         return lengths[i, task]
 

@@ -29,6 +29,7 @@ SCENES = {
     "C220-around-m20": ("moment", "orca"),
     "tslot-around-m20": ("moment",),
     "tslot-deep-far-m16": ("moment",),
+    "zigzagN-in-m28": ("moment",),
 }
 
 
@@ -282,3 +283,21 @@ def test_a_stuck_robots_detail_names_the_robots_in_its_way():
     assert w.doing(1).endswith("in its way: robot 0 (moving)")
     w._stuck[2] = True
     assert "in its way" not in w.doing(2)
+
+
+def test_a_robot_pressed_into_the_coarse_routers_margin_has_a_free_length():
+    # A zigzag slot a hair over a disc wide: a robot in it, 0.1509 from the wall (DR
+    # 0.15), is inside the coarse router's grown object and has a route by the fine
+    # router only.  Its free length (read by the in-the-way exchange) is that route's;
+    # inf made every exchange with it look like no gain, and the run stalled.
+    w = _world("zigzagN-in-m28", "linear")
+    robot, task, spot = 27, 4, np.array([-1.989, -0.018])
+    wall = shapely.distance(shapely.Polygon(w.instance.object), shapely.Point(spot))
+    assert w.params.DR < wall < 1.01 * w.params.DR
+    assert w.routes.route(spot, task) is None
+    fine = DiscRoutes(w.instance.object, w.instance.tasks[:, :2], w.params.DR, fine=True)
+    route = fine.route(spot, task)
+    assert route is not None
+    w.pos[robot] = spot
+    expected = np.linalg.norm(np.diff(route, axis=0), axis=1).sum()
+    assert w._free_length(robot, task) == pytest.approx(expected, rel=1e-12)
