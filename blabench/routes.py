@@ -86,6 +86,7 @@ class DiscRoutes:
     ) -> None:
         self.polygon = np.ascontiguousarray(polygon, dtype=float)
         self.radius = float(radius)
+        self.fine = fine
         segs, fill = (FINE_QUAD_SEGS, FINE_FILL) if fine else (QUAD_SEGS, GROWN_FILL)
         self.offset = radius * (1 + MARGIN) / fill
         grown = shapely.buffer(shapely.Polygon(self.polygon), self.offset, quad_segs=segs)
@@ -96,6 +97,7 @@ class DiscRoutes:
         self.grown = normalize_polygon(np.asarray(grown.exterior.coords), field="grown object")
         self._shape = shapely.Polygon(self.grown)
         shapely.prepare(self._shape)
+        self._just_outside = None  # the boundary of the grown object, a hair out
         g = self.grown
         a, b = g - np.roll(g, 1, axis=0), np.roll(g, -1, axis=0) - g
         turn = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
@@ -145,6 +147,19 @@ class DiscRoutes:
         if near.any():
             u = (points[near] - foot[near]) / np.maximum(dist[near], 1e-300)[:, None]
             out[near] = foot[near] + self.offset * (1 + 1e-6) * u
+            # In a corner narrower than the grown object, the push off the nearest
+            # wall lands inside the grown object, in the other wall's margin: the
+            # fine router (the last resort) takes the nearest point just outside the
+            # grown object instead.  Not the coarse one: in a slot its grown object
+            # closes, that point is the slot's mouth, and the fine router finds
+            # the way along the slot.
+            idx = np.flatnonzero(near) if self.fine else np.zeros(0, np.intp)
+            inside = idx[shapely.contains_xy(self._shape, out[idx, 0], out[idx, 1])]
+            if len(inside):
+                if self._just_outside is None:
+                    self._just_outside = shapely.buffer(self._shape, 1e-6 * self.offset).exterior
+                lines = shapely.shortest_line(shapely.points(points[inside]), self._just_outside)
+                out[inside] = shapely.get_coordinates(lines).reshape(-1, 2, 2)[:, 1]
         return out
 
     def route(

@@ -129,3 +129,33 @@ def test_attractive_points_are_in_view_and_on_the_route_side(shape, seed, steps)
             )
         assert np.linalg.norm(at[i] - world.waypoint[i]) <= p.lambda_a * p.DS * (1 + 1e-12)
     assert math.isfinite(float(at.sum()))
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    half=st.floats(0.25, 1.0),  # the notch's half-angle, radians
+    depth=st.floats(0.0, 1.0),  # where in the band a disc fits but the grown object covers
+    across=st.floats(-1.0, 1.0),
+)
+def test_a_disc_deep_in_a_narrow_corner_has_a_fine_route_out(half, depth, across):
+    # A V notch cut into a block: deep in it a disc still fits (DR from both walls)
+    # but lies inside the fine router's grown object.  Its portal must be a point
+    # just outside the grown object, not a push off the nearest wall into the other
+    # one's margin (from there no route led out, and the robot stalled).
+    dr, top = 0.15, 2.0
+    w = top * math.tan(half)
+    obj = [[-4, -2], [4, -2], [4, top], [w, top], [0, 0], [-w, top], [-4, top]]
+    inst = blabench.Instance(object=obj, robots=[[0, 3, 0]], tasks=[[0, 3, 0]], name="v")
+    routes = DiscRoutes(inst.object, inst.tasks, dr, fine=True)
+    y_fit = dr / math.sin(half)  # on the bisector, DR from both walls
+    y = y_fit + depth * (routes.offset / math.sin(half) - y_fit)
+    start = np.array([across * (y * math.sin(half) - dr) / math.cos(half) * 0.99, y])
+    assert shapely.distance(shapely.Polygon(obj), shapely.Point(start)) >= dr * (1 - 1e-9)
+    portal = routes._portals(start[None])[0]
+    assert shapely.distance(shapely.Polygon(obj), shapely.Point(portal)) >= routes.offset * (
+        1 - 1e-9
+    )
+    route = routes.route(start, 0)
+    assert route is not None
+    np.testing.assert_array_equal(route[0], start)
+    assert _clearance(route, obj) >= dr * (1 - 1e-6)
