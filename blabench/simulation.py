@@ -76,7 +76,8 @@ class Simulation:
         ``go_rounds`` (routes taken round the points of robots that would
         block them), ``yields`` (a robot in another's way let it pass first),
         ``steps_aside`` (robots that made room for a robot sealed in by standing
-        robots: off their points, or deeper in a row),
+        robots, off their points or deeper in a row, or behind a yielder that
+        could not step off),
         ``turn_steps`` (robot-steps turning in place), ``no_route``
         (no disc route at all: the robot heads straight for its point).
     stall_detail : dict

@@ -208,6 +208,7 @@ class World:
         self.stalled: dict[int, str] = {}
         self._yields: dict[int, tuple[int, FloatArray]] = {}  # j: (k it yields to, where)
         self._aside: dict[int, tuple[int, int]] = {}  # j: (k it makes room for, depth)
+        self._for_yield: dict[int, int] = {}  # j making room behind a yielder: the yielder
         self._turned: set[tuple[int, int]] = set()  # pairs whose yield was turned round
         self._closer = np.ones(m, bool)  # made progress in the last step (see _judge)
         # The standing robots on a robot's route when no route round them was found.
@@ -711,41 +712,53 @@ class World:
         the robots behind it stop (it took no step) makes them, standing or
         held, make room too, one disc deeper: ``(2 + block_margin + 2 d) DR``
         off k's route at depth d, so a row of robots in a passage closes up.
+        So do the robots behind a yielder (:meth:`_yields_now`) that could not
+        step off the route of the robot it yields to, one disc deeper than it,
+        until the yield ends.
         Once for a robot, k and their points, so the rule ends.
         """
-        p = self.params
-        self._aside = {j: kd for j, kd in self._aside.items() if not self.reached[kd[0]]}
-        new: list[tuple[int, int, int]] = []  # (j, k, depth)
+        # Room made behind a yielder is made until the yield ends, not k's arrival.
+        ended = {
+            j
+            for j, y in self._for_yield.items()
+            if self._yields.get(y, (-1,))[0] != self._aside[j][0]
+        }
+        self._aside = {
+            j: kd for j, kd in self._aside.items() if not self.reached[kd[0]] and j not in ended
+        }
+        self._for_yield = {j: y for j, y in self._for_yield.items() if j in self._aside}
+        new: list[tuple[int, int, int, int]] = []  # (j, k, depth, the yielder behind which)
         for k, sealers in self.sealed_by.items():
             if self.reached[k] or self._closer[k]:
                 continue
             close = [
                 j for j in sealers if np.linalg.norm(self.pos[j] - self.pos[k]) <= self._a_step
             ]
-            new += [(j, k, 0) for j in close if self.reached[j]]
-        # Robots making room for k that could not step off its route (they took no
-        # step): the standing and held robots behind them make room, one disc deeper.
-        pushed = [(j, kd[0]) for j, kd in self._aside.items() if self._stuck[j] and self.held[j]]
-        if pushed:
-            others = np.flatnonzero(self.reached | self.held)
-            contact = 2 * p.DR + p.SR
-            for j, k in pushed:
-                if self.reached[k]:
-                    continue
-                depth = self._aside[j][1]
-                touching = np.linalg.norm(self.pos[others] - self.pos[j], axis=1) <= contact
-                behind = others[touching & (others != j) & (others != k)]
-                if len(behind):
-                    deeper = self._route_distance(self.pos[behind], k) > self._route_distance(
-                        self.pos[j], k
-                    )
-                    new += [(int(s), k, depth + 1) for s in behind[deeper]]
-        for j, k, depth in new:
+            new += [(j, k, 0, -1) for j in close if self.reached[j]]
+        # Robots making room for k, or yielding to it, that could not step off its
+        # route (they took no step): the standing and held robots behind them make
+        # room, one disc deeper.
+        pushed = [
+            (j, k, d, self._for_yield.get(j, -1))
+            for j, (k, d) in self._aside.items()
+            if self._stuck[j] and self.held[j]
+        ]
+        pushed += [
+            (j, k, 0, j) for j, (k, _) in self._yields.items() if self._stuck[j] and self.held[j]
+        ]
+        for j, k, depth, via in pushed:
+            if not self.reached[k]:
+                new += [(s, k, depth + 1, via) for s in self._behind_of(j, k)]
+        for j, k, depth, via in new:
             key = self._key(j, k, "step aside")
             if key in self._exchanged:
                 continue
             self._exchanged.add(key)
             self._aside[j] = (k, depth)
+            if via >= 0:
+                self._for_yield[j] = via
+            else:
+                self._for_yield.pop(j, None)
             self.counts["steps_aside"] += 1
             if self.reached[j]:  # off its point
                 self.reached[j] = self.aligned[j] = False
@@ -753,6 +766,20 @@ class World:
                 self._best[j], self._idle[j] = np.inf, 0
                 self._plan(j)
                 self.sealed_by.pop(k, None)  # not sealed by standing robots now
+
+    def _behind_of(self, j: int, k: int) -> list[int]:
+        """The standing and held robots behind j: touching it, farther than j from k's route.
+
+        Touching: within 2 DR + SR of j, a step (SR) short of touching or closer.
+        """
+        p = self.params
+        others = np.flatnonzero(self.reached | self.held)
+        touching = np.linalg.norm(self.pos[others] - self.pos[j], axis=1) <= 2 * p.DR + p.SR
+        behind = others[touching & (others != j) & (others != k)]
+        if not len(behind):
+            return []
+        deeper = self._route_distance(self.pos[behind], k) > self._route_distance(self.pos[j], k)
+        return behind[deeper].tolist()
 
     def _update_order(self) -> None:
         """Who waits for whom this step; robots that block each other exchange task-points."""
@@ -821,7 +848,9 @@ class World:
         passes within the block distance (and a step) of the spot where it
         yielded.  Without this, two robots entering a mouth one disc wide from
         either side (or a symmetric pair under a reciprocal controller) hold
-        each other off forever.
+        each other off forever.  A yield that cannot be made is turned round
+        (once for a pair) only when no robot stands behind the yielder to make
+        room for it (:meth:`_step_aside`).
         """
         p = self.params
         reach = (2 + self.options["block_margin"]) * p.DR + 2 * p.SR
@@ -832,7 +861,8 @@ class World:
             if self._route_distance(spot, k)[0] < reach:
                 keep[j] = (k, spot)
         # A yield that cannot be made (the yielder took no step and still stands on
-        # the other's way) is turned round, once for a pair.
+        # the other's way), with no robot behind the yielder that could make room
+        # for it (:meth:`_step_aside`), is turned round, once for a pair.
         for j, (k, _) in list(keep.items()):
             pair = (min(j, k), max(j, k))
             if (
@@ -840,6 +870,7 @@ class World:
                 and k not in keep
                 and pair not in self._turned
                 and self._route_distance(self.pos[j], k)[0] < 2 * p.DR
+                and not self._behind_of(j, k)
             ):
                 self._turned.add(pair)
                 del keep[j]

@@ -30,6 +30,7 @@ SCENES = {
     "tslot-around-m20": ("moment",),
     "tslot-deep-far-m16": ("moment",),
     "zigzagN-in-m28": ("moment",),
+    "plus-narrow-m17": ("moment",),
 }
 
 
@@ -301,3 +302,41 @@ def test_a_robot_pressed_into_the_coarse_routers_margin_has_a_free_length():
     w.pos[robot] = spot
     expected = np.linalg.norm(np.diff(route, axis=0), axis=1).sum()
     assert w._free_length(robot, task) == pytest.approx(expected, rel=1e-12)
+
+
+def _mouth_world(behind_at):
+    # A block with a slot one disc wide (2.27 DR) down into it; robot 0 at its mouth,
+    # bound deep in; robot 1 beside the mouth, on 0's route, yields to it; robot 2
+    # (held) at ``behind_at``.
+    block = [[-3, -3], [3, -3], [3, 0], [0.17, 0], [0.17, -2.5], [-0.17, -2.5], [-0.17, 0]]
+    block += [[-3, 0]]
+    inst = blabench.Instance(
+        object=block,
+        robots=[[0.0, 0.42, 0], [-0.24, 0.16, 0], [*behind_at, 0]],
+        tasks=[[0, -2.3, 0], [-2, 1, 0], [2, 1, 0]],
+    )
+    w = World(inst, np.arange(3), plan(inst)[0].lengths, 100)
+    w._yields = {1: (0, w.pos[1].copy())}
+    w._stuck[1] = w.held[1] = w.held[2] = True
+    return w
+
+
+def test_robots_behind_a_yielder_that_cannot_step_off_make_room():
+    w = _mouth_world((-0.56, 0.2))  # touching robot 1, farther from 0's route
+    assert w._route_distance(w.pos[[1]], 0)[0] < 2 * w.params.DR  # 1 is in 0's way
+    w._step_aside()
+    assert w._aside == {2: (0, 1)}  # one disc deeper: it keeps (2 + margin + 2) DR off
+    assert w.counts["steps_aside"] == 1
+    w._yields_now([])  # and the yield is not turned round: room is being made
+    assert w._yields[1][0] == 0 and not w._turned
+    w._yields = {}  # the yield ends (0 has passed): so does the room made behind it
+    w._step_aside()
+    assert not w._aside
+
+
+def test_a_yield_with_no_one_behind_to_make_room_is_turned_round():
+    w = _mouth_world((2.5, 2.5))  # robot 2 far off
+    w._step_aside()
+    assert not w._aside
+    w._yields_now([])
+    assert w._yields == {0: (1, pytest.approx(w.pos[0]))} and w._turned == {(0, 1)}

@@ -315,7 +315,8 @@ def _claim_safety(
             f"(mutual waiters or a waiter in the way), {total['overrides']} overrides "
             "(cycles of waits broken), "
             f"{total['sealed']} routes sealed by standing robots, {total['steps_aside']} "
-            "steps aside (robots that made room for one sealed in by standing robots), "
+            "steps aside (robots that made room for one sealed in by standing robots, "
+            "or behind a yielder that could not step off), "
             f"{total['no_route']} robots with no disc route"
         )
         if len(counted) < n:

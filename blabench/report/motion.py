@@ -131,7 +131,8 @@ def _motion_by_shape(sims: list[SimulationRecord], report: Report, plt) -> None:
                 "mutual waiters or a waiter in the way; overrides: cycles of waits broken "
                 "(nearest its goal first); sealed: routes blocked by standing robots with no way "
                 "round; steps_aside: robots that made room for one sealed in by standing "
-                "robots (off their points, or deeper in a row)."
+                "robots (off their points, or deeper in a row) or behind a yielder that "
+                "could not step off."
                 + (" A dash: not recorded by older rows." if uncounted else "")
                 + (
                     " (first robots): some rows kept the detours of their first robots only."
