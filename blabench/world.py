@@ -1122,13 +1122,26 @@ class World:
         """What robot i is doing, in words (for a stall's detail)."""
         p = self.params
         rem = float(self.remaining[i])
-        at = f"at {np.round(self.pos[i], 4).tolist()}, {rem:.4g} from its task-point"
+        xy = ", ".join(f"{v:.4g}" for v in self.pos[i])  # 4 digits at any scale
+        at = f"at [{xy}], {rem:.4g} from its task-point"
         if self.reached[i]:
             return f"on its task-point, turning to its heading {at}"
         if self.held[i]:
+            # why it waits for each: it yields to one, makes room for one, or stands
+            # clear of the routes that pass its task-point
+            special = {}
+            if i in self._yields:
+                special[self._yields[i][0]] = "yielding: they hold each other up"
+            if i in self._aside:
+                special[self._aside[i][0]] = "making room for it"
+            order = [k for k in self.waits_for[i] if k not in special]
+            whys = [f"robot {k} ({why})" for k, why in special.items() if k in self.waits_for[i]]
             flagged = [k for k in self.waits_for[i] if k in self.stalled]
             return (
-                f"waiting for robots {self.waits_for[i]} (their routes pass its task-point)"
+                "waiting for "
+                + "; ".join(
+                    ([f"robots {order} (their routes pass its task-point)"] if order else []) + whys
+                )
                 + (f", stalled: {flagged}" if flagged else "")
                 + f", {at}"
             )

@@ -200,7 +200,7 @@ def test_a_huge_step_cap_ends_with_every_robot_flagged_and_why():
         assert sim.stall_detail[i].startswith(f"{kind}: ")
         assert "from its task-point" in sim.stall_detail[i]
         if kind == "waits":
-            assert "waiting for robots" in sim.stall_detail[i]
+            assert "waiting for robot" in sim.stall_detail[i]
 
 
 def test_a_step_cap_stall_says_what_each_robot_was_doing():
@@ -211,7 +211,7 @@ def test_a_step_cap_stall_says_what_each_robot_was_doing():
     for detail in sim.stall_detail.values():
         assert detail.startswith("step cap 5 reached: ")
         assert "from its task-point" in detail
-        assert "waiting for robots" in detail or "no progress for" in detail or "turning" in detail
+        assert "waiting for robot" in detail or "no progress for" in detail or "turning" in detail
 
 
 def test_robots_that_meet_head_on_at_a_mouth_yield_or_exchange():
@@ -332,6 +332,18 @@ def test_robots_behind_a_yielder_that_cannot_step_off_make_room():
     w._yields = {}  # the yield ends (0 has passed): so does the room made behind it
     w._step_aside()
     assert not w._aside
+
+
+def test_a_waiters_detail_says_why_it_waits_for_each_robot():
+    w = _mouth_world((-0.56, 0.2))
+    w.waits_for[1], w.waits_for[2] = [0], [0, 1]
+    assert w.doing(1).startswith("waiting for robot 0 (yielding: they hold each other up), at [")
+    w._aside[2] = (0, 1)
+    assert w.doing(2).startswith(
+        "waiting for robots [1] (their routes pass its task-point); robot 0 (making room for it)"
+    )
+    w.pos *= 1e-3  # positions keep 4 digits at any scale
+    assert "at [-0.00056, 0.0002]" in w.doing(2)
 
 
 def test_a_yield_with_no_one_behind_to_make_room_is_turned_round():
