@@ -153,14 +153,19 @@ class DiscRoutes:
             # grown object instead.  Not the coarse one: in a slot its grown object
             # closes, that point is the slot's mouth, and the fine router finds
             # the way along the slot.
-            idx = np.flatnonzero(near) if self.fine else np.zeros(0, np.intp)
-            inside = idx[shapely.contains_xy(self._shape, out[idx, 0], out[idx, 1])]
-            if len(inside):
-                if self._just_outside is None:
-                    self._just_outside = shapely.buffer(self._shape, 1e-6 * self.offset).exterior
-                lines = shapely.shortest_line(shapely.points(points[inside]), self._just_outside)
-                out[inside] = shapely.get_coordinates(lines).reshape(-1, 2, 2)[:, 1]
+            if self.fine:
+                out[near] = self._out_of_corners(points[near], out[near])
         return out
+
+    def _out_of_corners(self, points: FloatArray, portals: FloatArray) -> FloatArray:
+        """The portals, those inside the grown object replaced by the nearest point just outside."""
+        inside = shapely.contains_xy(self._shape, portals[:, 0], portals[:, 1])
+        if inside.any():
+            if self._just_outside is None:
+                self._just_outside = shapely.buffer(self._shape, 1e-6 * self.offset).exterior
+            lines = shapely.shortest_line(shapely.points(points[inside]), self._just_outside)
+            portals[inside] = shapely.get_coordinates(lines).reshape(-1, 2, 2)[:, 1]
+        return portals
 
     def route(
         self,
