@@ -184,6 +184,7 @@ def safety_filter(
     dtheta,
     max_turns,
     fallback,
+    fallback_to,
 ):  # pragma: no cover - compiled
     """Choose each robot's move for one step, safe over the whole swept step.
 
@@ -191,11 +192,15 @@ def safety_filter(
     task-point (when within SR and ``may_arrive``), then headings ``desired``,
     ``desired +- dtheta``, ... (up to ``max_turns`` increments) at step lengths
     ``length``, ``length``/2, ``length``/4 (``length`` at most SR), then the
-    heading ``fallback`` (its route's) at those lengths, and takes the first
-    whose disc keeps DR from the object and 2 DR from every neighbour (moving
-    as already decided, or standing) over the whole step; else it waits.  The
-    fallback lets a robot slide into a gap a hair wider than its disc, which
-    the whole increments of dtheta off the proposal miss.
+    heading ``fallback`` (its route's) at those lengths and, if shorter, at
+    ``fallback_to`` (onto its route point), and takes the first whose disc
+    keeps DR from the object and 2 DR from every neighbour (moving as already
+    decided, or standing) over the whole step; else it waits.  The fallback
+    lets a robot slide into a gap a hair wider than its disc, which the whole
+    increments of dtheta off the proposal miss; the step onto the route point
+    lets it stop where the way on is in view (at the mouth of a slot a
+    thousandth of DR wider than the disc every step past that point hits a
+    wall).
     Returns the moves (m, 2) and a code per robot.
     """
     m = pos.shape[0]
@@ -217,7 +222,7 @@ def safety_filter(
         gx, gy = goal[i, 0] - px, goal[i, 1] - py
         to_goal = np.hypot(gx, gy)
         n_turned = 1 + 3 * (2 * max_turns + 1)
-        n_cand = n_turned + 3
+        n_cand = n_turned + 4
         for c in range(n_cand):
             if c == 0:
                 if not (may_arrive[i] and to_goal <= sr):
@@ -234,7 +239,12 @@ def safety_filter(
                 kind = MOVE if level == 0 else SHORT
             else:
                 level = c - n_turned
-                step = length[i] / (2.0**level)
+                if level < 3:
+                    step = length[i] / (2.0**level)
+                elif 0 < fallback_to[i] < length[i]:
+                    step = fallback_to[i]
+                else:
+                    continue
                 dvx, dvy = step * np.cos(fallback[i]), step * np.sin(fallback[i])
                 kind = MOVE if level == 0 else SHORT
             # The neighbours first: in a crowd most candidates fail on them, and the

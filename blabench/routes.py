@@ -158,13 +158,31 @@ class DiscRoutes:
         return out
 
     def _out_of_corners(self, points: FloatArray, portals: FloatArray) -> FloatArray:
-        """The portals, those inside the grown object replaced by the nearest point just outside."""
+        """The portals, those inside the grown object replaced by the nearest point just outside.
+
+        Nearest of those a disc at the point could slide to in a straight line.
+        """
         inside = shapely.contains_xy(self._shape, portals[:, 0], portals[:, 1])
         if inside.any():
             if self._just_outside is None:
                 self._just_outside = shapely.buffer(self._shape, 1e-6 * self.offset).exterior
-            lines = shapely.shortest_line(shapely.points(points[inside]), self._just_outside)
-            portals[inside] = shapely.get_coordinates(lines).reshape(-1, 2, 2)[:, 1]
+            at = np.flatnonzero(inside)
+            lines = shapely.shortest_line(shapely.points(points[at]), self._just_outside)
+            portals[at] = shapely.get_coordinates(lines).reshape(-1, 2, 2)[:, 1]
+            # The nearest such point may lie behind a wall: in a slot narrower than
+            # the grown object, the grown object fills the slot, and the nearest
+            # point outside it can be beyond the slot's end.  Then the nearest
+            # vertex of it in view with a disc's clearance (at the slot's mouth).
+            need = self.radius * (1 - 1e-9)
+            hidden = at[~_clear_kernel(points[at], portals[at], self.polygon, need)]
+            if len(hidden):
+                ring = np.unique(shapely.get_coordinates(self._just_outside), axis=0)
+                for i in hidden.tolist():
+                    near = ring[np.argsort(np.linalg.norm(ring - points[i], axis=1), kind="stable")]
+                    start = np.repeat(points[i : i + 1], len(near), axis=0)
+                    seen = _clear_kernel(start, near, self.polygon, need)
+                    if seen.any():  # (else the nearest stays: no vertex is in view)
+                        portals[i] = near[np.argmax(seen)]
         return portals
 
     def route(

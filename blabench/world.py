@@ -25,7 +25,9 @@ plugin, see :class:`Controller`) looks at the world and proposes a
    is, waiting for it or standing on its route): in a slot, or against a wall
    with robots behind it, a waiter has nowhere to step away to; a robot on its
    way swaps only if that shortens their summed straight distances to their
-   points (in a queue going one way, swapping with the robot ahead would churn).  Two robots on
+   points (in a queue going one way, swapping with the robot ahead would churn),
+   and a robot stuck for half its ``patience`` behind a waiter that waits for
+   it exchanges with that waiter whatever the lengths.  Two robots on
    their way that hold each other up (one stands on the other's route, within
    a step, neither progressing) exchange task-points if that shortens the sum
    of their straight distances to them; otherwise the one in the other's way
@@ -38,8 +40,8 @@ plugin, see :class:`Controller`) looks at the world and proposes a
 3. moves the robots through the **safety filter**
    (:func:`blabench.motion.safety_filter`): the first candidate step, at most
    ``max_deviation`` from the proposed direction (else straight along its
-   route), whose swept disc keeps DR from the object and 2 DR from every
-   other disc over the whole step;
+   route, or onto its route point), whose swept disc keeps DR from the object
+   and 2 DR from every other disc over the whole step;
 4. lets a robot that reaches its task-point **turn in place** by at most
    ``max_turn`` a step to the task heading (a moving robot faces the way it
    moves, so the heading on arrival is earned, and the turning steps count);
@@ -193,6 +195,7 @@ class World:
         # robot * (number of task-points) + task-point: the points each robot tried round
         self._round_tried = np.zeros(0, np.int64)  # (sorted)
         self.no_route = np.zeros(m, bool)  # no disc route from where it was last planned
+        self.lost_view = np.zeros(m, bool)  # re-planned this step: its route point out of view
         self._fine_routes: DiscRoutes | None = None
         self._version = 0  # of positions and routes, for the cached remaining routes
         self._route_cache = None  # (version, what _route_store returns)
@@ -275,6 +278,11 @@ class World:
         """Length of each robot's remaining route, (m,)."""
         return np.linalg.norm(self.waypoint - self.pos, axis=1) + self._after[self.cur]
 
+    @property
+    def idle(self) -> np.ndarray:
+        """Steps each robot has been on its way since it last got closer, (m,)."""
+        return self._idle
+
     def _plan(
         self,
         i: int,
@@ -350,6 +358,7 @@ class World:
         )
         self._version += 1
         lost = moving & ~in_view(self.pos, self.waypoint, moving, self.polygon, p.DR * (1 - 1e-9))
+        self.lost_view = lost
         for i in np.flatnonzero(lost):
             self._plan(int(i))
             self.counts["replans"] += 1
@@ -549,7 +558,7 @@ class World:
     def _exchange(self, j: np.ndarray, k: np.ndarray, hold_ups: list[tuple[int, int]]) -> set[int]:
         """Exchange the task-points of robots that block each other; the robots that did.
 
-        Three rules exchange a pair (robots are identical).  Each rule makes a
+        Four rules exchange a pair (robots are identical).  Each rule makes a
         given exchange (a giving task-point s to b for t) once, so a pair may
         swap back once (they may have changed places since) but the exchanges
         end:
@@ -568,7 +577,10 @@ class World:
           robot ahead, and never back);
         * a hold-up (:meth:`_hold_ups`), when the exchange shortens the sum of the
           two robots' straight distances to their task-points (one of them is
-          on the other's way in, the other on its way out).
+          on the other's way in, the other on its way out);
+        * a deadlock (:meth:`_deadlocks`): a robot stuck for half its patience
+          behind a waiter, waiting for it, that could not keep off its route;
+          no other rule exchanges them back.
         """
         m = self.m
         code = j.astype(np.int64) * m + k
@@ -594,6 +606,7 @@ class World:
                 if y not in first and self._squares_fall(x, y):
                     first[y] = x
             pairs += [(x, y, "in the way") for y, x in first.items()]
+        pairs += [(x, y, "deadlock") for x, y in self._deadlocks(j, k)]
         goal, pos = self.goal, self.pos
         for a, b in hold_ups:
             now = np.linalg.norm(pos[[a, b]] - goal[[a, b]], axis=1).sum()
@@ -607,6 +620,11 @@ class World:
             self._exchanged.add(key)
             busy |= set(pair)
             self.task_of[[a, b]] = self.task_of[[b, a]]
+            if rule == "deadlock":  # not undone by another rule (the squares rise, say)
+                self._exchanged |= {self._key(a, b, r) for r in ("mutual", "in the way", "hold-up")}
+                for y in (a, b):  # nor held by the yield the waiter could not make
+                    if self._yields.get(y, (-1,))[0] in (a, b):
+                        del self._yields[y]
             self._best[[a, b]] = np.inf  # progress is judged on the new routes
             self._plan(a)
             self._plan(b)
@@ -618,6 +636,33 @@ class World:
             keep = ~gone[pj] & ~gone[pk]
             self._waiting = (pj[keep], pk[keep])
         return busy
+
+    def _deadlocks(self, j: np.ndarray, k: np.ndarray) -> list[tuple[int, int]]:
+        """Pairs (a, b): a waits for b and stands in its way, b stuck for half its patience.
+
+        b made no progress for ``patience / 2`` steps and took no step in the
+        last; a, waiting for b (or yielding to it), stands within a step of b's
+        disc and within 2 DR of b's route (b cannot pass it).  The waiter could
+        not keep off b's way (in the pocket of a bend, say) and the in-the-way
+        exchange did not fire: their summed squared route lengths would not
+        fall, as the waiter backed off along b's way.  Exchanged, the waiter
+        goes first.
+        """
+        idle = np.flatnonzero(
+            self._stuck & ~self.reached & (self._idle >= self.options["patience"] / 2)
+        )
+        if not len(idle):
+            return []
+        b, a = self._on_route_near(idle, np.flatnonzero(self.held & ~self.reached))
+        yj = np.array(list(self._yields), dtype=np.int64)  # a yielder waits for it too
+        yk = np.array([y for y, _ in self._yields.values()], dtype=np.int64)
+        known = _unique(np.concatenate([j * self.m + k, yj * self.m + yk]).astype(np.int64))
+        waits = _among(a.astype(np.int64) * self.m + b, known)
+        return [
+            (x, y)
+            for x, y in zip(a[waits].tolist(), b[waits].tolist(), strict=True)
+            if self._key(x, y, "deadlock") not in self._exchanged
+        ]
 
     def _in_the_way(self, j: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Pairs (a, b): a stands in the way of b, which is held up by it.
@@ -1031,6 +1076,7 @@ class World:
         # The last resort of a robot on its way: straight along its route (in view).
         to_wp = self.waypoint - self.pos
         fallback = np.where(self.held, heading, np.arctan2(to_wp[:, 1], to_wp[:, 0]))
+        fallback_to = np.where(self.held, 0.0, np.hypot(to_wp[:, 0], to_wp[:, 1]))
         move, code = safety_filter(
             self.pos,
             heading,
@@ -1047,6 +1093,7 @@ class World:
             p.delta_theta,
             max_turns,
             fallback,
+            fallback_to,
         )
         moved = np.any(move != 0, axis=1)
         # Stuck: on its way, and took no step (the filter found none, or the

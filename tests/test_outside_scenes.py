@@ -31,6 +31,8 @@ SCENES = {
     "tslot-deep-far-m16": ("moment",),
     "zigzagN-in-m28": ("moment",),
     "plus-narrow-m17": ("moment",),
+    "L-w3-m4-mix": ("moment",),
+    "zig-w2.2-m3-in2out": ("moment", "orca"),
 }
 
 
@@ -352,3 +354,28 @@ def test_a_yield_with_no_one_behind_to_make_room_is_turned_round():
     assert not w._aside
     w._yields_now([])
     assert w._yields == {0: (1, pytest.approx(w.pos[0]))} and w._turned == {(0, 1)}
+
+
+def test_a_robot_stuck_behind_a_yielder_in_its_way_exchanges_with_it():
+    # Robot 1 yields to robot 0 at the slot's mouth but stands on 0's route; 0 has made
+    # no progress for half its patience and took no step.  They exchange, whatever the
+    # lengths, the yield ends, and no other rule exchanges them back.
+    w = _mouth_world((2.5, 2.5))
+    w._exchanged.add(w._key(0, 1, "in the way"))  # (that exchange was made once before)
+    none = np.zeros(0, np.intp)
+    assert w._deadlocks(none, none) == []  # 0 not stuck long enough yet
+    w._stuck[0] = True
+    w._idle[0] = w.options["patience"] / 2
+    assert w._deadlocks(none, none) == [(1, 0)]
+    tasks = w.task_of.copy()
+    assert w._exchange(none, none, []) == {0, 1}
+    assert w.task_of.tolist() == [tasks[1], tasks[0], tasks[2]]
+    assert 1 not in w._yields and w.counts["exchanges"] == 1
+    assert {w._key(0, 1, r) for r in ("mutual", "in the way", "hold-up")} <= w._exchanged
+    # The other way round: once more, then never (each exchange once).
+    w._stuck[1], w._idle[1] = True, w.options["patience"]
+    w.held[0], w._yields = True, {0: (1, w.pos[0].copy())}
+    assert w._deadlocks(none, none) == [(0, 1)]
+    assert w._exchange(none, none, []) == {0, 1} and w.task_of.tolist() == tasks.tolist()
+    w.held[1], w._yields = True, {1: (0, w.pos[1].copy())}
+    assert w._deadlocks(none, none) == []

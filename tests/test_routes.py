@@ -159,3 +159,31 @@ def test_a_disc_deep_in_a_narrow_corner_has_a_fine_route_out(half, depth, across
     assert route is not None
     np.testing.assert_array_equal(route[0], start)
     assert _clearance(route, obj) >= dr * (1 - 1e-6)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    width=st.floats(2.0001, 2.0059),  # in DR: a disc fits, the fine grown object fills it
+    depth=st.floats(0.5, 3.0),
+    where=st.floats(0.0, 1.0),  # how deep in the slot the point lies
+    below=st.floats(0.1, 1.5),  # how much block lies under the slot's end
+)
+def test_a_point_in_a_slot_the_grown_object_fills_has_a_route_by_the_mouth(
+    width, depth, where, below
+):
+    # A dead-end slot a hair wider than a disc: the fine grown object (1.003 DR)
+    # fills it.  The nearest point outside that object can lie behind the slot's
+    # end, under the block; the portal must be one the point sees with a disc's
+    # clearance (at the mouth), or the last leg runs through the object.
+    dr = 0.15
+    h = width * dr / 2
+    bottom = -depth - below
+    obj = [[-2, bottom], [2, bottom], [2, 0], [h, 0], [h, -depth], [-h, -depth], [-h, 0], [-2, 0]]
+    y = -depth + dr * (1 + 1e-9) + where * (depth - 2 * dr)
+    inside, outside = [0.0, y], [0.0, 1.0]
+    routes = DiscRoutes(np.array(obj, float), np.array([inside, outside]), dr, fine=True)
+    for start, goal in ((outside, 0), (inside, 1)):  # in, and out
+        route = routes.route(np.array(start), goal)
+        assert route is not None
+        np.testing.assert_array_equal(route[[0, -1]], [start, routes.goals[goal]])
+        assert _clearance(route, obj) >= dr * (1 - 1e-6)

@@ -329,7 +329,7 @@ def _u_slot(width, scale):
 
 
 @pytest.mark.parametrize("scale", [1e-3, 1.0, 1e4])
-@pytest.mark.parametrize("width", [2.0065, 2.008, 2.01, 2.02, 2.07])
+@pytest.mark.parametrize("width", [2.0001, 2.001, 2.003, 2.0059, 2.0065, 2.008, 2.01, 2.02, 2.07])
 def test_robots_enter_a_slot_a_hair_wider_than_their_disc(width, scale):
     # Two faults kept robots out: a re-planned route began at a portal 1e-5 from the robot
     # (its direction was rounding noise), and no whole increment of delta_theta off the
@@ -536,6 +536,44 @@ def test_a_gap_just_wider_than_a_disc_is_routed_and_driven():
     pc = solvers.path_costs(inst, "csgraph-dijkstra")
     sim = blabench.simulate(inst, solvers.assign(pc.lengths, "linear"), pc)
     assert sim.status == "formed" and not motion_problems(inst, sim)
+
+
+@pytest.mark.parametrize("across", [-3e-4, 1e-4, 4e-4])
+def test_the_safety_filter_steps_onto_a_route_point_when_every_step_past_it_hits(across):
+    # Above the mouth of a slot 2.0005 DR wide (slack 4e-5 a side), a hair off its
+    # centre line: the route point is the mouth's centre, 0.002 below.  Every heading
+    # at SR, SR/2, SR/4 (the proposal's and the route's) runs into a wall; only the
+    # step onto the route point itself is safe.
+    from blabench.motion import MOVE, SHORT, safety_filter
+
+    dr, sr = 0.15, 0.24
+    h = 2.0005 * dr / 2
+    poly = np.array([[-2, -3], [2, -3], [2, 0], [h, 0], [h, -2], [-h, -2], [-h, 0], [-2, 0]], float)
+    point = np.array([0.0, 0.009])
+    pos = np.array([[across, 0.011]])
+    to = point - pos[0]
+    move, code = safety_filter(
+        pos,
+        np.array([-np.pi / 2]),  # proposed: straight down the slot, off its centre line
+        np.array([sr]),
+        np.array([[0.0, -1.9]]),  # its task-point, deep in the slot
+        np.array([True]),
+        np.array([True]),
+        np.array([0]),
+        np.array([0, 0]),
+        np.zeros(0, np.int64),
+        poly,
+        dr,
+        sr,
+        blabench.Params().delta_theta,
+        8,
+        np.array([np.arctan2(to[1], to[0])]),
+        np.array([np.hypot(*to)]),
+    )
+    assert code[0] in (MOVE, SHORT)
+    np.testing.assert_allclose(pos[0] + move[0], point, atol=1e-15)
+    seg = shapely.LineString([pos[0], pos[0] + move[0]])
+    assert shapely.distance(seg, shapely.Polygon(poly)) >= dr
 
 
 @settings(max_examples=200, deadline=None)

@@ -312,7 +312,8 @@ def _claim_safety(
         total = {k: _total(counted, k) for k in rules}
         evidence += (
             f"; the world's rules: {total['exchanges']} exchanges of task-points "
-            f"(mutual waiters or a waiter in the way), {total['overrides']} overrides "
+            "(mutual waiters, a robot in the way, a hold-up or a deadlock), "
+            f"{total['overrides']} overrides "
             "(cycles of waits broken), "
             f"{total['sealed']} routes sealed by standing robots, {total['steps_aside']} "
             "steps aside (robots that made room for one sealed in by standing robots, "

@@ -149,8 +149,16 @@ class Moment(MotionSolver):
         vec = attract + weight[:, None] * away
         self._coordinate(world, vec, attract, active)
         # Not past the attractive point in one step (a robot swept past a narrow mouth
-        # and back), but no shorter than SR/4.
-        length = np.clip(np.linalg.norm(to, axis=1), p.SR / 4, p.SR)
+        # and back), but no shorter than SR/4 -- unless the robot, getting no closer,
+        # was just re-planned for losing sight of its route point and aims at the new
+        # one itself (not within a thousandth of DR, where routes drop their points):
+        # then it steps onto it.  A robot a hair from a portal in a passage one disc
+        # wide stepped SR/4 past it, lost it from view, was re-planned onto it and
+        # stepped past it again.
+        dist = np.linalg.norm(to, axis=1)
+        onto = (at == world.waypoint).all(axis=1) & world.lost_view & (world.idle > 0)
+        onto &= dist > 1e-3 * p.DR
+        length = np.where(onto, np.minimum(dist, p.SR), np.clip(dist, p.SR / 4, p.SR))
         return Command(heading=np.arctan2(vec[:, 1], vec[:, 0]), length=length)
 
     def _approach(self, world, at):
