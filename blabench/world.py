@@ -26,8 +26,8 @@ plugin, see :class:`Controller`) looks at the world and proposes a
    with robots behind it, a waiter has nowhere to step away to; a robot on its
    way swaps only if that shortens their summed straight distances to their
    points (in a queue going one way, swapping with the robot ahead would churn),
-   and a robot stuck for half its ``patience`` behind a waiter that waits for
-   it exchanges with that waiter whatever the lengths.  Two robots on
+   and a robot that made no progress for half its ``patience`` behind a waiter
+   that waits for it exchanges with that waiter whatever the lengths.  Two robots on
    their way that hold each other up (one stands on the other's route, within
    a step, neither progressing) exchange task-points if that shortens the sum
    of their straight distances to them; otherwise the one in the other's way
@@ -578,8 +578,9 @@ class World:
         * a hold-up (:meth:`_hold_ups`), when the exchange shortens the sum of the
           two robots' straight distances to their task-points (one of them is
           on the other's way in, the other on its way out);
-        * a deadlock (:meth:`_deadlocks`): a robot stuck for half its patience
-          behind a waiter, waiting for it, that could not keep off its route;
+        * a deadlock (:meth:`_deadlocks`): a robot that made no progress for half
+          its patience behind a waiter, waiting for it, that could not keep off
+          its route;
           no other rule exchanges them back.
         """
         m = self.m
@@ -640,17 +641,15 @@ class World:
     def _deadlocks(self, j: np.ndarray, k: np.ndarray) -> list[tuple[int, int]]:
         """Pairs (a, b): a waits for b and stands in its way, b stuck for half its patience.
 
-        b made no progress for ``patience / 2`` steps and took no step in the
-        last; a, waiting for b (or yielding to it), stands within a step of b's
-        disc and within 2 DR of b's route (b cannot pass it).  The waiter could
+        b made no progress for ``patience / 2`` steps (it stood still, or
+        shuttled); a, waiting for b (or yielding to it), stands within a step of
+        b's disc and within 2 DR of b's route (b cannot pass it).  The waiter could
         not keep off b's way (in the pocket of a bend, say) and the in-the-way
         exchange did not fire: their summed squared route lengths would not
         fall, as the waiter backed off along b's way.  Exchanged, the waiter
         goes first.
         """
-        idle = np.flatnonzero(
-            self._stuck & ~self.reached & (self._idle >= self.options["patience"] / 2)
-        )
+        idle = np.flatnonzero(~self.reached & (self._idle >= self.options["patience"] / 2))
         if not len(idle):
             return []
         b, a = self._on_route_near(idle, np.flatnonzero(self.held & ~self.reached))

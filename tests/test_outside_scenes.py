@@ -363,7 +363,7 @@ def test_a_robot_stuck_behind_a_yielder_in_its_way_exchanges_with_it():
     w = _mouth_world((2.5, 2.5))
     w._exchanged.add(w._key(0, 1, "in the way"))  # (that exchange was made once before)
     none = np.zeros(0, np.intp)
-    assert w._deadlocks(none, none) == []  # 0 not stuck long enough yet
+    assert w._deadlocks(none, none) == []  # 0 not idle long enough yet
     w._stuck[0] = True
     w._idle[0] = w.options["patience"] / 2
     assert w._deadlocks(none, none) == [(1, 0)]
