@@ -40,7 +40,7 @@ from blabench.geometry import (
 )
 from blabench.motion import nearest_boundary, points_clear, segment_object_distance
 
-__all__ = ["DiscRoutes", "MARGIN", "QUAD_SEGS"]
+__all__ = ["DiscRoutes", "MARGIN", "QUAD_SEGS", "TIGHT_MARGIN"]
 
 QUAD_SEGS = 4
 """Chords per quarter turn of the grown object's arcs (4: routes ~0.5 % of DR longer)."""
@@ -54,6 +54,10 @@ GROWN_FILL = 0.95
 FINE_QUAD_SEGS, FINE_FILL = 32, 0.998
 """The fine router's chords a quarter turn, and its fill (0.99937 seen): routes 1.003 DR off
 the object, through gaps down to 2.006 DR (the coarse router's close below 2.11 DR)."""
+
+TIGHT_MARGIN = 1e-5
+"""The tight router's relative clearance beyond DR (with the fine router's chords, filled to
+their own depth): routes 1.0003 DR off the object, through gaps down to 2.0007 DR."""
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -72,6 +76,11 @@ class DiscRoutes:
     fine : bool
         Grow the object by 1.003 DR with 32 chords a quarter turn instead of
         1.054 DR with 4: slower (more nodes), for gaps under 2.11 DR.
+    tight : bool
+        As ``fine``, but by 1.0003 DR (:data:`TIGHT_MARGIN`, and a fill of the
+        chords' own depth): for a mouth under 2.006 DR, which the fine router's
+        grown object closes (a ring's interior would be a hole of it, which no
+        route enters).  Every edge is still checked for DR from the object.
 
     Attributes
     ----------
@@ -82,13 +91,21 @@ class DiscRoutes:
     """
 
     def __init__(
-        self, polygon: FloatArray, goals: FloatArray, radius: float, fine: bool = False
+        self,
+        polygon: FloatArray,
+        goals: FloatArray,
+        radius: float,
+        fine: bool = False,
+        tight: bool = False,
     ) -> None:
         self.polygon = np.ascontiguousarray(polygon, dtype=float)
         self.radius = float(radius)
-        self.fine = fine
-        segs, fill = (FINE_QUAD_SEGS, FINE_FILL) if fine else (QUAD_SEGS, GROWN_FILL)
-        self.offset = radius * (1 + MARGIN) / fill
+        self.fine = fine or tight
+        segs, fill = (FINE_QUAD_SEGS, FINE_FILL) if self.fine else (QUAD_SEGS, GROWN_FILL)
+        margin = MARGIN
+        if tight:  # the chords' own depth: no slack for GEOS beyond it
+            fill, margin = np.cos(np.pi / (4 * FINE_QUAD_SEGS)) * (1 - 1e-6), TIGHT_MARGIN
+        self.offset = radius * (1 + margin) / fill
         grown = shapely.buffer(shapely.Polygon(self.polygon), self.offset, quad_segs=segs)
         if grown.geom_type != "Polygon":  # pragma: no cover - a buffer of one polygon is one
             grown = max(grown.geoms, key=lambda g: g.area)

@@ -197,6 +197,7 @@ class World:
         self.no_route = np.zeros(m, bool)  # no disc route from where it was last planned
         self.lost_view = np.zeros(m, bool)  # re-planned this step: its route point out of view
         self._fine_routes: DiscRoutes | None = None
+        self._tight_routes: DiscRoutes | None = None
         self._version = 0  # of positions and routes, for the cached remaining routes
         self._route_cache = None  # (version, what _route_store returns)
         self._avoid_tried = np.zeros(m, np.int64)
@@ -325,13 +326,21 @@ class World:
         """Robot i's free disc route to a task-point by the fine router (None if none).
 
         For the gaps the coarse router closes: a robot pushed into one (in a
-        passage one disc wide, say) has a route by the fine one only.
+        passage one disc wide, say) has a route by the fine one only; and for a
+        mouth under 2.006 DR, which the fine one closes, by the tight one.
         """
         if self._fine_routes is None:
             self._fine_routes = DiscRoutes(
                 self.polygon, self.instance.tasks[:, :2], self.params.DR, fine=True
             )
-        return self._fine_routes.route(self.pos[i], task)
+        route = self._fine_routes.route(self.pos[i], task)
+        if route is None:  # a mouth under 2.006 DR: the tight router's gaps stay open
+            if self._tight_routes is None:
+                self._tight_routes = DiscRoutes(
+                    self.polygon, self.instance.tasks[:, :2], self.params.DR, tight=True
+                )
+            route = self._tight_routes.route(self.pos[i], task)
+        return route
 
     def _store(self, route: FloatArray, after: FloatArray) -> None:
         """Append a route and its remaining lengths to the route store (no copy of it)."""

@@ -33,6 +33,7 @@ SCENES = {
     "plus-narrow-m17": ("moment",),
     "L-w3-m4-mix": ("moment",),
     "zig-w2.2-m3-in2out": ("moment", "orca"),
+    "ring-mouth2.003-m12": ("orca",),
 }
 
 

@@ -187,3 +187,24 @@ def test_a_point_in_a_slot_the_grown_object_fills_has_a_route_by_the_mouth(
         assert route is not None
         np.testing.assert_array_equal(route[[0, -1]], [start, routes.goals[goal]])
         assert _clearance(route, obj) >= dr * (1 - 1e-6)
+
+
+def test_a_ring_entered_through_a_mouth_under_the_fine_margin_has_a_tight_route_in():
+    # A ring whose only mouth is 2.003 DR wide: the fine router's grown object (1.003 DR)
+    # closes it, so the ring's inside is a hole of it and no route leads in; the tight
+    # router's (1.0003 DR) keeps the mouth open, and its route keeps a disc clear.
+    dr = 0.15
+    ring = (
+        shapely.Point(0, 0)
+        .buffer(2.6, quad_segs=16)
+        .difference(shapely.Point(0, 0).buffer(2.0, quad_segs=16))
+    )
+    obj = ring.difference(shapely.box(1.5, -2.003 * dr / 2, 3, 2.003 * dr / 2))
+    obj = np.asarray(shapely.Polygon(obj.exterior).exterior.coords)[:-1]
+    inside, outside = [-1.0, 0.0], [0.0, 3.5]
+    for tight, reached in ((False, False), (True, True)):
+        routes = DiscRoutes(obj, np.array([inside]), dr, fine=True, tight=tight)
+        route = routes.route(np.array(outside), 0)
+        assert (route is not None) == reached
+    assert _clearance(route, obj) >= dr * (1 - 1e-6)
+    np.testing.assert_array_equal(route[[0, -1]], [outside, inside])
