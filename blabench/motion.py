@@ -199,8 +199,8 @@ def safety_filter(
     lets a robot slide into a gap a hair wider than its disc, which the whole
     increments of dtheta off the proposal miss; the step onto the route point
     lets it stop where the way on is in view (at the mouth of a slot a
-    thousandth of DR wider than the disc every step past that point hits a
-    wall).
+    thousandth of DR wider than the disc, where every step past that point
+    hits a wall).
     Returns the moves (m, 2) and a code per robot.
     """
     m = pos.shape[0]

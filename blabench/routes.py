@@ -115,6 +115,7 @@ class DiscRoutes:
         self._shape = shapely.Polygon(self.grown)
         shapely.prepare(self._shape)
         self._just_outside = None  # the boundary of the grown object, a hair out
+        self._just_outside_xy: FloatArray | None = None  # its vertices
         g = self.grown
         a, b = g - np.roll(g, 1, axis=0), np.roll(g, -1, axis=0) - g
         turn = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
@@ -193,7 +194,10 @@ class DiscRoutes:
             need = self.radius * (1 - 1e-9)
             hidden = at[~_clear_kernel(points[at], portals[at], self.polygon, need)]
             if len(hidden):
-                ring = np.unique(shapely.get_coordinates(self._just_outside), axis=0)
+                if self._just_outside_xy is None:
+                    xy = shapely.get_coordinates(self._just_outside)
+                    self._just_outside_xy = np.unique(xy, axis=0)
+                ring = self._just_outside_xy
                 for i in hidden.tolist():
                     near = ring[np.argsort(np.linalg.norm(ring - points[i], axis=1), kind="stable")]
                     start = np.repeat(points[i : i + 1], len(near), axis=0)

@@ -589,8 +589,7 @@ class World:
           on the other's way in, the other on its way out);
         * a deadlock (:meth:`_deadlocks`): a robot that made no progress for half
           its patience behind a waiter, waiting for it, that could not keep off
-          its route;
-          no other rule exchanges them back.
+          its route; no other rule exchanges them back.
         """
         m = self.m
         code = j.astype(np.int64) * m + k
@@ -662,8 +661,7 @@ class World:
         if not len(idle):
             return []
         b, a = self._on_route_near(idle, np.flatnonzero(self.held & ~self.reached))
-        yj = np.array(list(self._yields), dtype=np.int64)  # a yielder waits for it too
-        yk = np.array([y for y, _ in self._yields.values()], dtype=np.int64)
+        yj, yk = self._yield_pairs()  # a yielder waits for it too
         known = _unique(np.concatenate([j * self.m + k, yj * self.m + yk]).astype(np.int64))
         waits = _among(a.astype(np.int64) * self.m + b, known)
         return [
@@ -934,6 +932,10 @@ class World:
                 continue
             self._yields[j] = (k, self.pos[j].copy())
             self.counts["yields"] += 1
+        return self._yield_pairs()
+
+    def _yield_pairs(self) -> tuple[np.ndarray, np.ndarray]:
+        """The yields as pairs (j, k): j yields to k."""
         yj = np.array(list(self._yields), dtype=np.intp)
         yk = np.array([k for k, _ in self._yields.values()], dtype=np.intp)
         return yj, yk
@@ -1189,13 +1191,14 @@ class World:
                 special[self._yields[i][0]] = "yielding: they hold each other up"
             if i in self._aside:
                 special[self._aside[i][0]] = "making room for it"
-            order = [k for k in self.waits_for[i] if k not in special]
+            passing = [k for k in self.waits_for[i] if k not in special]
             whys = [f"robot {k} ({why})" for k, why in special.items() if k in self.waits_for[i]]
             flagged = [k for k in self.waits_for[i] if k in self.stalled]
             return (
                 "waiting for "
                 + "; ".join(
-                    ([f"robots {order} (their routes pass its task-point)"] if order else []) + whys
+                    ([f"robots {passing} (their routes pass its task-point)"] if passing else [])
+                    + whys
                 )
                 + (f", stalled: {flagged}" if flagged else "")
                 + f", {at}"
