@@ -40,7 +40,7 @@ from blabench.geometry import (
 )
 from blabench.motion import nearest_boundary, points_clear, segment_object_distance
 
-__all__ = ["DiscRoutes", "MARGIN", "QUAD_SEGS", "TIGHT_MARGIN"]
+__all__ = ["DiscRoutes", "MARGIN", "QUAD_SEGS", "TIGHT_MARGIN", "TIGHT_QUAD_SEGS"]
 
 QUAD_SEGS = 4
 """Chords per quarter turn of the grown object's arcs (4: routes ~0.5 % of DR longer)."""
@@ -55,9 +55,10 @@ FINE_QUAD_SEGS, FINE_FILL = 32, 0.998
 """The fine router's chords a quarter turn, and its fill (0.99937 seen): routes 1.003 DR off
 the object, through gaps down to 2.006 DR (the coarse router's close below 2.11 DR)."""
 
-TIGHT_MARGIN = 1e-5
-"""The tight router's relative clearance beyond DR (with the fine router's chords, filled to
-their own depth): routes 1.0003 DR off the object, through gaps down to 2.0007 DR."""
+TIGHT_MARGIN, TIGHT_QUAD_SEGS = 1e-5, 128
+"""The tight router's relative clearance beyond DR and its chords a quarter turn, filled to
+their own depth: routes 1.00003 DR off the object, through gaps down to 2.00006 DR (its
+grown object has 4 times the fine one's arc vertices; it is built only when needed)."""
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -77,8 +78,9 @@ class DiscRoutes:
         Grow the object by 1.003 DR with 32 chords a quarter turn instead of
         1.054 DR with 4: slower (more nodes), for gaps under 2.11 DR.
     tight : bool
-        As ``fine``, but by 1.0003 DR (:data:`TIGHT_MARGIN`, and a fill of the
-        chords' own depth): for a mouth under 2.006 DR, which the fine router's
+        As ``fine``, but by 1.00003 DR with 128 chords a quarter turn
+        (:data:`TIGHT_MARGIN`, and a fill of the chords' own depth): for a mouth
+        under 2.006 DR, which the fine router's
         grown object closes (a ring's interior would be a hole of it, which no
         route enters).  Every edge is still checked for DR from the object.
 
@@ -104,7 +106,8 @@ class DiscRoutes:
         segs, fill = (FINE_QUAD_SEGS, FINE_FILL) if self.fine else (QUAD_SEGS, GROWN_FILL)
         margin = MARGIN
         if tight:  # the chords' own depth: no slack for GEOS beyond it
-            fill, margin = np.cos(np.pi / (4 * FINE_QUAD_SEGS)) * (1 - 1e-6), TIGHT_MARGIN
+            segs, margin = TIGHT_QUAD_SEGS, TIGHT_MARGIN
+            fill = np.cos(np.pi / (4 * segs)) * (1 - 1e-6)
         self.offset = radius * (1 + margin) / fill
         grown = shapely.buffer(shapely.Polygon(self.polygon), self.offset, quad_segs=segs)
         if grown.geom_type != "Polygon":  # pragma: no cover - a buffer of one polygon is one
@@ -125,7 +128,11 @@ class DiscRoutes:
         k = len(self.nodes)
         self.goals = np.ascontiguousarray(goals, dtype=float)[:, :2]
         self._goal_portal = self._portals(self.goals)
+        # A goal with no portal in view (in a hole of the grown object) has no route.
+        self._goal_closed = np.isnan(self._goal_portal).any(axis=1)
+        self._goal_portal[self._goal_closed] = self.goals[self._goal_closed]
         sees = point_vertex_visibility(self._goal_portal, g)[:, self.nodes]
+        sees[self._goal_closed] = False
         # Graph: the nodes, then one node per goal (its portal); Dijkstra from each goal.
         # Goal nodes have outgoing edges only, so no route passes through another goal.
         i, j = np.nonzero(vis & ~np.eye(k, dtype=bool))
@@ -158,7 +165,11 @@ class DiscRoutes:
     # --------------------------------------------------------------------- geometry
 
     def _portals(self, points: FloatArray) -> FloatArray:
-        """Each point, or its portal when it lies closer to the object than the offset."""
+        """Each point, or its portal when it lies closer to the object than the offset.
+
+        NaN (the fine router only) where no point outside the grown object is in
+        view with a disc's clearance: the point lies in a hole of the grown object.
+        """
         dist, foot = nearest_boundary(np.ascontiguousarray(points), self.polygon)
         out = points.copy()
         near = dist < self.offset
@@ -178,7 +189,9 @@ class DiscRoutes:
     def _out_of_corners(self, points: FloatArray, portals: FloatArray) -> FloatArray:
         """The portals, those inside the grown object replaced by the nearest point just outside.
 
-        Nearest of those a disc at the point could slide to in a straight line.
+        Nearest of those a disc at the point could slide to in a straight line; NaN
+        where there is none (the point is in a hole of the grown object: a ring
+        entered through a mouth the grown object closes).
         """
         inside = shapely.contains_xy(self._shape, portals[:, 0], portals[:, 1])
         if inside.any():
@@ -202,8 +215,7 @@ class DiscRoutes:
                     near = ring[np.argsort(np.linalg.norm(ring - points[i], axis=1), kind="stable")]
                     start = np.repeat(points[i : i + 1], len(near), axis=0)
                     seen = _clear_kernel(start, near, self.polygon, need)
-                    if seen.any():  # (else the nearest stays: no vertex is in view)
-                        portals[i] = near[np.argmax(seen)]
+                    portals[i] = near[np.argmax(seen)] if seen.any() else np.nan
         return portals
 
     def route(
@@ -241,6 +253,8 @@ class DiscRoutes:
         """
         p = np.asarray(start, dtype=float)[:2].reshape(1, 2)
         entry = self._portals(p)
+        if self._goal_closed[goal] or np.isnan(entry).any():
+            return None  # in a hole of the grown object, or its goal is
         exit_ = self._goal_portal[goal : goal + 1]
         ends = [p[0], entry[0], exit_[0], self.goals[goal]]
         if avoid is not None and len(avoid) == 0:

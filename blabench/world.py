@@ -1210,8 +1210,8 @@ class World:
             text += f"; sealed by standing robots {self.sealed_by[i]} (no route round them)"
         if self.no_route[i]:
             text += (
-                "; no disc route from there (routes keep 1.003 DR off the "
-                "object: a gap under 2.006 DR is closed to them)"
+                "; no disc route from there (routes keep 1.00003 DR off the "
+                "object: a gap under 2.00006 DR is closed to them)"
             )
         if self._stuck[i]:
             text += "; it took no step last step"

@@ -33,7 +33,9 @@ SCENES = {
     "plus-narrow-m17": ("moment",),
     "L-w3-m4-mix": ("moment",),
     "zig-w2.2-m3-in2out": ("moment", "orca"),
-    "ring-mouth2.003-m12": ("orca",),
+    "ring-mouth2.003-m12": ("moment", "orca"),
+    "E-dense-inside-m36": ("moment",),
+    "slot-w2.0005-m3": ("moment", "orca"),
 }
 
 

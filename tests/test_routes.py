@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 import shapely
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 import blabench
@@ -189,18 +189,60 @@ def test_a_point_in_a_slot_the_grown_object_fills_has_a_route_by_the_mouth(
         assert _clearance(route, obj) >= dr * (1 - 1e-6)
 
 
-def test_a_ring_entered_through_a_mouth_under_the_fine_margin_has_a_tight_route_in():
-    # A ring whose only mouth is 2.003 DR wide: the fine router's grown object (1.003 DR)
-    # closes it, so the ring's inside is a hole of it and no route leads in; the tight
-    # router's (1.0003 DR) keeps the mouth open, and its route keeps a disc clear.
-    dr = 0.15
+def _ring_with_a_mouth(width, dr=0.15):
+    """A ring (radii 2 and 2.6) whose only mouth, on the +x axis, is ``width`` DR wide."""
     ring = (
         shapely.Point(0, 0)
         .buffer(2.6, quad_segs=16)
         .difference(shapely.Point(0, 0).buffer(2.0, quad_segs=16))
     )
-    obj = ring.difference(shapely.box(1.5, -2.003 * dr / 2, 3, 2.003 * dr / 2))
+    obj = ring.difference(shapely.box(1.5, -width * dr / 2, 3, width * dr / 2))
+    return np.asarray(shapely.Polygon(obj.exterior).exterior.coords)[:-1]
+
+
+@settings(max_examples=60, deadline=None)
+@given(x=st.floats(1.80, 2.05), y=st.floats(-0.02, 0.02))
+def test_a_point_in_a_hole_of_the_grown_object_gets_no_route_through_a_wall(x, y):
+    # Inside the ring, by its 2.003 DR mouth, which the fine router's grown object
+    # closes: the ring's inside is a hole of it.  The nearest point outside it was
+    # beyond the mouth, behind its wall, and the fine router's route from there ran
+    # through the wall.  It must find none (the tight router finds one) or a clear one.
+    dr = 0.15
+    obj = _ring_with_a_mouth(2.003, dr)
+    start = np.array([x, y])
+    assume(shapely.distance(shapely.Polygon(obj), shapely.Point(start)) >= dr * (1 + 1e-6))
+    goal = np.array([[0.0, 3.5]])
+    route = DiscRoutes(obj, goal, dr, fine=True).route(start, 0)
+    assert route is None or _clearance(route, obj) >= dr * (1 - 1e-6)
+    route = DiscRoutes(obj, goal, dr, tight=True).route(start, 0)
+    assert route is not None and _clearance(route, obj) >= dr * (1 - 1e-6)
+
+
+@settings(max_examples=30, deadline=None)
+@given(width=st.floats(2.0001, 2.0059), y=st.floats(-1.0, 1.0))
+def test_the_tight_router_enters_a_square_ring_through_a_mouth_down_to_2_0001_dr(width, y):
+    # A square ring whose only mouth, a straight channel, is a ten-thousandth of DR
+    # wider than a disc or more: the tight router's grown object keeps it open, and
+    # its routes in and out keep a disc clear.
+    dr = 0.15
+    h = width * dr / 2
+    ring = shapely.box(-2, -2, 2, 2).difference(shapely.box(-1.5, -1.5, 1.5, 1.5))
+    obj = ring.difference(shapely.box(1.4, -h, 2.1, h))
     obj = np.asarray(shapely.Polygon(obj.exterior).exterior.coords)[:-1]
+    inside, outside = np.array([-1.0, y]), np.array([0.0, 3.0])
+    routes = DiscRoutes(obj, np.array([inside, outside]), dr, tight=True)
+    for start, goal in ((outside, 0), (inside, 1)):
+        route = routes.route(start, goal)
+        assert route is not None
+        assert _clearance(route, obj) >= dr * (1 - 1e-6)
+
+
+def test_a_ring_entered_through_a_mouth_under_the_fine_margin_has_a_tight_route_in():
+    # A ring whose only mouth is 2.003 DR wide: the fine router's grown object (1.003 DR)
+    # closes it, so the ring's inside is a hole of it and no route leads in; the tight
+    # router's (1.0003 DR) keeps the mouth open, and its route keeps a disc clear.
+    dr = 0.15
+    obj = _ring_with_a_mouth(2.003, dr)
     inside, outside = [-1.0, 0.0], [0.0, 3.5]
     for tight, reached in ((False, False), (True, True)):
         routes = DiscRoutes(obj, np.array([inside]), dr, fine=True, tight=tight)

@@ -576,6 +576,50 @@ def test_the_safety_filter_steps_onto_a_route_point_when_every_step_past_it_hits
     assert shapely.distance(seg, shapely.Polygon(poly)) >= dr
 
 
+@settings(max_examples=150, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    k=st.integers(1, 8),
+    heading=st.floats(-np.pi, np.pi),
+    length=st.floats(1e-3, 0.24),
+)
+def test_the_moment_step_stops_where_its_disc_would_touch_a_standing_one(seed, k, heading, length):
+    # Shapely distances: the step cut short keeps 2 DR from every standing disc, and
+    # is cut only where a step a hair longer would come nearer (or the disc touches
+    # one already ahead, when the filter slides it round).
+    from types import SimpleNamespace
+
+    from solvers.motion.moment import Moment
+
+    p = blabench.Params()
+    rng = np.random.default_rng(seed)
+    others = rng.uniform(-0.7, 0.7, (k, 2))
+    others = others[np.linalg.norm(others, axis=1) > 2 * p.DR * (1 + 1e-6)]
+    pos = np.vstack([[0.0, 0.0], others])
+    reached = np.r_[False, rng.random(len(others)) < 0.7]
+    world = SimpleNamespace(params=p, pos=pos, reached=reached)
+    headings = np.full(len(pos), heading)
+    out = Moment._short_of_standing(world, headings, np.full(len(pos), length))
+    np.testing.assert_array_equal(out[reached], length)  # only robots on their way are cut
+    assert 0 <= out[0] <= length
+    u = np.array([np.cos(heading), np.sin(heading)])
+    standing = shapely.points(pos[reached])
+    if not len(pos[reached]):
+        assert out[0] == length
+        return
+
+    def clearance(t):
+        return float(shapely.distance(shapely.LineString([pos[0], t * u]), standing).min())
+
+    if out[0] < length:
+        assert clearance(out[0]) >= 2 * p.DR * (1 - 1e-9)
+        assert clearance(min(length, out[0] * (1 + 1e-6) + 1e-9)) < 2 * p.DR * (1 + 1e-9)
+    elif clearance(length) < 2 * p.DR * (1 - 1e-9):
+        # uncut yet hitting: only a disc touching already (within 1e-3 DR of contact)
+        gaps = np.linalg.norm(pos[reached], axis=1) - 2 * p.DR
+        assert gaps.min() < 2e-3 * p.DR
+
+
 @settings(max_examples=200, deadline=None)
 @given(
     seed=st.integers(0, 2**32 - 1),

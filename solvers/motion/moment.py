@@ -27,6 +27,10 @@ its PMDline turns along the total moment and it steps SR along it.
   when the two close on each other, and both keep apart (``k_separate``)
   inside ``2 DR + SR`` otherwise.  The PMDline turns to the direction of the
   sum, and the world's safety filter takes the step.
+* **Step length.**  *Choice:* the distance to the attractive point, clipped to
+  [SR/4, SR], and cut short where the disc would touch a robot standing on its
+  point (docs/algorithms/motion.rst says why, and when a robot steps exactly
+  onto its route point instead).
 * **Heading.**  A robot faces the way it moves.  *Choice (the reconstruction, docs/algorithms/
   motion.rst, asks for the approach along the PMDline "where the space allows"):* within DS of its
   task-point T and behind it along the task heading u by b, a robot aims at
@@ -44,6 +48,7 @@ import math
 
 import numba
 import numpy as np
+from scipy.spatial import cKDTree
 
 from blabench.motion import nearest_boundary, segment_object_distance
 from blabench.world import Command
@@ -159,7 +164,36 @@ class Moment(MotionSolver):
         onto = (at == world.waypoint).all(axis=1) & world.lost_view & (world.idle > 0)
         onto &= dist > 1e-3 * p.DR
         length = np.where(onto, np.minimum(dist, p.SR), np.clip(dist, p.SR / 4, p.SR))
-        return Command(heading=np.arctan2(vec[:, 1], vec[:, 0]), length=length)
+        heading = np.where(onto, np.arctan2(to[:, 1], to[:, 0]), np.arctan2(vec[:, 1], vec[:, 0]))
+        return Command(heading=heading, length=self._short_of_standing(world, heading, length))
+
+    @staticmethod
+    def _short_of_standing(world, heading, length):
+        """Each step cut short where its disc would touch a robot standing on its point.
+
+        A robot that steps no farther than a standing disc in its way comes up to it
+        and slides round it on the next step (the filter's small turns); a full step
+        into it is turned aside by the filter as far as it must, which between two
+        standing discs is to one side, then back to the other.
+        """
+        p, pos = world.params, world.pos
+        standing = world.reached
+        if not standing.any() or standing.all():
+            return length
+        pairs = cKDTree(pos).query_pairs(p.SR + 2 * p.DR, output_type="ndarray")
+        if not len(pairs):
+            return length
+        pairs = np.vstack([pairs, pairs[:, ::-1]])
+        i, j = pairs[~standing[pairs[:, 0]] & standing[pairs[:, 1]]].T
+        u = np.c_[np.cos(heading[i]), np.sin(heading[i])]
+        w = pos[j] - pos[i]
+        b = np.einsum("ij,ij->i", w, u)
+        disc = b * b - (np.einsum("ij,ij->i", w, w) - 4 * p.DR * p.DR)
+        t = np.where((b > 0) & (disc > 0), b - np.sqrt(np.maximum(disc, 0)), np.inf)
+        t = np.where(t > 1e-3 * p.DR, t, np.inf)  # touching already: the filter slides it
+        out = length.copy()
+        np.minimum.at(out, i, t)
+        return out
 
     def _approach(self, world, at):
         """In the final approach, aim at the task-point's PMDline where there is room.
@@ -205,8 +239,6 @@ class Moment(MotionSolver):
 
     def _coordinate(self, world, vec, attract, active) -> None:
         """Add the coordinated moments of pairs of moving robots within DS."""
-        from scipy.spatial import cKDTree
-
         p, o, pos = world.params, self.opt, world.pos
         pairs = cKDTree(pos).query_pairs(p.DS, output_type="ndarray")
         pairs = pairs[active[pairs[:, 0]] & active[pairs[:, 1]]] if len(pairs) else pairs
