@@ -27,7 +27,8 @@ plugin, see :class:`Controller`) looks at the world and proposes a
    way swaps only if that shortens their summed straight distances to their
    points (in a queue going one way, swapping with the robot ahead would churn),
    and a robot that made no progress for half its ``patience`` behind a waiter
-   that waits for it exchanges with that waiter whatever the lengths.  Two robots on
+   that waits for it exchanges with that waiter whatever the lengths, and then
+   yields to it.  Two robots on
    their way that hold each other up (one stands on the other's route, within
    a step, neither progressing) exchange task-points if that shortens the sum
    of their straight distances to them; otherwise the one in the other's way
@@ -589,7 +590,8 @@ class World:
           on the other's way in, the other on its way out);
         * a deadlock (:meth:`_deadlocks`): a robot that made no progress for half
           its patience behind a waiter, waiting for it, that could not keep off
-          its route; no other rule exchanges them back.
+          its route; no other rule exchanges them back, and the robot that was
+          stuck yields to the waiter (a yield not turned round).
         """
         m = self.m
         code = j.astype(np.int64) * m + k
@@ -634,6 +636,13 @@ class World:
                 for y in (a, b):  # nor held by the yield the waiter could not make
                     if self._yields.get(y, (-1,))[0] in (a, b):
                         del self._yields[y]
+                # The waiter goes first: the robot that was stuck yields to it, and
+                # makes room (the yield is not turned round).  Else the waiter,
+                # wedged where it was, could wait for it again (its new point next
+                # to where the other stands).
+                self._yields[b] = (a, self.pos[b].copy())
+                self._turned.add((min(a, b), max(a, b)))
+                self.counts["yields"] += 1
             self._best[[a, b]] = np.inf  # progress is judged on the new routes
             self._plan(a)
             self._plan(b)
@@ -655,7 +664,7 @@ class World:
         not keep off b's way (in the pocket of a bend, say) and the in-the-way
         exchange did not fire: their summed squared route lengths would not
         fall, as the waiter backed off along b's way.  Exchanged, the waiter
-        goes first.
+        goes first: b yields to it (:meth:`_exchange`).
         """
         idle = np.flatnonzero(~self.reached & (self._idle >= self.options["patience"] / 2))
         if not len(idle):
@@ -946,7 +955,8 @@ class World:
         It is the one nearest its goal of those that would seal no other robot of
         the cycle in, standing on their points (that one's route passes the point
         closer than 2 DR and it has no disc route round it and the standing
-        robots), or of all of them if each would.  Repeated until no cycle is left
+        robots), or of all of them if each would; not one that yields to another
+        robot of the cycle, if there are others.  Repeated until no cycle is left
         (one robot's release need not break every cycle through the others), so
         every chain of waits ends at a robot on its way, which is judged by
         itself.  The pairs left keep their order.
@@ -976,6 +986,11 @@ class World:
                 members = np.flatnonzero(label == c)
                 free = members[~seals[members]]
                 pool = free if len(free) else members
+                yielding = np.array(
+                    [label[self._yields[x][0]] == c if x in self._yields else False for x in pool]
+                )
+                if (~yielding).any():
+                    pool = pool[~yielding]
                 first = int(pool[np.argmin(rem[pool])])
                 keep = (j != first) | (label[k] != c)
                 j, k = j[keep], k[keep]

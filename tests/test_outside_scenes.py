@@ -36,6 +36,7 @@ SCENES = {
     "ring-mouth2.003-m12": ("moment", "orca"),
     "E-dense-inside-m36": ("moment",),
     "slot-w2.0005-m3": ("moment", "orca"),
+    "zig4-w2.05-m8-in2deep": ("moment", "orca"),
 }
 
 
@@ -362,7 +363,8 @@ def test_a_yield_with_no_one_behind_to_make_room_is_turned_round():
 def test_a_robot_stuck_behind_a_yielder_in_its_way_exchanges_with_it():
     # Robot 1 yields to robot 0 at the slot's mouth but stands on 0's route; 0 has made
     # no progress for half its patience and took no step.  They exchange, whatever the
-    # lengths, the yield ends, and no other rule exchanges them back.
+    # lengths, the yield ends, and no other rule exchanges them back; the waiter goes
+    # first: 0 yields to it, a yield not turned round, and in a cycle of waits 1 goes.
     w = _mouth_world((2.5, 2.5))
     w._exchanged.add(w._key(0, 1, "in the way"))  # (that exchange was made once before)
     none = np.zeros(0, np.intp)
@@ -375,9 +377,15 @@ def test_a_robot_stuck_behind_a_yielder_in_its_way_exchanges_with_it():
     assert w.task_of.tolist() == [tasks[1], tasks[0], tasks[2]]
     assert 1 not in w._yields and w.counts["exchanges"] == 1
     assert {w._key(0, 1, r) for r in ("mutual", "in the way", "hold-up")} <= w._exchanged
+    assert w._yields[0][0] == 1 and (0, 1) in w._turned
+    # 1 waits for 0 too (0 stands by 1's new point): 1 goes first all the same, though 0
+    # is nearer its goal.
+    far = w.remaining[1] > w.remaining[0]
+    j, k = w._break_cycles(np.array([0, 1]), np.array([1, 0]))
+    assert far and (j.tolist(), k.tolist()) == ([0], [1])
     # The other way round: once more, then never (each exchange once).
     w._stuck[1], w._idle[1] = True, w.options["patience"]
-    w.held[0], w._yields = True, {0: (1, w.pos[0].copy())}
+    w.held[0] = True
     assert w._deadlocks(none, none) == [(0, 1)]
     assert w._exchange(none, none, []) == {0, 1} and w.task_of.tolist() == tasks.tolist()
     w.held[1], w._yields = True, {1: (0, w.pos[1].copy())}
