@@ -195,7 +195,9 @@ def safety_filter(
     heading ``fallback`` (its route's) at those lengths and, if shorter, at
     ``fallback_to`` (onto its route point), and takes the first whose disc
     keeps DR from the object and 2 DR from every neighbour (moving as already
-    decided, or standing) over the whole step; else it waits.  The fallback
+    decided, or standing) over the whole step (the step onto its task-point may
+    end as near a robot standing on its own point as the two points lie: the
+    instance may put them 2 DR apart to rounding); else it waits.  The fallback
     lets a robot slide into a gap a hair wider than its disc, which the whole
     increments of dtheta off the proposal miss; the step onto the route point
     lets it stop where the way on is in view (at the mouth of a slot a
@@ -259,6 +261,11 @@ def safety_filter(
                         np.hypot(px - pos[j, 0], py - pos[j, 1]) * (1 - 1e-12), 2 * dr * (1 - 1e-6)
                     ),
                 )
+                if kind == ARRIVE and pos[j, 0] == goal[j, 0] and pos[j, 1] == goal[j, 1]:
+                    # Onto a point next to one a robot stands on: the instance may put
+                    # them 2 DR apart exactly (their discs touching, to rounding).
+                    spacing = np.hypot(gx + px - goal[j, 0], gy + py - goal[j, 1])
+                    gap = min(gap, max(spacing * (1 - 1e-12), 2 * dr * (1 - 1e-6)))
                 if not _pair_clear(px, py, dvx, dvy, pos[j, 0], pos[j, 1], wx, wy, gap):
                     ok = False
                     break

@@ -20,9 +20,10 @@ plugin, see :class:`Controller`) looks at the world and proposes a
    of all the robots that would block it costs at most ``detour`` DR more
    takes it, and they need not wait.  A waiting robot stays off the routes of
    the robots it waits for and of every robot on its way, stepping away from
-   them if it is too close.  A robot that took no step exchanges task-points
-   with a robot in its way (one within a step, nearer its task-point than it
-   is, waiting for it or standing on its route): in a slot, or against a wall
+   them if it is too close (from a robot's on its way first).  A robot that
+   took no step exchanges task-points with a robot in its way (one within a
+   step, nearer its task-point than it is, waiting for it or standing on its
+   route): in a slot, or against a wall
    with robots behind it, a waiter has nowhere to step away to; a robot on its
    way swaps only if that shortens their summed straight distances to their
    points (in a queue going one way, swapping with the robot ahead would churn),
@@ -1030,9 +1031,10 @@ class World:
         close = self.held & (nearest < clear)
         if not close.any():
             return parked
-        # Too close: step straight away from the nearest route it must keep off.
-        by = np.flatnonzero(close[j])
-        by = by[np.lexsort((d[by], j[by]))]
+        # Too close: step straight away from the nearest route it must keep off, of
+        # a robot on its way if there is one (a held robot's route can wait).
+        by = np.flatnonzero(close[j] & (d < clear[j]))
+        by = by[np.lexsort((d[by], self.held[k[by]], j[by]))]
         first = by[np.r_[True, j[by][1:] != j[by][:-1]]]  # each robot's nearest pair
         r = j[first]
         lines = shapely.shortest_line(shapely.points(self.pos[r]), self._remaining_routes(k[first]))
@@ -1040,7 +1042,7 @@ class World:
         away = self.pos[r] - foot
         ok = np.linalg.norm(away, axis=1) > 1e-12 * p.DR
         heading[r[ok]] = np.arctan2(away[ok, 1], away[ok, 0])
-        length[r[ok]] = np.minimum(p.SR, clear[r[ok]] - nearest[r[ok]])
+        length[r[ok]] = np.minimum(p.SR, clear[r[ok]] - d[first][ok])
         parked[r[~ok]] = True
         return parked
 

@@ -620,6 +620,39 @@ def test_the_moment_step_stops_where_its_disc_would_touch_a_standing_one(seed, k
         assert gaps.min() < 2e-3 * p.DR
 
 
+@pytest.mark.parametrize("scale", [1e-4, 1.0, 1e5])
+def test_a_robot_steps_onto_a_point_between_two_standing_exactly_2_dr_off(scale):
+    # A row of task-points 2 DR apart (discs touching, as the instance format allows):
+    # the middle robot, straight above its point, steps onto it, ending as near its
+    # standing neighbours as the points lie.  The filter asked 2 DR (1 + 1e-9) of every
+    # step, so no robot could fill such a row.
+    from blabench.motion import ARRIVE, safety_filter
+
+    dr, sr = 0.15 * scale, 0.24 * scale
+    pos = np.array([[0.0, 0.1], [-0.3, 0.0], [0.3, 0.0]]) * scale
+    goal = np.array([[0.0, 0.0], [-0.3, 0.0], [0.3, 0.0]]) * scale
+    move, code = safety_filter(
+        pos,
+        np.full(3, -np.pi / 2),
+        np.full(3, sr),
+        goal,
+        np.ones(3, bool),
+        np.array([True, False, False]),
+        np.arange(3),
+        np.array([0, 2, 2, 2]),
+        np.array([1, 2]),
+        np.array([[-1.0, -1], [1, -1], [1, -0.5], [-1, -0.5]]) * scale,
+        dr,
+        sr,
+        blabench.Params().delta_theta,
+        45,
+        np.full(3, -np.pi / 2),
+        np.zeros(3),
+    )
+    assert code[0] == ARRIVE
+    np.testing.assert_array_equal(pos[0] + move[0], goal[0])
+
+
 @settings(max_examples=200, deadline=None)
 @given(
     seed=st.integers(0, 2**32 - 1),

@@ -36,7 +36,7 @@ its PMDline turns along the total moment and it steps SR along it.
   task-point T and behind it along the task heading u by b, a robot aims at
   ``T - (b/2) u``, so it closes on T's PMDline and comes in along it, when its
   disc can slide there and on to T and that last leg passes 2 DR clear of every
-  other task-point (option ``align``; 0 turns it off).  Where it cannot (the
+  other task-point, to within 1e-9 DR (option ``align``; 0 turns it off).  Where it cannot (the
   heading runs along a dense fence, or points out of the object), it comes in
   as its route does and turns in place on T (the world, at most ``max_turn`` a
   step, counted).
@@ -232,7 +232,7 @@ class Moment(MotionSolver):
                 if others is not None
                 else np.delete(world.instance.tasks[:, :2], world.task_of[i], axis=0)
             )
-            if len(rest) and _segment_point_distance(q[n], goal[i], rest) < 2 * p.DR:
+            if len(rest) and _segment_point_distance(q[n], goal[i], rest) < 2 * p.DR * (1 - 1e-9):
                 continue
             out[i] = q[n]
         return out
