@@ -1,5 +1,6 @@
 """Disc routes and the attractive segment, checked against shapely and the point paths."""
 
+import functools
 import math
 
 import numpy as np
@@ -208,14 +209,21 @@ def test_a_point_in_a_hole_of_the_grown_object_gets_no_route_through_a_wall(x, y
     # beyond the mouth, behind its wall, and the fine router's route from there ran
     # through the wall.  It must find none (the tight router finds one) or a clear one.
     dr = 0.15
-    obj = _ring_with_a_mouth(2.003, dr)
+    obj, fine, tight = _ring_routes(dr)
     start = np.array([x, y])
     assume(shapely.distance(shapely.Polygon(obj), shapely.Point(start)) >= dr * (1 + 1e-6))
-    goal = np.array([[0.0, 3.5]])
-    route = DiscRoutes(obj, goal, dr, fine=True).route(start, 0)
+    route = fine.route(start, 0)
     assert route is None or _clearance(route, obj) >= dr * (1 - 1e-6)
-    route = DiscRoutes(obj, goal, dr, tight=True).route(start, 0)
+    route = tight.route(start, 0)
     assert route is not None and _clearance(route, obj) >= dr * (1 - 1e-6)
+
+
+@functools.cache
+def _ring_routes(dr):
+    """The 2.003 DR ring and its fine and tight routers to a goal outside (built once)."""
+    obj = _ring_with_a_mouth(2.003, dr)
+    goal = np.array([[0.0, 3.5]])
+    return obj, DiscRoutes(obj, goal, dr, fine=True), DiscRoutes(obj, goal, dr, tight=True)
 
 
 @settings(max_examples=30, deadline=None)
