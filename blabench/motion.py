@@ -264,7 +264,7 @@ def safety_filter(
                 if kind == ARRIVE and pos[j, 0] == goal[j, 0] and pos[j, 1] == goal[j, 1]:
                     # Onto a point next to one a robot stands on: the instance may put
                     # them 2 DR apart exactly (their discs touching, to rounding).
-                    spacing = np.hypot(gx + px - goal[j, 0], gy + py - goal[j, 1])
+                    spacing = np.hypot(goal[i, 0] - goal[j, 0], goal[i, 1] - goal[j, 1])
                     gap = min(gap, max(spacing * (1 - 1e-12), 2 * dr * (1 - 1e-6)))
                 if not _pair_clear(px, py, dvx, dvy, pos[j, 0], pos[j, 1], wx, wy, gap):
                     ok = False

@@ -171,10 +171,11 @@ class Moment(MotionSolver):
     def _short_of_standing(world, heading, length):
         """Each step cut short where its disc would touch a robot standing on its point.
 
-        A robot that steps no farther than a standing disc in its way comes up to it
-        and slides round it on the next step (the filter's small turns); a full step
-        into it is turned aside by the filter as far as it must, which between two
-        standing discs is to one side, then back to the other.
+        A robot comes up to a standing disc in its way instead of stepping into it:
+        the filter turns a full step into it aside as far as it must, which between
+        two standing discs is to one side, then back to the other.  One touching the
+        disc already (within a thousandth of DR) keeps its step, which the filter
+        turns along the disc.
         """
         p, pos = world.params, world.pos
         standing = world.reached
