@@ -1033,9 +1033,9 @@ class World:
             return parked
         # Too close: step straight away from the nearest route it must keep off, of
         # a robot on its way if there is one (a held robot's route can wait).
-        by = np.flatnonzero(close[j] & (d < clear[j]))
+        by = np.flatnonzero(d < clear[j])  # (every j is held)
         by = by[np.lexsort((d[by], self.held[k[by]], j[by]))]
-        first = by[np.r_[True, j[by][1:] != j[by][:-1]]]  # each robot's nearest pair
+        first = by[np.r_[True, j[by][1:] != j[by][:-1]]]  # each robot's pair to step off
         r = j[first]
         lines = shapely.shortest_line(shapely.points(self.pos[r]), self._remaining_routes(k[first]))
         foot = shapely.get_coordinates(lines).reshape(-1, 2, 2)[:, 1]

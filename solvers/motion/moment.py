@@ -178,14 +178,14 @@ class Moment(MotionSolver):
         turns along the disc.
         """
         p, pos = world.params, world.pos
-        standing = world.reached
-        if not standing.any() or standing.all():
+        movers, standing = np.flatnonzero(~world.reached), np.flatnonzero(world.reached)
+        if not len(movers) or not len(standing):
             return length
-        pairs = cKDTree(pos).query_pairs(p.SR + 2 * p.DR, output_type="ndarray")
-        if not len(pairs):
-            return length
-        pairs = np.vstack([pairs, pairs[:, ::-1]])
-        i, j = pairs[~standing[pairs[:, 0]] & standing[pairs[:, 1]]].T
+        # Only (robot on its way, standing robot) pairs within a step of touching.
+        near = cKDTree(pos[movers]).sparse_distance_matrix(
+            cKDTree(pos[standing]), p.SR + 2 * p.DR, output_type="ndarray"
+        )
+        i, j = movers[near["i"]], standing[near["j"]]
         u = np.c_[np.cos(heading[i]), np.sin(heading[i])]
         w = pos[j] - pos[i]
         b = np.einsum("ij,ij->i", w, u)
