@@ -134,24 +134,56 @@ def points_clear(points, poly, need):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
-def advance_waypoints(pos, active, cur, last, wp, poly, clearance, passed):  # pragma: no cover
+def _cuts_round(px, py, cx, cy, nx, ny, standing, spacing):  # pragma: no cover - compiled
+    """Whether the way straight from P to N cuts the corner C round a standing robot.
+
+    It comes within ``spacing`` of one of ``standing`` that the route P-C-N
+    goes round: C-N keeps ``spacing`` from it, and P-C stays farther from it
+    than P-N (P may touch its disc already).
+    """
+    lo_x, hi_x = min(px, nx) - spacing, max(px, nx) + spacing
+    lo_y, hi_y = min(py, ny) - spacing, max(py, ny) + spacing
+    for q in range(standing.shape[0]):
+        sx, sy = standing[q, 0], standing[q, 1]
+        if sx < lo_x or sx > hi_x or sy < lo_y or sy > hi_y:
+            continue
+        straight = _point_segment(sx, sy, px, py, nx - px, ny - py)
+        if (
+            straight < spacing
+            and _point_segment(sx, sy, cx, cy, nx - cx, ny - cy) >= spacing
+            and straight < (1 - 1e-9) * _point_segment(sx, sy, px, py, cx - px, cy - py)
+        ):
+            return True
+    return False
+
+
+@numba.njit(cache=True)
+def advance_waypoints(
+    pos, active, cur, last, wp, poly, clearance, passed, standing, spacing
+):  # pragma: no cover - compiled
     """Move each robot's attractive point on along its path.
 
     It moves on while the next waypoint is in clear view (the segment to it
     keeps ``clearance`` from the object, so the disc could slide straight
-    there), and past a waypoint the robot has come within ``passed`` of.
+    there), and past a waypoint the robot has come within ``passed`` of --
+    but not, short of a thousandth of ``passed``, past a corner round the disc
+    of a robot standing at one of ``standing``, when the straight way on would
+    come within ``spacing`` of it.
     """
     for i in range(pos.shape[0]):
         if not active[i]:
             continue
         while cur[i] < last[i]:
-            here = np.hypot(wp[cur[i], 0] - pos[i, 0], wp[cur[i], 1] - pos[i, 1])
+            px, py = pos[i, 0], pos[i, 1]
+            cx, cy = wp[cur[i], 0], wp[cur[i], 1]
+            here = np.hypot(cx - px, cy - py)
             nx, ny = wp[cur[i] + 1, 0], wp[cur[i] + 1, 1]
             if (
                 here > passed
-                and segment_object_distance(pos[i, 0], pos[i, 1], nx, ny, poly, clearance)
-                < clearance
+                and segment_object_distance(px, py, nx, ny, poly, clearance) < clearance
             ):
+                break
+            if here > 1e-3 * passed and _cuts_round(px, py, cx, cy, nx, ny, standing, spacing):
                 break
             cur[i] += 1
 
@@ -197,7 +229,8 @@ def safety_filter(
     keeps DR from the object and 2 DR from every neighbour (moving as already
     decided, or standing) over the whole step (the step onto its task-point may
     end as near a robot standing on its own point as the two points lie: the
-    instance may put them 2 DR apart to rounding); else it waits.  The fallback
+    instance lets their discs touch; refused there, it is tried sideways onto
+    the line square to the two points, the only way in); else it waits.  The fallback
     lets a robot slide into a gap a hair wider than its disc, which the whole
     increments of dtheta off the proposal miss; the step onto the route point
     lets it stop where the way on is in view (at the mouth of a slot a
@@ -223,16 +256,22 @@ def safety_filter(
         need = min(obj_min, max(here * (1 - 1e-12), dr * (1 - 1e-6)))
         gx, gy = goal[i, 0] - px, goal[i, 1] - py
         to_goal = np.hypot(gx, gy)
-        n_turned = 1 + 3 * (2 * max_turns + 1)
+        n_turned = 2 + 3 * (2 * max_turns + 1)
         n_cand = n_turned + 4
+        sideways = np.nan, np.nan  # the step onto the line between touching points
         for c in range(n_cand):
             if c == 0:
                 if not (may_arrive[i] and to_goal <= sr):
                     continue
                 dvx, dvy = gx, gy
                 kind = ARRIVE
+            elif c == 1:
+                if np.isnan(sideways[0]):
+                    continue
+                dvx, dvy = sideways
+                kind = SHORT
             elif c < n_turned:
-                q = c - 1
+                q = c - 2
                 level, k = q // (2 * max_turns + 1), q % (2 * max_turns + 1)
                 turn = (k + 1) // 2 * (1 if k % 2 == 1 else -1)
                 step = length[i] / (2.0**level)
@@ -261,13 +300,22 @@ def safety_filter(
                         np.hypot(px - pos[j, 0], py - pos[j, 1]) * (1 - 1e-12), 2 * dr * (1 - 1e-6)
                     ),
                 )
-                if kind == ARRIVE and pos[j, 0] == goal[j, 0] and pos[j, 1] == goal[j, 1]:
+                beside = kind == ARRIVE and pos[j, 0] == goal[j, 0] and pos[j, 1] == goal[j, 1]
+                if beside:
                     # Onto a point next to one a robot stands on: the instance may put
-                    # them 2 DR apart exactly (their discs touching, to rounding).
-                    spacing = np.hypot(goal[i, 0] - goal[j, 0], goal[i, 1] - goal[j, 1])
+                    # them 2 DR apart (their discs touching, to 1e-9 of DR).
+                    ux, uy = goal[j, 0] - goal[i, 0], goal[j, 1] - goal[i, 1]
+                    spacing = np.hypot(ux, uy)
                     gap = min(gap, max(spacing * (1 - 1e-12), 2 * dr * (1 - 1e-6)))
                 if not _pair_clear(px, py, dvx, dvy, pos[j, 0], pos[j, 1], wx, wy, gap):
                     ok = False
+                    if beside and spacing < rob_min:
+                        # Touching points: the only way in is square to the line
+                        # between them, and a step in a hair off it dips into the
+                        # neighbour.  Next candidate: sideways onto that line.
+                        along = (px - goal[i, 0]) * ux + (py - goal[i, 1]) * uy
+                        along /= spacing * spacing
+                        sideways = -along * ux, -along * uy
                     break
             # A step shorter than its start's distance from the object (exact when
             # at least obj_min), by more than need and rounding, keeps clear of it

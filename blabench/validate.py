@@ -246,6 +246,12 @@ def motion_problems(instance: Instance, sim, *, tol: float = 1e-9) -> list[str]:
     the step (closest approach of the relative motion), every robot counted as
     arrived stands on its task-point with a heading error of at most
     delta_theta, and no robot travelled less than its planned length.
+
+    ``tol`` is the fraction of DR by which discs may touch, the instance
+    format's own (task-points may lie 2 DR (1 - 1e-9) apart): a disc may come
+    DR (1 - tol) near the object and two discs 2 DR (1 - tol) near each other,
+    less the rounding of the coordinates.  Relative, so that a run and the
+    same run scaled by any factor are judged alike.
     """
     p = instance.params
     poly = shapely.Polygon(instance.object)
@@ -253,11 +259,13 @@ def motion_problems(instance: Instance, sim, *, tol: float = 1e-9) -> list[str]:
     problems = []
     if poses.shape[1:] != (instance.m, 3):
         return [f"poses have shape {poses.shape}, expected (steps + 1, {instance.m}, 3)"]
+    rounding = _ULPS * float(np.abs(poses[:, :, :2]).max(initial=0.0))
+    near_object, near_disc = p.DR * (1 - tol) - rounding, 2 * p.DR * (1 - tol) - rounding
     for t in range(len(poses) - 1):
         a, b = poses[t, :, :2], poses[t + 1, :, :2]
         segs = shapely.linestrings(np.stack([a, b], axis=1))
         d_obj = shapely.distance(segs, poly)
-        bad = np.flatnonzero(d_obj < p.DR - tol)
+        bad = np.flatnonzero(d_obj < near_object)
         if bad.size:
             problems.append(
                 f"step {t + 1}: robot {bad[0]} comes {d_obj[bad[0]]:.6g} from the "
@@ -270,7 +278,7 @@ def motion_problems(instance: Instance, sim, *, tol: float = 1e-9) -> list[str]:
             vv = np.einsum("ij,ij->i", v, v)
             s = np.clip(-np.einsum("ij,ij->i", r0, v) / np.where(vv > 0, vv, 1), 0, 1)
             closest = np.linalg.norm(r0 + s[:, None] * v, axis=1)
-            k = np.flatnonzero(closest < 2 * p.DR - tol)
+            k = np.flatnonzero(closest < near_disc)
             if k.size:
                 problems.append(
                     f"step {t + 1}: robots {i[k[0]]} and {j[k[0]]} come "
@@ -283,7 +291,9 @@ def motion_problems(instance: Instance, sim, *, tol: float = 1e-9) -> list[str]:
     final = poses[-1]
     off = np.linalg.norm(final[:, :2] - goal[:, :2], axis=1)
     err = np.abs((final[:, 2] - goal[:, 2] + np.pi) % (2 * np.pi) - np.pi)
-    for r in np.flatnonzero(arrived & ((off > 1e-9) | (err > p.delta_theta + 1e-12))):
+    for r in np.flatnonzero(
+        arrived & ((off > tol * p.DR + rounding) | (err > p.delta_theta + 1e-12))
+    ):
         problems.append(
             f"robot {r} counts as arrived but stands {off[r]:.3g} from its "
             f"task-point with heading error {err[r]:.3g}"
@@ -293,7 +303,7 @@ def motion_problems(instance: Instance, sim, *, tol: float = 1e-9) -> list[str]:
     # Each step's length rounds by about an ulp of the coordinates (1e14 is an ulp of 0.016),
     # and so does each segment of the planned path: allow that much per step.
     scale = np.maximum(np.abs(poses[:, :, :2]).max(axis=(0, 2)), planned)
-    slack = 1e-9 + 8 * np.finfo(float).eps * len(poses) * scale
+    slack = tol * p.DR + _ULPS * len(poses) * scale
     for r in np.flatnonzero(arrived & (travelled < planned - slack)):
         problems.append(
             f"robot {r} travelled {travelled[r]:.6g}, less than its planned {sim.planned[r]:.6g}"

@@ -203,6 +203,7 @@ class World:
         self._version = 0  # of positions and routes, for the cached remaining routes
         self._route_cache = None  # (version, what _route_store returns)
         self._avoid_tried = np.zeros(m, np.int64)
+        self._avoid_from = np.full((m, 2), np.nan)  # where each robot last tried
         # (a < b, a's task-point, b's, rule): each exchange once, so the exchanges end
         self._exchanged: set[tuple[int, int, int, int, str]] = set()
         self._free_lengths: tuple[int, dict[tuple[int, int], float]] = (-1, {})  # step's
@@ -366,6 +367,8 @@ class World:
             self.polygon,
             p.DR * (1 + 1e-6),
             p.SR / 2,
+            np.ascontiguousarray(self.pos[self.reached]),
+            2 * p.DR * (1 - 1e-9),
         )
         self._version += 1
         lost = moving & ~in_view(self.pos, self.waypoint, moving, self.polygon, p.DR * (1 - 1e-9))
@@ -378,7 +381,10 @@ class World:
     def _avoid_standing(self) -> None:
         """Re-plan round the standing robots any route that one of them blocks.
 
-        Tried again for a robot only when more robots stand than at its last try.
+        Tried again for a robot only when more robots stand than at its last try,
+        or when it took no step and stands elsewhere than then: a robot pushed off
+        a route planned round them, touching one whose disc its leg now crosses,
+        stood there for good (the last robot into a comb 2.6 DR wide).
         """
         p = self.params
         standing = np.flatnonzero(self.reached)
@@ -387,9 +393,11 @@ class World:
             return
         si, blocked = self._near_routes(self.pos[standing], 2 * p.DR * (1 + 1e-3))
         for k in _unique(blocked).tolist():
-            if self._avoid_tried[k] >= len(standing):
+            moved = self._stuck[k] and (self.pos[k] != self._avoid_from[k]).any()
+            if self._avoid_tried[k] >= len(standing) and not moved:
                 continue
             self._avoid_tried[k] = len(standing)
+            self._avoid_from[k] = self.pos[k]
             if self._plan(k, self.pos[standing]):
                 self.counts["replans"] += 1
                 self.sealed_by.pop(k, None)

@@ -6,6 +6,7 @@ head-on in a passage one disc wide, a reciprocal stand-off at a mouth.  The judg
 tests build the world's state by hand and check the flags against what the rule says.
 """
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -34,27 +35,20 @@ SCENES = {
     "L-w3-m4-mix": ("moment",),
     "zig-w2.2-m3-in2out": ("moment", "orca"),
     "ring-mouth2.003-m12": ("moment", "orca"),
-    "E-dense-inside-m36": ("moment",),
+    "E-dense-inside-m36": ("moment", "orca"),
     "slot-w2.0005-m3": ("moment", "orca"),
     "zig4-w2.05-m8-in2deep": ("moment", "orca"),
     "zig3-w2.7-m8-mix": ("moment",),
     "touching-tasks-2DR-m14": ("moment", "orca"),
+    "touchvar-sp2.000-off1.05": ("moment", "orca"),
+    "deadend-slot-2.1DR-m8-exit": ("moment", "orca"),
+    "comb8-w2.6-m40-mix": ("moment",),
 }
 
 
 def plan(inst, assign="bottleneck-linear"):
     pc = solvers.path_costs(inst, "csgraph-dijkstra")
     return pc, solvers.assign(pc.lengths, assign)
-
-
-# Runs of the scenes above that stall again (a later rule changed the order of arrivals
-# there): expected to fail, strictly, so that the day they form the entry must go.
-KNOWN_STALLS = {
-    ("E-dense-inside-m36", "bottleneck-linear", "moment"): (
-        "a robot closing on its point between two standing neighbours 2.1 DR off it "
-        "bounces off one, then the other (since waiters step off a moving robot's route first)"
-    ),
-}
 
 
 def _formed(name, assign, controller):
@@ -69,19 +63,27 @@ def _formed(name, assign, controller):
 def test_outside_scenes_form(name):
     for assign in ("linear", "bottleneck-linear"):
         for controller in SCENES[name]:
-            if (name, assign, controller) not in KNOWN_STALLS:
-                _formed(name, assign, controller)
+            _formed(name, assign, controller)
 
 
-@pytest.mark.parametrize(
-    "run",
-    [
-        pytest.param(k, marks=pytest.mark.xfail(strict=True, reason=v))
-        for k, v in KNOWN_STALLS.items()
-    ],
-)
-def test_known_stalls(run):
-    _formed(*run)
+@pytest.mark.parametrize("scale", [1e-4, 1e5])
+def test_a_row_of_touching_points_fills_at_any_scale(scale):
+    # The motion check and the filter judge touching discs by fractions of DR: the
+    # same scene 1e-4 and 1e5 times as large forms under both controllers (neither
+    # size did before the filter's sideways step and the relative check).
+    inst = blabench.load_instance(OUTSIDE / "touchvar-sp2.000-off1.05.json")
+    p = inst.params
+    inst = blabench.Instance(
+        object=inst.object * scale,
+        robots=np.c_[inst.robots[:, :2] * scale, inst.robots[:, 2]],
+        tasks=np.c_[inst.tasks[:, :2] * scale, inst.tasks[:, 2]],
+        params=dataclasses.replace(p, DR=p.DR * scale, SR=p.SR * scale, DS=p.DS * scale),
+    )
+    pc, a = plan(inst)
+    for controller in ("moment", "orca"):
+        sim = blabench.simulate(inst, a, pc, controller=controller)
+        assert sim.status == "formed", (controller, sim.stall_detail)
+        assert not motion_problems(inst, sim), controller
 
 
 def test_every_outside_scene_is_listed():
@@ -387,6 +389,37 @@ def test_a_waiter_too_close_to_two_routes_steps_off_that_of_the_robot_on_its_way
     w._hold_moves(heading, length)
     assert heading[1] == pytest.approx(np.pi / 2)  # straight up, away from y = 0
     assert length[1] == pytest.approx(clear - d0)
+
+
+def test_a_stuck_robot_whose_leg_crosses_a_standing_disc_is_re_planned_from_there():
+    # Robot 0's route was planned round the robots standing then, from elsewhere; now
+    # it touches robot 1 (standing) and its leg to its point crosses 1's disc.  No more
+    # robots stand than at its last try, but it took no step, from a new spot: it is
+    # re-planned round 1 from there.  Only once from one spot.
+    inst = blabench.Instance(
+        object=[[10, 10], [11, 10], [11, 11], [10, 11]],
+        robots=[[0, 0, 0], [2, 0.05, 0]],
+        tasks=[[4, 0, 0], [2, 0.05, 0]],
+    )
+    w = World(inst, np.arange(2), plan(inst)[0].lengths, 100)
+    w.reached[1] = True
+    w.pos[0] = [2 - 0.3 * np.cos(0.1), 0.05 - 0.3 * np.sin(0.1)]  # touching 1
+    w._plan(0)  # straight on, through 1's disc
+    w._avoid_tried[0], w._avoid_from[0] = 1, [0.0, 0.0]  # tried from the start
+    disc = shapely.Point(w.pos[1]).buffer(2 * w.params.DR * (1 - 1e-9), 256)
+
+    def crosses():
+        return shapely.LineString(np.vstack([w.pos[0], w.route_of(0)])).intersects(disc)
+
+    assert crosses()
+    w._avoid_standing()  # it moved on last step: not tried again
+    assert crosses()
+    w._stuck[0] = True
+    w._avoid_standing()
+    assert not crosses() and w.counts["replans"] == 1
+    w._plan(0)
+    w._avoid_standing()  # stuck again on the same spot: not tried again
+    assert crosses() and w.counts["replans"] == 1
 
 
 def test_a_waiters_detail_says_why_it_waits_for_each_robot():

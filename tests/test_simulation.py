@@ -1,5 +1,6 @@
 """The motion simulator: safety over every whole step, arrival, diagnosis, bad input."""
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -651,6 +652,102 @@ def test_a_robot_steps_onto_a_point_between_two_standing_exactly_2_dr_off(scale)
     )
     assert code[0] == ARRIVE
     np.testing.assert_array_equal(pos[0] + move[0], goal[0])
+
+
+@pytest.mark.parametrize("scale", [1e-4, 1.0, 1e5])
+@pytest.mark.parametrize("off", [0.0, 2e-9, 2e-7])
+def test_a_robot_a_hair_off_the_line_between_touching_points_steps_onto_it(scale, off):
+    # The middle robot of a row of points 2 DR apart, 1e-3 DR above its point and
+    # ``off`` DR towards one neighbour (still 2 DR off it): a straight step in passes
+    # nearer that neighbour than the points lie, by DR (off / 1e-3)**2, so the filter
+    # steps it sideways onto the line square to the row, then onto its point.  Every
+    # step keeps the discs as far apart as the points lie (shapely), at every scale.
+    from blabench.motion import ARRIVE, SHORT, safety_filter
+
+    dr, sr = 0.15 * scale, 0.24 * scale
+    pos = np.array([[off * dr, 1e-3 * dr], [-2 * dr, 0.0], [2 * dr, 0.0]])
+    goal = np.array([[0.0, 0.0], [-2 * dr, 0.0], [2 * dr, 0.0]])
+    codes = []
+    for _ in range(2):
+        move, code = safety_filter(
+            pos,
+            np.full(3, -np.pi / 2),
+            np.full(3, sr),
+            goal,
+            np.ones(3, bool),
+            np.array([True, False, False]),
+            np.arange(3),
+            np.array([0, 2, 2, 2]),
+            np.array([1, 2]),
+            np.array([[-1.0, -1], [1, -1], [1, -0.5], [-1, -0.5]]) * scale,
+            dr,
+            sr,
+            blabench.Params().delta_theta,
+            45,
+            np.full(3, -np.pi / 2),
+            np.zeros(3),
+        )
+        step = shapely.LineString([pos[0], pos[0] + move[0]])
+        assert float(shapely.distance(step, shapely.points(goal[1:])).min()) >= 2 * dr * (1 - 1e-12)
+        codes.append(int(code[0]))
+        pos = pos.copy()
+        pos[0] = pos[0] + move[0]
+        if code[0] == ARRIVE:
+            break
+    assert codes == ([ARRIVE] if off == 0 else [SHORT, ARRIVE])
+    np.testing.assert_array_equal(pos[0], goal[0])
+
+
+@pytest.mark.parametrize("scale", [1e-4, 1.0, 1e5])
+def test_the_motion_check_lets_discs_touch_by_the_instance_formats_fraction(scale):
+    # Two discs (2 DR) apart less 5e-10 of DR pass, less 3e-9 of DR fail, at any scale
+    # (an absolute 1e-9 passed an overlap of 1e-5 of DR at 1e-4 times the size, and
+    # failed 1e-14 of DR at 1e5 times).
+    inst = blabench.generate("convex", robots=2, seed=0)
+    pc, a = plan(inst)
+    sim = blabench.simulate(inst, a, pc)
+    p = inst.params
+    big = blabench.Instance(
+        object=inst.object * scale,
+        robots=np.c_[inst.robots[:, :2] * scale, inst.robots[:, 2]],
+        tasks=np.c_[inst.tasks[:, :2] * scale, inst.tasks[:, 2]],
+        params=dataclasses.replace(p, DR=p.DR * scale, SR=p.SR * scale, DS=p.DS * scale),
+    )
+    for short, flagged in ((5e-10, False), (3e-9, True)):
+        poses = sim.poses.copy()
+        poses[:, :, :2] *= scale
+        poses[:, 1, :2] = poses[:, 0, :2] + [2 * p.DR * scale * (1 - short / 2), 0]
+        run = blabench.Simulation(**{**sim.__dict__, "poses": poses})
+        found = [q for q in motion_problems(big, run) if "apart, less than 2 DR" in q]
+        assert bool(found) == flagged, (short, found)
+
+
+@pytest.mark.parametrize("scale", [1e-4, 1.0, 1e5])
+def test_a_route_point_round_a_standing_disc_is_kept_until_reached(scale):
+    # A route P -> C -> N round a robot standing at S (its legs 2.11 DR off it), the
+    # straight way P -> N 1 DR off it: once within ``passed`` of C the robot drops C
+    # (and the object is far), unless that way would graze the standing disc; at C
+    # itself it goes on.  Dropped, the robot between two standing neighbours 2.1 DR off
+    # its point (tester-32's E) came in along a leg into one of them, and stalled.
+    from blabench.motion import advance_waypoints
+
+    dr = 1.0 * scale
+    wp = np.array([[0.0, 2.3], [3.0, 1.0]]) * scale  # C, N
+    far = np.array([[50.0, 50], [51, 50], [51, 51], [50, 51]]) * scale
+    standing = np.array([[0.0, 0.0]]) * scale
+
+    def cur_after(at, standing):
+        cur = np.array([0])
+        advance_waypoints(
+            np.array([at]) * scale, np.array([True]), cur, np.array([1]), wp, far,
+            dr, 4.0 * scale, standing, 2 * dr * (1 - 1e-9),
+        )  # fmt: skip
+        return int(cur[0])
+
+    assert cur_after([-3.0, 1.0], np.zeros((0, 2))) == 1  # nothing standing: C dropped
+    assert cur_after([-3.0, 1.0], standing) == 0  # P -> N grazes S: C kept
+    assert cur_after([-3.0, 4.0], standing) == 1  # P -> N clear of S: C dropped
+    assert cur_after([0.0, 2.3 - 1e-4], standing) == 1  # at C: on to N
 
 
 @settings(max_examples=200, deadline=None)

@@ -1,7 +1,8 @@
 """``orca``: the ORCA baseline (RVO2 through the peer ``pyrvo``), in the same world.
 
 Each robot's preferred velocity points at its current route point (the world's
-disc route), of length at most SR per step; ORCA picks the velocities, and the
+disc route), as long as the way to it but no shorter than SR/4 while the route
+goes on, at most SR per step; ORCA picks the velocities, and the
 world takes each as the proposed step, so routes, arrival order, the swept
 safety check, arrival and turning in place are the same as for every other
 controller.  The run is scored by blabench's own metrics from the poses, never
@@ -51,7 +52,12 @@ class Orca(MotionSolver):
         self._last = pos.copy()
         to = world.waypoint - pos
         dist = np.linalg.norm(to, axis=1)
-        pref = to * (np.minimum(dist, p.SR) / np.maximum(dist, 1e-300))[:, None]
+        # Towards the route point, no slower than SR/4 while the route goes on (as the
+        # moment controller's step): a route point a hair ahead (a portal at a slot's
+        # mouth) asked for a step as short, and the robot crept out of the mouth by
+        # ever shorter steps.
+        speed = np.minimum(np.maximum(dist, np.minimum(p.SR / 4, world.remaining)), p.SR)
+        pref = to * (speed / np.maximum(dist, 1e-300))[:, None]
         pref[world.reached] = 0.0
         unit = self._unit
         for i, (xy, v, want) in enumerate(
