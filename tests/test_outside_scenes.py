@@ -6,12 +6,12 @@ head-on in a passage one disc wide, a reciprocal stand-off at a mouth.  The judg
 tests build the world's state by hand and check the flags against what the rule says.
 """
 
-import dataclasses
 from pathlib import Path
 
 import numpy as np
 import pytest
 import shapely
+from test_paths import scaled
 
 import blabench
 import solvers
@@ -71,14 +71,7 @@ def test_a_row_of_touching_points_fills_at_any_scale(scale):
     # The motion check and the filter judge touching discs by fractions of DR: the
     # same scene 1e-4 and 1e5 times as large forms under both controllers (neither
     # size did before the filter's sideways step and the relative check).
-    inst = blabench.load_instance(OUTSIDE / "touchvar-sp2.000-off1.05.json")
-    p = inst.params
-    inst = blabench.Instance(
-        object=inst.object * scale,
-        robots=np.c_[inst.robots[:, :2] * scale, inst.robots[:, 2]],
-        tasks=np.c_[inst.tasks[:, :2] * scale, inst.tasks[:, 2]],
-        params=dataclasses.replace(p, DR=p.DR * scale, SR=p.SR * scale, DS=p.DS * scale),
-    )
+    inst = scaled(blabench.load_instance(OUTSIDE / "touchvar-sp2.000-off1.05.json"), scale)
     pc, a = plan(inst)
     for controller in ("moment", "orca"):
         sim = blabench.simulate(inst, a, pc, controller=controller)

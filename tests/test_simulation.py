@@ -1,6 +1,5 @@
 """The motion simulator: safety over every whole step, arrival, diagnosis, bad input."""
 
-import dataclasses
 import json
 from pathlib import Path
 
@@ -9,6 +8,7 @@ import pytest
 import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from test_paths import scaled
 
 import blabench
 import solvers
@@ -622,46 +622,17 @@ def test_the_moment_step_stops_where_its_disc_would_touch_a_standing_one(seed, k
 
 
 @pytest.mark.parametrize("scale", [1e-4, 1.0, 1e5])
-def test_a_robot_steps_onto_a_point_between_two_standing_exactly_2_dr_off(scale):
-    # A row of task-points 2 DR apart (discs touching, as the instance format allows):
-    # the middle robot, straight above its point, steps onto it, ending as near its
-    # standing neighbours as the points lie.  The filter asked 2 DR (1 + 1e-9) of every
-    # step, so no robot could fill such a row.
-    from blabench.motion import ARRIVE, safety_filter
-
-    dr, sr = 0.15 * scale, 0.24 * scale
-    pos = np.array([[0.0, 0.1], [-0.3, 0.0], [0.3, 0.0]]) * scale
-    goal = np.array([[0.0, 0.0], [-0.3, 0.0], [0.3, 0.0]]) * scale
-    move, code = safety_filter(
-        pos,
-        np.full(3, -np.pi / 2),
-        np.full(3, sr),
-        goal,
-        np.ones(3, bool),
-        np.array([True, False, False]),
-        np.arange(3),
-        np.array([0, 2, 2, 2]),
-        np.array([1, 2]),
-        np.array([[-1.0, -1], [1, -1], [1, -0.5], [-1, -0.5]]) * scale,
-        dr,
-        sr,
-        blabench.Params().delta_theta,
-        45,
-        np.full(3, -np.pi / 2),
-        np.zeros(3),
-    )
-    assert code[0] == ARRIVE
-    np.testing.assert_array_equal(pos[0] + move[0], goal[0])
-
-
-@pytest.mark.parametrize("scale", [1e-4, 1.0, 1e5])
 @pytest.mark.parametrize("off", [0.0, 2e-9, 2e-7])
 def test_a_robot_a_hair_off_the_line_between_touching_points_steps_onto_it(scale, off):
-    # The middle robot of a row of points 2 DR apart, 1e-3 DR above its point and
-    # ``off`` DR towards one neighbour (still 2 DR off it): a straight step in passes
-    # nearer that neighbour than the points lie, by DR (off / 1e-3)**2, so the filter
-    # steps it sideways onto the line square to the row, then onto its point.  Every
-    # step keeps the discs as far apart as the points lie (shapely), at every scale.
+    # The middle robot of a row of points 2 DR apart (discs touching, as the instance
+    # format allows), 1e-3 DR above its point and ``off`` DR towards one neighbour
+    # (still 2 DR off it).  Straight above it (off = 0) it steps onto its point, ending
+    # as near its standing neighbours as the points lie (the filter asked 2 DR
+    # (1 + 1e-9) of every step, so no robot could fill such a row).  Off the line, a
+    # straight step in passes nearer that neighbour than the points lie, by
+    # DR (off / 1e-3)**2, so the filter steps it sideways onto the line square to the
+    # row, then onto its point.  Every step keeps the discs as far apart as the points
+    # lie (shapely), at every scale.
     from blabench.motion import ARRIVE, SHORT, safety_filter
 
     dr, sr = 0.15 * scale, 0.24 * scale
@@ -706,13 +677,7 @@ def test_the_motion_check_lets_discs_touch_by_the_instance_formats_fraction(scal
     inst = blabench.generate("convex", robots=2, seed=0)
     pc, a = plan(inst)
     sim = blabench.simulate(inst, a, pc)
-    p = inst.params
-    big = blabench.Instance(
-        object=inst.object * scale,
-        robots=np.c_[inst.robots[:, :2] * scale, inst.robots[:, 2]],
-        tasks=np.c_[inst.tasks[:, :2] * scale, inst.tasks[:, 2]],
-        params=dataclasses.replace(p, DR=p.DR * scale, SR=p.SR * scale, DS=p.DS * scale),
-    )
+    p, big = inst.params, scaled(inst, scale)
     for short, flagged in ((5e-10, False), (3e-9, True)):
         poses = sim.poses.copy()
         poses[:, :, :2] *= scale
