@@ -672,8 +672,8 @@ def test_a_robot_a_hair_off_the_line_between_touching_points_steps_onto_it(scale
 @pytest.mark.parametrize("scale", [1e-4, 1.0, 1e5])
 def test_the_motion_check_lets_discs_touch_by_the_instance_formats_fraction(scale):
     # Two discs (2 DR) apart less 5e-10 of DR pass, less 3e-9 of DR fail, at any scale
-    # (an absolute 1e-9 passed an overlap of 1e-5 of DR at 1e-4 times the size, and
-    # failed 1e-14 of DR at 1e5 times).
+    # (an absolute 1e-9 passed an overlap of 7e-5 of DR at 1e-4 times the size, and
+    # failed 7e-14 of DR at 1e5 times).
     inst = blabench.generate("convex", robots=2, seed=0)
     pc, a = plan(inst)
     sim = blabench.simulate(inst, a, pc)
