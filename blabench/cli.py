@@ -398,8 +398,10 @@ def simulate_cmd(
     """Plan, assign and drive the robots to their task-points with a motion controller.
 
     --json prints {"status", "steps", "collisions", "min_clearance", "travelled", "planned",
-    "controller", "free_motion_bound", "task_of", "arrival_heading_error", "stalled",
-    "stall_detail" (why each stalled robot is stuck), "counts"};
+    "controller", "free_motion_bound" (steps the longest planned path needs at SR a step),
+    "task_of", "task_of_planned" (before exchanges), "arrival_step" (-1 if never),
+    "arrival_heading_error", "stalled", "stall_detail" (why each stalled robot is stuck),
+    "counts"};
     --trajectory saves poses (steps+1, m, 3) and task_of (m,) with numpy.
     On a terminal, stderr shows a progress bar (robots formed, the step).
     """

@@ -299,7 +299,7 @@ def _check_clear_of_object(poses: np.ndarray, polygon: shapely.Polygon, dr: floa
         i = int(close[0])
         raise InvalidInstanceError(
             f"disc of radius DR={dr:g} at {poses[i, :2].tolist()} overlaps the object "
-            f"(centre {dist[i]:.6g} from its boundary)",
+            f"(centre {dist[i]:.6g} from its boundary, less than DR by {_short(dist[i], dr, dr)})",
             field=name,
             index=i,
             value=poses[i, :2].tolist(),
@@ -347,11 +347,17 @@ def _check_spacing(poses: np.ndarray, min_dist: float, name: str, what: str) -> 
         i, j = sorted(int(x) for x in pairs[np.lexsort(pairs.T[::-1])][0])
         d = float(np.hypot(*(poses[i, :2] - poses[j, :2])))
         raise InvalidInstanceError(
-            f"{what} {name}[{i}]: centres {d:.6g} apart, less than 2 DR = {min_dist:g}",
+            f"{what} {name}[{i}]: centres {d:.6g} apart, less than 2 DR = {min_dist:g} "
+            f"by {_short(d, min_dist, min_dist / 2)}",
             field=name,
             index=j,
             value=poses[j, :2].tolist(),
         )
+
+
+def _short(value: float, need: float, dr: float) -> str:
+    """How far ``value`` falls short of ``need``, in DR: readable where both print alike."""
+    return f"{(need - value) / dr:.2g} DR"
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:

@@ -82,6 +82,9 @@ class Simulation:
         (no disc route at all: the robot heads straight for its point).
     stall_detail : dict
         Robot index → what its stall looked like.
+    touch : float
+        The overlap that counts as touching in :attr:`collisions`, in length
+        units: 1e-9 DR (the instance format's).
     seconds : float
     controller : str
     """
@@ -108,6 +111,7 @@ class Simulation:
     task_of_planned: npt.NDArray[np.intp] | None = None
     counts: dict[str, int] = field(default_factory=dict)
     stall_detail: dict[int, str] = field(default_factory=dict)
+    touch: float = 1e-9
 
     @property
     def m(self) -> int:
@@ -120,9 +124,12 @@ class Simulation:
 
         Not a count of events (the contract's field); 0 whenever the safety filter
         held, which :func:`blabench.validate.motion_problems` checks step by step.
+        An overlap of at most ``touch`` (1e-9 DR, by which the instance format
+        lets discs touch) is touching, as that check judges it at any scale.
         """
-        tol = -1e-9
-        return int(self.min_object_clearance < tol) + int(self.min_robot_clearance < tol)
+        return int(self.min_object_clearance < -self.touch) + int(
+            self.min_robot_clearance < -self.touch
+        )
 
     @property
     def min_clearance(self) -> float:
@@ -154,6 +161,10 @@ class Simulation:
             "controller": self.controller,
             "free_motion_bound": self.free_motion_bound,
             "task_of": self.task_of.tolist(),
+            "task_of_planned": None
+            if self.task_of_planned is None
+            else np.asarray(self.task_of_planned).tolist(),
+            "arrival_step": np.asarray(self.arrival_step).tolist(),
             "arrival_heading_error": None
             if reached is None
             else [None if np.isnan(e) else float(e) for e in reached],
@@ -415,4 +426,5 @@ def simulate(
         task_of_planned=world.task_of_planned,
         counts=dict(world.counts),
         stall_detail=dict(world.stall_detail),
+        touch=1e-9 * p.DR,
     )

@@ -383,3 +383,21 @@ def test_motion_fixtures_hold_the_hard_arrangements():
     ring = load_instance(MOTION / "ring-around.json")
     inside = (np.abs(ring.tasks[:, :2]) < 1.2).all(axis=1)  # within the inner square
     assert inside.sum() >= 3
+
+
+def test_an_overlap_a_hair_short_says_by_how_much():
+    # Printed to six digits the two sides read alike ("centres 0.3 apart, less than 2 DR =
+    # 0.3"); the message gives the shortfall in DR.
+    square = [[0, 0], [1, 0], [1, 1], [0, 1]]
+    with pytest.raises(InvalidInstanceError, match=r"less than 2 DR = 0\.3 by 2e-08 DR"):
+        blabench.Instance(
+            object=square,
+            robots=[[-2, 0, 0], [-2 + 0.3 * (1 - 1e-8), 0, 0]],
+            tasks=[[3, 0, 0], [4, 0, 0]],
+        )
+    with pytest.raises(InvalidInstanceError, match=r"less than DR by 1e-08 DR"):
+        blabench.Instance(
+            object=square,
+            robots=[[-0.15 * (1 - 1e-8), 0.5, 0], [-3, 0, 0]],
+            tasks=[[3, 0, 0], [4, 0, 0]],
+        )

@@ -1,5 +1,6 @@
 """The motion simulator: safety over every whole step, arrival, diagnosis, bad input."""
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -184,6 +185,8 @@ def test_cli_simulate(tmp_path, capsys):
     # the contract's keys (docs/cli.rst), and fields added beside them
     assert {"status", "steps", "collisions", "min_clearance", "travelled", "planned"} <= set(out)
     assert {"free_motion_bound", "arrival_heading_error", "task_of", "counts"} <= set(out)
+    assert len(out["arrival_step"]) == 8 and min(out["arrival_step"]) >= 0  # all arrived
+    assert sorted(out["task_of_planned"]) == list(range(8))
     assert out["stall_detail"] == {}  # formed: no robot is stuck
     assert out["status"] == "formed" and out["collisions"] == 0
     data = np.load(npz)
@@ -671,13 +674,17 @@ def test_a_robot_a_hair_off_the_line_between_touching_points_steps_onto_it(scale
 
 @pytest.mark.parametrize("scale", [1e-4, 1.0, 1e5])
 def test_the_motion_check_lets_discs_touch_by_the_instance_formats_fraction(scale):
-    # Two discs (2 DR) apart less 5e-10 of DR pass, less 3e-9 of DR fail, at any scale
+    # Two discs (2 DR) apart less 5e-10 of DR pass, less 3e-9 of DR fail, at any scale,
+    # in the independent check and in the run's own count of collisions
     # (an absolute 1e-9 passed an overlap of 7e-5 of DR at 1e-4 times the size, and
     # failed 7e-14 of DR at 1e5 times).
     inst = blabench.generate("convex", robots=2, seed=0)
     pc, a = plan(inst)
     sim = blabench.simulate(inst, a, pc)
     p, big = inst.params, scaled(inst, scale)
+    pcs = solvers.path_costs(big, "csgraph-dijkstra")
+    scaled_sim = blabench.simulate(big, solvers.assign(pcs.lengths, "linear"), pcs)
+    assert scaled_sim.touch == pytest.approx(1e-9 * p.DR * scale, rel=1e-12)
     for short, flagged in ((5e-10, False), (3e-9, True)):
         poses = sim.poses.copy()
         poses[:, :, :2] *= scale
@@ -685,6 +692,9 @@ def test_the_motion_check_lets_discs_touch_by_the_instance_formats_fraction(scal
         run = blabench.Simulation(**{**sim.__dict__, "poses": poses})
         found = [q for q in motion_problems(big, run) if "apart, less than 2 DR" in q]
         assert bool(found) == flagged, (short, found)
+        # and the run's own count (the ``collisions`` field) judges alike
+        touching = dataclasses.replace(scaled_sim, min_robot_clearance=-short * p.DR * scale)
+        assert touching.collisions == int(flagged)
 
 
 @pytest.mark.parametrize("scale", [1e-4, 1.0, 1e5])
