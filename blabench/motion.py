@@ -229,8 +229,9 @@ def safety_filter(
     keeps DR from the object and 2 DR from every neighbour (moving as already
     decided, or standing) over the whole step (the step onto its task-point may
     end as near a robot standing on its own point as the two points lie: the
-    instance lets their discs touch; refused there, it is tried sideways onto
-    the line square to the two points, the only way in); else it waits.  The fallback
+    instance lets their discs touch; refused by such a robot, the next candidate
+    is the step sideways onto the line through the point square to the two
+    points, whence the way in keeps that far from it); else it waits.  The fallback
     lets a robot slide into a gap a hair wider than its disc, which the whole
     increments of dtheta off the proposal miss; the step onto the route point
     lets it stop where the way on is in view (at the mouth of a slot a
@@ -309,10 +310,12 @@ def safety_filter(
                     gap = min(gap, max(spacing * (1 - 1e-12), 2 * dr * (1 - 1e-6)))
                 if not _pair_clear(px, py, dvx, dvy, pos[j, 0], pos[j, 1], wx, wy, gap):
                     ok = False
-                    if beside and spacing < rob_min:
-                        # Touching points: the only way in is square to the line
-                        # between them, and a step in a hair off it dips into the
-                        # neighbour.  Next candidate: sideways onto that line.
+                    if beside:
+                        # Refused by a robot standing on the next point: from the line
+                        # through this point square to theirs the way in keeps as far
+                        # from it as the points lie.  Between touching points it is the
+                        # only way in (a step a hair off it dips into the neighbour).
+                        # Next candidate: sideways onto that line.
                         along = (px - goal[i, 0]) * ux + (py - goal[i, 1]) * uy
                         along /= spacing * spacing
                         sideways = -along * ux, -along * uy

@@ -43,6 +43,7 @@ SCENES = {
     "touchvar-sp2.000-off1.05": ("moment", "orca"),
     "deadend-slot-2.1DR-m8-exit": ("moment", "orca"),
     "comb8-w2.6-m40-mix": ("moment",),
+    "box-m58-corner-cluster": ("moment",),
 }
 
 

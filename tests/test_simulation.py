@@ -625,25 +625,37 @@ def test_the_moment_step_stops_where_its_disc_would_touch_a_standing_one(seed, k
 
 
 @pytest.mark.parametrize("scale", [1e-4, 1.0, 1e5])
-@pytest.mark.parametrize("off", [0.0, 2e-9, 2e-7])
-def test_a_robot_a_hair_off_the_line_between_touching_points_steps_onto_it(scale, off):
-    # The middle robot of a row of points 2 DR apart (discs touching, as the instance
-    # format allows), 1e-3 DR above its point and ``off`` DR towards one neighbour
-    # (still 2 DR off it).  Straight above it (off = 0) it steps onto its point, ending
-    # as near its standing neighbours as the points lie (the filter asked 2 DR
-    # (1 + 1e-9) of every step, so no robot could fill such a row).  Off the line, a
-    # straight step in passes nearer that neighbour than the points lie, by
-    # DR (off / 1e-3)**2, so the filter steps it sideways onto the line square to the
-    # row, then onto its point.  Every step keeps the discs as far apart as the points
-    # lie (shapely), at every scale.
-    from blabench.motion import ARRIVE, SHORT, safety_filter
+@pytest.mark.parametrize(
+    "spacing, start, codes",
+    [
+        (2.0, (0.0, 1e-3), ["ARRIVE"]),
+        (2.0, (2e-9, 1e-3), ["SHORT", "ARRIVE"]),
+        (2.0, (2e-7, 1e-3), ["SHORT", "ARRIVE"]),
+        (2.015, (0.5, 1.43), ["SHORT", "ARRIVE"]),
+    ],
+)
+def test_a_robot_refused_by_a_standing_neighbour_steps_sideways_onto_the_way_in(
+    scale, spacing, start, codes
+):
+    # The middle robot of a row of points ``spacing`` DR apart, standing neighbours on
+    # either side, starts at ``start`` (in DR from its point).  Points 2 DR apart (discs
+    # touching, as the instance format allows): straight above its point it steps onto
+    # it, ending as near its neighbours as the points lie (the filter asked 2 DR
+    # (1 + 1e-9) of every step, so no robot could fill such a row); a hair towards one
+    # neighbour (still 2 DR off it), the straight step in passes nearer it than the
+    # points lie, by DR (off / 1e-3)**2.  Points 2.015 DR apart, coming from below and
+    # aside, it passes 1.9 DR from one (tester-34's box, where a robot circled its point
+    # for good).  Refused, the filter steps it sideways onto the line square to the row,
+    # then onto its point.  Every step keeps the discs as far apart as the points lie
+    # (shapely), at every scale.
+    from blabench import motion
 
     dr, sr = 0.15 * scale, 0.24 * scale
-    pos = np.array([[off * dr, 1e-3 * dr], [-2 * dr, 0.0], [2 * dr, 0.0]])
-    goal = np.array([[0.0, 0.0], [-2 * dr, 0.0], [2 * dr, 0.0]])
-    codes = []
+    row = [[0.0, 0.0], [-spacing * dr, 0.0], [spacing * dr, 0.0]]
+    pos, goal = np.array([[start[0] * dr, start[1] * dr], *row[1:]]), np.array(row)
+    done = []
     for _ in range(2):
-        move, code = safety_filter(
+        move, code = motion.safety_filter(
             pos,
             np.full(3, -np.pi / 2),
             np.full(3, sr),
@@ -663,12 +675,12 @@ def test_a_robot_a_hair_off_the_line_between_touching_points_steps_onto_it(scale
         )
         step = shapely.LineString([pos[0], pos[0] + move[0]])
         assert float(shapely.distance(step, shapely.points(goal[1:])).min()) >= 2 * dr * (1 - 1e-12)
-        codes.append(int(code[0]))
+        done.append(int(code[0]))
         pos = pos.copy()
         pos[0] = pos[0] + move[0]
-        if code[0] == ARRIVE:
+        if code[0] == motion.ARRIVE:
             break
-    assert codes == ([ARRIVE] if off == 0 else [SHORT, ARRIVE])
+    assert done == [getattr(motion, c) for c in codes]
     np.testing.assert_array_equal(pos[0], goal[0])
 
 
