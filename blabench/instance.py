@@ -35,6 +35,7 @@ __all__ = [
     "SCHEMA",
     "COORD_LIMIT",
     "RESOLUTION",
+    "TOUCH",
     "PARAM_LIMITS",
     "Params",
     "Instance",
@@ -48,10 +49,11 @@ __all__ = [
 SCHEMA = "blabench.instance/1"
 _KEYS = ("schema", "name", "object", "robots", "tasks", "params", "meta")
 _REQUIRED = ("schema", "object", "robots", "tasks")
-# Discs may touch to within this fraction of DR: coordinates are stored rounded.
-_TOUCH = 1e-9
+# Discs may touch to within this fraction of DR: coordinates are stored rounded.  The
+# motion check (validate.motion_problems) and a run's collision count judge by it too.
+TOUCH = 1e-9
 # Reachability grows the object by DR (1 - _REACH_TOL): a gap exactly 2 DR wide (discs
-# touching both walls, within _TOUCH) stays open by 2e-6 DR, far above float noise at any
+# touching both walls, within TOUCH) stays open by 2e-6 DR, far above float noise at any
 # scale (DR >= RESOLUTION x the coordinates).  Arcs are drawn with _REACH_QUAD_SEGS
 # segments a quarter, inscribed: a gap between two corners may look open up to 3e-4 DR
 # narrower than 2 DR, never closed when it is not.
@@ -294,7 +296,7 @@ def _check_clear_of_object(poses: np.ndarray, polygon: shapely.Polygon, dr: floa
             value=poses[i, :2].tolist(),
         )
     dist = shapely.distance(polygon, pts)
-    close = np.flatnonzero(dist < dr * (1 - _TOUCH))
+    close = np.flatnonzero(dist < dr * (1 - TOUCH))
     if close.size:
         i = int(close[0])
         raise InvalidInstanceError(
@@ -342,7 +344,7 @@ def _check_reachable(
 
 
 def _check_spacing(poses: np.ndarray, min_dist: float, name: str, what: str) -> None:
-    pairs = cKDTree(poses[:, :2]).query_pairs(min_dist * (1 - _TOUCH), output_type="ndarray")
+    pairs = cKDTree(poses[:, :2]).query_pairs(min_dist * (1 - TOUCH), output_type="ndarray")
     if len(pairs):
         i, j = sorted(int(x) for x in pairs[np.lexsort(pairs.T[::-1])][0])
         d = float(np.hypot(*(poses[i, :2] - poses[j, :2])))

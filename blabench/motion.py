@@ -259,7 +259,7 @@ def safety_filter(
         to_goal = np.hypot(gx, gy)
         n_turned = 2 + 3 * (2 * max_turns + 1)
         n_cand = n_turned + 4
-        sideways = np.nan, np.nan  # the step onto the line between touching points
+        sideways = np.nan, np.nan  # onto the way in beside a standing neighbour
         for c in range(n_cand):
             if c == 0:
                 if not (may_arrive[i] and to_goal <= sr):

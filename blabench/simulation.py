@@ -19,7 +19,7 @@ from scipy.spatial import cKDTree
 
 from blabench.assignment import Assignment
 from blabench.errors import InvalidInstanceError
-from blabench.instance import Instance, brief
+from blabench.instance import TOUCH, Instance, brief
 from blabench.motion import nearest_boundary
 from blabench.paths import PathCosts
 from blabench.world import WORLD_OPTIONS, World
@@ -111,7 +111,7 @@ class Simulation:
     task_of_planned: npt.NDArray[np.intp] | None = None
     counts: dict[str, int] = field(default_factory=dict)
     stall_detail: dict[int, str] = field(default_factory=dict)
-    touch: float = 1e-9
+    touch: float = TOUCH
 
     @property
     def m(self) -> int:
@@ -426,5 +426,5 @@ def simulate(
         task_of_planned=world.task_of_planned,
         counts=dict(world.counts),
         stall_detail=dict(world.stall_detail),
-        touch=1e-9 * p.DR,
+        touch=TOUCH * p.DR,
     )

@@ -11,7 +11,7 @@ import shapely
 
 from blabench.assignment import Assignment, rounded_sum
 from blabench.errors import plain
-from blabench.instance import Instance
+from blabench.instance import TOUCH, Instance
 from blabench.paths import PathCosts
 
 __all__ = [
@@ -237,7 +237,7 @@ def check_certificate(cost, assignment: Assignment) -> bool:
 # ----------------------------------------------------------------------------- motion
 
 
-def motion_problems(instance: Instance, sim, *, tol: float = 1e-9) -> list[str]:
+def motion_problems(instance: Instance, sim, *, tol: float = TOUCH) -> list[str]:
     """Everything wrong with a simulated run, checked over each whole step.
 
     Each robot moves on a straight segment in each step.  Checked: no disc
@@ -248,7 +248,8 @@ def motion_problems(instance: Instance, sim, *, tol: float = 1e-9) -> list[str]:
     delta_theta, and no robot travelled less than its planned length.
 
     ``tol`` is the fraction of DR by which discs may touch, the instance
-    format's own (task-points may lie 2 DR (1 - 1e-9) apart): a disc may come
+    format's own (``blabench.instance.TOUCH``, 1e-9: task-points may lie
+    2 DR (1 - 1e-9) apart): a disc may come
     DR (1 - tol) near the object and two discs 2 DR (1 - tol) near each other,
     less the rounding of the coordinates.  Relative, so that a run and the
     same run scaled by any factor are judged alike.
