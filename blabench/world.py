@@ -15,8 +15,8 @@ plugin, see :class:`Controller`) looks at the world and proposes a
    it on its own point (a route that only *ends* next to j's point is not
    blocked: the instance keeps task-points' discs apart).  Two robots that wait
    for each other exchange their task-points (robots are identical; once per
-   pair); every other cycle of waits is broken, the robot nearest its goal in
-   each going first, until none is left.  A robot whose way round the points
+   pair); every other cycle of waits is broken, one robot in each going first
+   (:meth:`World._break_cycles` says which), until none is left.  A robot whose way round the points
    of all the robots that would block it costs at most ``detour`` DR more
    takes it, and they need not wait.  A waiting robot stays off the routes of
    the robots it waits for and of every robot on its way, stepping away from
@@ -217,6 +217,7 @@ class World:
         self._aside: dict[int, tuple[int, int]] = {}  # j: (k it makes room for, depth)
         self._for_yield: dict[int, int] = {}  # j making room behind a yielder: the yielder
         self._turned: set[tuple[int, int]] = set()  # pairs whose yield was turned round
+        self._went_first: set[int] = set()  # the robots released in cycles last step
         self._closer = np.ones(m, bool)  # made progress in the last step (see _judge)
         # The standing robots on a robot's route when no route round them was found.
         self.sealed_by: dict[int, list[int]] = {}
@@ -774,7 +775,8 @@ class World:
         :meth:`_avoid_standing`) and made no progress in the last step; each of
         them within a step of k's disc stops standing and *makes room* for k:
         it waits for k until k has reached its point, keeping
-        ``(2 + block_margin) DR`` off k's route (and off no other route).
+        ``(2 + block_margin) DR`` off k's route (and off no other route, only off
+        the points of the robots on their way).
         Where two points guard a passage one disc wide (either side of a
         T-junction, say) the robot standing on one seals the other's way, and
         only a step aside lets the second robot by.  A robot making room that
@@ -961,46 +963,62 @@ class World:
     def _break_cycles(self, j: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Break every cycle of waits (j waits for k): in each, one robot goes first.
 
-        It is the one nearest its goal of those that would seal no other robot of
-        the cycle in, standing on their points (that one's route passes the point
-        closer than 2 DR and it has no disc route round it and the standing
-        robots), or of all of them if each would; not one that yields to another
-        robot of the cycle, if there are others.  Repeated until no cycle is left
-        (one robot's release need not break every cycle through the others), so
-        every chain of waits ends at a robot on its way, which is judged by
-        itself.  The pairs left keep their order.
+        It is chosen by these rules, each narrowing the last while any robot is
+        left: one that would seal no other robot of the cycle in, standing on its
+        point (its point within 2 DR of that robot's route, and no disc route
+        round it and the standing robots); not one that gives way to another
+        robot of the cycle (a yielder, or a robot making room whose point would
+        seal the robot it makes room for: released, it went back and sealed it
+        again); the one that went first in a cycle last step (as robots move, who
+        would seal whom changes, and a choice flipping each step let neither
+        pass); the one nearest its goal.  Repeated until no cycle is left (one
+        robot's release need not break every cycle through the others), so every
+        chain of waits ends at a robot on its way, which is judged by itself.
+        The pairs left keep their order.
         """
         m, rem = self.m, self.remaining
         touch = self._contact
         standing = self.pos[self.reached]
         sealed: dict[tuple[int, int], bool] = {}  # (a, b): a standing would seal b in
+
+        def seals_in(a: int, b: int) -> bool:
+            if (a, b) not in sealed:
+                avoid = np.vstack([self.goal[a], standing])
+                sealed[a, b] = self.routes.route(self.pos[b], int(self.task_of[b]), avoid) is None
+            return sealed[a, b]
+
+        released: set[int] = set()
         while True:
             w = coo_array((np.ones(len(j)), (j, k)), shape=(m, m)).tocsr()
             n, label = connected_components(w, directed=True, connection="strong")
             cycles = np.flatnonzero(np.bincount(label, minlength=n) > 1)
             if not len(cycles):
+                self._went_first = released
                 return j, k
             seals = np.zeros(m, bool)
             inside = label[j] == label[k]
             pj, pk = j[inside], k[inside]
             near = self._route_distance(self.goal[pj], pk) < touch
             for a, b in zip(pj[near].tolist(), pk[near].tolist(), strict=True):
-                if not seals[a]:
-                    if (a, b) not in sealed:
-                        avoid = np.vstack([self.goal[a], standing])
-                        route = self.routes.route(self.pos[b], int(self.task_of[b]), avoid)
-                        sealed[a, b] = route is None
-                    seals[a] = sealed[a, b]
+                seals[a] = seals[a] or seals_in(a, b)
             for c in cycles.tolist():
                 members = np.flatnonzero(label == c)
                 free = members[~seals[members]]
                 pool = free if len(free) else members
-                yielding = np.array(
-                    [label[self._yields[x][0]] == c if x in self._yields else False for x in pool]
-                )
-                if (~yielding).any():
-                    pool = pool[~yielding]
+                giving = np.zeros(len(pool), bool)
+                for n_, x in enumerate(pool.tolist()):
+                    if x in self._yields:
+                        giving[n_] = label[self._yields[x][0]] == c
+                    elif x in self._aside:
+                        y = self._aside[x][0]
+                        giving[n_] = label[y] == c and seals_in(x, y)
+                if (~giving).any():
+                    pool = pool[~giving]
+                again = np.array([x in self._went_first for x in pool.tolist()], bool)
+                if again.any():  # the choice holds while it may
+                    pool = pool[again]
                 first = int(pool[np.argmin(rem[pool])])
+                released.add(first)
                 keep = (j != first) | (label[k] != c)
                 j, k = j[keep], k[keep]
                 self.counts["overrides"] += 1
@@ -1027,7 +1045,10 @@ class World:
         keep = (j != k) & (~self.held[k] | waited)
         # A robot making room for k keeps off k's route only: the routes back to
         # their points of the robots ahead of it in the row are not in the way.
-        keep &= (making_room[j] < 0) | (k == making_room[j])
+        # But it keeps as far off the point of a robot on its way: standing within
+        # 2 DR of it, it would seal that point.
+        on_point = ~self.held[k] & (np.linalg.norm(self.pos[j] - self.goal[k], axis=1) < clear[j])
+        keep &= (making_room[j] < 0) | (k == making_room[j]) | on_point
         j, k = j[keep], k[keep]
         if not len(j):
             return parked

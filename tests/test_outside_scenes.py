@@ -44,6 +44,8 @@ SCENES = {
     "deadend-slot-2.1DR-m8-exit": ("moment", "orca"),
     "comb8-w2.6-m40-mix": ("moment",),
     "box-m58-corner-cluster": ("moment",),
+    "rooms-in-series-m18": ("moment",),
+    "grid2DR-above-bar-m30": ("moment", "orca"),
 }
 
 
@@ -78,6 +80,20 @@ def test_a_row_of_touching_points_fills_at_any_scale(scale):
         sim = blabench.simulate(inst, a, pc, controller=controller)
         assert sim.status == "formed", (controller, sim.stall_detail)
         assert not motion_problems(inst, sim), controller
+
+
+@pytest.mark.parametrize("scale", [1e-4, 1e5])
+def test_rooms_in_series_form_at_any_scale(scale):
+    # At each room's mouth two points guard a corridor one disc wide: the robot
+    # making room there must not go first (back onto its point, sealing the other
+    # in), and a choice of who goes first must not flip each step.  Before those
+    # rules the moment controller formed 2 of the scene's 6 runs at 1, 1e-4, 1e5.
+    inst = scaled(blabench.load_instance(OUTSIDE / "rooms-in-series-m18.json"), scale)
+    for assign in ("linear", "bottleneck-linear"):
+        pc, a = plan(inst, assign)
+        sim = blabench.simulate(inst, a, pc, controller="moment")
+        assert sim.status == "formed", (assign, sim.stall_detail)
+        assert not motion_problems(inst, sim), assign
 
 
 def test_every_outside_scene_is_listed():
