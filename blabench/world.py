@@ -780,8 +780,8 @@ class World:
         Where two points guard a passage one disc wide (either side of a
         T-junction, say) the robot standing on one seals the other's way, and
         only a step aside lets the second robot by.  A robot making room that
-        the robots behind it stop (it took no step) makes them, standing or
-        held, make room too, one disc deeper: ``(2 + block_margin + 2 d) DR``
+        the robots behind it stop (it took no step) makes them
+        (:meth:`_behind_of`) make room too, one disc deeper: ``(2 + block_margin + 2 d) DR``
         off k's route at depth d, so a row of robots in a passage closes up.
         So do the robots behind a yielder (:meth:`_yields_now`) that could not
         step off the route of the robot it yields to, one disc deeper than it,
@@ -819,7 +819,7 @@ class World:
         ]
         for j, k, depth, via in pushed:
             if not self.reached[k]:
-                new += [(s, k, depth + 1, via) for s in self._behind_of(j, k)]
+                new += [(s, k, depth + 1, via) for s in self._behind_of(j, k, via)]
         for j, k, depth, via in new:
             key = self._key(j, k, "step aside")
             if key in self._exchanged:
@@ -838,18 +838,29 @@ class World:
                 self._plan(j)
                 self.sealed_by.pop(k, None)  # not sealed by standing robots now
 
-    def _behind_of(self, j: int, k: int) -> list[int]:
-        """The standing and held robots behind j: touching it, farther than j from k's route.
+    def _behind_of(self, j: int, k: int, head: int = -1) -> list[int]:
+        """The robots behind j: touching it, farther than j from k's route.
 
-        Touching: within 2 DR + SR of j, a step (SR) short of touching or closer.
+        Standing or held robots.  In a row behind a yielder, ``head``, also those
+        farther than j from it, and robots on their way that took no step (queued
+        behind the row): k's route may pass on the far side of a wall, nearer the
+        row's far end than j (a spiral's outer turn behind a row in its inner
+        one).  Touching: within 2 DR + SR of j, a step (SR) short of touching or
+        closer.
         """
         p = self.params
-        others = np.flatnonzero(self.reached | self.held)
+        rows = self.reached | self.held
+        queued = rows | self._stuck if head >= 0 and head != j else rows
+        others = np.flatnonzero(queued)
         touching = np.linalg.norm(self.pos[others] - self.pos[j], axis=1) <= 2 * p.DR + p.SR
-        behind = others[touching & (others != j) & (others != k)]
+        behind = others[touching & (others != j) & (others != k) & (others != head)]
         if not len(behind):
             return []
         deeper = self._route_distance(self.pos[behind], k) > self._route_distance(self.pos[j], k)
+        deeper &= rows[behind]
+        if head >= 0 and head != j:
+            from_head = np.linalg.norm(self.pos[behind] - self.pos[head], axis=1)
+            deeper |= from_head > np.linalg.norm(self.pos[j] - self.pos[head])
         return behind[deeper].tolist()
 
     def _update_order(self) -> None:

@@ -46,6 +46,7 @@ SCENES = {
     "box-m58-corner-cluster": ("moment",),
     "rooms-in-series-m18": ("moment",),
     "grid2DR-above-bar-m30": ("moment", "orca"),
+    "spiral-w2.5-m25-in2out": ("moment",),
 }
 
 
