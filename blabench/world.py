@@ -16,11 +16,12 @@ plugin, see :class:`Controller`) looks at the world and proposes a
    blocked: the instance keeps task-points' discs apart).  Two robots that wait
    for each other exchange their task-points (robots are identical; once per
    pair); every other cycle of waits is broken, one robot in each going first
-   (:meth:`World._break_cycles` says which), until none is left.  A robot whose way round the points
-   of all the robots that would block it costs at most ``detour`` DR more
-   takes it, and they need not wait.  A waiting robot stays off the routes of
-   the robots it waits for and of every robot on its way, stepping away from
-   them if it is too close (from a robot's on its way first).  A robot that
+   (:meth:`World._break_cycles` says which), until none is left.  A robot
+   whose way round the points of all the robots that would block it costs at
+   most ``detour`` DR more takes it, and they need not wait.  A waiting robot
+   stays off the routes of the robots it waits for and of every robot on its
+   way, stepping away from them if it is too close (from a robot's on its way
+   first).  A robot that
    took no step exchanges task-points with a robot in its way (one within a
    step, nearer its task-point than it is, waiting for it or standing on its
    route): in a slot, or against a wall
@@ -70,7 +71,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from blabench.errors import SolverError
-from blabench.instance import Instance
+from blabench.instance import TOUCH, Instance
 from blabench.motion import (
     ARRIVE,
     SHORT,
@@ -781,8 +782,9 @@ class World:
         T-junction, say) the robot standing on one seals the other's way, and
         only a step aside lets the second robot by.  A robot making room that
         the robots behind it stop (it took no step) makes them
-        (:meth:`_behind_of`) make room too, one disc deeper: ``(2 + block_margin + 2 d) DR``
-        off k's route at depth d, so a row of robots in a passage closes up.
+        (:meth:`_behind_of`) make room too, one disc deeper:
+        ``(2 + block_margin + 2 d) DR`` off k's route at depth d, so a row of
+        robots in a passage closes up.
         So do the robots behind a yielder (:meth:`_yields_now`) that could not
         step off the route of the robot it yields to, one disc deeper than it,
         until the yield ends.
@@ -1017,12 +1019,12 @@ class World:
                 free = members[~seals[members]]
                 pool = free if len(free) else members
                 giving = np.zeros(len(pool), bool)
-                for n_, x in enumerate(pool.tolist()):
+                for at, x in enumerate(pool.tolist()):
                     if x in self._yields:
-                        giving[n_] = label[self._yields[x][0]] == c
+                        giving[at] = label[self._yields[x][0]] == c
                     elif x in self._aside:
                         y = self._aside[x][0]
-                        giving[n_] = label[y] == c and seals_in(x, y)
+                        giving[at] = label[y] == c and seals_in(x, y)
                 if (~giving).any():
                     pool = pool[~giving]
                 again = np.array([x in self._went_first for x in pool.tolist()], bool)
@@ -1251,6 +1253,9 @@ class World:
             passing = [k for k in self.waits_for[i] if k not in special]
             whys = [f"robot {k} ({why})" for k, why in special.items() if k in self.waits_for[i]]
             flagged = [k for k in self.waits_for[i] if k in self.stalled]
+            if i in self._aside and rem <= TOUCH * p.DR:
+                # Not out of place: it gave its point up and is yet to step off.
+                at += " (it stepped off its point to make room, and has not moved yet)"
             return (
                 "waiting for "
                 + "; ".join(

@@ -441,8 +441,13 @@ def test_a_waiters_detail_says_why_it_waits_for_each_robot():
     assert w.doing(2).startswith(
         "waiting for robots [1] (their routes pass its task-point); robot 0 (making room for it)"
     )
+    assert "has not moved yet" not in w.doing(2)
     w.pos *= 1e-3  # positions keep 4 digits at any scale
     assert "at [-0.00056, 0.0002]" in w.doing(2)
+    w.pos[2] = w.goal[2]  # standing on the point it gave up: said, not hidden
+    assert w.doing(2).endswith(
+        "0 from its task-point (it stepped off its point to make room, and has not moved yet)"
+    )
 
 
 def test_a_yield_with_no_one_behind_to_make_room_is_turned_round():
