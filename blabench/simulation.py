@@ -377,8 +377,11 @@ def simulate(
     if max_steps is None:
         # Room for a queue: m robots through one passage a disc apart take
         # m * ceil(2 DR / SR) steps even at full speed, on top of the longest path.
+        # A crowd files slower (16 robots out of a spiral one disc wide took 9 times
+        # that); the cap only ends runs still making progress, as the stall judge
+        # ends the others, so it is generous.
         queue = m * math.ceil(2 * p.DR / p.SR - 1e-9)
-        max_steps = int(4 * (planned_before.max() / p.SR + queue)) + 500
+        max_steps = int(8 * (planned_before.max() / p.SR + queue)) + 500
     world = World(instance, task_of, path_costs.lengths, int(max_steps), **world_opts)
     controller.start(world, **ctrl_opts)
     timing = world.run(

@@ -934,7 +934,9 @@ class World:
         either side (or a symmetric pair under a reciprocal controller) hold
         each other off forever.  A yield that cannot be made is turned round
         (once for a pair) only when no robot stands behind the yielder to make
-        room for it (:meth:`_step_aside`).
+        room for it (:meth:`_step_aside`).  A yield to a robot that yields to a
+        third is dropped: the robot in a mouth yielded to one that yielded to a
+        third, which the robot in the mouth blocked.
         """
         p = self.params
         reach = (2 + self.options["block_margin"]) * p.DR + 2 * p.SR
@@ -959,6 +961,8 @@ class World:
                 self._turned.add(pair)
                 del keep[j]
                 keep[k] = (j, self.pos[k].copy())
+        # A yield to a robot that yields to a third makes way for none that goes first.
+        keep = {j: y for j, y in keep.items() if keep.get(y[0], (j,))[0] == j}
         self._yields = keep
         for k, j in hold_ups:
             if j in self._yields or k in self._yields:

@@ -47,6 +47,7 @@ SCENES = {
     "rooms-in-series-m18": ("moment",),
     "grid2DR-above-bar-m30": ("moment", "orca"),
     "spiral-w2.5-m25-in2out": ("moment",),
+    "rooms-misaligned-doors-m28": ("moment",),
 }
 
 
