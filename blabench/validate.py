@@ -249,9 +249,9 @@ def motion_problems(instance: Instance, sim, *, tol: float = TOUCH) -> list[str]
 
     ``tol`` is the fraction of DR by which discs may touch, the instance
     format's own (``blabench.instance.TOUCH``, 1e-9: task-points may lie
-    2 DR (1 - 1e-9) apart): a disc may come
-    DR (1 - tol) near the object and two discs 2 DR (1 - tol) near each other,
-    less the rounding of the coordinates.  Relative, so that a run and the
+    2 DR (1 - 1e-9) apart): a disc may come DR (1 - tol) near the object and
+    two discs 2 DR (1 - tol) near each other, less the rounding of the
+    coordinates.  Relative, so that a run and the
     same run scaled by any factor are judged alike.
     """
     p = instance.params

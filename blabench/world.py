@@ -852,15 +852,15 @@ class World:
         """
         p = self.params
         rows = self.reached | self.held
-        queued = rows | self._stuck if head >= 0 and head != j else rows
-        others = np.flatnonzero(queued)
+        in_row = head >= 0 and head != j  # behind a yielder, not the yielder itself
+        others = np.flatnonzero(rows | self._stuck if in_row else rows)
         touching = np.linalg.norm(self.pos[others] - self.pos[j], axis=1) <= 2 * p.DR + p.SR
         behind = others[touching & (others != j) & (others != k) & (others != head)]
         if not len(behind):
             return []
         deeper = self._route_distance(self.pos[behind], k) > self._route_distance(self.pos[j], k)
         deeper &= rows[behind]
-        if head >= 0 and head != j:
+        if in_row:
             from_head = np.linalg.norm(self.pos[behind] - self.pos[head], axis=1)
             deeper |= from_head > np.linalg.norm(self.pos[j] - self.pos[head])
         return behind[deeper].tolist()
