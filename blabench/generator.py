@@ -17,6 +17,7 @@ from scipy.spatial import cKDTree
 
 from blabench.errors import InfeasibleError, InvalidInstanceError
 from blabench.instance import Instance, Params, _closed_off
+from blabench.routes import TIGHT_GAP
 
 __all__ = [
     "SHAPES",
@@ -208,8 +209,9 @@ def _fork(rng: np.random.Generator, prongs: int = 3) -> np.ndarray:
 def _ring(rng: np.random.Generator, mouth: float = 1.2) -> np.ndarray:
     """A round C (48-gon arcs, radii 2 and 1.3) entered through a straight cut ``mouth`` wide.
 
-    A mouth of at least 2 DR lets a disc in; from 2 (DR + task_margin) up the task-points
-    line the inside too; below 2 DR the inside is closed off (no robot is placed there).
+    A mouth of at least 2.00006 DR (:data:`~blabench.routes.TIGHT_GAP`) lets a disc in;
+    from 2 (DR + task_margin) up the task-points line the inside too; below it the inside
+    is closed off (no robot is placed there).
     """
     r_out, r_in, n = 2.0, 1.3, 48
     a_out, a_in = math.asin(mouth / 2 / r_out), math.asin(mouth / 2 / r_in)
@@ -599,7 +601,9 @@ def _place_robots(
     gap, pitch = _grid_spacing(params)
     jitter = (pitch - gap) / 2  # neighbours stay at least `gap` apart
     region = shapely.difference(shapely.buffer(poly, band[1]), shapely.buffer(poly, band[0]))
-    closed = _closed_off(poly, params.DR)  # inside a ring whose mouth a disc cannot pass
+    # Inside a ring whose mouth no disc route passes (under TIGHT_GAP DR, as the
+    # instance's validation refuses; a hair over, for _closed_off's tolerance).
+    closed = _closed_off(poly, params.DR * TIGHT_GAP / 2 * (1 + 1e-5))
     if closed is not None:
         region = shapely.difference(region, closed)
     shapely.prepare(region)
@@ -683,7 +687,7 @@ def generate(
         walls; ``fork`` a handle and prongs; ``teeth`` a comb of unequal teeth;
         ``ring`` a round C entered through a mouth, ``mouth`` wide at scale 1
         (task-points line the inside when it is at least 2 (DR + task_margin)
-        wide; below 2 DR the inside is closed off and holds no robot);
+        wide; below 2.00006 DR the inside is closed off and holds no robot);
         ``castle`` a bar over posts, whose narrow notches and overhangs make
         re-entrant corners under the bar.
         The slot ``width`` and castle ``notch`` are in scene units, not scaled

@@ -325,6 +325,31 @@ def _closed_off(polygon: shapely.Polygon, dr: float) -> shapely.MultiPolygon | N
     return region
 
 
+def _check_routable(poly: np.ndarray, robots: np.ndarray, tasks: np.ndarray, dr: float) -> None:
+    """Refuse points a disc reaches only through gaps the disc routes cannot resolve.
+
+    The finest router grows the object by 1.00003 DR (:data:`blabench.routes.TIGHT_MARGIN`
+    and its chords): past a mouth under 2.00006 DR, or round a bend of a slot that
+    narrow, it has no route, and a run could only stall.
+    """
+    from blabench.routes import TIGHT_GAP, GrownObject  # scipy's graphs: loaded on use
+
+    grown = GrownObject(poly, dr, tight=True)
+    for poses, name in ((robots, "robots"), (tasks, "tasks")):
+        shut = np.flatnonzero(grown.closed_in(poses))
+        if shut.size:
+            i = int(shut[0])
+            raise InvalidInstanceError(
+                f"centre {poses[i, :2].tolist()}: a disc of radius DR={dr:g} reaches it only "
+                f"through a gap narrower than {TIGHT_GAP:g} DR, or round a bend of a slot that "
+                "narrow, which the disc routes do not resolve (they keep 1.00003 DR off "
+                "the object)",
+                field=name,
+                index=i,
+                value=poses[i, :2].tolist(),
+            )
+
+
 def _check_reachable(
     poses: np.ndarray, closed: shapely.MultiPolygon | None, dr: float, name: str
 ) -> None:
@@ -394,8 +419,9 @@ class Instance:
         non-finite numbers, robots or task-points inside the object or with
         discs overlapping it, robots or task-points a disc of radius DR cannot
         reach from outside the object (in a region closed off where its gaps
-        are narrower than 2 DR), robots overlapping each other, task-points
-        closer than 2 DR, or mismatched counts.
+        are narrower than 2 DR) or the disc routes do not reach (past a gap
+        under 2.00006 DR), robots overlapping each other, task-points closer
+        than 2 DR, or mismatched counts.
     """
 
     object: npt.NDArray[np.float64]
@@ -446,6 +472,7 @@ class Instance:
         closed = _closed_off(shape, dr)
         _check_reachable(robots, closed, dr, "robots")
         _check_reachable(tasks, closed, dr, "tasks")
+        _check_routable(poly, robots, tasks, dr)
         _check_spacing(robots, 2 * dr, "robots", "disc overlaps robot")
         _check_spacing(tasks, 2 * dr, "tasks", "too close to task-point")
         set_(self, "object", _readonly(poly))
@@ -570,7 +597,9 @@ def load_instance(path: str | os.PathLike[str]) -> Instance:
         raise fail(f"not valid JSON: {exc.msg} (line {exc.lineno}, column {exc.colno})") from None
     except RecursionError:
         raise fail("not usable JSON: nested too deep") from None
-    except ValueError as exc:  # e.g. an integer of more than 4300 digits
+    except ValueError as exc:  # an integer of more than 4300 digits, say
+        if "integer string conversion" in str(exc):  # Python's advice is not the user's
+            exc = f"an integer of more than {sys.get_int_max_str_digits()} digits"
         raise fail(f"not usable JSON: {exc}") from None
     try:
         return Instance.from_dict(data)

@@ -40,7 +40,15 @@ from blabench.geometry import (
 )
 from blabench.motion import nearest_boundary, points_clear, segment_object_distance
 
-__all__ = ["DiscRoutes", "MARGIN", "QUAD_SEGS", "TIGHT_MARGIN", "TIGHT_QUAD_SEGS"]
+__all__ = [
+    "DiscRoutes",
+    "GrownObject",
+    "MARGIN",
+    "QUAD_SEGS",
+    "TIGHT_GAP",
+    "TIGHT_MARGIN",
+    "TIGHT_QUAD_SEGS",
+]
 
 QUAD_SEGS = 4
 """Chords per quarter turn of the grown object's arcs (4: routes ~0.5 % of DR longer)."""
@@ -60,18 +68,27 @@ TIGHT_MARGIN, TIGHT_QUAD_SEGS = 1e-5, 128
 their own depth: routes 1.00003 DR off the object, through gaps down to 2.00006 DR (its
 grown object has 4 times the fine one's arc vertices; it is built only when needed)."""
 
+TIGHT_FILL = np.cos(np.pi / (4 * TIGHT_QUAD_SEGS)) * (1 - 1e-6)
+TIGHT_GAP = 2 * (1 + TIGHT_MARGIN) / TIGHT_FILL
+"""The narrowest gap, in DR, the tight router routes through (2.00006): narrower between
+straight walls, its grown object closes it.  A point reached only past such a gap is
+refused by the instance's validation."""
+
 FloatArray = npt.NDArray[np.float64]
 
 
-class DiscRoutes:
-    """Shortest disc routes from anywhere to each of a set of goals.
+class GrownObject:
+    """The object grown by a little over DR, and the portals of points closer to it.
+
+    The free space of a disc's centre is the outside of this polygon, less the
+    margin its chords and :data:`MARGIN` leave (every route's edge is checked for
+    DR from the object itself).  :class:`DiscRoutes` builds its graph on it;
+    :meth:`closed_in` is the validator's question, which needs no graph.
 
     Parameters
     ----------
     polygon : ndarray, shape (n, 2)
         The object (normal form).
-    goals : ndarray, shape (g, 2)
-        Where routes end (task-points).
     radius : float
         The robots' radius DR.
     fine : bool
@@ -83,6 +100,121 @@ class DiscRoutes:
         under 2.006 DR, which the fine router's
         grown object closes (a ring's interior would be a hole of it, which no
         route enters).  Every edge is still checked for DR from the object.
+
+    Attributes
+    ----------
+    grown : ndarray, shape (k, 2)
+        The grown object's vertices (its outer boundary: holes of it are regions
+        no route enters, :meth:`closed_in`).
+    offset : float
+        The distance it is grown by.
+    """
+
+    def __init__(
+        self, polygon: FloatArray, radius: float, fine: bool = False, tight: bool = False
+    ) -> None:
+        self.polygon = np.ascontiguousarray(polygon, dtype=float)
+        self.radius = float(radius)
+        self.fine = fine or tight
+        segs, fill = (FINE_QUAD_SEGS, FINE_FILL) if self.fine else (QUAD_SEGS, GROWN_FILL)
+        margin = MARGIN
+        if tight:  # the chords' own depth: no slack for GEOS beyond it
+            segs, margin, fill = TIGHT_QUAD_SEGS, TIGHT_MARGIN, TIGHT_FILL
+        self.offset = radius * (1 + margin) / fill
+        grown = shapely.buffer(shapely.Polygon(self.polygon), self.offset, quad_segs=segs)
+        if grown.geom_type != "Polygon":  # pragma: no cover - a buffer of one polygon is one
+            grown = max(grown.geoms, key=lambda g: g.area)
+        # Holes of the grown object are regions no route enters (validated away for
+        # robots and task-points, :meth:`closed_in`), so only its exterior counts.
+        self.grown = normalize_polygon(np.asarray(grown.exterior.coords), field="grown object")
+        self._shape = shapely.Polygon(self.grown)
+        shapely.prepare(self._shape)
+        self._just_outside = None  # the boundary of the grown object, a hair out
+        self._just_outside_xy: FloatArray | None = None  # its vertices
+
+    # --------------------------------------------------------------------- geometry
+
+    def _portals(self, points: FloatArray) -> FloatArray:
+        """Each point, or its portal when it lies closer to the object than the offset.
+
+        NaN (the fine router only) where no point outside the grown object is in
+        view with a disc's clearance: the point lies in a hole of the grown object.
+        """
+        dist, foot = nearest_boundary(np.ascontiguousarray(points), self.polygon)
+        out = points.copy()
+        near = dist < self.offset
+        if near.any():
+            u = (points[near] - foot[near]) / np.maximum(dist[near], 1e-300)[:, None]
+            out[near] = foot[near] + self.offset * (1 + 1e-6) * u
+        # In a corner narrower than the grown object, the push off the nearest wall
+        # lands inside the grown object, in the other wall's margin; a point in a
+        # slot the buffer closed (GEOS simplifies its input) or in a hole is inside
+        # it unpushed.  The fine router (the last resort) takes the nearest point
+        # just outside the grown object instead.  Not the coarse one: in a slot its
+        # grown object closes, that point is the slot's mouth, and the fine router
+        # finds the way along the slot.
+        if self.fine:
+            out = self._out_of_corners(points, out)
+        return out
+
+    def _out_of_corners(self, points: FloatArray, portals: FloatArray) -> FloatArray:
+        """The portals, those inside the grown object replaced by the nearest point just outside.
+
+        Nearest of those a disc at the point could slide to in a straight line; NaN
+        where there is none (the point is in a hole of the grown object: a ring
+        entered through a mouth the grown object closes).
+        """
+        inside = shapely.contains_xy(self._shape, portals[:, 0], portals[:, 1])
+        if inside.any():
+            if self._just_outside is None:
+                self._just_outside = shapely.buffer(self._shape, 1e-6 * self.offset).exterior
+            at = np.flatnonzero(inside)
+            lines = shapely.shortest_line(shapely.points(points[at]), self._just_outside)
+            portals[at] = shapely.get_coordinates(lines).reshape(-1, 2, 2)[:, 1]
+            # The nearest such point may lie behind a wall: in a slot narrower than
+            # the grown object, the grown object fills the slot, and the nearest
+            # point outside it can be beyond the slot's end.  Then the nearest
+            # vertex of it in view with a disc's clearance (at the slot's mouth).
+            need = self.radius * (1 - 1e-9)
+            hidden = at[~_clear_kernel(points[at], portals[at], self.polygon, need)]
+            if len(hidden):
+                if self._just_outside_xy is None:
+                    xy = shapely.get_coordinates(self._just_outside)
+                    self._just_outside_xy = np.unique(xy, axis=0)
+                ring = self._just_outside_xy
+                for i in hidden.tolist():
+                    near = ring[np.argsort(np.linalg.norm(ring - points[i], axis=1), kind="stable")]
+                    start = np.repeat(points[i : i + 1], len(near), axis=0)
+                    seen = _clear_kernel(start, near, self.polygon, need)
+                    portals[i] = near[np.argmax(seen)] if seen.any() else np.nan
+        return portals
+
+    def closed_in(self, points: FloatArray) -> npt.NDArray[np.bool_]:
+        """Whether each point has no portal, so no route leads there.
+
+        Such a point is inside the grown object (in a hole of it, or in its
+        margin) with no point just outside it in straight view.  For the fine and
+        tight objects (the coarse one gives every point a portal).  By the tight
+        one, the points a disc of radius DR reaches only past a gap under
+        :data:`TIGHT_GAP` DR, or round a bend of a slot that narrow.
+        """
+        points = np.ascontiguousarray(points, dtype=float)[:, :2]
+        return np.isnan(self._portals(points)).any(axis=1)
+
+
+class DiscRoutes(GrownObject):
+    """Shortest disc routes from anywhere to each of a set of goals.
+
+    Parameters
+    ----------
+    polygon : ndarray, shape (n, 2)
+        The object (normal form).
+    goals : ndarray, shape (g, 2)
+        Where routes end (task-points).
+    radius : float
+        The robots' radius DR.
+    fine, tight : bool
+        The grown object's resolution (:class:`GrownObject`).
 
     Attributes
     ----------
@@ -100,25 +232,7 @@ class DiscRoutes:
         fine: bool = False,
         tight: bool = False,
     ) -> None:
-        self.polygon = np.ascontiguousarray(polygon, dtype=float)
-        self.radius = float(radius)
-        self.fine = fine or tight
-        segs, fill = (FINE_QUAD_SEGS, FINE_FILL) if self.fine else (QUAD_SEGS, GROWN_FILL)
-        margin = MARGIN
-        if tight:  # the chords' own depth: no slack for GEOS beyond it
-            segs, margin = TIGHT_QUAD_SEGS, TIGHT_MARGIN
-            fill = np.cos(np.pi / (4 * segs)) * (1 - 1e-6)
-        self.offset = radius * (1 + margin) / fill
-        grown = shapely.buffer(shapely.Polygon(self.polygon), self.offset, quad_segs=segs)
-        if grown.geom_type != "Polygon":  # pragma: no cover - a buffer of one polygon is one
-            grown = max(grown.geoms, key=lambda g: g.area)
-        # Holes of the grown object are regions a disc cannot enter from outside
-        # (validated away for robots and task-points), so only its exterior counts.
-        self.grown = normalize_polygon(np.asarray(grown.exterior.coords), field="grown object")
-        self._shape = shapely.Polygon(self.grown)
-        shapely.prepare(self._shape)
-        self._just_outside = None  # the boundary of the grown object, a hair out
-        self._just_outside_xy: FloatArray | None = None  # its vertices
+        super().__init__(polygon, radius, fine, tight)
         g = self.grown
         a, b = g - np.roll(g, 1, axis=0), np.roll(g, -1, axis=0) - g
         turn = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
@@ -161,62 +275,6 @@ class DiscRoutes:
         self._scene = _scene(self.grown)
         self._extent, self._centre = _extent(self.grown), self.grown.mean(axis=0)
         self._rings: dict[float, FloatArray] = {}  # octagon corners round a centre, by radius
-
-    # --------------------------------------------------------------------- geometry
-
-    def _portals(self, points: FloatArray) -> FloatArray:
-        """Each point, or its portal when it lies closer to the object than the offset.
-
-        NaN (the fine router only) where no point outside the grown object is in
-        view with a disc's clearance: the point lies in a hole of the grown object.
-        """
-        dist, foot = nearest_boundary(np.ascontiguousarray(points), self.polygon)
-        out = points.copy()
-        near = dist < self.offset
-        if near.any():
-            u = (points[near] - foot[near]) / np.maximum(dist[near], 1e-300)[:, None]
-            out[near] = foot[near] + self.offset * (1 + 1e-6) * u
-            # In a corner narrower than the grown object, the push off the nearest
-            # wall lands inside the grown object, in the other wall's margin: the
-            # fine router (the last resort) takes the nearest point just outside the
-            # grown object instead.  Not the coarse one: in a slot its grown object
-            # closes, that point is the slot's mouth, and the fine router finds
-            # the way along the slot.
-            if self.fine:
-                out[near] = self._out_of_corners(points[near], out[near])
-        return out
-
-    def _out_of_corners(self, points: FloatArray, portals: FloatArray) -> FloatArray:
-        """The portals, those inside the grown object replaced by the nearest point just outside.
-
-        Nearest of those a disc at the point could slide to in a straight line; NaN
-        where there is none (the point is in a hole of the grown object: a ring
-        entered through a mouth the grown object closes).
-        """
-        inside = shapely.contains_xy(self._shape, portals[:, 0], portals[:, 1])
-        if inside.any():
-            if self._just_outside is None:
-                self._just_outside = shapely.buffer(self._shape, 1e-6 * self.offset).exterior
-            at = np.flatnonzero(inside)
-            lines = shapely.shortest_line(shapely.points(points[at]), self._just_outside)
-            portals[at] = shapely.get_coordinates(lines).reshape(-1, 2, 2)[:, 1]
-            # The nearest such point may lie behind a wall: in a slot narrower than
-            # the grown object, the grown object fills the slot, and the nearest
-            # point outside it can be beyond the slot's end.  Then the nearest
-            # vertex of it in view with a disc's clearance (at the slot's mouth).
-            need = self.radius * (1 - 1e-9)
-            hidden = at[~_clear_kernel(points[at], portals[at], self.polygon, need)]
-            if len(hidden):
-                if self._just_outside_xy is None:
-                    xy = shapely.get_coordinates(self._just_outside)
-                    self._just_outside_xy = np.unique(xy, axis=0)
-                ring = self._just_outside_xy
-                for i in hidden.tolist():
-                    near = ring[np.argsort(np.linalg.norm(ring - points[i], axis=1), kind="stable")]
-                    start = np.repeat(points[i : i + 1], len(near), axis=0)
-                    seen = _clear_kernel(start, near, self.polygon, need)
-                    portals[i] = near[np.argmax(seen)] if seen.any() else np.nan
-        return portals
 
     def route(
         self,

@@ -316,7 +316,7 @@ def simulate(
         A motion method (``solvers.available("motion")``) or a controller
         object (:class:`blabench.world.Controller`).
     max_steps : int, optional
-        Step cap; by default 4 times the steps of the longest planned path and of
+        Step cap; by default 8 times the steps of the longest planned path and of
         a queue (m robots passing one point a disc apart, ``m * ceil(2 DR / SR)``
         steps), plus 500.
     progress : callable, optional

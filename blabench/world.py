@@ -79,6 +79,7 @@ from blabench.motion import (
     advance_waypoints,
     in_view,
     safety_filter,
+    segment_object_distance,
 )
 from blabench.proximity import points_near_segments, points_nearer_than, polyline_distances
 from blabench.routes import DiscRoutes
@@ -315,9 +316,17 @@ class World:
             route = np.array([self.pos[i], self.goal[i]])
         # The first point is where it stands; a portal or arc point a hair from it would
         # give the controller a direction of rounding noise.
+        # Not when the line past it comes nearer the object than DR: in a slot a hair
+        # over 2 DR wide, a robot 1e-5 DR off the centre line would then aim along
+        # the slot from there, which no step can follow (tester-35's tight_slot).
         near = np.linalg.norm(route - self.pos[i], axis=1) <= 1e-3 * self.params.DR
-        skip = int(np.argmin(near)) if not near.all() else len(route) - 1
-        route = route[max(skip, 1 if len(route) > 1 else 0) :]
+        skip = max(int(np.argmin(near)) if not near.all() else len(route) - 1, 1)
+        if skip > 1 and skip < len(route):
+            a, b = self.pos[i], route[skip]
+            gap = segment_object_distance(a[0], a[1], b[0], b[1], self.polygon, self.params.DR)
+            if gap < self.params.DR * (1 - 1e-9):  # as in_view judges it
+                skip = 1
+        route = route[min(skip, len(route) - 1) :]
         seg = np.linalg.norm(np.diff(route, axis=0), axis=1)
         after = np.concatenate([np.cumsum(seg[::-1])[::-1], [0.0]])
         self.first[i] = len(self._wp)
@@ -1144,7 +1153,10 @@ class World:
         reach = 2 * p.DR + 2 * p.SR + 1e-9 * p.DR
         tree = cKDTree(self.pos)
         ptr, nbr = _neighbour_csr(tree, m, reach)
-        max_turns = int(round(self.options["max_deviation"] / p.delta_theta))
+        # Whole increments of delta_theta up to max_deviation, to the digits delta_theta
+        # is given in (the default 0.0349066 for 2 degrees: 45 of them make 90): rounded
+        # to the nearest, delta_theta = pi turned a blocked robot round at full step.
+        max_turns = math.floor(self.options["max_deviation"] / p.delta_theta * (1 + 1e-5))
         goal = np.ascontiguousarray(self.goal)
         # The last resort of a robot on its way: straight along its route (in view).
         to_wp = self.waypoint - self.pos

@@ -197,7 +197,7 @@ def deep(depth):
             ('{"schema": "blabench.instance/1", "object": ' + deep(100_000) + "}").encode(),
             "nested too deep",
         ),
-        (b'{"x": ' + b"1" * 5000 + b"}", "not usable JSON"),
+        (b'{"x": ' + b"1" * 5000 + b"}", "not usable JSON: an integer of more than 4300 digits$"),
         (b"\xff\xfe{\x00}", "cannot read: UnicodeDecodeError"),
         (
             b'{"schema": "blabench.instance/1", "object": [[1e308, 0], [-1.7e308, 0], [0, 1e308]],'

@@ -293,11 +293,31 @@ def ring_instance(mouth, scale=1.0, tasks=((20, 20), (-6, 20)), robots=((-6, 30)
 
 
 @pytest.mark.parametrize("scale", [1e-6, 1.0, 1e6])
-def test_a_mouth_of_exactly_2dr_lets_a_disc_in(scale):
-    # (36, 20) sits in the mouth, its disc touching both of the mouth's walls
-    d = ring_instance(4.0, scale, tasks=((20, 20), (36, 20)), robots=((-6, 30), (24, 24)))
+def test_a_mouth_of_exactly_2dr_lets_a_disc_in_along_its_centre_line(scale):
+    # (36, 20) sits in the mouth, its disc touching both of the mouth's walls; (20, 20)
+    # is in the room on the mouth's centre line: a disc drives straight in
+    d = ring_instance(4.0, scale, tasks=((20, 20), (36, 20)), robots=((-6, 30), (50, 20)))
     inst = Instance.from_dict(d)
     assert inst.m == 2
+
+
+@pytest.mark.parametrize("scale", [1e-6, 1.0, 1e6])
+def test_round_a_corner_past_a_mouth_the_routes_need_their_margin(scale):
+    # (24, 24) is in the room off the mouth's line: a disc gets there only by turning
+    # past the mouth, and the disc routes keep 1.00003 DR off the object, so it is
+    # refused behind a mouth under TIGHT_GAP DR (2.00006) and let in above it
+    from blabench.routes import TIGHT_GAP
+
+    for mouth, ok in ((2.0, False), (2 * (1 + 2e-5), False), (TIGHT_GAP * (1 + 2e-5), True)):
+        d = ring_instance(2 * mouth, scale, tasks=((-6, 10), (-6, 20)), robots=((50, 20), (24, 24)))
+        if ok:
+            assert Instance.from_dict(d).m == 2
+            continue
+        with pytest.raises(InvalidInstanceError) as info:
+            Instance.from_dict(d)
+        err = info.value
+        assert (err.field, err.index, err.value) == ("robots", 1, [24 * scale, 24 * scale])
+        assert "only through a gap narrower than 2.00006 DR" in str(err), mouth
 
 
 @pytest.mark.parametrize("scale", [1e-6, 1.0, 1e6])
@@ -314,6 +334,30 @@ def test_a_mouth_narrower_than_2dr_closes_the_inside_off(scale, field):
     assert str(err).startswith(f"{field}[1]: centre [")
     assert f"a disc of radius DR={2 * scale:g} cannot reach it from outside the object" in str(err)
     assert "narrower than 2 DR" in str(err)
+
+
+@pytest.mark.parametrize("width", [2.00002, 2.001])
+def test_round_the_bend_of_a_slot_a_hair_over_2dr_is_refused_only_under_the_routes_margin(width):
+    # An L-shaped slot ``width`` DR wide (DR = 1): a point along its first leg is in
+    # straight view of the mouth, and a disc drives in along the centre line; a point
+    # round the bend is reached by turning in the slot, which the disc routes (1.00003
+    # DR off the object) resolve only when the slot is wider than 2.00006 DR.
+    h = width / 2
+    obj = [(0, 0), (10, 0), (10, 10), (0, 10), (0, 5 + h), (6, 5 + h), (6, 2), (6 - width, 2)]
+    obj += [(6 - width, 5 - h), (0, 5 - h)]
+    along, round_bend = [3.0, 5.0, 0.0], [6 - h, 3.5, 0.0]
+
+    def inst(task):
+        return Instance(object=obj, robots=[[-2, 5, 0], [-2, 8, 0]], tasks=[task, [-2, 1, 0]],
+                        params=Params(DR=1.0, SR=1.6, DS=8.0))  # fmt: skip
+
+    assert inst(along).m == 2
+    if width > 2.00006:
+        assert inst(round_bend).m == 2
+    else:
+        with pytest.raises(InvalidInstanceError, match="round a bend of a slot") as info:
+            inst(round_bend)
+        assert (info.value.field, info.value.index) == ("tasks", 0)
 
 
 def test_validate_command_names_the_unreachable_task_point(tmp_path, capsys):

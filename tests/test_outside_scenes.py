@@ -48,6 +48,8 @@ SCENES = {
     "grid2DR-above-bar-m30": ("moment", "orca"),
     "spiral-w2.5-m25-in2out": ("moment",),
     "rooms-misaligned-doors-m28": ("moment",),
+    "slot-w2.00001-m6-queue": ("moment", "orca"),
+    "slot-w2.05-m20-dtheta-pi": ("moment", "orca"),
 }
 
 
@@ -432,6 +434,20 @@ def test_a_stuck_robot_whose_leg_crosses_a_standing_disc_is_re_planned_from_ther
     w._plan(0)
     w._avoid_standing()  # stuck again on the same spot: not tried again
     assert crosses() and w.counts["replans"] == 1
+
+
+def test_a_route_from_a_hair_off_a_slots_centre_line_keeps_a_disc_clear():
+    # At the mouth of a slot 2.00001 DR wide (5e-6 DR a side), 9e-5 DR off its centre
+    # line: the route's first point, on the line, lies within 1e-3 DR of the robot.
+    # Dropped as rounding, the robot aimed along the slot from where it stood and no
+    # step could follow; kept, the first leg and every leg keep DR from the object.
+    w = _world("slot-w2.00001-m6-queue", "linear")
+    w.pos[4] = [-0.010911104068, 0.999986588896]
+    w._plan(4)
+    legs = np.vstack([w.pos[4], w.route_of(4)])
+    assert np.linalg.norm(legs[1] - legs[0]) < 1e-3 * w.params.DR  # the near point is kept
+    gap = shapely.distance(shapely.LineString(legs), shapely.Polygon(w.polygon))
+    assert gap >= w.params.DR * (1 - 1e-9)
 
 
 def test_a_waiters_detail_says_why_it_waits_for_each_robot():

@@ -247,14 +247,47 @@ def test_the_tight_router_enters_a_square_ring_through_a_mouth_down_to_2_0001_dr
 
 def test_a_ring_entered_through_a_mouth_under_the_fine_margin_has_a_tight_route_in():
     # A ring whose only mouth is 2.003 DR wide: the fine router's grown object (1.003 DR)
-    # closes it, so the ring's inside is a hole of it and no route leads in; the tight
-    # router's (1.0003 DR) keeps the mouth open, and its route keeps a disc clear.
+    # closes it, so the ring's inside is a hole of it, and a point there with no
+    # straight view out through the mouth has no route; the tight router's (1.00003 DR)
+    # keeps the mouth open, and its route keeps a disc clear.
     dr = 0.15
     obj = _ring_with_a_mouth(2.003, dr)
-    inside, outside = [-1.0, 0.0], [0.0, 3.5]
+    inside, outside = [0.0, -1.4], [0.0, 3.5]
     for tight, reached in ((False, False), (True, True)):
         routes = DiscRoutes(obj, np.array([inside]), dr, fine=True, tight=tight)
         route = routes.route(np.array(outside), 0)
         assert (route is not None) == reached
     assert _clearance(route, obj) >= dr * (1 - 1e-6)
     np.testing.assert_array_equal(route[[0, -1]], [outside, inside])
+
+
+@functools.cache
+def _ring_points_and_routers(mouth, dr=0.15):
+    """Points inside a ring with a ``mouth`` DR wide, and the tight router's routes to them."""
+    obj = _ring_with_a_mouth(mouth, dr)
+    r, t = np.meshgrid(np.linspace(0.2, 2.0 - dr * 1.01, 6), np.linspace(-np.pi, np.pi, 13))
+    inside = np.c_[(r * np.cos(t)).ravel(), (r * np.sin(t)).ravel()]
+    inside = np.vstack([inside, [[1.0, 0.0], [1.9, 0.01], [1.5, -0.4]]])  # on, near the mouth
+    room = shapely.distance(shapely.Polygon(obj), shapely.points(inside)) >= dr * (1 + 1e-6)
+    inside = inside[room]  # a disc there clears the ring's chords
+    return obj, inside, DiscRoutes(obj, inside, dr, tight=True)
+
+
+@pytest.mark.parametrize("mouth", [2.00003, 2.0001])
+def test_a_point_the_validation_keeps_has_a_route_a_disc_can_drive(mouth):
+    # The validator's question (GrownObject.closed_in) against the router itself: a
+    # point inside a ring it does not refuse has a tight route in from outside, which
+    # keeps a disc clear of the object (measured by shapely); one it refuses has none.
+    # Past a mouth under TIGHT_GAP (2.00006 DR) only points in straight view through
+    # the mouth are kept; above it, all of them.
+    from blabench.routes import TIGHT_GAP, GrownObject
+
+    dr = 0.15
+    obj, inside, routes = _ring_points_and_routers(mouth)
+    shut = GrownObject(obj, dr, tight=True).closed_in(inside)
+    assert shut.any() == (mouth < TIGHT_GAP) and not shut.all()
+    for g in range(len(inside)):
+        route = routes.route(np.array([0.0, 3.5]), g)
+        assert (route is None) == shut[g], inside[g]
+        if route is not None:
+            assert _clearance(route, obj) >= dr * (1 - 1e-6), inside[g]

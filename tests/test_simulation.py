@@ -737,6 +737,30 @@ def test_a_route_point_round_a_standing_disc_is_kept_until_reached(scale):
     assert cur_after([0.0, 2.3 - 1e-4], standing) == 1  # at C: on to N
 
 
+@pytest.mark.parametrize("delta_theta", [np.pi, 3.14159, 2.0, 1.0])
+def test_the_filter_never_turns_past_max_deviation(delta_theta):
+    # A robot 0.15 short of a wall proposes a full step into it.  With delta_theta
+    # over max_deviation (pi / 2) no turn of it is allowed: the half step ahead is
+    # taken, not a full one turned round (tester-35's delta_theta = pi went back a
+    # full step, then on again, for good: max_deviation / delta_theta was rounded).
+    from blabench.world import Command, World
+
+    inst = blabench.Instance(
+        object=[[1, -1], [3, -1], [3, 1], [1, 1]],
+        robots=[[0.7, 0, 0]],
+        tasks=[[0.7, 3, 0]],
+        params=blabench.Params(delta_theta=delta_theta),
+    )
+    w = World(inst, np.arange(1), np.array([[3.0]]), 100)
+    w.step(Command(heading=np.array([0.0])))  # at SR 0.24 its disc would reach 1.09
+    moved = w.pos[0] - [0.7, 0]
+    if delta_theta <= w.options["max_deviation"]:  # one turn allowed: a full step, turned
+        assert np.isclose(abs(np.arctan2(moved[1], moved[0])), delta_theta)
+        assert np.isclose(np.hypot(*moved), inst.params.SR)
+    else:
+        np.testing.assert_allclose(moved, [inst.params.SR / 2, 0], atol=1e-12)
+
+
 @settings(max_examples=200, deadline=None)
 @given(
     seed=st.integers(0, 2**32 - 1),
