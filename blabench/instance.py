@@ -335,33 +335,34 @@ def _check_routable(poly: np.ndarray, robots: np.ndarray, tasks: np.ndarray, dr:
     from blabench.routes import TIGHT_GAP, GrownObject  # scipy's graphs: loaded on use
 
     grown = GrownObject(poly, dr, tight=True)
+    why = (
+        f"reaches it only through a gap narrower than {TIGHT_GAP:g} DR, or round a bend of "
+        "a slot that narrow, which the disc routes do not resolve (they keep 1.00003 DR off "
+        "the object)"
+    )
     for poses, name in ((robots, "robots"), (tasks, "tasks")):
-        shut = np.flatnonzero(grown.closed_in(poses))
-        if shut.size:
-            i = int(shut[0])
-            raise InvalidInstanceError(
-                f"centre {poses[i, :2].tolist()}: a disc of radius DR={dr:g} reaches it only "
-                f"through a gap narrower than {TIGHT_GAP:g} DR, or round a bend of a slot that "
-                "narrow, which the disc routes do not resolve (they keep 1.00003 DR off "
-                "the object)",
-                field=name,
-                index=i,
-                value=poses[i, :2].tolist(),
-            )
+        _refuse_first(grown.closed_in(poses), poses, name, dr, why)
 
 
 def _check_reachable(
     poses: np.ndarray, closed: shapely.MultiPolygon | None, dr: float, name: str
 ) -> None:
-    if closed is None:
-        return
-    shut = np.flatnonzero(shapely.contains_xy(closed, poses[:, 0], poses[:, 1]))
-    if shut.size:
-        i = int(shut[0])
+    if closed is not None:
+        shut = shapely.contains_xy(closed, poses[:, 0], poses[:, 1])
+        why = (
+            "cannot reach it from outside the object (it lies in a region closed off where "
+            "the object's gaps are narrower than 2 DR)"
+        )
+        _refuse_first(shut, poses, name, dr, why)
+
+
+def _refuse_first(shut: np.ndarray, poses: np.ndarray, name: str, dr: float, why: str) -> None:
+    """Raise for the first pose marked in ``shut``: a disc of radius DR there ``why``."""
+    at = np.flatnonzero(shut)
+    if at.size:
+        i = int(at[0])
         raise InvalidInstanceError(
-            f"centre {poses[i, :2].tolist()}: a disc of radius DR={dr:g} cannot reach it from "
-            "outside the object (it lies in a region closed off where the object's gaps are "
-            "narrower than 2 DR)",
+            f"centre {poses[i, :2].tolist()}: a disc of radius DR={dr:g} {why}",
             field=name,
             index=i,
             value=poses[i, :2].tolist(),
