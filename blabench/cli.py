@@ -172,16 +172,43 @@ def generate_cmd(
 @app.command("validate")
 def validate_cmd(
     file: Annotated[Path, typer.Argument(help="Instance file to check.")],
-) -> None:
-    """Check an instance file against the schema and the geometry rules."""
+    run: Annotated[
+        Path | None,
+        typer.Option(
+            "--run",
+            metavar="NPZ",
+            help="Also re-check a run of it saved by simulate --trajectory.",
+        ),
+    ] = None,
+) -> int:
+    """Check an instance file against the schema and the geometry rules.
+
+    With --run, also re-check the saved run on its own (blabench.validate.motion_problems):
+    every disc DR off the object and 2 DR off the others over each whole step, arrivals on
+    their task-points, nobody shorter than planned.  Exit 1 with one "problem:" line each
+    if it finds any.
+    """
     from blabench.instance import load_instance
+    from blabench.validate import load_run, motion_problems
 
     inst = load_instance(file)
+    saved = None if run is None else load_run(run, inst.m)
     console.print(
         f"ok: {_plain(file)}: {_plain(inst.name or 'unnamed')}, m = {inst.m}, "
         f"{inst.n_vertices} vertices",
         highlight=False,
     )
+    if saved is None:
+        return 0
+    problems = motion_problems(inst, saved)
+    for problem in problems:
+        console.print(f"problem: {_plain(problem)}", highlight=False)
+    if not problems:
+        console.print(
+            f"ok: {_plain(run)}: {len(saved.poses) - 1} steps, {saved.status}, no problems",
+            highlight=False,
+        )
+    return 1 if problems else 0
 
 
 @app.command("show")
@@ -382,7 +409,10 @@ def simulate_cmd(
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
     plot: Annotated[Path | None, typer.Option("--plot", help="PNG of the run.")] = None,
     trajectory: Annotated[
-        Path | None, typer.Option("--trajectory", help="NPZ with poses and task_of.")
+        Path | None,
+        typer.Option(
+            "--trajectory", help="NPZ of the run (poses, task_of...), for validate --run."
+        ),
     ] = None,
     gif: Annotated[Path | None, typer.Option("--gif", help="GIF animation of the run.")] = None,
     option: Annotated[
@@ -402,7 +432,8 @@ def simulate_cmd(
     "task_of", "task_of_planned" (before exchanges), "arrival_step" (-1 if never),
     "arrival_heading_error", "stalled", "stall_detail" (why each stalled robot is stuck),
     "counts"};
-    --trajectory saves poses (steps+1, m, 3) and task_of (m,) with numpy.
+    --trajectory saves poses (steps+1, m, 3), task_of, arrival_step and planned (m,), status
+    and stalled (the robots) with numpy; `blabench validate FILE --run NPZ` re-checks it.
     On a terminal, stderr shows a progress bar (robots formed, the step).
     """
     import numpy as np
@@ -432,7 +463,15 @@ def simulate_cmd(
         a = solvers.assign(pc.lengths, method=assign)
         sim = solvers.drive(inst, a, pc, controller, progress=progress, **options)
     if trajectory is not None:
-        write_atomic(trajectory, lambda f: np.savez(f, poses=sim.poses, task_of=sim.task_of))
+        run = {
+            "poses": sim.poses,
+            "task_of": sim.task_of,
+            "arrival_step": sim.arrival_step,
+            "planned": sim.planned,
+            "status": np.array(sim.status),
+            "stalled": np.array(sorted(sim.stalled), dtype=np.intp),
+        }
+        write_atomic(trajectory, lambda f: np.savez(f, **run))
     if plot is not None:
         from blabench.plotting import save_simulation_plot
 

@@ -18,6 +18,7 @@ __all__ = [
     "FolderBusyError",
     "InvalidInstanceError",
     "InvalidMatrixError",
+    "InvalidRunError",
     "InfeasibleError",
     "OutputError",
     "RunnerError",
@@ -90,6 +91,10 @@ class InvalidInstanceError(_FieldError, ValueError):
 
 class InvalidMatrixError(_FieldError, ValueError):
     """A cost matrix is not square, holds NaN, or is otherwise unusable."""
+
+
+class InvalidRunError(_FieldError, ValueError):
+    """A saved run (``simulate --trajectory``) is unreadable or does not fit its instance."""
 
 
 class InfeasibleError(_FieldError):

@@ -336,9 +336,9 @@ def _check_routable(poly: np.ndarray, robots: np.ndarray, tasks: np.ndarray, dr:
 
     grown = GrownObject(poly, dr, tight=True)
     why = (
-        f"reaches it only through a gap narrower than {TIGHT_GAP:g} DR, or round a bend of "
-        "a slot that narrow, which the disc routes do not resolve (they keep 1.00003 DR off "
-        "the object)"
+        f"reaches it only through a gap narrower than about {TIGHT_GAP:g} DR, or round a "
+        "bend of a slot that narrow, which the disc routes do not resolve (they keep "
+        "1.00003 DR off the object)"
     )
     for poses, name in ((robots, "robots"), (tasks, "tasks")):
         _refuse_first(grown.closed_in(poses), poses, name, dr, why)

@@ -226,7 +226,8 @@ def safety_filter(
     ``length``, ``length``/2, ``length``/4 (``length`` at most SR), then the
     heading ``fallback`` (its route's) at those lengths and, if shorter, at
     ``fallback_to`` (onto its route point), and takes the first whose disc
-    keeps DR from the object and 2 DR from every neighbour (moving as already
+    keeps DR from the object (to 1e-10 DR: discs may touch it, as the instance
+    format lets them) and 2 DR from every neighbour (moving as already
     decided, or standing) over the whole step (the step onto its task-point may
     end as near a robot standing on its own point as the two points lie: the
     instance lets their discs touch; refused by such a robot, the next candidate
@@ -243,7 +244,11 @@ def safety_filter(
     move = np.zeros((m, 2))
     code = np.full(m, WAIT, dtype=np.int64)
     decided = np.zeros(m, dtype=np.bool_)
-    obj_min = dr * (1 + 1e-9)
+    # A disc may touch the object, as the instance format lets it: asked for DR (1 +
+    # 1e-9), no robot stepped onto a task-point DR from a wall, nor into a slot exactly
+    # 2 DR wide (tester-36).  1e-10 DR in: a tenth of the format's TOUCH, so that a
+    # step's rounding never reaches what the collision count and the motion check judge.
+    obj_min = dr * (1 - 1e-10)
     rob_min = 2 * dr * (1 + 1e-9)
     for o in range(m):
         i = order[o]

@@ -6,11 +6,15 @@ predicates, not the visibility kernel of :mod:`blabench.geometry`.
 
 from __future__ import annotations
 
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
 import numpy as np
 import shapely
 
 from blabench.assignment import Assignment, rounded_sum
-from blabench.errors import plain
+from blabench.errors import InvalidRunError, plain
 from blabench.instance import TOUCH, Instance
 from blabench.paths import PathCosts
 
@@ -22,6 +26,8 @@ __all__ = [
     "certificate_problems",
     "check_certificate",
     "motion_problems",
+    "SavedRun",
+    "load_run",
 ]
 
 _ULPS = 8 * np.finfo(float).eps  # a few ulps: the solvers keep within 4, plus rounding
@@ -314,3 +320,81 @@ def motion_problems(instance: Instance, sim, *, tol: float = TOUCH) -> list[str]
     if sim.status != "formed" and not sim.stalled:
         problems.append("stalled without a diagnosis")
     return problems
+
+
+@dataclass(frozen=True)
+class SavedRun:
+    """A run as ``blabench simulate --trajectory`` saves it: what :func:`motion_problems` reads.
+
+    Attributes
+    ----------
+    poses : ndarray, shape (steps + 1, m, 3)
+    task_of, arrival_step : ndarray of int, shape (m,)
+    planned : ndarray, shape (m,)
+    status : str
+    stalled : tuple of int
+        The robots flagged as stalled.
+    """
+
+    poses: np.ndarray
+    task_of: np.ndarray
+    arrival_step: np.ndarray
+    planned: np.ndarray
+    status: str
+    stalled: tuple[int, ...]
+
+
+def load_run(path: str | Path, m: int) -> SavedRun:
+    """Read a run saved by ``blabench simulate --trajectory``, checked against its m robots.
+
+    Raises
+    ------
+    InvalidRunError
+        The file is not such an NPZ (or predates its ``arrival_step``, ``planned``,
+        ``status`` and ``stalled``), or a field has the wrong shape, holds a
+        non-finite pose, or is not a permutation of the task-points.
+    """
+    path, src = Path(path), str(path)
+
+    def bad(message: str, field: str | None = None) -> InvalidRunError:
+        return InvalidRunError(message, field=field, value=src, source=src)
+
+    if not path.is_file():  # missing, a folder, a FIFO (np.load would block)
+        raise bad("no such regular file" if not path.exists() else "not a regular file")
+    try:
+        data = np.load(path, allow_pickle=False)
+        if not isinstance(data, np.lib.npyio.NpzFile):  # a lone .npy array
+            raise ValueError("one array")
+        with data:
+            fields = {k: data[k] for k in data.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile):
+        raise bad("not a run saved by simulate --trajectory (an .npz of arrays)") from None
+    need = ("poses", "task_of", "arrival_step", "planned", "status", "stalled")
+    missing = [k for k in need if k not in fields]
+    if missing:
+        raise bad(f"lacks {', '.join(missing)} (save it again with simulate --trajectory)")
+    poses = fields["poses"]
+    if poses.ndim != 3 or poses.shape[1:] != (m, 3) or poses.dtype.kind not in "fi":
+        raise bad(f"expected numbers of shape (steps + 1, {m}, 3), got {poses.shape}", "poses")
+    if not np.isfinite(poses).all():
+        raise bad("holds NaN or inf", "poses")
+    for key in ("task_of", "arrival_step", "planned", "stalled"):
+        a = fields[key]
+        if a.ndim != 1 or (key != "stalled" and len(a) != m) or a.dtype.kind not in "fiu":
+            raise bad(f"expected {m if key != 'stalled' else 'some'} numbers, got {a.shape}", key)
+    task_of, stalled = fields["task_of"], fields["stalled"]
+    if task_of.dtype.kind == "f" or not np.array_equal(np.sort(task_of), np.arange(m)):
+        raise bad(f"not a permutation of the {m} task-points", "task_of")
+    if stalled.dtype.kind == "f" or ((stalled < 0) | (stalled >= m)).any():
+        raise bad(f"not robot numbers in [0, {m})", "stalled")
+    status = fields["status"]
+    if status.ndim != 0 or status.dtype.kind != "U":
+        raise bad("expected a string", "status")
+    return SavedRun(
+        poses=poses.astype(float),
+        task_of=task_of.astype(np.intp),
+        arrival_step=fields["arrival_step"].astype(np.int64),
+        planned=fields["planned"].astype(float),
+        status=str(status),
+        stalled=tuple(int(r) for r in stalled),
+    )

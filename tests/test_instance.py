@@ -317,7 +317,7 @@ def test_round_a_corner_past_a_mouth_the_routes_need_their_margin(scale):
             Instance.from_dict(d)
         err = info.value
         assert (err.field, err.index, err.value) == ("robots", 1, [24 * scale, 24 * scale])
-        assert "only through a gap narrower than 2.00006 DR" in str(err), mouth
+        assert "only through a gap narrower than about 2.00006 DR" in str(err), mouth
 
 
 @pytest.mark.parametrize("scale", [1e-6, 1.0, 1e6])

@@ -198,6 +198,32 @@ def test_cli_simulate(tmp_path, capsys):
     assert all(d.startswith("step cap 3 reached") for d in capped["stall_detail"].values())
 
 
+def test_a_saved_run_is_re_checked_by_validate_and_a_tampered_one_fails(tmp_path, capsys):
+    # simulate --trajectory saves what motion_problems reads; validate --run re-checks it
+    # from the file alone: exit 0 when sound, 1 with a "problem:" line per fault (a robot
+    # moved into the object), 2 with one error line for a file that is not such a run.
+    path = blabench.save_instance(blabench.generate("hook", robots=4, seed=5), tmp_path / "h.json")
+    npz = tmp_path / "run.npz"
+    assert main(["simulate", str(path), "--trajectory", str(npz)]) == 0
+    capsys.readouterr()
+    assert main(["validate", str(path), "--run", str(npz)]) == 0
+    assert capsys.readouterr().out.splitlines()[-1].endswith("formed, no problems")
+    run = dict(np.load(npz))
+    assert set(run) == {"poses", "task_of", "arrival_step", "planned", "status", "stalled"}
+    inst = blabench.load_instance(path)
+    run["poses"][2, 1, :2] = inst.object.mean(axis=0)  # inside the object at step 2
+    np.savez(tmp_path / "bad.npz", **run)
+    assert main(["validate", str(path), "--run", str(tmp_path / "bad.npz")]) == 1
+    problems = [x for x in capsys.readouterr().out.splitlines() if x.startswith("problem:")]
+    assert problems and "robot 1" in problems[0] and "less than DR" in problems[0]
+    np.savez(tmp_path / "old.npz", poses=run["poses"], task_of=run["task_of"])
+    (tmp_path / "junk.npz").write_text("not an archive")
+    for name, says in (("old.npz", "lacks arrival_step"), ("junk.npz", "not a run saved")):
+        assert main(["validate", str(path), "--run", str(tmp_path / name)]) == 2
+        captured = capsys.readouterr()
+        assert captured.out == "" and captured.err.count("\n") == 1 and says in captured.err
+
+
 @pytest.mark.parametrize(
     "argv", [["--plot", "x.jpg"], ["--controller", "teleport"], ["--trajectory", "t.npy"]]
 )
@@ -735,6 +761,36 @@ def test_a_route_point_round_a_standing_disc_is_kept_until_reached(scale):
     assert cur_after([-3.0, 1.0], standing) == 0  # P -> N grazes S: C kept
     assert cur_after([-3.0, 4.0], standing) == 1  # P -> N clear of S: C dropped
     assert cur_after([0.0, 2.3 - 1e-4], standing) == 1  # at C: on to N
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1.0, 1e4])
+def test_a_disc_may_touch_the_object_as_the_instance_format_lets_it(scale):
+    # A task-point exactly DR from a box's wall, and one deep in a slot exactly 2 DR
+    # wide (tester-36's): the instance format lets a disc touch the object (to 1e-9 DR),
+    # so validation accepts both, and the robot must get there.  Asked for DR (1 + 1e-9)
+    # off the object, the filter let no robot onto the first (either controller) nor
+    # into the second.
+    box = blabench.Instance(
+        object=np.array([[2.0, 0], [2, 2], [0, 2], [0, 0]]) * scale,
+        robots=np.array([[-1.0, 3, 0]]) * scale,
+        tasks=np.array([[1.0, 2.15, 0]]) * scale,
+        params=blabench.Params(DR=0.15 * scale, SR=0.24 * scale, DS=1.2 * scale),
+    )
+    slot = blabench.Instance(
+        object=np.array(
+            [[2.0, 2], [2, 0], [0, 0], [0, 2], [0.85, 2], [0.85, 0.6], [1.15, 0.6], [1.15, 2]]
+        )
+        * scale,  # fmt: skip
+        robots=np.array([[1.0, 3.2, -np.pi / 2]]) * scale,
+        tasks=np.array([[1.0, 0.76, -np.pi / 2]]) * scale,
+        params=box.params,
+    )
+    for inst, controllers in ((box, ("moment", "orca")), (slot, ("moment",))):
+        pc, a = plan(inst)
+        for controller in controllers:
+            sim = blabench.simulate(inst, a, pc, controller=controller)
+            assert sim.status == "formed", (controller, sim.stall_detail)
+            assert not motion_problems(inst, sim), controller
 
 
 @pytest.mark.parametrize("delta_theta", [np.pi, 3.14159, 2.0, 1.0])
