@@ -292,7 +292,9 @@ def bottleneck_threshold(cost: np.ndarray):
     if not lb <= top:  # no finite entry, or a row or column without one
         return none
     lo, warm = -np.inf, None
-    step = max((top - lb) / 1024, np.finfo(float).eps * max(abs(lb), 1.0))
+    # Python floats: near 1e308 a step past the top is inf, then min'd to it (a numpy
+    # scalar would say so in a RuntimeWarning)
+    step = max((top - lb) / 1024, float(np.finfo(float).eps) * max(abs(lb), 1.0))
     points = [lb]
     while points[-1] < top:
         points.append(min(lb + step, top))
