@@ -317,7 +317,7 @@ class World:
         # The first point is where it stands; a portal or arc point a hair from it would
         # give the controller a direction of rounding noise.
         # Not when the line past it comes nearer the object than DR: in a slot a hair
-        # over 2 DR wide, a robot 1e-5 DR off the centre line would then aim along
+        # over 2 DR wide, a robot 9e-5 DR off the centre line would then aim along
         # the slot from there, which no step can follow (tester-35's tight_slot).
         near = np.linalg.norm(route - self.pos[i], axis=1) <= 1e-3 * self.params.DR
         skip = max(int(np.argmin(near)) if not near.all() else len(route) - 1, 1)
