@@ -79,7 +79,6 @@ from blabench.motion import (
     advance_waypoints,
     in_view,
     safety_filter,
-    segment_object_distance,
 )
 from blabench.proximity import points_near_segments, points_nearer_than, polyline_distances
 from blabench.routes import DiscRoutes
@@ -322,9 +321,11 @@ class World:
         near = np.linalg.norm(route - self.pos[i], axis=1) <= 1e-3 * self.params.DR
         skip = max(int(np.argmin(near)) if not near.all() else len(route) - 1, 1)
         if skip > 1 and skip < len(route):
-            a, b = self.pos[i], route[skip]
-            gap = segment_object_distance(a[0], a[1], b[0], b[1], self.polygon, self.params.DR)
-            if gap < self.params.DR * (1 - 1e-9):  # as in_view judges it
+            mine = np.ones(1, bool)
+            past = route[skip : skip + 1]
+            if not in_view(
+                self.pos[i : i + 1], past, mine, self.polygon, self.params.DR * (1 - 1e-9)
+            )[0]:
                 skip = 1
         route = route[min(skip, len(route) - 1) :]
         seg = np.linalg.norm(np.diff(route, axis=0), axis=1)
